@@ -1,0 +1,38 @@
+// Pieces every subcommand shares: the global options and the --config/--set pair.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "cvtocc/config/experiment_config.h"
+
+namespace cvtocc::cli {
+
+/// Global flags (before or after the subcommand).
+struct GlobalOptions {
+  int threads = 0;                 ///< intra-op threads; 0 = all cores
+  std::string log_level = "info";  ///< trace | debug | info | warn | error | off
+  uint64_t seed = 0;               ///< seed of every random generator a command uses
+  bool version = false;
+};
+
+/// --config FILE and repeated --set key=value.
+struct ConfigOptions {
+  std::string file;
+  std::vector<std::string> overrides;
+
+  /// Adds both options to `cmd`; `required` makes --config mandatory.
+  void add_to(CLI::App* cmd, bool required);
+  /// Loads and resolves the experiment config (input Errors name the file and key).
+  ExperimentConfig resolve() const;
+};
+
+/// A subcommand registers itself on the app and runs from the callback it sets; `globals` is filled by the
+/// time the callback runs.
+using Registrar = void (*)(CLI::App& app, const GlobalOptions& globals);
+
+void register_config_command(CLI::App& app, const GlobalOptions& globals);
+
+}  // namespace cvtocc::cli

@@ -1,0 +1,84 @@
+// cvtocc: one binary, one subcommand per feature. This file owns the global flags and the single place where
+// errors are caught: one line on stderr, exit code 2 for usage errors and 1 for everything else.
+#include <cstdio>
+#include <iostream>
+
+#include <c10/util/Exception.h>
+#include <torch/utils.h>
+
+#include "cli_common.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/log.h"
+#include "cvtocc/core/runtime.h"
+
+namespace {
+
+constexpr cvtocc::cli::Registrar kCommands[] = {
+    cvtocc::cli::register_config_command,
+};
+
+int run(int argc, char** argv) {
+  using namespace cvtocc;
+  cli::GlobalOptions globals;
+  CLI::App app{"cvtocc: camera-only 3D occupancy prediction with cost-volume temporal fusion (CVT-Occ)", "cvtocc"};
+  app.option_defaults()->always_capture_default();
+  app.fallthrough();
+  app.add_option("--threads", globals.threads,
+                 "intra-op threads; 0 = all cores (" + std::to_string(hardware_threads()) + " here)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--log-level", globals.log_level, "trace | debug | info | warn | error | off")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
+  app.add_option("--seed", globals.seed, "seed of every random generator");
+  app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
+      ->capture_default_str();
+
+  // Global state is set up before any subcommand callback runs.
+  app.parse_complete_callback([&globals]() {
+    init_logging(globals.log_level);
+    set_num_threads(globals.threads);
+    torch::manual_seed(globals.seed);
+  });
+  for (auto reg : kCommands) reg(app, globals);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "cvtocc: error: %s (see cvtocc --help)\n", e.what());
+    return 2;
+  }
+  if (globals.version) {
+    std::cout << build_report();
+    return 0;
+  }
+  if (app.get_subcommands().empty()) {
+    std::cerr << app.help();
+    std::fprintf(stderr, "cvtocc: error: a subcommand is required\n");
+    return 2;
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const cvtocc::Error& e) {
+    std::fprintf(stderr, "cvtocc: error: %s\n", e.what());
+    return e.exit_code();
+  } catch (const c10::Error& e) {
+    std::string msg = e.what_without_backtrace();
+    for (char& ch : msg) {
+      if (ch == '\n') ch = ' ';
+    }
+    std::fprintf(stderr, "cvtocc: error: %s\n", msg.c_str());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "cvtocc: error: %s\n", e.what());
+    return 1;
+  }
+}

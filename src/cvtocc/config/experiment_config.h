@@ -1,0 +1,28 @@
+// The whole configuration of one experiment, as written in a configs/*.yaml file. Each section is the
+// options struct of the layer that uses it; this struct only assembles them.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "cvtocc/core/config.h"
+#include "cvtocc/geometry/voxel_grid.h"
+
+namespace cvtocc {
+
+struct ExperimentConfig {
+  /// The occupancy grid (Occ3D: 200 x 200 x 16 at 0.4 m over [-40, -40, -1, 40, 40, 5.4]).
+  GridConfig grid;
+
+  void visit(ConfigVisitor& v);
+};
+
+/// Defaults, then `file` (if not empty) with its _base_ chain, then the --set overrides.
+ExperimentConfig load_experiment_config(const std::filesystem::path& file,
+                                        const std::vector<std::string>& overrides = {});
+
+/// The resolved config as commented YAML (what `cvtocc config` prints and what runs save next to outputs).
+std::string experiment_config_yaml(const ExperimentConfig& cfg, bool with_docs = true);
+
+}  // namespace cvtocc

@@ -1,0 +1,35 @@
+// Process-wide runtime set-up and the build report behind `cvtocc --version`.
+#pragma once
+
+#include <string>
+
+namespace cvtocc {
+
+/// Sets LibTorch's intra-op thread count. n <= 0 means all cores (Debian's LibTorch starts with one).
+/// Returns the count in effect.
+int set_num_threads(int n);
+
+/// Cores visible to this process.
+int hardware_threads();
+
+/// What a bug report needs to know about this build and this machine.
+struct BuildInfo {
+  std::string version;          ///< cvtocc version (CMake project version)
+  std::string commit;           ///< `git describe` of the source tree at build time
+  std::string build_type;       ///< Release, Debug, ...
+  std::string torch_version;    ///< LibTorch version the binary was compiled against
+  bool cuda_build = false;      ///< compiled against a LibTorch with CUDA
+  bool cuda_available = false;  ///< a CUDA device is usable now
+  int cuda_devices = 0;
+  int threads = 0;              ///< intra-op threads in effect
+  std::string blas;             ///< the BLAS library actually loaded (OpenBLAS config string or path)
+};
+
+BuildInfo build_info();
+/// Multi-line "key: value" text of build_info().
+std::string build_report();
+
+/// The git commit recorded at build time (generated file).
+const char* build_commit();
+
+}  // namespace cvtocc

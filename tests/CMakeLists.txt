@@ -1,0 +1,35 @@
+# Test suites mirror src/. Labels: unit (fast, every run), op (custom ops against their references),
+# smoke (end-to-end on tiny data), slow (paper-scale; not in the everyday run).
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# cvtocc_add_test_suite(NAME SOURCES ... DEPENDS ... LABELS ...)
+function(cvtocc_add_test_suite name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPENDS;LABELS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPENDS} GTest::gtest GTest::gtest_main cvtocc_warnings)
+  target_compile_definitions(${name} PRIVATE CVTOCC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+                                             CVTOCC_TEST_TMP="${CMAKE_BINARY_DIR}/test-tmp")
+  cvtocc_use_pch(${name})
+  gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" DISCOVERY_TIMEOUT 60)
+endfunction()
+
+cvtocc_add_test_suite(core_tests
+  SOURCES core/error_test.cpp core/config_test.cpp core/progress_test.cpp core/atomic_file_test.cpp
+          core/runtime_test.cpp
+  DEPENDS cvtocc::core LABELS unit)
+
+cvtocc_add_test_suite(geometry_tests
+  SOURCES geometry/mat4_test.cpp geometry/rigid_transform_test.cpp geometry/voxel_grid_test.cpp
+          geometry/camera_test.cpp geometry/line_of_sight_test.cpp
+  DEPENDS cvtocc::geometry LABELS unit)
+
+cvtocc_add_test_suite(config_tests
+  SOURCES config/experiment_config_test.cpp
+  DEPENDS cvtocc::config LABELS unit)
+
+cvtocc_add_test_suite(cli_tests
+  SOURCES apps/cli_test.cpp
+  DEPENDS cvtocc::core LABELS unit)
+target_compile_definitions(cli_tests PRIVATE CVTOCC_BINARY="$<TARGET_FILE:cvtocc>")
+add_dependencies(cli_tests cvtocc)

@@ -1,0 +1,97 @@
+// The cvtocc binary as a user meets it: help, version, usage errors (exit 2), input errors (exit 1, one line).
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "../test_util.h"
+
+namespace {
+
+struct Result {
+  int code = -1;
+  std::string out, err;
+};
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+Result run(const std::string& args) {
+  static int call = 0;
+  const auto dir = std::filesystem::path(CVTOCC_TEST_TMP) / ("cli-run-" + std::to_string(::getpid()) + "-" +
+                                                             std::to_string(call++));
+  std::filesystem::create_directories(dir);
+  const std::string cmd = std::string(CVTOCC_BINARY) + " " + args + " >" + (dir / "out").string() + " 2>" +
+                          (dir / "err").string() + " </dev/null";
+  const int status = std::system(cmd.c_str());
+  Result r;
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.out = slurp(dir / "out");
+  r.err = slurp(dir / "err");
+  std::filesystem::remove_all(dir);
+  return r;
+}
+
+int count_lines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+TEST(Cli, HelpListsGlobalFlagsWithDefaults) {
+  const Result r = run("--help");
+  EXPECT_EQ(r.code, 0) << r.err;
+  for (const char* s : {"--threads", "--log-level", "--seed", "--version", "config", "=info", "--threads INT:NONNEGATIVE=0", "--seed UINT=0"}) {
+    EXPECT_NE(r.out.find(s), std::string::npos) << s << "\n" << r.out;
+  }
+}
+
+TEST(Cli, VersionReportsTheBuild) {
+  const Result r = run("--threads 1 --version");
+  EXPECT_EQ(r.code, 0) << r.err;
+  for (const char* s : {"cvtocc 0.", "commit", "LibTorch: ", "CUDA available: ", "threads: 1 of", "BLAS: "}) {
+    EXPECT_NE(r.out.find(s), std::string::npos) << s << "\n" << r.out;
+  }
+}
+
+TEST(Cli, UsageErrorsExitWithTwo) {
+  for (const char* args : {"", "no-such-command", "--threads -1 config", "--threads x config", "config --bogus",
+                           "--log-level loud config", "config --set novalue", "config --set grid.voxel_size="}) {
+    const Result r = run(args);
+    EXPECT_EQ(r.code, 2) << "args: '" << args << "'\n" << r.err;
+    EXPECT_NE(r.err.find("cvtocc: error:"), std::string::npos) << args << "\n" << r.err;
+  }
+}
+
+TEST(Cli, InputErrorsAreOneLineAndExitOne) {
+  Result r = run("config --set grid.nope=1");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(count_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("--set: unknown key 'grid.nope'"), std::string::npos) << r.err;
+  r = run("config --config /nonexistent/cfg.yaml");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(r.err, "cvtocc: error: /nonexistent/cfg.yaml: config file not found\n");
+}
+
+TEST(Cli, ConfigPrintsAndWritesTheResolvedConfig) {
+  const auto dir = cvtocc::test::temp_dir();
+  const auto out = dir / "resolved.yaml";
+  const Result r = run("config --set 'grid.voxel_size=[0.8, 0.8, 0.8]' --out " + out.string());
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("voxel_size: [0.8, 0.8, 0.8]"), std::string::npos) << r.out;
+  EXPECT_EQ(slurp(out), r.out);
+  const Result again = run("config --no-docs --config " + out.string());
+  EXPECT_EQ(again.code, 0) << again.err;
+  EXPECT_NE(again.out.find("voxel_size: [0.8, 0.8, 0.8]\n"), std::string::npos) << again.out;
+  EXPECT_EQ(again.out.find('#'), std::string::npos);
+}
+
+}  // namespace
