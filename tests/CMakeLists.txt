@@ -24,6 +24,11 @@ cvtocc_add_test_suite(geometry_tests
           geometry/camera_test.cpp geometry/line_of_sight_test.cpp
   DEPENDS cvtocc::geometry LABELS unit)
 
+cvtocc_add_test_suite(data_tests
+  SOURCES data/npy_test.cpp data/safetensors_test.cpp data/manifest_test.cpp data/occ_labels_test.cpp
+          data/image_pipeline_test.cpp data/temporal_sampler_test.cpp data/sample_loader_test.cpp
+  DEPENDS cvtocc::data nlohmann_json::nlohmann_json LABELS unit)
+
 cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp
   DEPENDS cvtocc::config LABELS unit)

@@ -1,7 +1,8 @@
 add_executable(cvtocc
   main.cpp
   cli_common.cpp
-  cmd_config.cpp)
+  cmd_config.cpp
+  cmd_inspect_data.cpp)
 target_link_libraries(cvtocc PRIVATE cvtocc::config CLI11::CLI11 cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.

@@ -7,6 +7,7 @@
 #include <CLI/CLI.hpp>
 
 #include "cvtocc/config/experiment_config.h"
+#include "cvtocc/core/error.h"
 
 namespace cvtocc::cli {
 
@@ -34,5 +35,6 @@ struct ConfigOptions {
 using Registrar = void (*)(CLI::App& app, const GlobalOptions& globals);
 
 void register_config_command(CLI::App& app, const GlobalOptions& globals);
+void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

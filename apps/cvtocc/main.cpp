@@ -15,6 +15,7 @@ namespace {
 
 constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_config_command,
+    cvtocc::cli::register_inspect_data_command,
 };
 
 int run(int argc, char** argv) {

@@ -43,12 +43,12 @@ TEST(Progress, StatusLineAndNonTerminalOutput) {
   char buf[4096];
   while (size_t n = std::fread(buf, 1, sizeof buf, f)) text.append(buf, n);
   std::fclose(f);
-  // Not a terminal: one line per decile reached, the last one at 100 %, no carriage returns.
+  // Not a terminal: no carriage returns; a loop this short prints only its final line.
   EXPECT_EQ(text.find('\r'), std::string::npos);
   EXPECT_NE(text.find("10/10 100%"), std::string::npos) << text;
   int lines = 0;
   for (char c : text) lines += c == '\n';
-  EXPECT_EQ(lines, 6) << text;  // deciles 1..5, then 10
+  EXPECT_EQ(lines, 1) << text;
 }
 
 TEST(Progress, UnknownTotal) {

@@ -6,6 +6,7 @@ namespace cvtocc {
 
 void ExperimentConfig::visit(ConfigVisitor& v) {
   field(v, "grid", grid, "occupancy grid geometry");
+  field(v, "data", data, "how samples are made from a dataset folder");
 }
 
 ExperimentConfig load_experiment_config(const std::filesystem::path& file,

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "cvtocc/core/config.h"
+#include "cvtocc/data/sample_loader.h"
 #include "cvtocc/geometry/voxel_grid.h"
 
 namespace cvtocc {
@@ -14,6 +15,8 @@ namespace cvtocc {
 struct ExperimentConfig {
   /// The occupancy grid (Occ3D: 200 x 200 x 16 at 0.4 m over [-40, -40, -1, 40, 40, 5.4]).
   GridConfig grid;
+  /// Image pipeline, masks, temporal sampling and loading.
+  DataConfig data;
 
   void visit(ConfigVisitor& v);
 };

@@ -15,6 +15,7 @@ cvtocc_add_layer(core
     config_yaml.cpp
     atomic_file.cpp
     runtime.cpp
+    random.cpp
     "${CVTOCC_COMMIT_CPP}"
   DEPENDS spdlog::spdlog Threads::Threads
   PRIVATE_DEPENDS yaml-cpp ${CMAKE_DL_LIBS})

@@ -83,7 +83,8 @@ void ProgressBar::draw(bool final) {
     if (final) std::fputc('\n', stream_);
   } else {
     const int decile = total_ > 0 ? static_cast<int>(10 * done_ / total_) : -1;
-    const bool due = final || since_last >= 30.0 || (total_ > 0 && decile > last_decile_);
+    // Short loops print only their final line; long ones about every 10 % (at most one line a second).
+    const bool due = final || since_last >= 30.0 || (total_ > 0 && decile > last_decile_ && since_last >= 1.0);
     if (!due) return;
     last_decile_ = decile;
     std::fprintf(stream_, "%s\n", status_line().c_str());

@@ -1,0 +1,73 @@
+// Which frames make up a sample (spec §2). Frames of a split are numbered globally, scene by scene and frame
+// by frame (the official dataset's list order). Training draws a queue of frames ending at the current one;
+// testing walks each scene in order and uses the history offsets of the config.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "cvtocc/core/config.h"
+#include "cvtocc/core/random.h"
+#include "cvtocc/data/manifest.h"
+
+namespace cvtocc {
+
+/// Training queue policies (spec §2.1, §9.2).
+enum class QueuePolicy {
+  Normal,          ///< every frame of the drop-one window (single-frame configs, nuScenes)
+  LargeInterval,   ///< positions max(q - 1 - interval·i, 0): BEVFormer, WarpConcat
+  RandomInterval,  ///< interval r = choice([interval, U{0..interval-1}]) per sample: CVT-Occ
+};
+const std::vector<std::pair<const char*, QueuePolicy>>& queue_policy_names();
+
+struct TemporalConfig {
+  int64_t queue_length = 1;  ///< frames in the training window incl. the current (Waymo temporal: 31; 1 = single frame)
+  QueuePolicy policy = QueuePolicy::Normal;  ///< how the queue is drawn from the window
+  int64_t interval = 5;          ///< the fixed interval of the interval policies (frames)
+  int64_t sampled_frames = 7;    ///< frames the interval policies keep (sampled_queue_length)
+  std::vector<int64_t> test_offsets{0};  ///< test-time history offsets incl. 0 (sample_num: [30, 25, …, 5, 0])
+
+  void visit(ConfigVisitor& v);
+  /// The number of frames a training sample holds.
+  int64_t frames_per_sample() const { return policy == QueuePolicy::Normal ? queue_length : sampled_frames; }
+};
+
+/// Global frame numbering over the scenes of one split.
+class SplitIndex {
+ public:
+  SplitIndex(const Manifest& manifest, const std::string& split);
+  int64_t size() const { return static_cast<int64_t>(entries_.size()); }
+  const Scene& scene(int64_t idx) const { return *scenes_[entries_.at(idx).scene]; }
+  int64_t scene_ordinal(int64_t idx) const { return entries_.at(idx).scene; }
+  /// Position of the frame inside its scene (0 = first frame).
+  int64_t position(int64_t idx) const { return entries_.at(idx).position; }
+  const Frame& frame(int64_t idx) const { return scene(idx).frames[entries_.at(idx).position]; }
+  int64_t num_scenes() const { return static_cast<int64_t>(scenes_.size()); }
+  /// Global index of the first frame of scene ordinal s.
+  int64_t scene_start(int64_t s) const { return starts_.at(s); }
+  const std::vector<const Scene*>& scenes() const { return scenes_; }
+
+ private:
+  struct Entry {
+    int64_t scene;
+    int64_t position;
+  };
+  std::vector<const Scene*> scenes_;
+  std::vector<int64_t> starts_;
+  std::vector<Entry> entries_;
+};
+
+struct QueueElement {
+  int64_t index = 0;             ///< global frame index
+  bool prev_bev_exists = false;  ///< false where the scene differs from the previous element's (and for the first)
+};
+
+/// The official training queue for current frame `idx` (spec §2.1): shuffle range(idx − q, idx), drop the
+/// first, sort, append idx, apply the policy, clamp at 0, then mark scene changes. Oldest first, current last.
+std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg, Rng& rng);
+
+/// Test time (spec §2.3): the global indices of the history frames t − s for the offsets s > 0 that stay inside
+/// the current scene (s ≤ position), oldest first.
+std::vector<int64_t> test_history(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg);
+
+}  // namespace cvtocc

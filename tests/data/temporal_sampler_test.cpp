@@ -1,0 +1,142 @@
+#include "cvtocc/data/temporal_sampler.h"
+
+#include <gtest/gtest.h>
+
+namespace cvtocc {
+namespace {
+
+/// A manifest of `scenes` scenes with `frames` frames each (no files: the sampler needs only the structure).
+Manifest structure(int scenes, int frames) {
+  Manifest m;
+  for (int s = 0; s < scenes; ++s) {
+    Scene sc;
+    sc.name = "s" + std::to_string(s);
+    sc.split = "train";
+    for (int f = 0; f < frames; ++f) {
+      Frame fr;
+      fr.index = f;
+      sc.frames.push_back(fr);
+    }
+    m.scenes.push_back(sc);
+  }
+  return m;
+}
+
+TemporalConfig waymo(QueuePolicy p) {
+  TemporalConfig c;
+  c.queue_length = 31;
+  c.policy = p;
+  c.interval = 5;
+  c.sampled_frames = 7;
+  return c;
+}
+
+TEST(TemporalSampler, LargeIntervalJitterMatchesTheSpec) {
+  const Manifest m = structure(1, 300);
+  const SplitIndex index(m, "train");
+  const auto cfg = waymo(QueuePolicy::LargeInterval);
+  Rng rng(5);
+  const int n = 20000;
+  const int64_t idx = 150;
+  std::vector<int> shifted(7, 0);
+  for (int draw = 0; draw < n; ++draw) {
+    const auto q = training_queue(index, idx, cfg, rng);
+    ASSERT_EQ(q.size(), 7u);
+    EXPECT_EQ(q.back().index, idx);
+    bool newer_shifted = false;
+    for (int k = 1; k <= 6; ++k) {  // slot 6 - k holds the target idx - 5k
+      const int64_t off = idx - q[6 - k].index;
+      ASSERT_TRUE(off == 5 * k || off == 5 * k + 1) << off;
+      const bool s = off == 5 * k + 1;
+      // Shifts are correlated: every slot older than a shifted one is shifted too (spec §9.2).
+      if (newer_shifted) EXPECT_TRUE(s);
+      newer_shifted = s;
+      shifted[k] += s;
+    }
+  }
+  for (int k = 1; k <= 6; ++k) {
+    // P(shift at offset s = 5k) = s / 31.
+    EXPECT_NEAR(shifted[k] / static_cast<double>(n), 5.0 * k / 31.0, 0.015) << k;
+  }
+}
+
+TEST(TemporalSampler, RandomIntervalDistribution) {
+  const Manifest m = structure(1, 300);
+  const SplitIndex index(m, "train");
+  const auto cfg = waymo(QueuePolicy::RandomInterval);
+  Rng rng(9);
+  const int n = 20000;
+  const int64_t idx = 200;
+  int all_current = 0, interval5 = 0;
+  for (int draw = 0; draw < n; ++draw) {
+    const auto q = training_queue(index, idx, cfg, rng);
+    ASSERT_EQ(q.size(), 7u);
+    bool all = true;
+    for (const auto& e : q) all &= e.index == idx;
+    all_current += all;
+    interval5 += idx - q.front().index >= 30;  // only r = 5 reaches back 30 frames
+    for (size_t i = 1; i < q.size(); ++i) EXPECT_LE(q[i - 1].index, q[i].index);
+  }
+  EXPECT_NEAR(all_current / static_cast<double>(n), 0.1, 0.01);  // r = 0: seven copies of the current frame
+  EXPECT_NEAR(interval5 / static_cast<double>(n), 0.5, 0.015);
+}
+
+TEST(TemporalSampler, NormalWindowDropsOneFrame) {
+  const Manifest m = structure(1, 50);
+  const SplitIndex index(m, "train");
+  TemporalConfig cfg;
+  cfg.queue_length = 7;
+  Rng rng(1);
+  int oldest_dropped = 0;
+  const int n = 14000;
+  for (int draw = 0; draw < n; ++draw) {
+    const auto q = training_queue(index, 20, cfg, rng);
+    ASSERT_EQ(q.size(), 7u);
+    EXPECT_EQ(q.back().index, 20);
+    oldest_dropped += q.front().index == 14;  // idx − 7 dropped: frames 14..20 with no gap
+  }
+  EXPECT_NEAR(oldest_dropped / static_cast<double>(n), 1.0 / 7.0, 0.012);
+}
+
+TEST(TemporalSampler, SceneBoundariesAndClamping) {
+  const Manifest m = structure(3, 6);
+  const SplitIndex index(m, "train");
+  EXPECT_EQ(index.size(), 18);
+  EXPECT_EQ(index.position(7), 1);
+  EXPECT_EQ(index.scene(7).name, "s1");
+  TemporalConfig cfg;
+  cfg.queue_length = 7;
+  Rng rng(3);
+  for (int draw = 0; draw < 200; ++draw) {
+    // Frame 1 of scene 1 (global 7): the queue reaches into scene 0.
+    const auto q = training_queue(index, 7, cfg, rng);
+    EXPECT_FALSE(q.front().prev_bev_exists);
+    for (size_t i = 1; i < q.size(); ++i) {
+      EXPECT_EQ(q[i].prev_bev_exists, index.scene_ordinal(q[i].index) == index.scene_ordinal(q[i - 1].index));
+    }
+    // Frame 2 of the first scene: negative indices clamp to 0.
+    const auto c = training_queue(index, 2, cfg, rng);
+    for (const auto& e : c) EXPECT_GE(e.index, 0);
+    EXPECT_EQ(c.front().index, 0);
+    EXPECT_TRUE(c.back().prev_bev_exists);  // all in scene 0
+  }
+}
+
+TEST(TemporalSampler, TestHistoryOffsets) {
+  const Manifest m = structure(2, 60);
+  const SplitIndex index(m, "train");
+  TemporalConfig cfg = waymo(QueuePolicy::RandomInterval);
+  cfg.test_offsets = {30, 25, 20, 15, 10, 5, 0};
+  EXPECT_TRUE(test_history(index, 3, cfg).empty());
+  EXPECT_EQ(test_history(index, 12, cfg), (std::vector<int64_t>{2, 7}));
+  EXPECT_EQ(test_history(index, 45, cfg), (std::vector<int64_t>{15, 20, 25, 30, 35, 40}));
+  // Scene 1 starts at 60: frame 64 has no history from scene 0.
+  EXPECT_TRUE(test_history(index, 64, cfg).empty());
+  EXPECT_EQ(test_history(index, 65, cfg), (std::vector<int64_t>{60}));
+  TemporalConfig single;  // queue_length 1: never any history
+  single.test_offsets = {0};
+  EXPECT_TRUE(test_history(index, 45, single).empty());
+}
+
+}  // namespace
+}  // namespace cvtocc
