@@ -16,7 +16,7 @@ endfunction()
 
 cvtocc_add_test_suite(core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/progress_test.cpp core/atomic_file_test.cpp
-          core/runtime_test.cpp
+          core/runtime_test.cpp core/random_test.cpp
   DEPENDS cvtocc::core LABELS unit)
 
 cvtocc_add_test_suite(geometry_tests
@@ -38,3 +38,12 @@ cvtocc_add_test_suite(cli_tests
   DEPENDS cvtocc::core LABELS unit)
 target_compile_definitions(cli_tests PRIVATE CVTOCC_BINARY="$<TARGET_FILE:cvtocc>")
 add_dependencies(cli_tests cvtocc)
+
+# The Python converters in tools/ (stdlib + numpy: Debian's python3, not a virtualenv's).
+find_program(CVTOCC_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT CVTOCC_PYTHON)
+  find_program(CVTOCC_PYTHON NAMES python3 REQUIRED)
+endif()
+add_test(NAME tools.converters
+         COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_converters.py" --cvtocc $<TARGET_FILE:cvtocc>)
+set_tests_properties(tools.converters PROPERTIES LABELS unit)

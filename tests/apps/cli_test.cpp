@@ -94,4 +94,15 @@ TEST(Cli, ConfigPrintsAndWritesTheResolvedConfig) {
   EXPECT_EQ(again.out.find('#'), std::string::npos);
 }
 
+TEST(Cli, InspectDataReportsAndChecks) {
+  Result r = run("inspect-data");
+  EXPECT_EQ(r.code, 2) << r.err;  // --data is required
+  r = run("inspect-data --data /nonexistent/ds");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(r.err, "cvtocc: error: /nonexistent/ds: no such dataset folder or manifest file\n");
+  r = run("inspect-data --data /tmp");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(r.err, "cvtocc: error: /tmp/manifest.json: no dataset manifest here\n");
+}
+
 }  // namespace

@@ -55,7 +55,7 @@ TEST(Manifest, ValidationErrorsNameThePlace) {
         "camera FRONT: image_size: expected positive [width, height]");
   EXPECT_NE(test::error_message([&] { parse_manifest("{", "m.json", dir); }).find("m.json: not valid JSON"),
             std::string::npos);
-  EXPECT_NE(test::error_message([&] { load_manifest(dir / "nowhere"); }).find("no dataset manifest here"),
+  EXPECT_NE(test::error_message([&] { load_manifest(dir / "nowhere"); }).find("no such dataset folder or manifest file"),
             std::string::npos);
 }
 

@@ -223,6 +223,7 @@ Manifest parse_manifest(const std::string& text, const std::string& what, const 
 }
 
 Manifest load_manifest(const fs::path& path) {
+  if (!fs::exists(path)) throw input_error(path.string(), ": no such dataset folder or manifest file");
   const fs::path file = fs::is_directory(path) ? path / "manifest.json" : path;
   if (!fs::exists(file)) throw input_error(file.string(), ": no dataset manifest here");
   return parse_manifest(read_text_file(file), file.string(), file.parent_path());
