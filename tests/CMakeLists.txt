@@ -29,6 +29,10 @@ cvtocc_add_test_suite(data_tests
           data/image_pipeline_test.cpp data/temporal_sampler_test.cpp data/sample_loader_test.cpp
   DEPENDS cvtocc::data nlohmann_json::nlohmann_json LABELS unit)
 
+cvtocc_add_test_suite(synth_tests
+  SOURCES synth/synth_test.cpp
+  DEPENDS cvtocc::synth LABELS unit)
+
 cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp
   DEPENDS cvtocc::config LABELS unit)

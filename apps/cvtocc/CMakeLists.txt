@@ -2,8 +2,9 @@ add_executable(cvtocc
   main.cpp
   cli_common.cpp
   cmd_config.cpp
-  cmd_inspect_data.cpp)
-target_link_libraries(cvtocc PRIVATE cvtocc::config CLI11::CLI11 cvtocc_warnings)
+  cmd_inspect_data.cpp
+  cmd_synth.cpp)
+target_link_libraries(cvtocc PRIVATE cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.
 set_target_properties(cvtocc PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

@@ -36,5 +36,7 @@ using Registrar = void (*)(CLI::App& app, const GlobalOptions& globals);
 
 void register_config_command(CLI::App& app, const GlobalOptions& globals);
 void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals);
+void register_synth_command(CLI::App& app, const GlobalOptions& globals);
+void register_bench_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

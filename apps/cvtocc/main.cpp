@@ -16,6 +16,8 @@ namespace {
 constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_config_command,
     cvtocc::cli::register_inspect_data_command,
+    cvtocc::cli::register_synth_command,
+    cvtocc::cli::register_bench_command,
 };
 
 int run(int argc, char** argv) {

@@ -1,0 +1,89 @@
+// cvtocc synth: writes a synthetic dataset folder; cvtocc bench synth measures its speed.
+#include <unistd.h>
+
+#include <fstream>
+#include <iostream>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_common.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/progress.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/synth/synthetic_dataset.h"
+
+namespace cvtocc::cli {
+
+void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
+  struct Options {
+    std::string preset = "tiny";
+    std::string out;
+    int scenes = 0;
+    int frames = 0;
+    bool preview = false;
+    bool force = false;
+  };
+  auto opts = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("synth", "generate a synthetic Occ3D-Waymo-style dataset (images, labels, masks)");
+  cmd->add_option("--preset", opts->preset, "tiny (demo data) | waymo (paper scale) | nuscenes (6-camera 360° rig)")
+      ->check(CLI::IsMember({"tiny", "waymo", "nuscenes"}));
+  cmd->add_option("--out,-o", opts->out, "dataset folder to write")->required();
+  cmd->add_option("--scenes", opts->scenes, "number of scenes (a third are val); default: the preset's (tiny 6, waymo 4)");
+  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default: the preset's (40)");
+  cmd->add_flag("--preview", opts->preview, "also write preview/<scene>_<frame>.png for every frame; default: off");
+  cmd->add_flag("--force", opts->force, "replace an existing non-empty output folder; default: refuse");
+  cmd->callback([opts, &globals]() {
+    synth::SynthOptions o;
+    o.preset = synth::synth_preset(opts->preset);
+    o.out = opts->out;
+    o.scenes = opts->scenes > 0 ? opts->scenes : o.preset.scenes;
+    o.frames = opts->frames > 0 ? opts->frames : o.preset.frames;
+    o.seed = globals.seed;
+    o.preview = opts->preview;
+    o.overwrite = opts->force;
+    ProgressBar bar("synth " + opts->preset, static_cast<int64_t>(o.scenes) * o.frames, "frame");
+    const auto stats = synth::generate_synthetic_dataset(o, [&](int64_t, int64_t) { bar.advance(); });
+    bar.finish();
+    std::cout << "wrote " << o.out.string() << ": " << o.scenes << " scenes x " << o.frames << " frames ("
+              << stats.frames / std::max(stats.seconds, 1e-9) << " frames/s)\n";
+  });
+}
+
+void register_bench_command(CLI::App& app, const GlobalOptions& globals) {
+  auto* bench = app.add_subcommand("bench", "measure speed (and memory) of a component");
+  bench->require_subcommand(1);
+  struct Options {
+    std::string preset = "tiny";
+    int frames = 0;
+    std::string json;
+  };
+  auto opts = std::make_shared<Options>();
+  auto* s = bench->add_subcommand("synth", "frames/s of the synthetic generator (render, label, write)");
+  s->add_option("--preset", opts->preset, "tiny | waymo | nuscenes")->check(CLI::IsMember({"tiny", "waymo", "nuscenes"}));
+  s->add_option("--frames", opts->frames, "frames to generate (one scene); default: tiny 40, waymo 8");
+  s->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
+  s->callback([opts, &globals]() {
+    synth::SynthOptions o;
+    o.preset = synth::synth_preset(opts->preset);
+    o.scenes = 1;
+    o.frames = opts->frames > 0 ? opts->frames : (opts->preset == "tiny" ? 40 : 8);
+    o.seed = globals.seed;
+    o.out = std::filesystem::temp_directory_path() / ("cvtocc-bench-synth-" + std::to_string(::getpid()));
+    o.overwrite = true;
+    const auto stats = synth::generate_synthetic_dataset(o);
+    std::filesystem::remove_all(o.out);
+    const double fps = static_cast<double>(stats.frames) / stats.seconds;
+    const BuildInfo info = build_info();
+    std::cout << "bench synth --preset " << opts->preset << ": " << stats.frames << " frames in " << stats.seconds
+              << " s = " << fps << " frames/s (world generation " << stats.world_seconds << " s, not counted); "
+              << info.threads << " threads\n";
+    if (!opts->json.empty()) {
+      nlohmann::json j = {{"bench", "synth"},      {"preset", opts->preset},   {"frames", stats.frames},
+                          {"seconds", stats.seconds}, {"frames_per_second", fps}, {"world_seconds", stats.world_seconds},
+                          {"threads", info.threads}, {"cvtocc", info.version + " " + info.commit}};
+      write_text_atomically(opts->json, j.dump(1) + "\n");
+    }
+  });
+}
+
+}  // namespace cvtocc::cli

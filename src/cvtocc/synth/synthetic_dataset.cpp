@@ -1,0 +1,238 @@
+#include "cvtocc/synth/synthetic_dataset.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "cvtocc/core/error.h"
+#include "cvtocc/data/manifest.h"
+#include "cvtocc/data/occ_labels.h"
+#include "cvtocc/synth/renderer.h"
+#include "cvtocc/synth/scene_generator.h"
+
+namespace cvtocc::synth {
+
+namespace fs = std::filesystem;
+
+SynthPreset synth_preset(const std::string& name) {
+  SynthPreset p;
+  p.name = name;
+  if (name == "tiny") {
+    p.image_width = 160;
+    p.image_height = 96;
+    p.render_factor = 1;
+    p.grid.voxel_size = {1.6, 1.6, 0.8};
+    p.scenes = 6;
+    p.frames = 40;
+    p.camera_stride = 2;
+    p.lidar.beams = 32;
+    p.lidar.azimuths = 512;
+  } else if (name == "waymo") {
+    p.image_width = 1920;
+    p.image_height = 1280;
+    p.render_factor = 2;
+    p.scenes = 4;
+    p.frames = 40;
+    p.camera_stride = 4;
+  } else if (name == "nuscenes") {
+    p.rig = RigKind::Nuscenes6;
+    p.image_width = 1600;
+    p.image_height = 900;
+    p.render_factor = 2;
+    p.scenes = 4;
+    p.frames = 40;
+    p.camera_stride = 4;
+  } else {
+    throw usage_error("--preset: expected tiny, waymo or nuscenes, got '", name, "'");
+  }
+  return p;
+}
+
+const std::vector<std::array<uint8_t, 3>>& waymo_class_colors_bgr() {
+  static const std::vector<std::array<uint8_t, 3>> colors = {
+      {0, 0, 0},       {230, 120, 0},  {60, 20, 220},   {0, 220, 220},  {142, 0, 255},  {30, 170, 250},
+      {153, 153, 153}, {0, 100, 255},  {230, 0, 255},   {90, 0, 200},   {70, 70, 70},   {35, 142, 107},
+      {0, 75, 110},    {128, 64, 128}, {232, 35, 244},  {255, 255, 255}};
+  return colors;
+}
+
+namespace {
+
+cv::Mat preview_image(const std::vector<cv::Mat>& images, const SnapshotLabels& labels) {
+  // Top: the cameras at a common height. Bottom: BEV of the top-most occupied class (x forward = up), the
+  // same masked by camera visibility (unobserved voxels grey), and the infov / lidar coverage.
+  const int h = 120;
+  std::vector<cv::Mat> row;
+  for (const auto& im : images) {
+    cv::Mat r;
+    cv::resize(im, r, cv::Size(std::max(1, im.cols * h / im.rows), h), 0, 0, cv::INTER_AREA);
+    row.push_back(r);
+  }
+  cv::Mat top;
+  cv::hconcat(row, top);
+  const auto sem = labels.semantics.contiguous();
+  const int64_t X = sem.size(0), Y = sem.size(1), Z = sem.size(2);
+  const uint8_t* s = sem.data_ptr<uint8_t>();
+  const auto cam = labels.camera.to(torch::kUInt8).contiguous();
+  const auto fov = labels.infov.to(torch::kUInt8).contiguous();
+  const auto lid = labels.lidar.to(torch::kUInt8).contiguous();
+  const uint8_t *c = cam.data_ptr<uint8_t>(), *f = fov.data_ptr<uint8_t>(), *l = lid.data_ptr<uint8_t>();
+  cv::Mat bev(static_cast<int>(X), static_cast<int>(Y), CV_8UC3), seen(bev.size(), CV_8UC3), masks(bev.size(), CV_8UC3);
+  const auto& colors = waymo_class_colors_bgr();
+  for (int64_t i = 0; i < X; ++i) {
+    for (int64_t j = 0; j < Y; ++j) {
+      int top_cls = kFree, top_seen = -1, nc = 0, nf = 0, nl = 0;
+      for (int64_t k = Z - 1; k >= 0; --k) {
+        const int64_t n = (i * Y + j) * Z + k;
+        if (top_cls == kFree && s[n] != kFree) top_cls = s[n];
+        if (top_seen < 0 && c[n] && s[n] != kFree) top_seen = s[n];
+        nc += c[n];
+        nf += f[n];
+        nl += l[n];
+      }
+      // Image row = X - 1 - i (forward up), column = Y - 1 - j (left on the left).
+      const int r = static_cast<int>(X - 1 - i), q = static_cast<int>(Y - 1 - j);
+      const auto& col = colors[static_cast<size_t>(top_cls)];
+      bev.at<cv::Vec3b>(r, q) = cv::Vec3b(col[0], col[1], col[2]);
+      if (top_seen >= 0) {
+        const auto& sc = colors[static_cast<size_t>(top_seen)];
+        seen.at<cv::Vec3b>(r, q) = cv::Vec3b(sc[0], sc[1], sc[2]);
+      } else {
+        seen.at<cv::Vec3b>(r, q) = nc ? cv::Vec3b(255, 255, 255) : cv::Vec3b(96, 48, 0);  // seen free / unobserved
+      }
+      masks.at<cv::Vec3b>(r, q) = cv::Vec3b(static_cast<uchar>(255 * nl / Z), static_cast<uchar>(255 * nc / Z),
+                                            static_cast<uchar>(255 * nf / Z));
+    }
+  }
+  std::vector<cv::Mat> maps;
+  for (auto* m : {&bev, &seen, &masks}) {
+    cv::Mat r;
+    cv::resize(*m, r, cv::Size(240, 240), 0, 0, cv::INTER_NEAREST);
+    maps.push_back(r);
+  }
+  cv::Mat bottom;
+  cv::hconcat(maps, bottom);
+  const int w = std::max(top.cols, bottom.cols);
+  cv::Mat canvas(top.rows + bottom.rows, w, CV_8UC3, cv::Scalar(30, 30, 30));
+  top.copyTo(canvas(cv::Rect(0, 0, top.cols, top.rows)));
+  bottom.copyTo(canvas(cv::Rect(0, top.rows, bottom.cols, bottom.rows)));
+  return canvas;
+}
+
+void write_png(const fs::path& path, const cv::Mat& img) {
+  if (!cv::imwrite(path.string(), img, {cv::IMWRITE_PNG_COMPRESSION, 1})) {
+    throw input_error(path.string(), ": cannot write image");
+  }
+}
+
+}  // namespace
+
+SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::function<void(int64_t, int64_t)>& progress) {
+  CVTOCC_CHECK(opts.scenes >= 1, "--scenes: expected at least 1, got ", opts.scenes);
+  CVTOCC_CHECK(opts.frames >= 1, "--frames: expected at least 1, got ", opts.frames);
+  const SynthPreset& p = opts.preset;
+  std::error_code ec;
+  if (fs::exists(opts.out) && !fs::is_empty(opts.out, ec) && !opts.overwrite) {
+    throw input_error(opts.out.string(), ": exists and is not empty (pass --force to replace it)");
+  }
+  const fs::path parent = opts.out.has_parent_path() ? opts.out.parent_path() : fs::path(".");
+  fs::create_directories(parent);
+  const fs::path tmp = parent / ("." + opts.out.filename().string() + ".partial-" + std::to_string(::getpid()));
+  fs::remove_all(tmp, ec);
+  SynthStats stats;
+  try {
+    fs::create_directories(tmp);
+    const VoxelGrid grid(p.grid);
+    const std::vector<Camera> rig = make_rig(p.rig, p.image_width, p.image_height);
+    Manifest m;
+    m.dataset = "synthetic-" + p.name;
+    m.label_format = LabelFormat::Occ3dWaymo;
+    m.grid = p.grid;
+    m.classes = occ3d_waymo_classes();
+    m.free_label = kFree;
+    for (const auto& c : rig) m.cameras.push_back(c.name);
+    const int val = opts.scenes >= 2 ? std::max(1, opts.scenes / 3) : 0;
+    const int64_t total = static_cast<int64_t>(opts.scenes) * opts.frames;
+    int64_t done = 0;
+    for (int n = 0; n < opts.scenes; ++n) {
+      SceneSpec spec;
+      spec.seed = opts.seed * 1000003ULL + static_cast<uint64_t>(n);
+      spec.frames = opts.frames;
+      spec.profile = profile_for_scene(n);
+      const auto w0 = std::chrono::steady_clock::now();
+      const GeneratedScene scene = generate_scene(spec);
+      stats.world_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+      Scene ms;
+      char name[16];
+      std::snprintf(name, sizeof name, "%03d", n);
+      ms.name = name;
+      ms.split = n >= opts.scenes - val ? "val" : "train";
+      fs::create_directories(tmp / "images" / ms.name);
+      fs::create_directories(tmp / "labels" / ms.name);
+      if (opts.preview) fs::create_directories(tmp / "preview");
+      for (int k = 0; k < opts.frames; ++k) {
+        const auto t0 = std::chrono::steady_clock::now();
+        const double t = k / 10.0;
+        const auto prims = scene.world.primitives_at(t);
+        const SceneIndex index(prims);
+        const RigidTransform& ego2world = scene.ego2world[static_cast<size_t>(k)];
+        char fname[32];
+        std::snprintf(fname, sizeof fname, "%03d", k);
+        Frame fr;
+        fr.index = k;
+        fr.timestamp_us = static_cast<int64_t>(k) * 100000;
+        fr.ego2global = ego2world;
+        std::vector<cv::Mat> images;
+        std::vector<Camera> render_rig;
+        for (const Camera& cam : rig) {
+          Camera rc = cam.resized(1.0 / p.render_factor);
+          render_rig.push_back(rc);
+          RenderView view;
+          view.intrinsics = rc.intrinsics;
+          view.sensor2world = ego2world * cam.sensor2ego;
+          view.width = static_cast<int>(rc.width);
+          view.height = static_cast<int>(rc.height);
+          cv::Mat img = render(scene.world, index, view).bgr;
+          if (p.render_factor != 1) {
+            cv::Mat up;
+            cv::resize(img, up, cv::Size(static_cast<int>(cam.width), static_cast<int>(cam.height)), 0, 0, cv::INTER_LINEAR);
+            img = up;
+          }
+          const std::string rel = "images/" + ms.name + "/" + fname + "_" + cam.name + ".png";
+          write_png(tmp / rel, img);
+          images.push_back(img);
+          CameraFrame cf;
+          cf.image = rel;
+          cf.intrinsics = cam.intrinsics;
+          cf.sensor2ego = cam.sensor2ego;
+          cf.width = cam.width;
+          cf.height = cam.height;
+          fr.cameras.push_back(cf);
+        }
+        const SnapshotLabels labels =
+            label_snapshot(prims, scene.world.ground, ego2world, grid, render_rig, p.camera_stride, p.lidar);
+        fr.label = "labels/" + ms.name + "/" + fname + "_04.npz";
+        write_occ3d_waymo_labels(tmp / fr.label, labels.semantics, kFree, labels.infov, labels.camera, labels.lidar);
+        if (opts.preview) write_png(tmp / "preview" / (ms.name + "_" + fname + ".png"), preview_image(images, labels));
+        ms.frames.push_back(std::move(fr));
+        stats.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        ++stats.frames;
+        if (progress) progress(++done, total);
+      }
+      m.scenes.push_back(std::move(ms));
+    }
+    save_manifest(m, tmp);
+    if (fs::exists(opts.out)) fs::remove_all(opts.out);
+    fs::rename(tmp, opts.out);
+  } catch (...) {
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+  return stats;
+}
+
+}  // namespace cvtocc::synth
