@@ -72,14 +72,15 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals) {
     o.overwrite = true;
     const auto stats = synth::generate_synthetic_dataset(o);
     std::filesystem::remove_all(o.out);
-    const double fps = static_cast<double>(stats.frames) / stats.seconds;
+    const double total = stats.seconds + stats.world_seconds;
+    const double fps = static_cast<double>(stats.frames) / total;
     const BuildInfo info = build_info();
-    std::cout << "bench synth --preset " << opts->preset << ": " << stats.frames << " frames in " << stats.seconds
-              << " s = " << fps << " frames/s (world generation " << stats.world_seconds << " s, not counted); "
-              << info.threads << " threads\n";
+    std::cout << "bench synth --preset " << opts->preset << ": " << stats.frames << " frames in " << total
+              << " s = " << fps << " frames/s (render, label and write " << stats.seconds << " s, world generation "
+              << stats.world_seconds << " s); " << info.threads << " threads\n";
     if (!opts->json.empty()) {
       nlohmann::json j = {{"bench", "synth"},      {"preset", opts->preset},   {"frames", stats.frames},
-                          {"seconds", stats.seconds}, {"frames_per_second", fps}, {"world_seconds", stats.world_seconds},
+                          {"seconds", total}, {"frames_per_second", fps}, {"world_seconds", stats.world_seconds},
                           {"threads", info.threads}, {"cvtocc", info.version + " " + info.commit}};
       write_text_atomically(opts->json, j.dump(1) + "\n");
     }

@@ -105,4 +105,36 @@ TEST(Cli, InspectDataReportsAndChecks) {
   EXPECT_EQ(r.err, "cvtocc: error: /tmp/manifest.json: no dataset manifest here\n");
 }
 
+TEST(Cli, SynthWritesADatasetThatInspectDataAccepts) {
+  const auto dir = cvtocc::test::temp_dir();
+  Result r = run("synth --preset kitti --out " + (dir / "x").string());
+  EXPECT_EQ(r.code, 2) << r.err;
+  r = run("--seed 3 synth --preset tiny --scenes 2 --frames 2 --out " + (dir / "ds").string());
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("2 scenes x 2 frames"), std::string::npos) << r.out;
+  r = run("inspect-data --check --data " + (dir / "ds").string());
+  EXPECT_EQ(r.code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("dataset: synthetic-tiny"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("split val: 1 scenes, 2 frames"), std::string::npos) << r.out;
+  // Refuses to overwrite without --force.
+  r = run("synth --preset tiny --scenes 1 --frames 1 --out " + (dir / "ds").string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("pass --force"), std::string::npos) << r.err;
+  // A damaged label file is found by --check, named, and exits 1.
+  std::ofstream(dir / "ds/labels/000/001_04.npz") << "garbage";
+  r = run("inspect-data --check --no-labels --data " + (dir / "ds").string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.out.find("001_04.npz: not a ZIP archive"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("1 problem(s) found by --check"), std::string::npos) << r.err;
+}
+
+TEST(Cli, BenchSynthReportsFramesPerSecond) {
+  const auto dir = cvtocc::test::temp_dir();
+  const Result r = run("bench synth --preset tiny --frames 2 --json " + (dir / "b.json").string());
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("frames/s"), std::string::npos) << r.out;
+  EXPECT_NE(slurp(dir / "b.json").find("\"frames_per_second\""), std::string::npos);
+  EXPECT_EQ(run("bench").code, 2);
+}
+
 }  // namespace

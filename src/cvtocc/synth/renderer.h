@@ -13,7 +13,7 @@ struct RenderView {
   Mat4 intrinsics;            ///< K (top-left 3x3) at the render resolution, optical axes (x right, y down, z forward)
   RigidTransform sensor2world;
   int width = 0, height = 0;
-  double max_range = 150.0;   ///< metres
+  double max_range = 120.0;   ///< metres: beyond it the sky (distance haze hides the cut)
 };
 
 struct RenderResult {

@@ -20,7 +20,7 @@ struct RayHit {
 class SceneIndex {
  public:
   /// `cell`: edge of a grid cell in metres.
-  SceneIndex(std::vector<Primitive> primitives, double cell = 2.0);
+  SceneIndex(std::vector<Primitive> primitives, double cell = 4.0);
   /// The nearest hit along o + t·d (d unit length) with t < t_max.
   RayHit trace(const Vec3& o, const Vec3& d, double t_max) const;
   const std::vector<Primitive>& primitives() const { return prims_; }

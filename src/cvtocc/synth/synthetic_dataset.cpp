@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 
+#include <ATen/Parallel.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -203,7 +204,6 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
             img = up;
           }
           const std::string rel = "images/" + ms.name + "/" + fname + "_" + cam.name + ".png";
-          write_png(tmp / rel, img);
           images.push_back(img);
           CameraFrame cf;
           cf.image = rel;
@@ -213,6 +213,10 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
           cf.height = cam.height;
           fr.cameras.push_back(cf);
         }
+        // PNG encoding is single-threaded in OpenCV: encode the cameras side by side.
+        at::parallel_for(0, static_cast<int64_t>(rig.size()), 1, [&](int64_t a, int64_t b) {
+          for (int64_t c = a; c < b; ++c) write_png(tmp / fr.cameras[static_cast<size_t>(c)].image, images[static_cast<size_t>(c)]);
+        });
         const SnapshotLabels labels =
             label_snapshot(prims, scene.world.ground, ego2world, grid, render_rig, p.camera_stride, p.lidar);
         fr.label = "labels/" + ms.name + "/" + fname + "_04.npz";
