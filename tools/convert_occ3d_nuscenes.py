@@ -18,7 +18,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from occ3d_common import (ConversionError, NUSCENES_CLASSES, flat, from_translation_quaternion,  # noqa: E402
+from occ3d_common import (ConversionError, run_converter, NUSCENES_CLASSES, flat, from_translation_quaternion,  # noqa: E402
                           image_size, matmul, new_manifest, relative, rigid_inverse, write_manifest)
 
 CAMERAS = ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT"]
@@ -111,14 +111,8 @@ def main():
     p.add_argument("--out", required=True, help="dataset folder to write manifest.json into")
     p.add_argument("--splits", default="train,val", help="comma-separated subset of train,val (default: both)")
     a = p.parse_args()
-    try:
-        m = convert(a.occ_root, a.out, [s for s in a.splits.split(",") if s])
-    except ConversionError as e:
-        print(f"convert_occ3d_nuscenes: error: {e}", file=sys.stderr)
-        return 1
-    print(f"wrote {os.path.join(a.out, 'manifest.json')}: {len(m['scenes'])} scenes, "
-          f"{sum(len(s['frames']) for s in m['scenes'])} frames")
-    return 0
+    splits = [s for s in a.splits.split(",") if s]
+    return run_converter("convert_occ3d_nuscenes", lambda: convert(a.occ_root, a.out, splits), a.out)
 
 
 if __name__ == "__main__":

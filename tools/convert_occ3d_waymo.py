@@ -27,7 +27,7 @@ import pickle
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from occ3d_common import (ConversionError, WAYMO_CLASSES, flat, image_size, new_manifest, relative,  # noqa: E402
+from occ3d_common import (ConversionError, run_converter, WAYMO_CLASSES, flat, image_size, new_manifest, relative,  # noqa: E402
                           write_manifest)
 
 CAMERAS = ["FRONT", "FRONT_LEFT", "SIDE_LEFT", "FRONT_RIGHT", "SIDE_RIGHT"]
@@ -111,14 +111,8 @@ def main():
     p.add_argument("--out", required=True, help="dataset folder to write manifest.json into")
     p.add_argument("--splits", default="train,val", help="comma-separated subset of train,val (default: both)")
     a = p.parse_args()
-    try:
-        m = convert(a.occ_root, a.data_root, a.out, [s for s in a.splits.split(",") if s])
-    except ConversionError as e:
-        print(f"convert_occ3d_waymo: error: {e}", file=sys.stderr)
-        return 1
-    print(f"wrote {os.path.join(a.out, 'manifest.json')}: {len(m['scenes'])} scenes, "
-          f"{sum(len(s['frames']) for s in m['scenes'])} frames")
-    return 0
+    splits = [s for s in a.splits.split(",") if s]
+    return run_converter("convert_occ3d_waymo", lambda: convert(a.occ_root, a.data_root, a.out, splits), a.out)
 
 
 if __name__ == "__main__":

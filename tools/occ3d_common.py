@@ -101,3 +101,17 @@ def new_manifest(dataset, label_format, classes, cameras):
     return {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "dataset": dataset,
             "label_format": label_format, "grid": dict(OCC3D_GRID), "classes": list(classes),
             "free_label": len(classes) - 1, "cameras": list(cameras), "scenes": []}
+
+
+def run_converter(tool, run, out_dir):
+    """Runs run() -> manifest, printing a one-line summary, or the ConversionError as one line; returns the
+    exit code."""
+    import sys
+    try:
+        m = run()
+    except ConversionError as e:
+        print(f"{tool}: error: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {os.path.join(out_dir, 'manifest.json')}: {len(m['scenes'])} scenes, "
+          f"{sum(len(s['frames']) for s in m['scenes'])} frames")
+    return 0
