@@ -33,6 +33,10 @@ cvtocc_add_test_suite(synth_tests
   SOURCES synth/synth_test.cpp
   DEPENDS cvtocc::synth LABELS unit)
 
+cvtocc_add_test_suite(ops_tests
+  SOURCES ops/ms_deform_attn_test.cpp
+  DEPENDS cvtocc::ops LABELS op)
+
 cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp
   DEPENDS cvtocc::config LABELS unit)
