@@ -1,0 +1,236 @@
+#include "cvtocc/ops/modulated_deform_conv.h"
+
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
+#include <torch/autograd.h>
+#include <torch/nn/functional.h>
+
+#include <cmath>
+
+namespace cvtocc::ops {
+
+namespace {
+
+struct Geometry {
+  int64_t N, C, H, W, kh, kw, Ho, Wo, stride, pad, dil;
+  int64_t K() const { return kh * kw; }
+  int64_t L() const { return Ho * Wo; }
+};
+
+Geometry geometry_of(const torch::Tensor& input, int64_t kh, int64_t kw, const DeformConvOptions& o) {
+  Geometry g{input.size(0), input.size(1), input.size(2), input.size(3), kh, kw, 0, 0, o.stride, o.padding, o.dilation};
+  g.Ho = (g.H + 2 * g.pad - g.dil * (kh - 1) - 1) / g.stride + 1;
+  g.Wo = (g.W + 2 * g.pad - g.dil * (kw - 1) - 1) / g.stride + 1;
+  return g;
+}
+
+void check(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask, const Geometry& g) {
+  TORCH_CHECK(input.dim() == 4, "modulated_deform_conv2d: expected input (N, C, H, W), got ", input.sizes());
+  TORCH_CHECK(g.Ho > 0 && g.Wo > 0, "modulated_deform_conv2d: empty output for input ", input.sizes());
+  TORCH_CHECK(offset.sizes() == at::IntArrayRef({g.N, 2 * g.K(), g.Ho, g.Wo}),
+              "modulated_deform_conv2d: expected offset (", g.N, ", ", 2 * g.K(), ", ", g.Ho, ", ", g.Wo, "), got ",
+              offset.sizes());
+  TORCH_CHECK(mask.sizes() == at::IntArrayRef({g.N, g.K(), g.Ho, g.Wo}), "modulated_deform_conv2d: expected mask (",
+              g.N, ", ", g.K(), ", ", g.Ho, ", ", g.Wo, "), got ", mask.sizes());
+  TORCH_CHECK(input.scalar_type() == offset.scalar_type() && input.scalar_type() == mask.scalar_type(),
+              "modulated_deform_conv2d: expected input, offset and mask of one dtype");
+}
+
+/// Bilinear taps at pixel coordinates (y, x) with pixel centres on integers; zero outside.
+template <class T>
+struct Taps {
+  int64_t idx[4];
+  T w[4];
+  bool ok[4];
+  T ly, lx;
+  Taps(T y, T x, int64_t H, int64_t W) {
+    const T fy = std::floor(y), fx = std::floor(x);
+    const int64_t y0 = static_cast<int64_t>(fy), x0 = static_cast<int64_t>(fx);
+    ly = y - fy;
+    lx = x - fx;
+    const int64_t ys[4] = {y0, y0, y0 + 1, y0 + 1}, xs[4] = {x0, x0 + 1, x0, x0 + 1};
+    const T ws[4] = {(1 - ly) * (1 - lx), (1 - ly) * lx, ly * (1 - lx), ly * lx};
+    for (int k = 0; k < 4; ++k) {
+      ok[k] = ys[k] >= 0 && ys[k] < H && xs[k] >= 0 && xs[k] < W;
+      idx[k] = ok[k] ? ys[k] * W + xs[k] : 0;
+      w[k] = ws[k];
+    }
+  }
+};
+
+template <class T>
+void tap_position(const Geometry& g, const T* off, int64_t k, int64_t l, T& y, T& x) {
+  const int64_t i = k / g.kw, j = k % g.kw, oy = l / g.Wo, ox = l % g.Wo;
+  y = static_cast<T>(oy * g.stride - g.pad + i * g.dil) + off[(2 * k) * g.L() + l];
+  x = static_cast<T>(ox * g.stride - g.pad + j * g.dil) + off[(2 * k + 1) * g.L() + l];
+}
+
+template <class T>
+void im2col_kernel(const T* in, const T* offset, const T* mask, T* col, const Geometry& g) {
+  const int64_t K = g.K(), L = g.L();
+  at::parallel_for(0, g.N * g.C, 1, [&](int64_t a, int64_t b) {
+    for (int64_t nc = a; nc < b; ++nc) {
+      const int64_t n = nc / g.C, c = nc % g.C;
+      const T* x = in + nc * g.H * g.W;
+      const T* off = offset + n * 2 * K * L;
+      const T* m = mask + n * K * L;
+      for (int64_t k = 0; k < K; ++k) {
+        T* out = col + ((n * g.C + c) * K + k) * L;
+        for (int64_t l = 0; l < L; ++l) {
+          T y, xx;
+          tap_position(g, off, k, l, y, xx);
+          const Taps<T> t(y, xx, g.H, g.W);
+          T v = 0;
+          for (int q = 0; q < 4; ++q)
+            if (t.ok[q]) v += t.w[q] * x[t.idx[q]];
+          out[l] = m[k * L + l] * v;
+        }
+      }
+    }
+  });
+}
+
+template <class T>
+void im2col_backward_kernel(const T* in, const T* offset, const T* mask, const T* grad_col, T* grad_in, T* grad_offset,
+                            T* grad_mask, const Geometry& g) {
+  const int64_t K = g.K(), L = g.L();
+  // Pass 1: the input gradient; each (n, c) owns its channel of grad_in.
+  at::parallel_for(0, g.N * g.C, 1, [&](int64_t a, int64_t b) {
+    for (int64_t nc = a; nc < b; ++nc) {
+      const int64_t n = nc / g.C, c = nc % g.C;
+      T* gx = grad_in + nc * g.H * g.W;
+      const T* off = offset + n * 2 * K * L;
+      const T* m = mask + n * K * L;
+      for (int64_t k = 0; k < K; ++k) {
+        const T* gc = grad_col + ((n * g.C + c) * K + k) * L;
+        for (int64_t l = 0; l < L; ++l) {
+          T y, xx;
+          tap_position(g, off, k, l, y, xx);
+          const Taps<T> t(y, xx, g.H, g.W);
+          const T s = gc[l] * m[k * L + l];
+          for (int q = 0; q < 4; ++q)
+            if (t.ok[q]) gx[t.idx[q]] += s * t.w[q];
+        }
+      }
+    }
+  });
+  // Pass 2: offset and mask gradients; each (n, k) owns its rows.
+  at::parallel_for(0, g.N * K, 1, [&](int64_t a, int64_t b) {
+    for (int64_t nk = a; nk < b; ++nk) {
+      const int64_t n = nk / K, k = nk % K;
+      const T* off = offset + n * 2 * K * L;
+      const T* m = mask + n * K * L;
+      for (int64_t l = 0; l < L; ++l) {
+        T y, xx;
+        tap_position(g, off, k, l, y, xx);
+        const Taps<T> t(y, xx, g.H, g.W);
+        T gm = 0, gy = 0, gxo = 0;
+        for (int64_t c = 0; c < g.C; ++c) {
+          const T* x = in + (n * g.C + c) * g.H * g.W;
+          const T gc = grad_col[((n * g.C + c) * K + k) * L + l];
+          const T v00 = t.ok[0] ? x[t.idx[0]] : 0, v01 = t.ok[1] ? x[t.idx[1]] : 0;
+          const T v10 = t.ok[2] ? x[t.idx[2]] : 0, v11 = t.ok[3] ? x[t.idx[3]] : 0;
+          gm += gc * (t.w[0] * v00 + t.w[1] * v01 + t.w[2] * v10 + t.w[3] * v11);
+          gy += gc * ((1 - t.lx) * (v10 - v00) + t.lx * (v11 - v01));
+          gxo += gc * ((1 - t.ly) * (v01 - v00) + t.ly * (v11 - v10));
+        }
+        const T mk = m[k * L + l];
+        grad_mask[n * K * L + k * L + l] = gm;
+        grad_offset[n * 2 * K * L + (2 * k) * L + l] = mk * gy;
+        grad_offset[n * 2 * K * L + (2 * k + 1) * L + l] = mk * gxo;
+      }
+    }
+  });
+}
+
+class DeformIm2col : public torch::autograd::Function<DeformIm2col> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& input,
+                               const torch::Tensor& offset, const torch::Tensor& mask, int64_t kh, int64_t kw,
+                               int64_t stride, int64_t pad, int64_t dil) {
+    const auto x = input.contiguous(), o = offset.contiguous(), m = mask.contiguous();
+    const Geometry g = geometry_of(x, kh, kw, {stride, pad, dil});
+    ctx->save_for_backward({x, o, m});
+    ctx->saved_data["geometry"] = std::vector<int64_t>{kh, kw, stride, pad, dil};
+    auto col = torch::empty({g.N, g.C * g.K(), g.L()}, x.options());
+    AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "deform_im2col", [&] {
+      im2col_kernel<scalar_t>(x.data_ptr<scalar_t>(), o.data_ptr<scalar_t>(), m.data_ptr<scalar_t>(),
+                              col.data_ptr<scalar_t>(), g);
+    });
+    return col;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const auto& x = saved[0];
+    const auto& o = saved[1];
+    const auto& m = saved[2];
+    const auto p = ctx->saved_data["geometry"].toIntVector();
+    const Geometry g = geometry_of(x, p[0], p[1], {p[2], p[3], p[4]});
+    const auto gc = grads[0].contiguous();
+    auto gx = torch::zeros_like(x), go = torch::zeros_like(o), gm = torch::zeros_like(m);
+    AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "deform_im2col_backward", [&] {
+      im2col_backward_kernel<scalar_t>(x.data_ptr<scalar_t>(), o.data_ptr<scalar_t>(), m.data_ptr<scalar_t>(),
+                                       gc.data_ptr<scalar_t>(), gx.data_ptr<scalar_t>(), go.data_ptr<scalar_t>(),
+                                       gm.data_ptr<scalar_t>(), g);
+    });
+    return {gx, go, gm, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+torch::Tensor columns_to_output(const torch::Tensor& col, const torch::Tensor& weight, const torch::Tensor& bias,
+                                int64_t N, int64_t Ho, int64_t Wo) {
+  // (C_out, C·K) @ (N, C·K, L) -> (N, C_out, L)
+  auto out = torch::matmul(weight.reshape({weight.size(0), -1}), col);
+  if (bias.defined()) out = out + bias.view({1, -1, 1});
+  return out.view({N, weight.size(0), Ho, Wo});
+}
+
+}  // namespace
+
+torch::Tensor modulated_deform_im2col(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
+                                      int64_t kernel_h, int64_t kernel_w, const DeformConvOptions& opts) {
+  const Geometry g = geometry_of(input, kernel_h, kernel_w, opts);
+  check(input, offset, mask, g);
+  TORCH_CHECK(input.device().is_cpu(), "modulated_deform_conv2d: the direct kernel runs on the CPU; use the "
+              "reference for ", input.device(), " tensors");
+  return DeformIm2col::apply(input, offset, mask, kernel_h, kernel_w, opts.stride, opts.padding, opts.dilation);
+}
+
+torch::Tensor modulated_deform_conv2d(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
+                                      const torch::Tensor& weight, const torch::Tensor& bias,
+                                      const DeformConvOptions& opts) {
+  TORCH_CHECK(weight.dim() == 4 && weight.size(1) == input.size(1),
+              "modulated_deform_conv2d: expected weight (C_out, ", input.size(1), ", kh, kw), got ", weight.sizes());
+  const auto col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
+  const Geometry g = geometry_of(input, weight.size(2), weight.size(3), opts);
+  return columns_to_output(col, weight, bias, g.N, g.Ho, g.Wo);
+}
+
+torch::Tensor modulated_deform_conv2d_reference(const torch::Tensor& input, const torch::Tensor& offset,
+                                                const torch::Tensor& mask, const torch::Tensor& weight,
+                                                const torch::Tensor& bias, const DeformConvOptions& opts) {
+  namespace F = torch::nn::functional;
+  const Geometry g = geometry_of(input, weight.size(2), weight.size(3), opts);
+  check(input, offset, mask, g);
+  TORCH_CHECK(g.H > 1 && g.W > 1, "modulated_deform_conv2d_reference: needs H, W > 1");
+  const auto opt = input.options();
+  const auto oy = (torch::arange(g.Ho, opt) * g.stride - g.pad).view({1, g.Ho, 1});
+  const auto ox = (torch::arange(g.Wo, opt) * g.stride - g.pad).view({1, 1, g.Wo});
+  std::vector<torch::Tensor> taps;
+  for (int64_t k = 0; k < g.K(); ++k) {
+    const int64_t i = k / g.kw, j = k % g.kw;
+    const auto y = oy + i * g.dil + offset.select(1, 2 * k);      // (N, Ho, Wo)
+    const auto x = ox + j * g.dil + offset.select(1, 2 * k + 1);
+    // Pixel centres on integers: align_corners = true normalisation.
+    const auto grid = torch::stack({x / (g.W - 1) * 2 - 1, y / (g.H - 1) * 2 - 1}, -1);
+    const auto s = F::grid_sample(input, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true));
+    taps.push_back(s * mask.select(1, k).unsqueeze(1));  // (N, C, Ho, Wo)
+  }
+  // (N, C, K, Ho, Wo) -> (N, C·K, L) with row c·K + k
+  const auto col = torch::stack(taps, 2).reshape({g.N, g.C * g.K(), g.L()});
+  return columns_to_output(col, weight, bias, g.N, g.Ho, g.Wo);
+}
+
+}  // namespace cvtocc::ops
