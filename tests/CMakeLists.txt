@@ -34,7 +34,7 @@ cvtocc_add_test_suite(synth_tests
   DEPENDS cvtocc::synth LABELS unit)
 
 cvtocc_add_test_suite(ops_tests
-  SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp
+  SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
   DEPENDS cvtocc::ops LABELS op)
 
 cvtocc_add_test_suite(losses_tests

@@ -79,8 +79,10 @@ Index3 VoxelGrid::from_linear_index(int64_t n) const {
 
 torch::Tensor VoxelGrid::axis_centres(int axis) const {
   TORCH_CHECK(axis >= 0 && axis < 3, "VoxelGrid::axis_centres: axis must be 0, 1 or 2, got ", axis);
-  auto idx = torch::arange(dims_[axis], torch::kFloat64);
-  return range_[axis] + voxel_[axis] * (idx + 0.5);
+  // torch.linspace of the first and last centres, exactly as the official code builds its reference grid, so
+  // that sampled voxel centres reproduce its bits (scale 1 in the current frame returns the volume exactly).
+  const double half = voxel_[axis] / 2;
+  return torch::linspace(range_[axis] + half, range_[axis + 3] - half, dims_[axis], torch::kFloat64);
 }
 
 torch::Tensor VoxelGrid::centres() const {

@@ -66,7 +66,8 @@ class VoxelGrid {
   /// Inverse of bev_query: (i, j).
   std::pair<int64_t, int64_t> bev_cell(int64_t q) const { return {q % dims_[0], q / dims_[0]}; }
 
-  /// Voxel-centre coordinates along one axis (0 = x, 1 = y, 2 = z), float64 (size_axis).
+  /// Voxel-centre coordinates along one axis (0 = x, 1 = y, 2 = z), float64 (size_axis), computed as
+  /// linspace(min + size/2, max − size/2) like the official code (voxel_centre may differ in the last bit).
   torch::Tensor axis_centres(int axis) const;
   /// All voxel centres, float64 (X, Y, Z, 3), indexed [i, j, k].
   torch::Tensor centres() const;

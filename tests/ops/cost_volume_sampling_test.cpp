@@ -1,0 +1,133 @@
+#include "cvtocc/ops/cost_volume_sampling.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "cvtocc/geometry/rigid_transform.h"
+
+namespace cvtocc::ops {
+namespace {
+
+/// 9 x 7 x 5 voxels (odd sizes): x in [-4.5, 4.5] at 1 m, y in [-3.5, 3.5] at 1 m, z in [-1, 1.5] at 0.5 m.
+VoxelGrid small_grid() {
+  GridConfig g;
+  g.point_cloud_range = {-4.5, -3.5, -1.0, 4.5, 3.5, 1.5};
+  g.voxel_size = {1.0, 1.0, 0.5};
+  return VoxelGrid(g);
+}
+
+torch::Tensor random_poses(int64_t T, uint64_t seed) {
+  torch::manual_seed(seed);
+  std::vector<torch::Tensor> m;
+  for (int64_t t = 0; t + 1 < T; ++t) {
+    const auto r = torch::rand({4}, torch::kFloat64);
+    m.push_back(RigidTransform::from_yaw((r[0].item<double>() - 0.5) * 0.4,
+                                         {(r[1].item<double>() - 0.5) * 2.3, (r[2].item<double>() - 0.5) * 1.7,
+                                          (r[3].item<double>() - 0.5) * 0.3})
+                    .to_tensor());
+  }
+  m.push_back(torch::eye(4, torch::kFloat64));  // the current frame
+  return torch::stack(m);
+}
+
+TEST(CostVolumeSampling, MatchesTheGridSampleReference) {
+  const auto grid = small_grid();
+  const std::vector<double> scales = {0.8, 1.0, 1.15};
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    torch::manual_seed(1);
+    const auto vol = torch::randn({3, 4, 5, 7, 9}, torch::TensorOptions().dtype(dtype));
+    const auto poses = random_poses(3, 2);
+    const auto fast = cost_volume_sample(vol, poses, scales, grid, 5);
+    const auto ref = cost_volume_sample_reference(vol, poses, scales, grid, 5);
+    ASSERT_EQ(fast.sizes(), (std::vector<int64_t>{5 * 3 * 4, 5, 7, 9}));
+    EXPECT_LT((fast - ref).abs().max().item<double>(), dtype == torch::kFloat64 ? 1e-9 : 1e-5) << dtype;
+    // Front padding: the first two slots (2 · 3 scales · 4 channels) are zero.
+    EXPECT_EQ(fast.narrow(0, 0, 24).abs().sum().item<double>(), 0.0);
+  }
+}
+
+TEST(CostVolumeSampling, IdentityAtScaleOneReproducesTheCurrentVolume) {
+  const auto grid = small_grid();
+  torch::manual_seed(3);
+  const auto vol = torch::randn({2, 4, 5, 7, 9});
+  const auto out = cost_volume_sample(vol, random_poses(2, 4), {0.9, 1.0}, grid, 2);
+  // Slot 1 (current), scale index 1 (1.0): channels (1·2 + 1)·4 + c. On this grid float rounding of the
+  // normalisation leaves tiny neighbour weights.
+  EXPECT_TRUE(torch::allclose(out.narrow(0, 12, 4), vol[1], 1e-5, 1e-6));
+  // On the Occ3D grid (200 x 200 x 16 at 0.4 m) the op gives the grid_sample path's float32 bits exactly. The
+  // official arithmetic itself does not land exactly on voxel centres in float32 (39.8f / 40 is not
+  // -1 + 399/200): neighbours leak weights of ~1e-6, so "exact" holds to ~1e-4 here and to 1e-12 in double.
+  const VoxelGrid occ3d;
+  const auto big = torch::randn({1, 2, 16, 200, 200});
+  const auto id = torch::eye(4, torch::kFloat64).unsqueeze(0);
+  const auto same = cost_volume_sample(big, id, {1.0}, occ3d, 1);
+  EXPECT_TRUE(torch::equal(same, cost_volume_sample_reference(big, id, {1.0}, occ3d, 1)));
+  EXPECT_LT((same - big[0]).abs().max().item<float>(), 5e-4f);
+  const auto big64 = big.to(torch::kFloat64);
+  EXPECT_LT((cost_volume_sample(big64, id, {1.0}, occ3d, 1) - big64[0]).abs().max().item<double>(), 1e-12);
+}
+
+TEST(CostVolumeSampling, OneVoxelTranslationShiftsByOneVoxel) {
+  const auto grid = small_grid();
+  torch::manual_seed(5);
+  const auto vol = torch::randn({1, 2, 5, 7, 9}, torch::kFloat64);
+  // curr_to_frame moves points +1 m in x: the current voxel w samples the frame's voxel w + 1.
+  const auto m = RigidTransform::translation({1.0, 0, 0}).to_tensor().unsqueeze(0);
+  const auto out = cost_volume_sample(vol, m, {1.0}, grid, 1);
+  EXPECT_LT((out.narrow(3, 0, 8) - vol[0].narrow(3, 1, 8)).abs().max().item<double>(), 1e-12);
+  // The last column warps to x = 5 > 4.5: outside the range, masked to zero.
+  EXPECT_EQ(out.narrow(3, 8, 1).abs().sum().item<double>(), 0.0);
+}
+
+TEST(CostVolumeSampling, StrictRangeMask) {
+  const auto grid = small_grid();
+  const auto vol = torch::ones({1, 1, 5, 7, 9}, torch::kFloat64);
+  const auto id = torch::eye(4, torch::kFloat64).unsqueeze(0);
+  // Scale 1.2 pushes the outermost x centres (±4) to ±4.8, outside [-4.5, 4.5]: zero although grid_sample
+  // alone would still give a partial value there.
+  const auto out = cost_volume_sample(vol, id, {1.2}, grid, 1);
+  EXPECT_EQ(out[0].select(2, 0).abs().sum().item<double>(), 0.0);
+  EXPECT_EQ(out[0].select(2, 8).abs().sum().item<double>(), 0.0);
+  // The centre column stays (x = 0 -> 0).
+  EXPECT_GT(out[0].select(2, 4).select(0, 2).sum().item<double>(), 0.0);
+  // Exactly on the boundary is out too: scale 1.125 maps x = 4 to 4.5.
+  const auto edge = cost_volume_sample(vol, id, {1.125}, grid, 1);
+  EXPECT_EQ(edge[0].select(2, 8).abs().sum().item<double>(), 0.0);
+}
+
+TEST(CostVolumeSampling, GradientsMatchTheReferenceAndFiniteDifferences) {
+  const auto grid = small_grid();
+  const std::vector<double> scales = {0.85, 1.0, 1.1};
+  const auto poses = random_poses(2, 6);
+  torch::manual_seed(7);
+  const auto base = torch::randn({2, 3, 5, 7, 9}, torch::kFloat64);
+  const auto r = torch::randn({3 * 3 * 3, 5, 7, 9}, torch::kFloat64);
+  auto grad = [&](bool fast) {
+    auto v = base.clone().requires_grad_();
+    const auto out = fast ? cost_volume_sample(v, poses, scales, grid, 3) : cost_volume_sample_reference(v, poses, scales, grid, 3);
+    (out * r).sum().backward();
+    return v.grad();
+  };
+  const auto g = grad(true);
+  EXPECT_LT((g - grad(false)).abs().max().item<double>(), 1e-9);
+  const double eps = 1e-6;
+  for (int64_t k = 0; k < base.numel(); k += 23) {
+    auto p = base.clone(), m = base.clone();
+    p.view(-1)[k] += eps;
+    m.view(-1)[k] -= eps;
+    const double numeric = ((cost_volume_sample(p, poses, scales, grid, 3) * r).sum().item<double>() -
+                            (cost_volume_sample(m, poses, scales, grid, 3) * r).sum().item<double>()) / (2 * eps);
+    EXPECT_NEAR(g.view(-1)[k].item<double>(), numeric, 1e-7 * std::max(1.0, std::abs(numeric))) << k;
+  }
+}
+
+TEST(CostVolumeSampling, RejectsBadShapes) {
+  const auto grid = small_grid();
+  const auto vol = torch::randn({2, 4, 5, 7, 9});
+  EXPECT_THROW(cost_volume_sample(vol, torch::eye(4, torch::kFloat64).unsqueeze(0), {1.0}, grid, 2), c10::Error);
+  EXPECT_THROW(cost_volume_sample(vol, random_poses(2, 1), {1.0}, grid, 1), c10::Error);
+  EXPECT_THROW(cost_volume_sample(vol.narrow(4, 0, 8), random_poses(2, 1), {1.0}, grid, 2), c10::Error);
+}
+
+}  // namespace
+}  // namespace cvtocc::ops
