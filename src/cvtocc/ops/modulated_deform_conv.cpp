@@ -7,6 +7,8 @@
 
 #include <cmath>
 
+#include "cvtocc/ops/bilinear_taps.h"
+
 namespace cvtocc::ops {
 
 namespace {
@@ -36,27 +38,6 @@ void check(const torch::Tensor& input, const torch::Tensor& offset, const torch:
               "modulated_deform_conv2d: expected input, offset and mask of one dtype");
 }
 
-/// Bilinear taps at pixel coordinates (y, x) with pixel centres on integers; zero outside.
-template <class T>
-struct Taps {
-  int64_t idx[4];
-  T w[4];
-  bool ok[4];
-  T ly, lx;
-  Taps(T y, T x, int64_t H, int64_t W) {
-    const T fy = std::floor(y), fx = std::floor(x);
-    const int64_t y0 = static_cast<int64_t>(fy), x0 = static_cast<int64_t>(fx);
-    ly = y - fy;
-    lx = x - fx;
-    const int64_t ys[4] = {y0, y0, y0 + 1, y0 + 1}, xs[4] = {x0, x0 + 1, x0, x0 + 1};
-    const T ws[4] = {(1 - ly) * (1 - lx), (1 - ly) * lx, ly * (1 - lx), ly * lx};
-    for (int k = 0; k < 4; ++k) {
-      ok[k] = ys[k] >= 0 && ys[k] < H && xs[k] >= 0 && xs[k] < W;
-      idx[k] = ok[k] ? ys[k] * W + xs[k] : 0;
-      w[k] = ws[k];
-    }
-  }
-};
 
 template <class T>
 void tap_position(const Geometry& g, const T* off, int64_t k, int64_t l, T& y, T& x) {
@@ -79,7 +60,7 @@ void im2col_kernel(const T* in, const T* offset, const T* mask, T* col, const Ge
         for (int64_t l = 0; l < L; ++l) {
           T y, xx;
           tap_position(g, off, k, l, y, xx);
-          const Taps<T> t(y, xx, g.H, g.W);
+          const BilinearTaps<T> t(y, xx, g.H, g.W);
           T v = 0;
           for (int q = 0; q < 4; ++q)
             if (t.ok[q]) v += t.w[q] * x[t.idx[q]];
@@ -106,7 +87,7 @@ void im2col_backward_kernel(const T* in, const T* offset, const T* mask, const T
         for (int64_t l = 0; l < L; ++l) {
           T y, xx;
           tap_position(g, off, k, l, y, xx);
-          const Taps<T> t(y, xx, g.H, g.W);
+          const BilinearTaps<T> t(y, xx, g.H, g.W);
           const T s = gc[l] * m[k * L + l];
           for (int q = 0; q < 4; ++q)
             if (t.ok[q]) gx[t.idx[q]] += s * t.w[q];
@@ -123,7 +104,7 @@ void im2col_backward_kernel(const T* in, const T* offset, const T* mask, const T
       for (int64_t l = 0; l < L; ++l) {
         T y, xx;
         tap_position(g, off, k, l, y, xx);
-        const Taps<T> t(y, xx, g.H, g.W);
+        const BilinearTaps<T> t(y, xx, g.H, g.W);
         T gm = 0, gy = 0, gxo = 0;
         for (int64_t c = 0; c < g.C; ++c) {
           const T* x = in + (n * g.C + c) * g.H * g.W;

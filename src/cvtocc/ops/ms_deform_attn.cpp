@@ -7,6 +7,8 @@
 
 #include <cmath>
 
+#include "cvtocc/ops/bilinear_taps.h"
+
 namespace cvtocc::ops {
 
 namespace {
@@ -31,27 +33,6 @@ void check_inputs(const torch::Tensor& value, const torch::Tensor& shapes, const
               " tokens, value has ", value.size(1));
 }
 
-/// Bilinear corner taps of pixel position (x, y) on an h x w map: up to four (index, weight) pairs.
-template <class T>
-struct Taps {
-  int64_t idx[4];
-  T w[4];
-  bool ok[4];
-  T lx, ly;
-  Taps(T x, T y, int64_t h, int64_t wd) {
-    const T fx = std::floor(x), fy = std::floor(y);
-    const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
-    lx = x - fx;
-    ly = y - fy;
-    const int64_t xs[4] = {x0, x0 + 1, x0, x0 + 1}, ys[4] = {y0, y0, y0 + 1, y0 + 1};
-    const T ws[4] = {(1 - lx) * (1 - ly), lx * (1 - ly), (1 - lx) * ly, lx * ly};
-    for (int k = 0; k < 4; ++k) {
-      ok[k] = xs[k] >= 0 && xs[k] < wd && ys[k] >= 0 && ys[k] < h;
-      idx[k] = ok[k] ? ys[k] * wd + xs[k] : 0;
-      w[k] = ws[k];
-    }
-  }
-};
 
 struct Dims {
   int64_t B, S, H, D, Q, L, P;
@@ -73,7 +54,7 @@ void forward_kernel(const T* value, const int64_t* shapes, const int64_t* starts
           for (int64_t p = 0; p < d.P; ++p) {
             const int64_t n = (((bq * d.H + h) * d.L + l) * d.P + p);
             const T wgt = attn[n];
-            const Taps<T> t(loc[2 * n] * static_cast<T>(wl) - T(0.5), loc[2 * n + 1] * static_cast<T>(hl) - T(0.5), hl, wl);
+            const BilinearTaps<T> t(loc[2 * n + 1] * static_cast<T>(hl) - T(0.5), loc[2 * n] * static_cast<T>(wl) - T(0.5), hl, wl);
             for (int k = 0; k < 4; ++k) {
               if (!t.ok[k]) continue;
               const T s = wgt * t.w[k];
@@ -103,7 +84,7 @@ void backward_kernel(const T* value, const int64_t* shapes, const int64_t* start
           for (int64_t p = 0; p < d.P; ++p) {
             const int64_t n = (((bq * d.H + h) * d.L + l) * d.P + p);
             const T wgt = attn[n];
-            const Taps<T> t(loc[2 * n] * static_cast<T>(wl) - T(0.5), loc[2 * n + 1] * static_cast<T>(hl) - T(0.5), hl, wl);
+            const BilinearTaps<T> t(loc[2 * n + 1] * static_cast<T>(hl) - T(0.5), loc[2 * n] * static_cast<T>(wl) - T(0.5), hl, wl);
             // g·v at each corner (0 outside the map).
             T gv[4] = {0, 0, 0, 0};
             for (int k = 0; k < 4; ++k) {
