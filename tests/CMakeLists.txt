@@ -37,6 +37,10 @@ cvtocc_add_test_suite(ops_tests
   SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
   DEPENDS cvtocc::ops LABELS op)
 
+cvtocc_add_test_suite(models_tests
+  SOURCES models/temporal_net_test.cpp
+  DEPENDS cvtocc::models LABELS unit)
+
 cvtocc_add_test_suite(losses_tests
   SOURCES losses/occupancy_losses_test.cpp
   DEPENDS cvtocc::losses LABELS unit)

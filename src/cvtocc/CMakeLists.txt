@@ -5,7 +5,7 @@ add_subdirectory(geometry)
 add_subdirectory(data)
 add_subdirectory(synth)
 add_subdirectory(ops)
-# (models joins here, between ops and losses)
+add_subdirectory(models)
 add_subdirectory(losses)
 # `config` is the root of the typed configuration: it assembles the layers' config structs into the one
 # ExperimentConfig that a YAML file in configs/ describes. It sits above every layer whose options it holds

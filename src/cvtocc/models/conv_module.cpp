@@ -1,0 +1,39 @@
+#include "cvtocc/models/conv_module.h"
+
+#include <torch/nn/functional/activation.h>
+
+namespace cvtocc {
+
+ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
+  TORCH_CHECK(o.in > 0 && o.out > 0, "ConvModule3d: expected positive channel counts, got ", o.in, " -> ", o.out);
+  conv = register_module("conv", torch::nn::Conv3d(torch::nn::Conv3dOptions(o.in, o.out, o.kernel)
+                                                       .stride(o.stride)
+                                                       .padding(o.padding)
+                                                       .dilation(o.dilation)
+                                                       .bias(!o.norm)));
+  if (o.norm) bn = register_module("bn", torch::nn::BatchNorm3d(torch::nn::BatchNormOptions(o.out).eps(1e-5).momentum(0.1)));
+}
+
+torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) {
+  auto y = conv(x);
+  if (bn) y = bn(y);
+  return relu_ ? torch::relu(y) : y;
+}
+
+ConvModule2dImpl::ConvModule2dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
+  TORCH_CHECK(o.in > 0 && o.out > 0, "ConvModule2d: expected positive channel counts, got ", o.in, " -> ", o.out);
+  conv = register_module("conv", torch::nn::Conv2d(torch::nn::Conv2dOptions(o.in, o.out, o.kernel)
+                                                       .stride(o.stride)
+                                                       .padding(o.padding)
+                                                       .dilation(o.dilation)
+                                                       .bias(!o.norm)));
+  if (o.norm) bn = register_module("bn", torch::nn::BatchNorm2d(torch::nn::BatchNormOptions(o.out).eps(1e-5).momentum(0.1)));
+}
+
+torch::Tensor ConvModule2dImpl::forward(const torch::Tensor& x) {
+  auto y = conv(x);
+  if (bn) y = bn(y);
+  return relu_ ? torch::relu(y) : y;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,44 @@
+// mmcv's ConvModule: conv -> norm -> activation, with the submodule names `conv`, `bn` (and `activate`) so that
+// parameter names equal the official state-dict keys. The conv has no bias when a norm follows (bias='auto').
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/batchnorm.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/pimpl.h>
+
+namespace cvtocc {
+
+struct ConvModuleOptions {
+  int64_t in = 0, out = 0, kernel = 3, stride = 1, padding = 1, dilation = 1;
+  bool norm = true;  ///< BatchNorm (eps 1e-5, momentum 0.1) after the conv
+  bool relu = true;  ///< ReLU after the norm
+};
+
+/// 3-D ConvModule (the cost volume's TemporalNet, WarpConcat). forward: (N, in, D, H, W) -> (N, out, D', H', W').
+class ConvModule3dImpl : public torch::nn::Module {
+ public:
+  explicit ConvModule3dImpl(const ConvModuleOptions& o);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Conv3d conv{nullptr};
+  torch::nn::BatchNorm3d bn{nullptr};
+
+ private:
+  bool relu_;
+};
+TORCH_MODULE(ConvModule3d);
+
+/// 2-D ConvModule (the decoder, ASPP). forward: (N, in, H, W) -> (N, out, H', W').
+class ConvModule2dImpl : public torch::nn::Module {
+ public:
+  explicit ConvModule2dImpl(const ConvModuleOptions& o);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Conv2d conv{nullptr};
+  torch::nn::BatchNorm2d bn{nullptr};
+
+ private:
+  bool relu_;
+};
+TORCH_MODULE(ConvModule2d);
+
+}  // namespace cvtocc

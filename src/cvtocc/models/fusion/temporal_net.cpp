@@ -1,0 +1,45 @@
+#include "cvtocc/models/fusion/temporal_net.h"
+
+namespace cvtocc {
+
+ResidualBlock3dImpl::ResidualBlock3dImpl(int64_t in, int64_t out) {
+  conv1 = register_module("conv1", ConvModule3d(ConvModuleOptions{in, out, 3, 1, 1, 1, true, true}));
+  conv2 = register_module("conv2", ConvModule3d(ConvModuleOptions{out, out, 3, 1, 1, 1, true, false}));
+  downsample = register_module("downsample", ConvModule3d(ConvModuleOptions{in, out, 1, 1, 0, 1, true, false}));
+}
+
+torch::Tensor ResidualBlock3dImpl::forward(const torch::Tensor& x) {
+  return torch::relu(conv2(conv1(x)) + downsample(x));
+}
+
+TemporalNetImpl::TemporalNetImpl(int64_t in_channels, const std::vector<int64_t>& plan, int64_t out_channels) {
+  TORCH_CHECK(plan.size() == 4, "TemporalNet: expected a channel plan of 4 widths [head, l1, l2, l3], got ", plan.size());
+  conv_head = register_module("conv_head", ConvModule3d(ConvModuleOptions{in_channels, plan[0], 3, 1, 1, 1, true, true}));
+  auto stage = [](int64_t in, int64_t out) {
+    torch::nn::Sequential s;
+    s->push_back(ResidualBlock3d(in, out));  // named "0"
+    s->push_back(ResidualBlock3d(out, out));  // named "1"
+    return s;
+  };
+  layer1 = register_module("layer1", stage(plan[0], plan[1]));
+  layer2 = register_module("layer2", stage(plan[1], plan[2]));
+  layer3 = register_module("layer3", stage(plan[2], plan[3]));
+  conv_back = register_module("conv_back", ConvModule3d(ConvModuleOptions{plan[3], out_channels, 1, 1, 0, 1, true, false}));
+}
+
+torch::Tensor TemporalNetImpl::forward(const torch::Tensor& x) {
+  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head(x)))));
+}
+
+ConcatFusionBlockImpl::ConcatFusionBlockImpl(int64_t in_channels, int64_t channels) {
+  conv1 = register_module("conv1", ConvModule3d(ConvModuleOptions{in_channels, channels, 1, 1, 0, 1, true, true}));
+  conv2 = register_module("conv2", ConvModule3d(ConvModuleOptions{channels, channels, 3, 1, 1, 1, true, true}));
+  conv3 = register_module("conv3", ConvModule3d(ConvModuleOptions{channels, channels, 1, 1, 0, 1, true, false}));
+  downsample = register_module("downsample", ConvModule3d(ConvModuleOptions{in_channels, channels, 1, 1, 0, 1, true, false}));
+}
+
+torch::Tensor ConcatFusionBlockImpl::forward(const torch::Tensor& x) {
+  return torch::relu(conv3(conv2(conv1(x))) + downsample(x));
+}
+
+}  // namespace cvtocc

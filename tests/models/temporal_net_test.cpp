@@ -1,0 +1,80 @@
+#include "cvtocc/models/fusion/temporal_net.h"
+
+#include <map>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+namespace cvtocc {
+namespace {
+
+int64_t parameter_count(const torch::nn::Module& m) {
+  int64_t n = 0;
+  for (const auto& p : m.parameters()) n += p.numel();
+  return n;
+}
+
+std::map<std::string, std::vector<int64_t>> shapes(const torch::nn::Module& m) {
+  std::map<std::string, std::vector<int64_t>> out;
+  for (const auto& p : m.named_parameters()) out[p.key()] = p.value().sizes().vec();
+  for (const auto& b : m.named_buffers()) out[b.key()] = b.value().sizes().vec();
+  return out;
+}
+
+TEST(TemporalNet, OfficialParameterCountAndNames) {
+  const TemporalNet net(1008);
+  EXPECT_EQ(parameter_count(*net), 2545636);  // spec §3.8
+  const auto s = shapes(*net);
+  // Spec §6, under T.costvolume.resnet.
+  const std::map<std::string, std::vector<int64_t>> expected = {
+      {"conv_head.conv.weight", {16, 1008, 3, 3, 3}},
+      {"conv_head.bn.weight", {16}},
+      {"conv_head.bn.running_var", {16}},
+      {"conv_head.bn.num_batches_tracked", {}},
+      {"layer1.0.conv1.conv.weight", {128, 16, 3, 3, 3}},
+      {"layer1.0.conv2.conv.weight", {128, 128, 3, 3, 3}},
+      {"layer1.0.downsample.conv.weight", {128, 16, 1, 1, 1}},
+      {"layer1.1.downsample.conv.weight", {128, 128, 1, 1, 1}},
+      {"layer2.0.conv1.conv.weight", {64, 128, 3, 3, 3}},
+      {"layer2.1.conv2.conv.weight", {64, 64, 3, 3, 3}},
+      {"layer3.0.downsample.conv.weight", {32, 64, 1, 1, 1}},
+      {"layer3.1.conv2.bn.bias", {32}},
+      {"conv_back.conv.weight", {2, 32, 1, 1, 1}},
+      {"conv_back.bn.running_mean", {2}},
+  };
+  for (const auto& [name, shape] : expected) {
+    ASSERT_TRUE(s.count(name)) << name;
+    EXPECT_EQ(s.at(name), shape) << name;
+  }
+  // No conv biases (a norm follows every conv).
+  for (const auto& [name, shape] : s) EXPECT_EQ(name.find("conv.bias"), std::string::npos) << name;
+}
+
+TEST(TemporalNet, ForwardShapesAndTrainEvalBatchNorm) {
+  TemporalNet net(12, std::vector<int64_t>{4, 8, 6, 5});
+  const auto x = torch::randn({1, 12, 3, 5, 7});
+  const auto y = net->forward(x);
+  EXPECT_EQ(y.sizes(), (std::vector<int64_t>{1, 2, 3, 5, 7}));
+  // Train mode: the final BN normalises single-sample statistics, so each logit channel has mean ~0, var ~1.
+  EXPECT_NEAR(y[0][1].mean().item<double>(), 0.0, 1e-5);
+  EXPECT_NEAR(y[0][1].var(false).item<double>(), 1.0, 1e-2);
+  net->eval();
+  const auto z = net->forward(x);
+  EXPECT_FALSE(torch::allclose(y, z));  // running statistics now
+}
+
+TEST(ConcatFusionBlock, OfficialParameterCountAndNonNegativeOutput) {
+  ConcatFusionBlock block(112, 16);
+  EXPECT_EQ(parameter_count(*block), 10880);  // spec §3.9
+  const auto s = shapes(*block);
+  EXPECT_EQ(s.at("conv1.conv.weight"), (std::vector<int64_t>{16, 112, 1, 1, 1}));
+  EXPECT_EQ(s.at("conv2.conv.weight"), (std::vector<int64_t>{16, 16, 3, 3, 3}));
+  EXPECT_EQ(s.at("conv3.conv.weight"), (std::vector<int64_t>{16, 16, 1, 1, 1}));
+  EXPECT_EQ(s.at("downsample.conv.weight"), (std::vector<int64_t>{16, 112, 1, 1, 1}));
+  const auto out = block->forward(torch::randn({1, 112, 2, 3, 4}));
+  EXPECT_EQ(out.sizes(), (std::vector<int64_t>{1, 16, 2, 3, 4}));
+  EXPECT_GE(out.min().item<float>(), 0.0f);
+}
+
+}  // namespace
+}  // namespace cvtocc
