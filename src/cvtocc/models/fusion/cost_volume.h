@@ -1,0 +1,49 @@
+// CVT-Occ's Cost Volume Temporal module (spec §3.7): the line-of-sight samples of every voxel in the current and
+// history volumes, TemporalNet on them, and the current volume gated by sigmoid(logit 1).
+#pragma once
+
+#include <vector>
+
+#include "cvtocc/geometry/voxel_grid.h"
+#include "cvtocc/models/fusion/temporal_net.h"
+
+namespace cvtocc {
+
+/// BEV (N, H·W, C·Z) -> volume (N, C, Z, H, W) with e = c·Z + z and q = h·W + w (spec §3.6).
+torch::Tensor bev_to_volume(const torch::Tensor& bev, int64_t channels, int64_t Z, int64_t H, int64_t W);
+/// The inverse of bev_to_volume.
+torch::Tensor volume_to_bev(const torch::Tensor& volume);
+
+struct CostVolumeOptions {
+  GridConfig grid;                      ///< the occupancy grid (W = X, H = Y, Z)
+  int64_t channels = 16;                ///< feature channels per voxel (BEV width / Z)
+  int64_t slots = 7;                    ///< sampled_queue_length: history zero-padded at the front up to it
+  std::vector<double> scales;           ///< line-of-sight scales; empty = the official nine, through float32
+  std::vector<int64_t> plan{16, 128, 64, 32};  ///< TemporalNet widths
+};
+
+struct FusionOutput {
+  torch::Tensor bev;            ///< (H·W, E) fused current BEV
+  torch::Tensor refine_logits;  ///< (W, H, Z, 2) or undefined when no history was fused
+};
+
+class CostVolumeFusionImpl : public torch::nn::Module {
+ public:
+  explicit CostVolumeFusionImpl(const CostVolumeOptions& o);
+  /// bev: (T, H·W, E) oldest -> current; ego2global: (T, 4, 4) float64. With T = 1 the current BEV passes through.
+  FusionOutput forward(const torch::Tensor& bev, const torch::Tensor& ego2global);
+  const std::vector<double>& scales() const { return scales_; }
+
+  TemporalNet resnet{nullptr};  ///< official key: pts_bbox_head.transformer.costvolume.resnet.*
+
+ private:
+  CostVolumeOptions opts_;
+  VoxelGrid grid_;
+  std::vector<double> scales_;
+};
+TORCH_MODULE(CostVolumeFusion);
+
+/// The composed relative transforms inv(P_k) · P_t (T, 4, 4) float64, identity for the last (current) frame.
+torch::Tensor relative_transforms(const torch::Tensor& ego2global);
+
+}  // namespace cvtocc
