@@ -38,7 +38,7 @@ cvtocc_add_test_suite(ops_tests
   DEPENDS cvtocc::ops LABELS op)
 
 cvtocc_add_test_suite(models_tests
-  SOURCES models/temporal_net_test.cpp models/cost_volume_test.cpp
+  SOURCES models/temporal_net_test.cpp models/cost_volume_test.cpp models/warp_concat_test.cpp
   DEPENDS cvtocc::models LABELS unit)
 
 cvtocc_add_test_suite(losses_tests
