@@ -3,7 +3,8 @@ add_executable(cvtocc
   cli_common.cpp
   cmd_config.cpp
   cmd_inspect_data.cpp
-  cmd_synth.cpp)
+  cmd_synth.cpp
+  cmd_bench.cpp)
 target_link_libraries(cvtocc PRIVATE cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.

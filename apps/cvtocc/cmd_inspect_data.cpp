@@ -20,7 +20,8 @@ void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals) 
   cmd->add_option("--data,-d", opts->data, "dataset folder (holding manifest.json) or the manifest itself")->required();
   cmd->add_option("--split", opts->split, "only this split (train, val, ...); default: all");
   cmd->add_flag("--check", opts->check,
-                "open every referenced image and label file and list every problem (exit 1 if any); default: off");
+                "open every referenced image and label file and list every problem (exit 1 if any; labels are read "
+                "even with --no-labels); default: off");
   cmd->add_flag("--no-labels", opts->no_labels, "skip reading label files (no class histogram); default: read");
   cmd->add_option("--speed-threshold", opts->speed_threshold, "fast/slow scene threshold in m/frame (spec 5.3)")
       ->check(CLI::PositiveNumber);
@@ -31,10 +32,12 @@ void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals) 
     if (!opts->split.empty() && m.scenes_of(opts->split).empty()) {
       throw input_error(opts->data, ": no scenes in split '", opts->split, "'");
     }
-    const auto stats = compute_dataset_stats(m, opts->split, cfg.data.masks, !opts->no_labels, opts->speed_threshold);
+    // --check opens every file in the same pass that gathers the statistics (labels are then always read).
+    std::vector<std::string> problems;
+    const auto stats = compute_dataset_stats(m, opts->split, cfg.data.masks, !opts->no_labels, opts->speed_threshold,
+                                             opts->check ? &problems : nullptr);
     std::cout << format_dataset_stats(m, stats, cfg.data.masks);
     if (opts->check) {
-      const auto problems = check_dataset_files(m, opts->split, cfg.data.masks);
       for (const auto& p : problems) std::cout << "problem: " << p << "\n";
       if (!problems.empty()) {
         throw input_error(opts->data, ": ", problems.size(), " problem(s) found by --check");

@@ -18,7 +18,8 @@ double scene_speed(const Scene& scene) {
 }
 
 DatasetStats compute_dataset_stats(const Manifest& m, const std::string& split, const MaskPolicy& masks,
-                                   bool read_labels, double speed_threshold) {
+                                   bool read_labels, double speed_threshold, std::vector<std::string>* problems) {
+  if (problems) read_labels = true;
   DatasetStats s;
   s.speed_threshold = speed_threshold;
   s.class_counts.assign(m.classes.size(), 0);
@@ -27,7 +28,10 @@ DatasetStats compute_dataset_stats(const Manifest& m, const std::string& split, 
   int64_t steps = 0;
   s.step_min = std::numeric_limits<double>::infinity();
   const auto scenes = m.scenes_of(split);
-  ProgressBar bar("inspect-data", read_labels ? m.num_frames(split) : 0, "frame");
+  if (problems && scenes.empty()) {
+    problems->push_back((m.root / "manifest.json").string() + ": no scenes in split '" + split + "'");
+  }
+  ProgressBar bar(problems ? "check" : "inspect-data", read_labels ? m.num_frames(split) : 0, "frame");
   for (const Scene* scene : scenes) {
     auto& [n_scenes, n_frames] = s.splits[scene->split];
     ++n_scenes;
@@ -35,7 +39,23 @@ DatasetStats compute_dataset_stats(const Manifest& m, const std::string& split, 
     for (size_t i = 0; i < scene->frames.size(); ++i) {
       const Frame& f = scene->frames[i];
       for (size_t c = 0; c < f.cameras.size(); ++c) {
-        ++s.image_sizes[m.cameras[c]][std::to_string(f.cameras[c].width) + "x" + std::to_string(f.cameras[c].height)];
+        const auto& cam = f.cameras[c];
+        ++s.image_sizes[m.cameras[c]][std::to_string(cam.width) + "x" + std::to_string(cam.height)];
+        if (!problems) continue;
+        try {
+          const cv::Mat img = read_bgr_image(m.resolve(cam.image));
+          if (img.cols != cam.width || img.rows != cam.height) {
+            problems->push_back(m.resolve(cam.image).string() + ": image is " + std::to_string(img.cols) + "x" +
+                                std::to_string(img.rows) + ", the manifest says " + std::to_string(cam.width) + "x" +
+                                std::to_string(cam.height));
+          }
+        } catch (const Error& e) {
+          problems->emplace_back(e.what());
+        }
+      }
+      if (problems && f.label.empty() && scene->split != "test") {
+        problems->push_back((m.root / "manifest.json").string() + ": scene " + scene->name + " frame " +
+                            std::to_string(f.index) + " has no label file");
       }
       if (i > 0) {
         const double d = (f.ego2global.translation() - scene->frames[i - 1].ego2global.translation()).norm();
@@ -45,8 +65,16 @@ DatasetStats compute_dataset_stats(const Manifest& m, const std::string& split, 
         ++steps;
       }
       if (read_labels && !f.label.empty()) {
-        const auto l = read_occ_labels(m.resolve(f.label), m.label_format, grid.dims(),
-                                       static_cast<int64_t>(m.classes.size()), masks);
+        OccupancyLabels l;
+        try {
+          l = read_occ_labels(m.resolve(f.label), m.label_format, grid.dims(), static_cast<int64_t>(m.classes.size()),
+                              masks);
+        } catch (const Error& e) {
+          if (!problems) throw;
+          problems->emplace_back(e.what());
+          bar.advance();
+          continue;
+        }
         ++s.labelled_frames;
         s.voxels += l.semantics.numel();
         s.valid += l.valid.sum().item<int64_t>();
@@ -112,41 +140,7 @@ std::string format_dataset_stats(const Manifest& m, const DatasetStats& s, const
 
 std::vector<std::string> check_dataset_files(const Manifest& m, const std::string& split, const MaskPolicy& masks) {
   std::vector<std::string> problems;
-  const VoxelGrid grid(m.grid);
-  const auto scenes = m.scenes_of(split);
-  if (scenes.empty()) problems.push_back((m.root / "manifest.json").string() + ": no scenes in split '" + split + "'");
-  ProgressBar bar("check", m.num_frames(split), "frame");
-  for (const Scene* scene : scenes) {
-    for (const Frame& f : scene->frames) {
-      for (size_t c = 0; c < f.cameras.size(); ++c) {
-        const auto& cam = f.cameras[c];
-        try {
-          const cv::Mat img = read_bgr_image(m.resolve(cam.image));
-          if (img.cols != cam.width || img.rows != cam.height) {
-            problems.push_back(m.resolve(cam.image).string() + ": image is " + std::to_string(img.cols) + "x" +
-                               std::to_string(img.rows) + ", the manifest says " + std::to_string(cam.width) + "x" +
-                               std::to_string(cam.height));
-          }
-        } catch (const Error& e) {
-          problems.emplace_back(e.what());
-        }
-      }
-      if (f.label.empty()) {
-        if (scene->split != "test") {
-          problems.push_back((m.root / "manifest.json").string() + ": scene " + scene->name + " frame " +
-                             std::to_string(f.index) + " has no label file");
-        }
-      } else {
-        try {
-          read_occ_labels(m.resolve(f.label), m.label_format, grid.dims(), static_cast<int64_t>(m.classes.size()),
-                          masks);
-        } catch (const Error& e) {
-          problems.emplace_back(e.what());
-        }
-      }
-      bar.advance();
-    }
-  }
+  compute_dataset_stats(m, split, masks, true, 1.0, &problems);
   return problems;
 }
 

@@ -27,12 +27,16 @@ struct DatasetStats {
 };
 
 /// Statistics over `split` ("" = all). Reads every label file when `read_labels` (the class histogram and the
-/// mask coverage need them).
+/// mask coverage need them). With `problems`, it is also the --check pass, in the same single read: every image
+/// is opened and compared with the manifest, labels are read, and each problem is recorded (one line each)
+/// instead of thrown; frames whose label cannot be read are left out of the histogram.
 DatasetStats compute_dataset_stats(const Manifest& m, const std::string& split, const MaskPolicy& masks,
-                                   bool read_labels, double speed_threshold = 1.0);
+                                   bool read_labels, double speed_threshold = 1.0,
+                                   std::vector<std::string>* problems = nullptr);
 std::string format_dataset_stats(const Manifest& m, const DatasetStats& s, const MaskPolicy& masks);
 
-/// Opens every image and label file referenced by `split` and lists every problem found (one line each).
+/// Opens every image and label file referenced by `split` and lists every problem found (one line each):
+/// compute_dataset_stats with `problems`, statistics discarded.
 std::vector<std::string> check_dataset_files(const Manifest& m, const std::string& split, const MaskPolicy& masks);
 
 }  // namespace cvtocc
