@@ -18,6 +18,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # tools/ converters and their tests
   python3 python3-numpy
+  # tools/pth_to_safetensors.py (reads official .pth checkpoints; its test converts a small one)
+  python3-torch
 )
 
 missing=()

@@ -1,3 +1,3 @@
 cvtocc_add_layer(config
   SOURCES experiment_config.cpp
-  DEPENDS cvtocc::data)
+  DEPENDS cvtocc::data cvtocc::models cvtocc::losses)

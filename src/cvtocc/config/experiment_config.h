@@ -9,6 +9,8 @@
 #include "cvtocc/core/config.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/geometry/voxel_grid.h"
+#include "cvtocc/losses/occupancy_losses.h"
+#include "cvtocc/models/occupancy_network.h"
 
 namespace cvtocc {
 
@@ -17,6 +19,10 @@ struct ExperimentConfig {
   GridConfig grid;
   /// Image pipeline, masks, temporal sampling and loading.
   DataConfig data;
+  /// The network: backbone, neck, encoder, temporal fusion, decoder.
+  ModelConfig model;
+  /// Loss terms and weights.
+  OccupancyLossConfig loss;
 
   void visit(ConfigVisitor& v);
 };

@@ -1,0 +1,36 @@
+# The tiny family: the paper's network shrunk to train in minutes on two CPU cores, on the synthetic `tiny`
+# preset (96 x 160 images rendered at their final size, a 50 x 50 x 8 grid of 1.6 x 1.6 x 0.8 m voxels).
+# ResNet-18 trained from scratch (no frozen stages, BatchNorm trained), DCN in layer4, 64-wide BEV (8 channels
+# x 8 height voxels), 2 encoder layers. This file is the single-frame model; the others add temporal fusion.
+_base_: ../bevformer_wotsa_waymo.yaml
+grid:
+  point_cloud_range: [-40.0, -40.0, -1.0, 40.0, 40.0, 5.4]
+  voxel_size: [1.6, 1.6, 0.8]
+data:
+  images:
+    scale: 1.0
+  loader:
+    workers: 1
+    prefetch: 2
+model:
+  backbone:
+    depth: 18
+    style: pytorch
+    frozen_stages: -1
+    dcn_stages: [0, 0, 0, 1]
+    norm_eval: false
+    norm_requires_grad: true
+  neck:
+    out_channels: 64
+  encoder:
+    embed_dims: 64
+    num_layers: 2
+    num_heads: 4
+    ffn_channels: 128
+    dropout: 0.0
+  decoder:
+    conv_num: 1
+    aspp_dilations: [1, 2]
+    pillar_h: 2
+    predicter_hidden: 32
+  positional_height_rows: 8

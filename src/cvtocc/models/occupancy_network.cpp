@@ -1,0 +1,294 @@
+#include "cvtocc/models/occupancy_network.h"
+
+#include <torch/nn/functional/vision.h>
+#include <torch/nn/init.h>
+#include <torch/nn/modules/activation.h>
+#include <torch/nn/modules/linear.h>
+#include <torch/nn/modules/normalization.h>
+
+#include "cvtocc/core/error.h"
+
+namespace cvtocc {
+
+const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
+  static const std::vector<std::pair<const char*, FusionKind>> names{
+      {"none", FusionKind::None},
+      {"cost_volume", FusionKind::CostVolume},
+      {"warp_concat", FusionKind::WarpConcat},
+      {"temporal_self_attention", FusionKind::TemporalSelfAttention}};
+  return names;
+}
+
+void FusionConfig::visit(ConfigVisitor& v) {
+  enum_field(v, "kind", kind, fusion_kind_names(),
+             "none (BEVFormer w/o TSA), cost_volume (CVT-Occ), warp_concat, temporal_self_attention (BEVFormer)");
+  field(v, "slots", slots, "frames fused, current included; missing history is zero-padded at the front");
+  field(v, "scales", scales, "cost volume: line-of-sight scales about the ego origin (empty = 0.8, 0.85, ..., 1.2)");
+  field(v, "temporal_net_plan", temporal_net_plan, "cost volume: TemporalNet widths [head, layer1, layer2, layer3]");
+  field(v, "strict_range_mask", strict_range_mask, "warp_concat: mask out-of-range warps (the official OR mask never masks)");
+  field(v, "align_previous_bev", align_previous_bev, "temporal_self_attention: warp the previous BEV by ego motion (official: false)");
+  v.check(slots >= 1, "slots", "must be at least 1");
+  v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
+  for (double s : scales) v.check(s > 0, "scales", "must be positive");
+}
+
+void ModelConfig::visit(ConfigVisitor& v) {
+  field(v, "backbone", backbone, "image backbone (mmdet ResNet)");
+  field(v, "neck", neck, "FPN");
+  field(v, "encoder", encoder, "BEV encoder");
+  field(v, "fusion", fusion, "temporal fusion between encoder and decoder");
+  field(v, "decoder", decoder, "occupancy decoder and predicter");
+  field(v, "num_cameras", num_cameras, "cameras per frame (Waymo 5, nuScenes 6)");
+  field(v, "num_classes", num_classes, "classes incl. free (Waymo 16, nuScenes 18)");
+  v.choice("positional_encoding", positional_encoding, {"learned3d", "learned2d"},
+           "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");
+  field(v, "positional_height_rows", positional_height_rows, "learned3d: rows of the height embedding (official 9999)");
+  v.check(num_cameras >= 1, "num_cameras", "must be at least 1");
+  v.check(num_classes >= 2, "num_classes", "must be at least 2");
+  v.check(positional_height_rows >= 1, "positional_height_rows", "must be at least 1");
+}
+
+void validate_model_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
+  const VoxelGrid grid(grid_cfg);
+  const int64_t E = cfg.encoder.embed_dims, Z = grid.size_z();
+  if (cfg.neck.out_channels != E) {
+    throw usage_error("model.neck.out_channels (", cfg.neck.out_channels, ") must equal model.encoder.embed_dims (", E, ")");
+  }
+  if (cfg.encoder.num_levels != cfg.neck.num_outs) {
+    throw usage_error("model.encoder.num_levels (", cfg.encoder.num_levels, ") must equal model.neck.num_outs (",
+                      cfg.neck.num_outs, ")");
+  }
+  if (cfg.neck.num_outs < static_cast<int64_t>(cfg.backbone.out_indices.size())) {
+    throw usage_error("model.neck.num_outs (", cfg.neck.num_outs, ") is below the ", cfg.backbone.out_indices.size(),
+                      " backbone outputs");
+  }
+  const bool volume_fusion = cfg.fusion.kind == FusionKind::CostVolume || cfg.fusion.kind == FusionKind::WarpConcat;
+  if (volume_fusion && E % Z != 0) {
+    throw usage_error("model.encoder.embed_dims (", E, ") must be divisible by the grid's ", Z, " height voxels for ",
+                      enum_name(cfg.fusion.kind, fusion_kind_names()), " fusion");
+  }
+  if (cfg.decoder.kind == "conv" && (E * cfg.decoder.pillar_h) % Z != 0) {
+    throw usage_error("model.decoder.pillar_h: embed_dims x pillar_h (", E * cfg.decoder.pillar_h,
+                      ") must be divisible by the grid's ", Z, " height voxels");
+  }
+  if (cfg.decoder.kind == "mlp" && cfg.decoder.mlp_out % Z != 0) {
+    throw usage_error("model.decoder.mlp_out (", cfg.decoder.mlp_out, ") must be divisible by the grid's ", Z,
+                      " height voxels");
+  }
+}
+
+OccupancyTransformerImpl::OccupancyTransformerImpl(const ModelConfig& cfg, const GridConfig& grid_cfg) {
+  const VoxelGrid grid(grid_cfg);
+  const int64_t E = cfg.encoder.embed_dims, Z = grid.size_z();
+  level_embeds = register_parameter("level_embeds", torch::randn({cfg.encoder.num_levels, E}));
+  cams_embeds = register_parameter("cams_embeds", torch::randn({cfg.num_cameras, E}));
+  can_bus_mlp = register_module("can_bus_mlp", torch::nn::Sequential());
+  can_bus_mlp->push_back("0", torch::nn::Linear(18, E / 2));
+  can_bus_mlp->push_back("1", torch::nn::ReLU());
+  can_bus_mlp->push_back("2", torch::nn::Linear(E / 2, E));
+  can_bus_mlp->push_back("3", torch::nn::ReLU());
+  can_bus_mlp->push_back("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({E})));
+  encoder = register_module("encoder", BEVEncoder(cfg.encoder, cfg.num_cameras,
+                                                  cfg.fusion.kind == FusionKind::TemporalSelfAttention));
+  if (cfg.fusion.kind == FusionKind::CostVolume) {
+    CostVolumeOptions o;
+    o.grid = grid_cfg;
+    o.channels = E / Z;
+    o.slots = cfg.fusion.slots;
+    o.scales = cfg.fusion.scales;
+    o.plan = cfg.fusion.temporal_net_plan;
+    costvolume = register_module("costvolume", CostVolumeFusion(o));
+  } else if (cfg.fusion.kind == FusionKind::WarpConcat) {
+    WarpConcatOptions o;
+    o.grid = grid_cfg;
+    o.channels = E / Z;
+    o.slots = cfg.fusion.slots;
+    o.strict_range_mask = cfg.fusion.strict_range_mask;
+    concatconv = register_module("concatconv", WarpConcatFusion(o));
+  }
+  occupancy_decoder = OccupancyDecoder(E, Z, cfg.num_classes, cfg.decoder);
+  if (occupancy_decoder->conv_decoder) {
+    register_module("decoder", occupancy_decoder->conv_decoder);
+  } else {
+    register_module("decoder", occupancy_decoder->mlp_decoder);
+  }
+  register_module("predicter", occupancy_decoder->predicter);
+}
+
+OccupancyHeadImpl::OccupancyHeadImpl(const ModelConfig& cfg, const GridConfig& grid_cfg) {
+  const VoxelGrid grid(grid_cfg);
+  const int64_t E = cfg.encoder.embed_dims;
+  bev_embedding = register_module("bev_embedding", torch::nn::Embedding(grid.num_bev_cells(), E));
+  positional_encoding = register_module(
+      "positional_encoding",
+      LearnedPositionalEncoding(E, grid.size_y(), grid.size_x(),
+                                cfg.positional_encoding == "learned3d" ? cfg.positional_height_rows : 0));
+  transformer = register_module("transformer", OccupancyTransformer(cfg, grid_cfg));
+}
+
+OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid_cfg)
+    : cfg_(cfg), grid_((validate_model_config(cfg, grid_cfg), grid_cfg)) {
+  img_backbone = register_module("img_backbone", ResNet(cfg.backbone));
+  img_neck = register_module("img_neck", FPN(img_backbone->out_channels(), cfg.neck));
+  pts_bbox_head = register_module("pts_bbox_head", OccupancyHead(cfg, grid_cfg));
+  anchors_ = pillar_reference_points(grid_, cfg.encoder.num_points_in_pillar);
+  ref_2d_ = bev_reference_points_2d(grid_.size_y(), grid_.size_x());
+  reset_parameters();
+}
+
+void OccupancyNetworkImpl::reset_parameters() {
+  torch::NoGradGuard no_grad;
+  auto& t = pts_bbox_head->transformer;
+  for (auto& p : t->parameters()) {
+    if (p.dim() > 1) torch::nn::init::xavier_uniform_(p);
+  }
+  t->encoder->reset_attention_parameters();
+  t->level_embeds.normal_();
+  t->cams_embeds.normal_();
+}
+
+std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Tensor& images) {
+  TORCH_CHECK(images.dim() == 4 && images.size(1) == 3, "OccupancyNetwork: expected images (N_cam, 3, H, W), got ",
+              images.sizes());
+  TORCH_CHECK(images.size(0) == cfg_.num_cameras, "OccupancyNetwork: expected ", cfg_.num_cameras, " cameras, got ",
+              images.size(0));
+  return img_neck->forward(img_backbone->forward(images));
+}
+
+torch::Tensor OccupancyNetworkImpl::encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
+                                           int64_t image_h, int64_t image_w, const torch::Tensor& prev_bev) {
+  auto& t = pts_bbox_head->transformer;
+  const auto device = features.at(0).device();
+  EncoderInputs in;
+  std::vector<torch::Tensor> flat;
+  std::vector<int64_t> shapes, starts;
+  int64_t start = 0;
+  for (size_t l = 0; l < features.size(); ++l) {
+    const auto& f = features[l];  // (N, E, h, w)
+    shapes.push_back(f.size(2));
+    shapes.push_back(f.size(3));
+    starts.push_back(start);
+    start += f.size(2) * f.size(3);
+    flat.push_back(f.flatten(2).transpose(1, 2) + t->cams_embeds.unsqueeze(1) +
+                   t->level_embeds[static_cast<int64_t>(l)].view({1, 1, -1}));
+  }
+  in.value = torch::cat(flat, 1);  // (N, S, E)
+  const auto i64 = torch::TensorOptions().dtype(torch::kInt64).device(device);
+  in.spatial_shapes = torch::tensor(shapes, i64).view({-1, 2});
+  in.level_start_index = torch::tensor(starts, i64);
+  in.sampling = project_pillars(anchors_.to(device), ego2img.to(device), image_h, image_w);
+  const auto bev_query = pts_bbox_head->bev_embedding->weight;
+  if (cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
+    in.bev_pos = pts_bbox_head->positional_encoding->forward();
+    in.ref_2d = ref_2d_.to(device);
+    in.bev_h = grid_.size_y();
+    in.bev_w = grid_.size_x();
+    if (prev_bev.defined()) in.tsa_value = torch::stack({prev_bev, bev_query});
+  }
+  return t->encoder->forward(bev_query, in);
+}
+
+FusionOutput OccupancyNetworkImpl::fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global) {
+  auto& t = pts_bbox_head->transformer;
+  if (t->costvolume) return t->costvolume->forward(bevs, ego2global);
+  if (t->concatconv) return t->concatconv->forward(bevs, ego2global);
+  FusionOutput out;
+  out.bev = bevs[bevs.size(0) - 1];
+  return out;
+}
+
+torch::Tensor OccupancyNetworkImpl::decode(const torch::Tensor& bev) {
+  return pts_bbox_head->transformer->occupancy_decoder->forward(bev, grid_.size_y(), grid_.size_x());
+}
+
+torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& prev_bev,
+                                                         const torch::Tensor& prev_ego2global,
+                                                         const torch::Tensor& ego2global) {
+  if (!cfg_.fusion.align_previous_bev) return prev_bev;
+  // Each current cell centre (z = 0) mapped into the previous frame by inv(P_prev)·P_t, sampled bilinearly.
+  const int64_t H = grid_.size_y(), W = grid_.size_x(), E = prev_bev.size(1);
+  const auto rel = relative_transforms(torch::stack({prev_ego2global, ego2global}).to(torch::kFloat64))[0];
+  const auto xs = grid_.axis_centres(0), ys = grid_.axis_centres(1);
+  const auto mesh = torch::meshgrid({ys, xs}, "ij");  // (H, W): y, x
+  const auto pts = torch::stack({mesh[1], mesh[0], torch::zeros_like(mesh[0]), torch::ones_like(mesh[0])}, -1);
+  const auto warped = torch::matmul(pts.view({-1, 4}), rel.t()).slice(1, 0, 3);  // (Q, 3)
+  const auto g = grid_.normalize(warped).to(prev_bev.scalar_type()).slice(1, 0, 2).view({1, H, W, 2});
+  const auto img = prev_bev.view({H, W, E}).permute({2, 0, 1}).unsqueeze(0);
+  namespace F = torch::nn::functional;
+  const auto out = F::grid_sample(img, g.to(prev_bev.device()),
+                                  F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));
+  return out[0].permute({1, 2, 0}).reshape({H * W, E});
+}
+
+NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
+                                            int64_t image_w, const torch::Tensor& history_bevs,
+                                            const torch::Tensor& ego2global) {
+  const bool has_history = history_bevs.defined() && history_bevs.size(0) > 0;
+  if (has_history) {
+    TORCH_CHECK(ego2global.defined() && ego2global.size(0) == history_bevs.size(0) + 1,
+                "OccupancyNetwork: expected ego2global for ", history_bevs.size(0) + 1, " frames, got ",
+                ego2global.defined() ? ego2global.size(0) : 0);
+  }
+  NetworkOutput out;
+  torch::Tensor prev;
+  if (has_history && cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
+    const int64_t T = ego2global.size(0);
+    prev = previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);
+  }
+  out.bev = encode(image_features(images), ego2img, image_h, image_w, prev);
+  if (has_history && (cfg_.fusion.kind == FusionKind::CostVolume || cfg_.fusion.kind == FusionKind::WarpConcat)) {
+    auto fused = fuse(torch::cat({history_bevs, out.bev.unsqueeze(0)}), ego2global);
+    out.fused_bev = fused.bev;
+    out.refine_logits = fused.refine_logits;
+  } else {
+    out.fused_bev = out.bev;
+  }
+  out.logits = decode(out.fused_bev);
+  return out;
+}
+
+std::vector<std::pair<std::string, int64_t>> OccupancyNetworkImpl::macs_per_stage(int64_t image_h,
+                                                                                  int64_t image_w) const {
+  std::vector<std::pair<std::string, int64_t>> out;
+  const int64_t N = cfg_.num_cameras;
+  out.emplace_back("backbone", N * img_backbone->macs(image_h, image_w));
+  // Feature-map sizes: stem /2, max-pool /2, then /2 per stage after layer1 (every stride-2 conv maps h to
+  // (h − 1)/2 + 1), and /2 per extra FPN level.
+  int64_t h = conv_output_size(conv_output_size(image_h, 7, 2, 3, 1), 3, 2, 1, 1);
+  int64_t w = conv_output_size(conv_output_size(image_w, 7, 2, 3, 1), 3, 2, 1, 1);
+  std::vector<std::pair<int64_t, int64_t>> sizes;
+  for (int64_t s = 0; s <= cfg_.backbone.out_indices.back(); ++s) {
+    if (s > 0) {
+      h = (h - 1) / 2 + 1;
+      w = (w - 1) / 2 + 1;
+    }
+    for (int64_t o : cfg_.backbone.out_indices) {
+      if (o == s) sizes.emplace_back(h, w);
+    }
+  }
+  out.emplace_back("neck", N * img_neck->macs(sizes));
+  int64_t S = 0;
+  for (const auto& [a, b] : sizes) S += a * b;
+  for (int64_t l = static_cast<int64_t>(sizes.size()); l < cfg_.neck.num_outs; ++l) {
+    h = (h - 1) / 2 + 1;
+    w = (w - 1) / 2 + 1;
+    S += h * w;
+  }
+  const int64_t Q = grid_.num_bev_cells();
+  const auto& t = pts_bbox_head->transformer;
+  out.emplace_back("encoder", t->encoder->macs(Q, N, S));
+  int64_t fusion = 0;
+  const int64_t V = grid_.num_voxels();
+  for (const auto& m : t->modules(false)) {
+    if (const auto* c = m->as<torch::nn::Conv3dImpl>()) fusion += c->weight.numel() * V;
+  }
+  if (t->costvolume) {
+    fusion += cfg_.fusion.slots * static_cast<int64_t>(t->costvolume->scales().size()) *
+              (cfg_.encoder.embed_dims / grid_.size_z()) * V * 8;  // trilinear taps
+  }
+  out.emplace_back("temporal_fusion", fusion);
+  out.emplace_back("decoder", t->occupancy_decoder->macs(grid_.size_y(), grid_.size_x()));
+  return out;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,143 @@
+// The whole occupancy network (spec §3): image backbone -> FPN -> BEV encoder -> temporal fusion ->
+// decoder -> per-voxel logits, registered under the official attribute names so that parameter names equal
+// the official state-dict keys (spec §6):
+//   img_backbone.*                      ResNet
+//   img_neck.*                          FPN
+//   pts_bbox_head.bev_embedding.weight  BEV queries
+//   pts_bbox_head.positional_encoding.* learned positional encoding
+//   pts_bbox_head.transformer.{level_embeds, cams_embeds, can_bus_mlp.*, encoder.*, costvolume.* |
+//                              concatconv.*, decoder.*, predicter.*}
+// One sample at a time (the official bs = 1). The network works on tensors only: no files, no datasets.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/sequential.h>
+#include <torch/nn/modules/embedding.h>
+
+#include "cvtocc/core/config.h"
+#include "cvtocc/geometry/voxel_grid.h"
+#include "cvtocc/models/backbone/resnet.h"
+#include "cvtocc/models/decoder/occupancy_decoder.h"
+#include "cvtocc/models/encoder/bev_encoder.h"
+#include "cvtocc/models/encoder/positional_encoding.h"
+#include "cvtocc/models/fusion/cost_volume.h"
+#include "cvtocc/models/fusion/warp_concat.h"
+#include "cvtocc/models/neck/fpn.h"
+
+namespace cvtocc {
+
+enum class FusionKind {
+  None,                   ///< BEVFormer w/o TSA: the single-frame model
+  CostVolume,             ///< CVT-Occ
+  WarpConcat,             ///< warp + concatenate + residual block
+  TemporalSelfAttention,  ///< BEVFormer
+};
+const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
+
+struct FusionConfig {
+  FusionKind kind = FusionKind::CostVolume;
+  int64_t slots = 7;                  ///< sampled_queue_length: history zero-padded at the front up to it
+  std::vector<double> scales;         ///< cost volume: line-of-sight scales (empty = the official nine)
+  std::vector<int64_t> temporal_net_plan{16, 128, 64, 32};  ///< cost volume: TemporalNet widths
+  bool strict_range_mask = false;     ///< warp-concat: apply the in-range mask the official OR disables
+  bool align_previous_bev = false;    ///< bevformer: warp the previous BEV by ego motion (official: false)
+  void visit(ConfigVisitor& v);
+};
+
+struct ModelConfig {
+  BackboneConfig backbone;
+  NeckConfig neck;
+  EncoderConfig encoder;
+  FusionConfig fusion;
+  DecoderConfig decoder;
+  int64_t num_cameras = 5;             ///< cams_embeds rows (Waymo 5, nuScenes 6)
+  int64_t num_classes = 16;            ///< Waymo 16 (free = 15), nuScenes 18 (free = 17)
+  std::string positional_encoding = "learned3d";  ///< learned3d (Waymo) | learned2d (nuScenes)
+  int64_t positional_height_rows = 9999;          ///< learned3d: rows of the height embedding
+  void visit(ConfigVisitor& v);
+};
+
+/// The head's transformer (official key prefix pts_bbox_head.transformer.).
+class OccupancyTransformerImpl : public torch::nn::Module {
+ public:
+  OccupancyTransformerImpl(const ModelConfig& cfg, const GridConfig& grid);
+  torch::Tensor level_embeds, cams_embeds;
+  torch::nn::Sequential can_bus_mlp{nullptr};  ///< unused (use_can_bus = False); kept for checkpoint parity
+  BEVEncoder encoder{nullptr};
+  CostVolumeFusion costvolume{nullptr};
+  WarpConcatFusion concatconv{nullptr};
+  OccupancyDecoder occupancy_decoder{nullptr};  ///< registers `decoder` and `predicter` here
+};
+TORCH_MODULE(OccupancyTransformer);
+
+/// The head (official key prefix pts_bbox_head.).
+class OccupancyHeadImpl : public torch::nn::Module {
+ public:
+  OccupancyHeadImpl(const ModelConfig& cfg, const GridConfig& grid);
+  torch::nn::Embedding bev_embedding{nullptr};
+  LearnedPositionalEncoding positional_encoding{nullptr};
+  OccupancyTransformer transformer{nullptr};
+};
+TORCH_MODULE(OccupancyHead);
+
+struct NetworkOutput {
+  torch::Tensor bev;            ///< (Q, E) the encoder's BEV before fusion (what the history caches)
+  torch::Tensor fused_bev;      ///< (Q, E) after fusion
+  torch::Tensor logits;         ///< (X, Y, Z, classes)
+  torch::Tensor refine_logits;  ///< (X, Y, Z, 2) cost volume with history, else undefined
+};
+
+class OccupancyNetworkImpl : public torch::nn::Module {
+ public:
+  OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid);
+
+  /// Backbone + neck: images (N_cam, 3, H, W) -> num_levels maps (N_cam, E, h_l, w_l).
+  std::vector<torch::Tensor> image_features(const torch::Tensor& images);
+  /// The BEV encoder on the neck's maps: ego2img (N_cam, 4, 4) float64 with the image resize included;
+  /// image_h, image_w the padded image size; prev_bev (Q, E) for temporal self-attention (undefined: none).
+  torch::Tensor encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img, int64_t image_h,
+                       int64_t image_w, const torch::Tensor& prev_bev = {});
+  /// Temporal fusion: bevs (T, Q, E) oldest -> current, ego2global (T, 4, 4) float64. Identity for kinds
+  /// None and TemporalSelfAttention (whose fusion happens inside the encoder).
+  FusionOutput fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global);
+  /// Decoder + predicter: (Q, E) -> (X, Y, Z, classes).
+  torch::Tensor decode(const torch::Tensor& bev);
+  /// The previous BEV as temporal self-attention reads it: as is (official) or warped into the current frame.
+  torch::Tensor previous_bev_for_tsa(const torch::Tensor& prev_bev, const torch::Tensor& prev_ego2global,
+                                     const torch::Tensor& ego2global);
+
+  /// One frame: the current images and the history BEVs (T − 1, Q, E) with the poses of all T frames
+  /// (history_bevs undefined or empty: no history).
+  NetworkOutput forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
+                        const torch::Tensor& history_bevs, const torch::Tensor& ego2global);
+
+  /// The official initialisation when training from scratch (spec §3.14).
+  void reset_parameters();
+
+  /// Multiply-accumulates per stage for images of H x W (backbone and neck summed over cameras).
+  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const;
+
+  const ModelConfig& config() const { return cfg_; }
+  const VoxelGrid& grid() const { return grid_; }
+  int64_t num_queries() const { return grid_.num_bev_cells(); }
+
+  ResNet img_backbone{nullptr};
+  FPN img_neck{nullptr};
+  OccupancyHead pts_bbox_head{nullptr};
+
+ private:
+  ModelConfig cfg_;
+  VoxelGrid grid_;
+  torch::Tensor anchors_;  ///< (A, Q, 3) float32 pillar reference points
+  torch::Tensor ref_2d_;   ///< (Q, 2) float32
+};
+TORCH_MODULE(OccupancyNetwork);
+
+/// Checks a ModelConfig against the grid (widths divisible by Z, levels = neck outputs, ...); throws a usage
+/// Error naming the key.
+void validate_model_config(const ModelConfig& cfg, const GridConfig& grid);
+
+}  // namespace cvtocc

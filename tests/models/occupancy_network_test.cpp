@@ -1,0 +1,394 @@
+#include "cvtocc/models/occupancy_network.h"
+
+#include <map>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "cvtocc/core/error.h"
+#include "cvtocc/models/state_dict.h"
+#include "cvtocc/ops/modulated_deform_conv.h"
+
+namespace cvtocc {
+namespace {
+
+// The tiny family's network (configs/tiny/bevformer_wotsa.yaml) on a 50 x 50 x 8 grid.
+GridConfig tiny_grid() {
+  GridConfig g;
+  g.voxel_size = {1.6, 1.6, 0.8};
+  return g;
+}
+
+ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
+  ModelConfig m;
+  m.backbone.depth = 18;
+  m.backbone.style = "pytorch";
+  m.backbone.frozen_stages = -1;
+  m.backbone.dcn_stages = {0, 0, 0, 1};
+  m.backbone.norm_eval = false;
+  m.backbone.norm_requires_grad = true;
+  m.neck.out_channels = 64;
+  m.encoder.embed_dims = 64;
+  m.encoder.num_layers = 2;
+  m.encoder.num_heads = 4;
+  m.encoder.ffn_channels = 128;
+  m.encoder.dropout = 0.0;
+  m.decoder.conv_num = 1;
+  m.decoder.aspp_dilations = {1, 2};
+  m.decoder.pillar_h = 2;
+  m.decoder.predicter_hidden = 32;
+  m.positional_height_rows = 8;
+  m.fusion.kind = kind;
+  m.fusion.slots = 3;
+  m.fusion.temporal_net_plan = {4, 8, 8, 4};
+  return m;
+}
+
+// A forward-looking camera ring: camera c looks along yaw 2πc/N, 1.5 m up; ego2img = K · ego2cam.
+torch::Tensor ring_ego2img(int64_t N, double width, double height) {
+  std::vector<torch::Tensor> mats;
+  for (int64_t c = 0; c < N; ++c) {
+    const double yaw = 2.0 * M_PI * c / N;
+    // camera axes in ego: z_cam = (cos, sin, 0), x_cam = (sin, -cos, 0), y_cam = (0, 0, -1)
+    auto R = torch::tensor({{std::sin(yaw), -std::cos(yaw), 0.0}, {0.0, 0.0, -1.0}, {std::cos(yaw), std::sin(yaw), 0.0}},
+                           torch::kFloat64);
+    auto E = torch::eye(4, torch::kFloat64);
+    E.slice(0, 0, 3).slice(1, 0, 3).copy_(R);
+    E.slice(0, 0, 3).select(1, 3).copy_(-torch::matmul(R, torch::tensor({0.0, 0.0, 1.5}, torch::kFloat64)));
+    auto K = torch::eye(4, torch::kFloat64);
+    K[0][0] = K[1][1] = width / 2.0;
+    K[0][2] = width / 2.0;
+    K[1][2] = height / 2.0;
+    mats.push_back(torch::matmul(K, E));
+  }
+  return torch::stack(mats);
+}
+
+TEST(OccupancyNetwork, TinyShapesThroughEveryStage) {
+  torch::manual_seed(0);
+  OccupancyNetwork net(tiny_model(), tiny_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto images = torch::rand({5, 3, 96, 160}) * 255;
+  const auto feats = net->image_features(images);
+  ASSERT_EQ(feats.size(), 4u);
+  const std::vector<std::vector<int64_t>> sizes{{12, 20}, {6, 10}, {3, 5}, {2, 3}};
+  for (size_t l = 0; l < 4; ++l) {
+    EXPECT_EQ(feats[l].sizes(), (std::vector<int64_t>{5, 64, sizes[l][0], sizes[l][1]}));
+  }
+  const auto ego2img = ring_ego2img(5, 160, 96);
+  const auto bev = net->encode(feats, ego2img, 96, 160);
+  EXPECT_EQ(bev.sizes(), (std::vector<int64_t>{2500, 64}));
+  const auto logits = net->decode(bev);
+  EXPECT_EQ(logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16}));
+  EXPECT_TRUE(torch::isfinite(logits).all().item<bool>());
+  const auto out = net->forward(images, ego2img, 96, 160, {}, {});
+  EXPECT_TRUE(torch::allclose(out.logits, logits));
+  EXPECT_FALSE(out.refine_logits.defined());
+}
+
+TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
+  for (auto kind : {FusionKind::CostVolume, FusionKind::WarpConcat, FusionKind::TemporalSelfAttention}) {
+    torch::manual_seed(1);
+    OccupancyNetwork net(tiny_model(kind), tiny_grid());
+    net->eval();
+    torch::NoGradGuard no_grad;
+    const auto history = torch::randn({2, 2500, 64});
+    auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
+    poses[0][0][3] = -2.0;
+    poses[1][0][3] = -1.0;
+    const auto out = net->forward(torch::rand({5, 3, 96, 160}) * 255, ring_ego2img(5, 160, 96), 96, 160, history, poses);
+    EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << enum_name(kind, fusion_kind_names());
+    EXPECT_EQ(out.refine_logits.defined(), kind == FusionKind::CostVolume);
+    if (kind == FusionKind::CostVolume) EXPECT_EQ(out.refine_logits.sizes(), (std::vector<int64_t>{50, 50, 8, 2}));
+  }
+}
+
+TEST(OccupancyNetwork, PillarReferencePointsAtPaperScale) {
+  const VoxelGrid grid;  // Occ3D 200 x 200 x 16
+  const auto ref = pillar_reference_points(grid, 4);
+  EXPECT_EQ(ref.sizes(), (std::vector<int64_t>{4, 40000, 3}));
+  const std::vector<double> z{-0.5, 1.3, 3.1, 4.9};
+  for (int a = 0; a < 4; ++a) EXPECT_NEAR(ref[a][0][2].item<double>(), z[a], 1e-5);
+  // q = h·W + w: q = 1 is (w = 1, h = 0), q = 200 is (w = 0, h = 1).
+  EXPECT_NEAR(ref[0][0][0].item<double>(), -39.8, 1e-5);
+  EXPECT_NEAR(ref[0][1][0].item<double>(), -39.4, 1e-5);
+  EXPECT_NEAR(ref[0][200][1].item<double>(), -39.4, 1e-5);
+}
+
+TEST(OccupancyNetwork, PositionalEncodingLayout) {
+  LearnedPositionalEncoding pe(9, 3, 4, 5);  // 9 -> 3, 3, 3
+  const auto pos = pe->forward();
+  ASSERT_EQ(pos.sizes(), (std::vector<int64_t>{12, 9}));
+  const int64_t h = 2, w = 1;
+  const auto expected = torch::cat({pe->col_embed->weight[w], pe->row_embed->weight[h], pe->height_embed->weight[0]});
+  EXPECT_TRUE(torch::equal(pos[h * 4 + w], expected));
+}
+
+// The rebatched per-camera attention equals the dense formula: for every camera, every query attends; the
+// results of the cameras that see the query are summed and divided by their count.
+TEST(SpatialCrossAttention, RebatchEqualsDenseFormulaInDouble) {
+  torch::manual_seed(2);
+  DeformableAttentionOptions o;
+  o.embed_dims = 8;
+  o.num_heads = 2;
+  o.num_levels = 2;
+  o.num_points = 4;
+  o.num_anchors = 2;
+  SpatialCrossAttention sca(o, 0.0);
+  sca->to(torch::kFloat64);
+  // Non-trivial attention weights (the official init makes them uniform).
+  torch::NoGradGuard no_grad;
+  for (auto& p : sca->parameters()) p.add_(torch::randn_like(p) * 0.3);
+  const int64_t Q = 11, N = 3;
+  const auto shapes = torch::tensor({4, 5, 2, 3}, torch::kInt64).view({2, 2});
+  const auto starts = torch::tensor({0, 20}, torch::kInt64);
+  const auto value = torch::randn({N, 26, 8}, torch::kFloat64);
+  const auto query = torch::randn({Q, 8}, torch::kFloat64);
+  const auto refs = torch::rand({N, Q, 2, 2}, torch::kFloat64);
+  auto mask = torch::rand({N, Q, 2}) > 0.6;
+  mask[0][3].fill_(false);
+  mask[1][3].fill_(false);
+  mask[2][3].fill_(false);  // query 3: seen by no camera -> output_proj(0) + query
+  const auto out = sca->forward(query, value, refs, mask, shapes, starts);
+  const auto dense = sca->deformable_attention->forward(query.unsqueeze(0).expand({N, Q, 8}).contiguous(), value, refs,
+                                                        shapes, starts);  // (N, Q, E)
+  const auto visible = mask.any(-1).to(torch::kFloat64).unsqueeze(-1);
+  const auto slots = (dense * visible).sum(0) / visible.sum(0).clamp_min(1);
+  const auto expected = sca->output_proj(slots) + query;
+  EXPECT_TRUE(torch::allclose(out, expected, 1e-12, 1e-12));
+  EXPECT_TRUE(torch::allclose(out[3], sca->output_proj->bias + query[3], 1e-12, 1e-12));
+}
+
+TEST(SpatialCrossAttention, GradientMatchesFiniteDifferences) {
+  torch::manual_seed(3);
+  DeformableAttentionOptions o;
+  o.embed_dims = 4;
+  o.num_heads = 2;
+  o.num_levels = 1;
+  o.num_points = 2;
+  o.num_anchors = 2;
+  SpatialCrossAttention sca(o, 0.0);
+  sca->to(torch::kFloat64);
+  const auto shapes = torch::tensor({3, 4}, torch::kInt64).view({1, 2});
+  const auto starts = torch::zeros({1}, torch::kInt64);
+  auto value = torch::randn({2, 12, 4}, torch::kFloat64).requires_grad_(true);
+  auto query = torch::randn({5, 4}, torch::kFloat64).requires_grad_(true);
+  const auto refs = torch::rand({2, 5, 2, 2}, torch::kFloat64) * 0.8 + 0.1;
+  const auto mask = torch::rand({2, 5, 2}) > 0.3;
+  auto f = [&] { return (sca->forward(query, value, refs, mask, shapes, starts) * 0.37).sum(); };
+  f().backward();
+  const auto gq = query.grad().clone(), gv = value.grad().clone();
+  torch::NoGradGuard no_grad;
+  const double eps = 1e-6;
+  for (auto* pair : {&query, &value}) {
+    auto& t = *pair;
+    const auto& g = pair == &query ? gq : gv;
+    auto flat = t.view(-1);
+    for (int64_t i = 0; i < flat.numel(); i += 3) {
+      const double x = flat[i].item<double>();
+      flat[i] = x + eps;
+      const double up = f().item<double>();
+      flat[i] = x - eps;
+      const double down = f().item<double>();
+      flat[i] = x;
+      EXPECT_NEAR(g.view(-1)[i].item<double>(), (up - down) / (2 * eps), 1e-6);
+    }
+  }
+}
+
+TEST(ResNet, FrozenStagesAndNormEval) {
+  BackboneConfig cfg;
+  cfg.depth = 18;
+  cfg.frozen_stages = 1;
+  cfg.dcn_stages = {0, 0, 0, 0};
+  ResNet net(cfg);
+  net->train();
+  for (const auto& p : net->named_parameters()) {
+    const bool frozen = p.key().rfind("conv1.", 0) == 0 || p.key().rfind("bn1.", 0) == 0 ||
+                        p.key().rfind("layer1.", 0) == 0 || p.key().find(".bn") != std::string::npos ||
+                        p.key().find("downsample.1") != std::string::npos;
+    EXPECT_EQ(p.value().requires_grad(), !frozen) << p.key();
+  }
+  for (const auto& m : net->modules(false)) {
+    if (m->as<torch::nn::BatchNorm2d>()) EXPECT_FALSE(m->is_training());
+  }
+  EXPECT_TRUE(net->layers[2]->is_training());
+  EXPECT_EQ(net->out_channels(), (std::vector<int64_t>{128, 256, 512}));
+}
+
+TEST(ResNet, MacsOfResNet50MatchTheKnownFigure) {
+  // ResNet-50 at 224 x 224: 4.09 GMACs with the classifier (2.05 M of them), the usual published figure.
+  BackboneConfig cfg;
+  cfg.depth = 50;
+  cfg.style = "pytorch";
+  cfg.out_indices = {0, 1, 2, 3};
+  cfg.dcn_stages = {0, 0, 0, 0};
+  ResNet net(cfg);
+  const double gmacs = net->macs(224, 224) / 1e9;
+  EXPECT_NEAR(gmacs, 4.09 - 0.002, 0.04);
+}
+
+TEST(ModulatedDeformConv2dPack, StartsAsHalfAPlainConvolution) {
+  // conv_offset is zero-initialised: zero offsets and masks sigmoid(0) = 1/2.
+  torch::manual_seed(4);
+  ModulatedDeformConv2dPack dcn(3, 5, 2, 1, 1);
+  const auto x = torch::randn({2, 3, 9, 8});
+  const auto y = dcn(x);
+  const auto expected = 0.5 * torch::conv2d(x, dcn->weight, {}, 2, 1);
+  EXPECT_TRUE(torch::allclose(y, expected, 1e-5, 1e-5));
+}
+
+TEST(FPN, OutputLevelsAndExtraConv) {
+  NeckConfig cfg;
+  cfg.out_channels = 8;
+  cfg.num_outs = 4;
+  FPN fpn(std::vector<int64_t>{16, 32, 64}, cfg);
+  const auto outs = fpn->forward({torch::randn({2, 16, 20, 30}), torch::randn({2, 32, 10, 15}), torch::randn({2, 64, 5, 8})});
+  ASSERT_EQ(outs.size(), 4u);
+  EXPECT_EQ(outs[2].sizes(), (std::vector<int64_t>{2, 8, 5, 8}));
+  EXPECT_EQ(outs[3].sizes(), (std::vector<int64_t>{2, 8, 3, 4}));
+  // The extra level is the stride-2 conv on ReLU of the last output.
+  auto* extra = fpn->fpn_convs[3]->as<PlainConvModuleImpl>();
+  EXPECT_TRUE(torch::allclose(outs[3], extra->forward(torch::relu(outs[2]))));
+}
+
+// Official state-dict keys and shapes at paper scale (spec §6).
+TEST(OccupancyNetwork, PaperScaleParameterNamesAndShapes) {
+  ModelConfig cfg;
+  cfg.fusion.kind = FusionKind::CostVolume;
+  OccupancyNetwork net(cfg, GridConfig{});
+  std::map<std::string, std::vector<int64_t>> shapes;
+  for (const auto& [k, v] : state_dict(*net)) shapes[k] = v.sizes().vec();
+  const std::string L = "pts_bbox_head.transformer.encoder.layers.3.";
+  const std::string D = "pts_bbox_head.transformer.decoder.";
+  const std::vector<std::pair<std::string, std::vector<int64_t>>> expected{
+      {"img_backbone.conv1.weight", {64, 3, 7, 7}},
+      {"img_backbone.bn1.running_var", {64}},
+      {"img_backbone.layer1.0.downsample.0.weight", {256, 64, 1, 1}},
+      {"img_backbone.layer1.0.downsample.1.weight", {256}},
+      {"img_backbone.layer3.22.conv2.weight", {256, 256, 3, 3}},
+      {"img_backbone.layer3.22.conv2.conv_offset.weight", {27, 256, 3, 3}},
+      {"img_backbone.layer4.2.conv2.conv_offset.bias", {27}},
+      {"img_backbone.layer4.2.conv3.weight", {2048, 512, 1, 1}},
+      {"img_neck.lateral_convs.2.conv.weight", {256, 2048, 1, 1}},
+      {"img_neck.lateral_convs.0.conv.bias", {256}},
+      {"img_neck.fpn_convs.3.conv.weight", {256, 256, 3, 3}},
+      {"pts_bbox_head.bev_embedding.weight", {40000, 256}},
+      {"pts_bbox_head.positional_encoding.row_embed.weight", {200, 85}},
+      {"pts_bbox_head.positional_encoding.col_embed.weight", {200, 85}},
+      {"pts_bbox_head.positional_encoding.height_embed.weight", {9999, 86}},
+      {"pts_bbox_head.transformer.level_embeds", {4, 256}},
+      {"pts_bbox_head.transformer.cams_embeds", {5, 256}},
+      {"pts_bbox_head.transformer.can_bus_mlp.0.weight", {128, 18}},
+      {"pts_bbox_head.transformer.can_bus_mlp.2.weight", {256, 128}},
+      {"pts_bbox_head.transformer.can_bus_mlp.norm.bias", {256}},
+      {L + "attentions.0.deformable_attention.sampling_offsets.weight", {256, 256}},
+      {L + "attentions.0.deformable_attention.attention_weights.weight", {128, 256}},
+      {L + "attentions.0.deformable_attention.attention_weights.bias", {128}},
+      {L + "attentions.0.deformable_attention.value_proj.weight", {256, 256}},
+      {L + "attentions.0.output_proj.weight", {256, 256}},
+      {L + "ffns.0.layers.0.0.weight", {512, 256}},
+      {L + "ffns.0.layers.1.weight", {256, 512}},
+      {L + "norms.1.bias", {256}},
+      {D + "conv_layers.2.conv.weight", {256, 256, 3, 3}},
+      {D + "conv_layers.2.bn.num_batches_tracked", {}},
+      {D + "aspp_head.aspp_modules.0.conv.weight", {256, 256, 1, 1}},
+      {D + "aspp_head.aspp_modules.3.conv.weight", {256, 256, 3, 3}},
+      {D + "aspp_head.bottleneck.conv.weight", {256, 1024, 3, 3}},
+      {D + "deconv.conv.weight", {1024, 256, 3, 3}},
+      {D + "deconv.bn.running_mean", {1024}},
+      {"pts_bbox_head.transformer.predicter.0.weight", {128, 64}},
+      {"pts_bbox_head.transformer.predicter.2.weight", {16, 128}},
+      {"pts_bbox_head.transformer.costvolume.resnet.conv_head.conv.weight", {16, 1008, 3, 3, 3}},
+  };
+  for (const auto& [k, s] : expected) {
+    ASSERT_TRUE(shapes.count(k)) << k;
+    EXPECT_EQ(shapes[k], s) << k;
+  }
+  // Exactly the official encoder-layer and decoder key sets.
+  int64_t layer_keys = 0, decoder_params = 0;
+  for (const auto& [k, s] : shapes) {
+    if (k.rfind(L, 0) == 0) ++layer_keys;
+  }
+  EXPECT_EQ(layer_keys, 16);  // 6 deformable attention + 2 output_proj + 4 FFN + 4 norms
+  for (const auto& p : net->pts_bbox_head->transformer->occupancy_decoder->conv_decoder->parameters()) decoder_params += p.numel();
+  // 3 x (256·256·9 + 512) + (256·256 + 3·256·256·9 + 4·512) + (1024·256·9 + 512) + (256·1024·9 + 2048)
+  EXPECT_EQ(decoder_params, 3 * (589824 + 512) + (65536 + 3 * 589824 + 4 * 512) + (2359296 + 512) + (2359296 + 2048));
+  EXPECT_FALSE(shapes.count("pts_bbox_head.transformer.occupancy_decoder.predicter.0.weight"));
+  // No TSA keys without TSA, and norms.2 only with it.
+  EXPECT_FALSE(shapes.count(L + "norms.2.weight"));
+}
+
+TEST(OccupancyNetwork, TemporalSelfAttentionKeys) {
+  ModelConfig cfg = tiny_model(FusionKind::TemporalSelfAttention);
+  cfg.encoder.embed_dims = cfg.neck.out_channels = 256;
+  cfg.encoder.num_heads = 8;
+  OccupancyNetwork net(cfg, tiny_grid());
+  std::map<std::string, std::vector<int64_t>> shapes;
+  for (const auto& [k, v] : state_dict(*net)) shapes[k] = v.sizes().vec();
+  const std::string L = "pts_bbox_head.transformer.encoder.layers.0.";
+  EXPECT_EQ(shapes.at(L + "attentions.0.sampling_offsets.weight"), (std::vector<int64_t>{128, 512}));
+  EXPECT_EQ(shapes.at(L + "attentions.0.attention_weights.weight"), (std::vector<int64_t>{64, 512}));
+  EXPECT_EQ(shapes.at(L + "attentions.0.value_proj.weight"), (std::vector<int64_t>{256, 256}));
+  EXPECT_EQ(shapes.at(L + "attentions.1.deformable_attention.value_proj.weight"), (std::vector<int64_t>{256, 256}));
+  EXPECT_TRUE(shapes.count(L + "norms.2.weight"));
+}
+
+TEST(OccupancyNetwork, InitialisationFollowsTheSpec) {
+  OccupancyNetwork net(tiny_model(), tiny_grid());
+  const auto& sca = net->pts_bbox_head->transformer->encoder->layers[0]->as<BEVEncoderLayerImpl>()
+                        ->attentions[0]->as<SpatialCrossAttentionImpl>();
+  const auto& msda = sca->deformable_attention;
+  EXPECT_EQ(msda->sampling_offsets->weight.abs().max().item<float>(), 0.0f);
+  EXPECT_EQ(msda->attention_weights->weight.abs().max().item<float>(), 0.0f);
+  EXPECT_EQ(sca->output_proj->bias.abs().max().item<float>(), 0.0f);
+  // Head 0 points along +x: offsets (1, 0), (2, 0), ... for points 0, 1, ...
+  const auto bias = msda->sampling_offsets->bias.view({4, 4, 4, 2});
+  EXPECT_FLOAT_EQ(bias[0][0][1][0].item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(bias[0][0][1][1].item<float>(), 0.0f);
+  // Head 1 of 4 (90°): (0, 1) scaled by point index + 1.
+  EXPECT_NEAR(bias[1][2][2][0].item<float>(), 0.0f, 1e-6);
+  EXPECT_NEAR(bias[1][2][2][1].item<float>(), 3.0f, 1e-6);
+}
+
+TEST(StateDict, StrictLoadingRoundTripsAndListsEveryProblem) {
+  torch::manual_seed(5);
+  OccupancyNetwork a(tiny_model(), tiny_grid()), b(tiny_model(), tiny_grid());
+  auto sd = state_dict(*a);
+  load_state_dict_strict(*b, sd, "weights.safetensors");
+  for (const auto& [k, v] : state_dict(*b)) {
+    const auto it = std::find_if(sd.begin(), sd.end(), [&](const auto& e) { return e.first == k; });
+    ASSERT_NE(it, sd.end());
+    EXPECT_TRUE(torch::equal(it->second, v)) << k;
+  }
+  auto bad = sd;
+  bad.erase(bad.begin());                                        // missing
+  bad.emplace_back("img_backbone.extra.weight", torch::zeros(1));  // unknown
+  for (auto& [k, v] : bad) {
+    if (k == "pts_bbox_head.transformer.level_embeds") v = torch::zeros({3, 64});  // mis-shaped
+  }
+  try {
+    load_state_dict_strict(*b, bad, "weights.safetensors");
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("weights.safetensors"), std::string::npos) << m;
+    EXPECT_NE(m.find("1 unknown: img_backbone.extra.weight"), std::string::npos) << m;
+    EXPECT_NE(m.find("1 missing: " + sd.front().first), std::string::npos) << m;
+    EXPECT_NE(m.find("pts_bbox_head.transformer.level_embeds (file [3, 64], model [4, 64])"), std::string::npos) << m;
+  }
+}
+
+TEST(OccupancyNetwork, ConfigMismatchIsAUsageError) {
+  auto cfg = tiny_model(FusionKind::CostVolume);
+  cfg.encoder.embed_dims = cfg.neck.out_channels = 60;  // not divisible by Z = 8
+  cfg.encoder.num_heads = 4;
+  EXPECT_THROW(validate_model_config(cfg, tiny_grid()), Error);
+  cfg = tiny_model();
+  cfg.neck.out_channels = 32;
+  EXPECT_THROW(validate_model_config(cfg, tiny_grid()), Error);
+}
+
+}  // namespace
+}  // namespace cvtocc
