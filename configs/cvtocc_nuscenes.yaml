@@ -12,6 +12,7 @@ data:
     sampled_frames: 7
     test_offsets: [6, 5, 4, 3, 2, 1, 0]
 model:
+  input_size: [928, 1600]
   num_cameras: 6
   num_classes: 18
   positional_encoding: learned2d

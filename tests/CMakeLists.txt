@@ -50,6 +50,10 @@ cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp
   DEPENDS cvtocc::config LABELS unit)
 
+cvtocc_add_test_suite(parity_tests
+  SOURCES parity/stage_runner_test.cpp
+  DEPENDS cvtocc::parity LABELS unit)
+
 cvtocc_add_test_suite(cli_tests
   SOURCES apps/cli_test.cpp
   DEPENDS cvtocc::core LABELS unit)
@@ -64,3 +68,7 @@ endif()
 add_test(NAME tools.converters
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_converters.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(tools.converters PROPERTIES LABELS unit)
+# tools/pth_to_safetensors.py needs torch (Debian's python3-torch, installed by scripts/install-deps.sh).
+add_test(NAME tools.pth_to_safetensors
+         COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_pth_to_safetensors.py" --cvtocc $<TARGET_FILE:cvtocc>)
+set_tests_properties(tools.pth_to_safetensors PROPERTIES LABELS unit)

@@ -4,8 +4,10 @@ add_executable(cvtocc
   cmd_config.cpp
   cmd_inspect_data.cpp
   cmd_synth.cpp
-  cmd_bench.cpp)
-target_link_libraries(cvtocc PRIVATE cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
+  cmd_bench.cpp
+  cmd_inspect_model.cpp
+  cmd_run_module.cpp)
+target_link_libraries(cvtocc PRIVATE cvtocc::parity cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.
 set_target_properties(cvtocc PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

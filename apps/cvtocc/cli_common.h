@@ -38,5 +38,7 @@ void register_config_command(CLI::App& app, const GlobalOptions& globals);
 void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals);
 void register_synth_command(CLI::App& app, const GlobalOptions& globals);
 void register_bench_command(CLI::App& app, const GlobalOptions& globals);
+void register_inspect_model_command(CLI::App& app, const GlobalOptions& globals);
+void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

@@ -18,6 +18,8 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_inspect_data_command,
     cvtocc::cli::register_synth_command,
     cvtocc::cli::register_bench_command,
+    cvtocc::cli::register_inspect_model_command,
+    cvtocc::cli::register_run_module_command,
 };
 
 int run(int argc, char** argv) {

@@ -13,6 +13,7 @@ data:
     workers: 1
     prefetch: 2
 model:
+  input_size: [96, 160]
   backbone:
     depth: 18
     style: pytorch

@@ -11,3 +11,4 @@ add_subdirectory(losses)
 # ExperimentConfig that a YAML file in configs/ describes. It sits above every layer whose options it holds
 # and below the layers that consume a whole experiment (train, eval, infer).
 add_subdirectory(config)
+add_subdirectory(parity)

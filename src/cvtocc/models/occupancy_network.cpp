@@ -43,6 +43,8 @@ void ModelConfig::visit(ConfigVisitor& v) {
   v.choice("positional_encoding", positional_encoding, {"learned3d", "learned2d"},
            "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");
   field(v, "positional_height_rows", positional_height_rows, "learned3d: rows of the height embedding (official 9999)");
+  field(v, "input_size", input_size, "padded image size [H, W] the config is built for (Waymo 640 x 960, nuScenes 928 x 1600); inspect-model and bench use it");
+  v.check(input_size.size() == 2 && input_size[0] > 0 && input_size[1] > 0, "input_size", "must be [H, W], positive");
   v.check(num_cameras >= 1, "num_cameras", "must be at least 1");
   v.check(num_classes >= 2, "num_classes", "must be at least 2");
   v.check(positional_height_rows >= 1, "positional_height_rows", "must be at least 1");

@@ -57,6 +57,8 @@ struct ModelConfig {
   int64_t num_classes = 16;            ///< Waymo 16 (free = 15), nuScenes 18 (free = 17)
   std::string positional_encoding = "learned3d";  ///< learned3d (Waymo) | learned2d (nuScenes)
   int64_t positional_height_rows = 9999;          ///< learned3d: rows of the height embedding
+  /// Padded network input [H, W] the config is built for (inspect-model and bench use it; Waymo 640 x 960).
+  std::vector<int64_t> input_size{640, 960};
   void visit(ConfigVisitor& v);
 };
 

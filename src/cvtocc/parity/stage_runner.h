@@ -1,0 +1,34 @@
+// The parity harness behind `cvtocc run-module`: one stage of the network on named input tensors, with
+// weights keyed by the stage's own parameter names, returning named outputs (and gradients). Stages,
+// tensor names and layouts are documented in docs/parity.md.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "cvtocc/config/experiment_config.h"
+#include "cvtocc/data/npy.h"
+
+namespace cvtocc {
+
+/// backbone, neck, encoder, temporal_fusion, decoder, head, loss, model
+const std::vector<std::string>& stage_names();
+
+/// The official key prefix the stage's own parameter names continue ("img_backbone." for the backbone,
+/// "" for the whole model; the encoder, decoder and fusion stages take a subset of their prefix).
+std::string stage_weight_prefix(const ExperimentConfig& cfg, const std::string& stage);
+
+struct StageRunOptions {
+  bool train = false;  ///< train mode (dropout, batch statistics) instead of eval mode
+  bool grad = false;   ///< also the gradients of Σ outputs w.r.t. the float inputs and the parameters
+};
+
+/// Runs `stage`. weights: the stage's own names (may be empty: the config's initialisation, seeded by the
+/// caller); unknown, missing or mis-shaped weights are an input Error naming `weights_source`. Missing or
+/// mis-shaped inputs are an input Error naming `inputs_source`.
+/// Outputs: the stage's tensors, then with grad "grad.input.<name>" and "grad.param.<name>".
+NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, const NamedTensors& inputs,
+                       const std::string& inputs_source, const NamedTensors& weights,
+                       const std::string& weights_source, const StageRunOptions& opts);
+
+}  // namespace cvtocc
