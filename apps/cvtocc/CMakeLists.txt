@@ -5,6 +5,7 @@ add_executable(cvtocc
   cmd_inspect_data.cpp
   cmd_synth.cpp
   cmd_bench.cpp
+  cmd_bench_network.cpp
   cmd_inspect_model.cpp
   cmd_run_module.cpp)
 target_link_libraries(cvtocc PRIVATE cvtocc::parity cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)

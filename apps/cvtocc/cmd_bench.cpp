@@ -48,6 +48,7 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals) {
       write_text_atomically(opts->json, j.dump(1) + "\n");
     }
   });
+  add_bench_network_commands(bench, globals);
 }
 
 }  // namespace cvtocc::cli

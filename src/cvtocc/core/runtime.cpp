@@ -3,7 +3,9 @@
 #include <dlfcn.h>
 #include <link.h>
 
+#include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -96,6 +98,38 @@ std::string build_report() {
       << "threads: " << info.threads << " of " << hardware_threads() << " cores\n"
       << "BLAS: " << info.blas << "\n";
   return out.str();
+}
+
+}  // namespace cvtocc
+
+namespace cvtocc {
+
+namespace {
+int64_t proc_status_kib(const char* key) {
+  std::FILE* f = std::fopen("/proc/self/status", "r");
+  if (!f) return 0;
+  char line[256];
+  int64_t kib = 0;
+  const size_t n = std::strlen(key);
+  while (std::fgets(line, sizeof line, f)) {
+    if (std::strncmp(line, key, n) == 0) {
+      kib = std::atoll(line + n);
+      break;
+    }
+  }
+  std::fclose(f);
+  return kib;
+}
+}  // namespace
+
+int64_t peak_rss_bytes() { return proc_status_kib("VmHWM:") * 1024; }
+int64_t current_rss_bytes() { return proc_status_kib("VmRSS:") * 1024; }
+
+bool reset_peak_rss() {
+  std::FILE* f = std::fopen("/proc/self/clear_refs", "w");
+  if (!f) return false;
+  const bool ok = std::fputs("5", f) >= 0;
+  return std::fclose(f) == 0 && ok;
 }
 
 }  // namespace cvtocc

@@ -33,3 +33,14 @@ std::string build_report();
 const char* build_commit();
 
 }  // namespace cvtocc
+
+namespace cvtocc {
+
+/// Peak resident set size of this process in bytes (VmHWM), 0 where /proc is unavailable.
+int64_t peak_rss_bytes();
+/// Current resident set size in bytes (VmRSS), 0 where /proc is unavailable.
+int64_t current_rss_bytes();
+/// Resets the peak to the current RSS (Linux /proc/self/clear_refs "5"); false where unsupported.
+bool reset_peak_rss();
+
+}  // namespace cvtocc

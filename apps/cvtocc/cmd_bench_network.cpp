@@ -1,0 +1,228 @@
+// cvtocc bench model | cost-volume: time and peak memory of the network and of the cost-volume construction.
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include "cli_common.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/geometry/line_of_sight.h"
+#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/ops/cost_volume_sampling.h"
+
+namespace cvtocc::cli {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+double mib(int64_t bytes) { return static_cast<double>(bytes) / (1024.0 * 1024.0); }
+
+/// A ring of N pinhole cameras 1.5 m up, camera c looking along yaw 2πc/N, focal W/2, for an H x W image.
+torch::Tensor ring_cameras(int64_t N, int64_t H, int64_t W) {
+  auto m = torch::eye(4, torch::kFloat64).repeat({N, 1, 1});
+  for (int64_t c = 0; c < N; ++c) {
+    const double yaw = 2.0 * M_PI * static_cast<double>(c) / static_cast<double>(N);
+    const auto R = torch::tensor({{std::sin(yaw), -std::cos(yaw), 0.0}, {0.0, 0.0, -1.0}, {std::cos(yaw), std::sin(yaw), 0.0}},
+                                 torch::kFloat64);
+    const auto K = torch::tensor({{W / 2.0, 0.0, W / 2.0}, {0.0, W / 2.0, H / 2.0}, {0.0, 0.0, 1.0}}, torch::kFloat64);
+    const auto KR = torch::matmul(K, R);
+    m[c].slice(0, 0, 3).slice(1, 0, 3).copy_(KR);
+    m[c].slice(0, 0, 3).select(1, 3).copy_(-torch::matmul(KR, torch::tensor({0.0, 0.0, 1.5}, torch::kFloat64)));
+  }
+  return m;
+}
+
+/// Poses of T frames driving along x at `speed` m per frame with a slight yaw drift; current last.
+torch::Tensor driving_poses(int64_t T, double speed) {
+  auto poses = torch::eye(4, torch::kFloat64).repeat({T, 1, 1});
+  for (int64_t k = 0; k < T; ++k) {
+    const double back = static_cast<double>(T - 1 - k);
+    const double yaw = -0.01 * back;
+    poses[k][0][0] = std::cos(yaw);
+    poses[k][0][1] = -std::sin(yaw);
+    poses[k][1][0] = std::sin(yaw);
+    poses[k][1][1] = std::cos(yaw);
+    poses[k][0][3] = -speed * back;
+  }
+  return poses;
+}
+
+struct Measured {
+  double seconds = 1e300;
+  int64_t peak_bytes = 0;  ///< peak RSS above the RSS before the inputs were made
+};
+
+}  // namespace
+
+void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
+  // ---- bench cost-volume --------------------------------------------------------------------------------
+  struct CvOptions {
+    std::string preset = "paper";
+    int repeat = 0;
+    std::string json;
+  };
+  auto cv = std::make_shared<CvOptions>();
+  auto* c = bench->add_subcommand("cost-volume", "time and peak memory of the cost-volume op, its grid_sample reference and the whole module");
+  c->add_option("--preset", cv->preset, "paper (200x200x16, 7 frames x 9 scales, 16 channels) | tiny (50x50x8, 4 x 9, 8)")
+      ->check(CLI::IsMember({"paper", "tiny"}));
+  c->add_option("--repeat", cv->repeat, "runs of each part, the fastest reported; default: paper 1, tiny 3");
+  c->add_option("--json", cv->json, "also write the figures as JSON to this file; default: none");
+  c->callback([cv, &globals]() {
+    torch::manual_seed(globals.seed);
+    torch::NoGradGuard no_grad;
+    const bool paper = cv->preset == "paper";
+    GridConfig g;
+    if (!paper) g.voxel_size = {1.6, 1.6, 0.8};
+    const VoxelGrid grid(g);
+    const int64_t T = paper ? 7 : 4, C = paper ? 16 : 8, Z = grid.size_z(), H = grid.size_y(), W = grid.size_x();
+    const int repeat = cv->repeat > 0 ? cv->repeat : (paper ? 1 : 3);
+    const auto scales = round_scales_to_float32(default_line_of_sight_scales());
+    const int64_t S = static_cast<int64_t>(scales.size());
+    const int64_t out_bytes = T * S * C * Z * H * W * 4, in_bytes = T * C * Z * H * W * 4;
+    auto measure = [&](const std::function<torch::Tensor(const torch::Tensor&, const torch::Tensor&)>& f,
+                       torch::Tensor* keep) {
+      Measured m;
+      for (int r = 0; r < repeat; ++r) {
+        const int64_t base = current_rss_bytes();
+        reset_peak_rss();
+        const auto volumes = torch::randn({T, C, Z, H, W});
+        const auto rel = relative_transforms(driving_poses(T, 1.0));
+        const auto t0 = Clock::now();
+        auto out = f(volumes, rel);
+        m.seconds = std::min(m.seconds, seconds_since(t0));
+        m.peak_bytes = std::max(m.peak_bytes, peak_rss_bytes() - base);
+        if (keep && r == 0) *keep = out;
+      }
+      return m;
+    };
+    torch::manual_seed(globals.seed);
+    torch::Tensor fast_out, ref_out;
+    const auto op = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+      return ops::cost_volume_sample(v, r, scales, grid, T); }, nullptr);
+    const auto ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+      return ops::cost_volume_sample_reference(v, r, scales, grid, T); }, nullptr);
+    // Agreement on one shared input (after the timed runs, so their peaks stay separate).
+    double max_diff = 0;
+    {
+      const auto volumes = torch::randn({T, C, Z, H, W});
+      const auto rel = relative_transforms(driving_poses(T, 1.0));
+      max_diff = (ops::cost_volume_sample(volumes, rel, scales, grid, T) -
+                  ops::cost_volume_sample_reference(volumes, rel, scales, grid, T)).abs().max().item<double>();
+    }
+    CostVolumeOptions mo;
+    mo.grid = g;
+    mo.channels = C;
+    mo.slots = T;
+    CostVolumeFusion module(mo);
+    module->eval();
+    Measured mod;
+    for (int r = 0; r < repeat; ++r) {
+      const int64_t base = current_rss_bytes();
+      reset_peak_rss();
+      const auto bev = torch::randn({T, H * W, C * Z});
+      const auto poses = driving_poses(T, 1.0);
+      const auto t0 = Clock::now();
+      const auto out = module->forward(bev, poses);
+      mod.seconds = std::min(mod.seconds, seconds_since(t0));
+      mod.peak_bytes = std::max(mod.peak_bytes, peak_rss_bytes() - base);
+    }
+    const BuildInfo info = build_info();
+    std::printf("bench cost-volume --preset %s: grid %lldx%lldx%lld, %lld frames x %lld scales x %lld channels; %d threads\n",
+                cv->preset.c_str(), (long long)W, (long long)H, (long long)Z, (long long)T, (long long)S, (long long)C,
+                info.threads);
+    std::printf("  inputs %.1f MiB, output %.1f MiB (bound for the op: (inputs + output) x 1.1 = %.1f MiB)\n",
+                mib(in_bytes), mib(out_bytes), mib(in_bytes + out_bytes) * 1.1);
+    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "op (cost_volume_sample)", op.seconds, mib(op.peak_bytes));
+    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "reference (grid_sample per scale)", ref.seconds, mib(ref.peak_bytes));
+    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "module (op + TemporalNet + gate)", mod.seconds, mib(mod.peak_bytes));
+    std::printf("  op / reference time: %.3f; op max |diff| vs reference: %.3g\n", op.seconds / ref.seconds, max_diff);
+    if (!cv->json.empty()) {
+      nlohmann::json j = {{"bench", "cost-volume"}, {"preset", cv->preset}, {"threads", info.threads},
+                          {"input_bytes", in_bytes}, {"output_bytes", out_bytes},
+                          {"op", {{"seconds", op.seconds}, {"peak_bytes", op.peak_bytes}}},
+                          {"reference", {{"seconds", ref.seconds}, {"peak_bytes", ref.peak_bytes}}},
+                          {"module", {{"seconds", mod.seconds}, {"peak_bytes", mod.peak_bytes}}},
+                          {"max_abs_diff", max_diff}, {"cvtocc", info.version + " " + info.commit}};
+      write_text_atomically(cv->json, j.dump(1) + "\n");
+    }
+  });
+
+  // ---- bench model ----------------------------------------------------------------------------------------
+  struct ModelOptions {
+    ConfigOptions config;
+    int iters = 1;
+    bool history = true;
+    std::string json;
+  };
+  auto mo = std::make_shared<ModelOptions>();
+  auto* m = bench->add_subcommand("model", "time and peak memory of one forward pass per stage at the config's input size");
+  mo->config.add_to(m, true);
+  m->add_option("--iters", mo->iters, "timed forward passes after one warm-up; default: 1")->check(CLI::PositiveNumber);
+  m->add_flag("!--no-history", mo->history, "run without history BEVs; default: a full history of fusion.slots - 1 frames");
+  m->add_option("--json", mo->json, "also write the figures as JSON to this file; default: none");
+  m->callback([mo, &globals]() {
+    const ExperimentConfig cfg = mo->config.resolve();
+    torch::manual_seed(globals.seed);
+    torch::NoGradGuard no_grad;
+    const int64_t base = current_rss_bytes();
+    reset_peak_rss();
+    OccupancyNetwork net(cfg.model, cfg.grid);
+    net->eval();
+    const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
+    const auto images = torch::rand({N, 3, H, W}) * 255;
+    const auto ego2img = ring_cameras(N, H, W);
+    const int64_t hist = mo->history && cfg.model.fusion.kind != FusionKind::None ? cfg.model.fusion.slots - 1 : 0;
+    const auto history = torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1;
+    const auto poses = driving_poses(hist + 1, 1.0);
+    const int64_t model_bytes = peak_rss_bytes() - base;
+    std::map<std::string, double> best{{"backbone+neck", 1e300}, {"encoder", 1e300}, {"temporal_fusion", 1e300},
+                                       {"decoder", 1e300}, {"total", 1e300}};
+    int64_t peak = 0;
+    for (int it = 0; it <= mo->iters; ++it) {  // iteration 0 warms up
+      const auto t0 = Clock::now();
+      auto t = t0;
+      auto lap = [&](const char* name) {
+        const double s = seconds_since(t);
+        if (it > 0) best[name] = std::min(best[name], s);
+        t = Clock::now();
+      };
+      const auto feats = net->image_features(images);
+      lap("backbone+neck");
+      torch::Tensor prev;
+      if (hist > 0 && cfg.model.fusion.kind == FusionKind::TemporalSelfAttention) prev = history[hist - 1];
+      const auto bev = net->encode(feats, ego2img, H, W, prev);
+      lap("encoder");
+      torch::Tensor fused = bev;
+      if (hist > 0 && cfg.model.fusion.kind != FusionKind::TemporalSelfAttention) {
+        fused = net->fuse(torch::cat({history, bev.unsqueeze(0)}), poses).bev;
+      }
+      lap("temporal_fusion");
+      const auto logits = net->decode(fused);
+      lap("decoder");
+      if (it > 0) best["total"] = std::min(best["total"], seconds_since(t0));
+      peak = std::max(peak, peak_rss_bytes() - base);
+    }
+    const BuildInfo info = build_info();
+    std::printf("bench model --config %s: %lld cameras x %lldx%lld, grid %lldx%lldx%lld, fusion %s, %lld history frames; %d threads\n",
+                mo->config.file.c_str(), (long long)N, (long long)H, (long long)W, (long long)net->grid().size_x(),
+                (long long)net->grid().size_y(), (long long)net->grid().size_z(),
+                enum_name(cfg.model.fusion.kind, fusion_kind_names()), (long long)hist, info.threads);
+    nlohmann::json j = {{"bench", "model"}, {"config", mo->config.file}, {"threads", info.threads},
+                        {"input_size", cfg.model.input_size}, {"history_frames", hist},
+                        {"cvtocc", info.version + " " + info.commit}};
+    for (const auto& name : {"backbone+neck", "encoder", "temporal_fusion", "decoder", "total"}) {
+      std::printf("  %-16s %9.3f s\n", name, best[name]);
+      j["seconds"][name] = best[name];
+    }
+    std::printf("  peak memory: %.1f MiB above start (model and inputs %.1f MiB)\n", mib(peak), mib(model_bytes));
+    j["peak_bytes"] = peak;
+    j["model_and_inputs_bytes"] = model_bytes;
+    if (!mo->json.empty()) write_text_atomically(mo->json, j.dump(1) + "\n");
+  });
+}
+
+}  // namespace cvtocc::cli
