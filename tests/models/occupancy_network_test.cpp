@@ -100,7 +100,7 @@ TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
     const auto out = net->forward(torch::rand({5, 3, 96, 160}) * 255, ring_ego2img(5, 160, 96), 96, 160, history, poses);
     EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << enum_name(kind, fusion_kind_names());
     EXPECT_EQ(out.refine_logits.defined(), kind == FusionKind::CostVolume);
-    if (kind == FusionKind::CostVolume) EXPECT_EQ(out.refine_logits.sizes(), (std::vector<int64_t>{50, 50, 8, 2}));
+    if (kind == FusionKind::CostVolume) { EXPECT_EQ(out.refine_logits.sizes(), (std::vector<int64_t>{50, 50, 8, 2})); }
   }
 }
 
@@ -211,7 +211,7 @@ TEST(ResNet, FrozenStagesAndNormEval) {
     EXPECT_EQ(p.value().requires_grad(), !frozen) << p.key();
   }
   for (const auto& m : net->modules(false)) {
-    if (m->as<torch::nn::BatchNorm2d>()) EXPECT_FALSE(m->is_training());
+    if (m->as<torch::nn::BatchNorm2d>()) { EXPECT_FALSE(m->is_training()); }
   }
   EXPECT_TRUE(net->layers[2]->is_training());
   EXPECT_EQ(net->out_channels(), (std::vector<int64_t>{128, 256, 512}));
@@ -350,6 +350,47 @@ TEST(OccupancyNetwork, InitialisationFollowsTheSpec) {
   // Head 1 of 4 (90°): (0, 1) scaled by point index + 1.
   EXPECT_NEAR(bias[1][2][2][0].item<float>(), 0.0f, 1e-6);
   EXPECT_NEAR(bias[1][2][2][1].item<float>(), 3.0f, 1e-6);
+}
+
+// The nuScenes decoder: a per-cell MLP whose output splits z-major (channel = z·F + c), then the predicter.
+TEST(OccupancyDecoder, NuscenesMlpIsZMajor) {
+  torch::manual_seed(6);
+  DecoderConfig cfg;
+  cfg.kind = "mlp";
+  cfg.mlp_hidden = 12;
+  cfg.mlp_out = 8 * 3;  // Z = 8, F = 3
+  OccupancyDecoder dec(16, 8, 18, cfg);
+  EXPECT_EQ(dec->voxel_channels(), 3);
+  const int64_t H = 4, W = 5;
+  const auto bev = torch::randn({H * W, 16});
+  const auto logits = dec->forward(bev, H, W);
+  ASSERT_EQ(logits.sizes(), (std::vector<int64_t>{W, H, 8, 18}));
+  const int64_t h = 2, w = 3, z = 5;
+  const auto cell = dec->mlp_decoder->forward(bev[h * W + w]);  // (24)
+  const auto expected = dec->predicter->forward(cell.slice(0, z * 3, z * 3 + 3));
+  EXPECT_TRUE(torch::allclose(logits[w][h][z], expected, 1e-5, 1e-6));
+  std::map<std::string, std::vector<int64_t>> names;
+  for (const auto& [k, v] : state_dict(*dec)) names[k] = v.sizes().vec();
+  EXPECT_EQ(names.at("decoder.0.weight"), (std::vector<int64_t>{12, 16}));
+  EXPECT_EQ(names.at("predicter.2.weight"), (std::vector<int64_t>{18, 6}));
+}
+
+// The Waymo decoder's 1024 -> (64, 16) split: channel k -> (c = k div Z, z = k mod Z).
+TEST(OccupancyDecoder, ConvChannelSplitIsCMajor) {
+  torch::manual_seed(8);
+  DecoderConfig cfg;
+  cfg.conv_num = 1;
+  cfg.aspp_dilations = {1, 2};
+  cfg.pillar_h = 2;
+  OccupancyDecoder dec(8, 4, 5, cfg);  // E = 8, Z = 4 -> F = 4
+  dec->eval();
+  const int64_t H = 3, W = 6;
+  const auto bev = torch::randn({H * W, 8});
+  const auto logits = dec->forward(bev, H, W);
+  const auto maps = dec->conv_decoder->forward(bev.view({H, W, 8}).permute({2, 0, 1}).unsqueeze(0))[0];  // (16, H, W)
+  const int64_t h = 1, w = 4, z = 2;
+  const auto feature = torch::stack({maps[0 * 4 + z][h][w], maps[1 * 4 + z][h][w], maps[2 * 4 + z][h][w], maps[3 * 4 + z][h][w]});
+  EXPECT_TRUE(torch::allclose(logits[w][h][z], dec->predicter->forward(feature), 1e-5, 1e-6));
 }
 
 TEST(StateDict, StrictLoadingRoundTripsAndListsEveryProblem) {

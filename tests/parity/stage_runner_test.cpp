@@ -68,9 +68,13 @@ TEST(StageRunner, TemporalFusionForEveryKind) {
     ASSERT_TRUE(out.count("bev_fused")) << name;
     EXPECT_EQ(out.at("bev_fused").sizes(), (std::vector<int64_t>{2500, 64})) << name;
     EXPECT_EQ(out.count("refine_logits"), name == "cvtocc" ? 1u : 0u) << name;
-    if (name == "cvtocc") EXPECT_EQ(out.at("refine_logits").sizes(), (std::vector<int64_t>{50, 50, 8, 2}));
-    if (name == "bevformer_wotsa" || name == "bevformer") EXPECT_TRUE(torch::equal(out.at("bev_fused"), bev[2])) << name;
-    if (name == "bevformer") EXPECT_TRUE(torch::equal(out.at("prev_bev"), bev[1]));  // unaligned, as official
+    if (name == "cvtocc") { EXPECT_EQ(out.at("refine_logits").sizes(), (std::vector<int64_t>{50, 50, 8, 2})); }
+    if (name == "bevformer_wotsa" || name == "bevformer") {
+      EXPECT_TRUE(torch::equal(out.at("bev_fused"), bev[2])) << name;
+    }
+    if (name == "bevformer") {
+      EXPECT_TRUE(torch::equal(out.at("prev_bev"), bev[1]));  // unaligned, as official
+    }
   }
 }
 
