@@ -49,7 +49,7 @@ TEST(TemporalSampler, LargeIntervalJitterMatchesTheSpec) {
       ASSERT_TRUE(off == 5 * k || off == 5 * k + 1) << off;
       const bool s = off == 5 * k + 1;
       // Shifts are correlated: every slot older than a shifted one is shifted too (spec §9.2).
-      if (newer_shifted) EXPECT_TRUE(s);
+      if (newer_shifted) { EXPECT_TRUE(s); }
       newer_shifted = s;
       shifted[k] += s;
     }

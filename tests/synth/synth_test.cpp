@@ -130,8 +130,8 @@ TEST(SceneGenerator, EgoPosesFollowThePlannedSpeeds) {
       EXPECT_NEAR(step, scene.speeds[k] * 0.1, 0.01 * scene.speeds[k] * 0.1 + 1e-6) << k;
     }
     net = (scene.ego2world.back().translation() - scene.ego2world.front().translation()).norm() / 30.0;
-    if (profile == SpeedProfile::Fast) EXPECT_GT(net, 1.0);  // the paper's fast half: > 1 m per frame
-    if (profile != SpeedProfile::Fast) EXPECT_LT(net, 1.0);
+    if (profile == SpeedProfile::Fast) { EXPECT_GT(net, 1.0); }  // the paper's fast half: > 1 m per frame
+    if (profile != SpeedProfile::Fast) { EXPECT_LT(net, 1.0); }
   }
 }
 

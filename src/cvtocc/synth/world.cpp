@@ -82,12 +82,12 @@ double intersect(const Primitive& p, double c, double s, double r, const Vec3& o
       return t0;
     }
     case Shape::Cylinder: {
-      const double r = p.half.x, z0 = p.centre.z, z1 = p.centre.z + p.half.z;
+      const double radius = p.half.x, z0 = p.centre.z, z1 = p.centre.z + p.half.z;
       const double ox = o.x - p.centre.x, oy = o.y - p.centre.y;
       double best = -1;
       const double a = d.x * d.x + d.y * d.y;
       if (a > 1e-12) {
-        const double b = ox * d.x + oy * d.y, cc = ox * ox + oy * oy - r * r;
+        const double b = ox * d.x + oy * d.y, cc = ox * ox + oy * oy - radius * radius;
         const double disc = b * b - a * cc;
         if (disc >= 0) {
           const double sq = std::sqrt(disc);
@@ -96,7 +96,7 @@ double intersect(const Primitive& p, double c, double s, double r, const Vec3& o
               const double z = o.z + t * d.z;
               if (z >= z0 && z <= z1) {
                 best = t;
-                normal = {(ox + t * d.x) / r, (oy + t * d.y) / r, 0};
+                normal = {(ox + t * d.x) / radius, (oy + t * d.y) / radius, 0};
                 break;
               }
             }
@@ -108,7 +108,7 @@ double intersect(const Primitive& p, double c, double s, double r, const Vec3& o
           const double t = (zc - o.z) / d.z;
           if (t > t_min && t < t_max && (best < 0 || t < best)) {
             const double x = ox + t * d.x, y = oy + t * d.y;
-            if (x * x + y * y <= r * r) {
+            if (x * x + y * y <= radius * radius) {
               best = t;
               normal = {0, 0, zc == z1 ? 1.0 : -1.0};
             }

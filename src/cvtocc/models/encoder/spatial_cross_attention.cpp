@@ -78,7 +78,7 @@ torch::Tensor SpatialCrossAttentionImpl::forward(const torch::Tensor& query, con
                                                  const torch::Tensor& reference_points_cam,
                                                  const torch::Tensor& bev_mask, const torch::Tensor& spatial_shapes,
                                                  const torch::Tensor& level_start_index) {
-  const int64_t Q = query.size(0), E = query.size(1), N = value.size(0), A = reference_points_cam.size(2);
+  const int64_t N = value.size(0), A = reference_points_cam.size(2);
   TORCH_CHECK(reference_points_cam.size(0) == N && bev_mask.size(0) == N,
               "SpatialCrossAttention: camera counts of value, reference points and mask differ");
   // Per camera: the queries with at least one valid anchor, rebatched (zero padded) as the official code does.
@@ -105,7 +105,6 @@ torch::Tensor SpatialCrossAttentionImpl::forward(const torch::Tensor& query, con
   }
   const auto count = visible.sum(0).clamp_min(1).to(query.scalar_type()).unsqueeze(-1);  // (Q, 1)
   slots = slots / count;
-  (void)E;
   return dropout(output_proj(slots)) + query;
 }
 
