@@ -40,7 +40,7 @@ cvtocc_add_test_suite(ops_tests
 cvtocc_add_test_suite(models_tests
   SOURCES models/temporal_net_test.cpp models/cost_volume_test.cpp models/warp_concat_test.cpp
           models/occupancy_network_test.cpp models/tiny_training_test.cpp
-  DEPENDS cvtocc::models cvtocc::losses LABELS unit)
+  DEPENDS cvtocc::models cvtocc::losses cvtocc::synth LABELS unit)
 
 cvtocc_add_test_suite(losses_tests
   SOURCES losses/occupancy_losses_test.cpp
@@ -52,7 +52,7 @@ cvtocc_add_test_suite(config_tests
 
 cvtocc_add_test_suite(parity_tests
   SOURCES parity/stage_runner_test.cpp
-  DEPENDS cvtocc::parity LABELS unit)
+  DEPENDS cvtocc::parity cvtocc::synth LABELS unit)
 
 cvtocc_add_test_suite(cli_tests
   SOURCES apps/cli_test.cpp

@@ -12,6 +12,7 @@
 #include "cvtocc/geometry/line_of_sight.h"
 #include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/ops/cost_volume_sampling.h"
+#include "cvtocc/synth/camera_rig.h"
 
 namespace cvtocc::cli {
 
@@ -21,19 +22,10 @@ using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 double mib(int64_t bytes) { return static_cast<double>(bytes) / (1024.0 * 1024.0); }
 
-/// A ring of N pinhole cameras 1.5 m up, camera c looking along yaw 2πc/N, focal W/2, for an H x W image.
-torch::Tensor ring_cameras(int64_t N, int64_t H, int64_t W) {
-  auto m = torch::eye(4, torch::kFloat64).repeat({N, 1, 1});
-  for (int64_t c = 0; c < N; ++c) {
-    const double yaw = 2.0 * M_PI * static_cast<double>(c) / static_cast<double>(N);
-    const auto R = torch::tensor({{std::sin(yaw), -std::cos(yaw), 0.0}, {0.0, 0.0, -1.0}, {std::cos(yaw), std::sin(yaw), 0.0}},
-                                 torch::kFloat64);
-    const auto K = torch::tensor({{W / 2.0, 0.0, W / 2.0}, {0.0, W / 2.0, H / 2.0}, {0.0, 0.0, 1.0}}, torch::kFloat64);
-    const auto KR = torch::matmul(K, R);
-    m[c].slice(0, 0, 3).slice(1, 0, 3).copy_(KR);
-    m[c].slice(0, 0, 3).select(1, 3).copy_(-torch::matmul(KR, torch::tensor({0.0, 0.0, 1.5}, torch::kFloat64)));
-  }
-  return m;
+/// The synthetic rig matching the camera count (Waymo-like 5 or nuScenes-like 6) for a front image of H x W.
+torch::Tensor rig_ego2img(int64_t N, int64_t H, int64_t W) {
+  if (N != 5 && N != 6) throw usage_error("bench model: model.num_cameras must be 5 or 6 (the synthetic rigs), got ", N);
+  return stack_ego2img(synth::make_rig(N == 5 ? synth::RigKind::Waymo5 : synth::RigKind::Nuscenes6, W, H));
 }
 
 /// Poses of T frames driving along x at `speed` m per frame with a slight yaw drift; current last.
@@ -83,8 +75,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     const auto scales = round_scales_to_float32(default_line_of_sight_scales());
     const int64_t S = static_cast<int64_t>(scales.size());
     const int64_t out_bytes = T * S * C * Z * H * W * 4, in_bytes = T * C * Z * H * W * 4;
-    auto measure = [&](const std::function<torch::Tensor(const torch::Tensor&, const torch::Tensor&)>& f,
-                       torch::Tensor* keep) {
+    auto measure = [&](const std::function<torch::Tensor(const torch::Tensor&, const torch::Tensor&)>& f) {
       Measured m;
       for (int r = 0; r < repeat; ++r) {
         const int64_t base = current_rss_bytes();
@@ -92,19 +83,16 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
         const auto volumes = torch::randn({T, C, Z, H, W});
         const auto rel = relative_transforms(driving_poses(T, 1.0));
         const auto t0 = Clock::now();
-        auto out = f(volumes, rel);
+        const auto out = f(volumes, rel);
         m.seconds = std::min(m.seconds, seconds_since(t0));
         m.peak_bytes = std::max(m.peak_bytes, peak_rss_bytes() - base);
-        if (keep && r == 0) *keep = out;
       }
       return m;
     };
-    torch::manual_seed(globals.seed);
-    torch::Tensor fast_out, ref_out;
     const auto op = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
-      return ops::cost_volume_sample(v, r, scales, grid, T); }, nullptr);
+      return ops::cost_volume_sample(v, r, scales, grid, T); });
     const auto ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
-      return ops::cost_volume_sample_reference(v, r, scales, grid, T); }, nullptr);
+      return ops::cost_volume_sample_reference(v, r, scales, grid, T); });
     // Agreement on one shared input (after the timed runs, so their peaks stay separate).
     double max_diff = 0;
     {
@@ -174,7 +162,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     net->eval();
     const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
     const auto images = torch::rand({N, 3, H, W}) * 255;
-    const auto ego2img = ring_cameras(N, H, W);
+    const auto ego2img = rig_ego2img(N, H, W);
     const int64_t hist = mo->history && cfg.model.fusion.kind != FusionKind::None ? cfg.model.fusion.slots - 1 : 0;
     const auto history = torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1;
     const auto poses = driving_poses(hist + 1, 1.0);

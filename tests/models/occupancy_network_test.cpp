@@ -8,61 +8,13 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/models/state_dict.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
+#include "tiny_network.h"
 
 namespace cvtocc {
 namespace {
 
-// The tiny family's network (configs/tiny/bevformer_wotsa.yaml) on a 50 x 50 x 8 grid.
-GridConfig tiny_grid() {
-  GridConfig g;
-  g.voxel_size = {1.6, 1.6, 0.8};
-  return g;
-}
-
-ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
-  ModelConfig m;
-  m.backbone.depth = 18;
-  m.backbone.style = "pytorch";
-  m.backbone.frozen_stages = -1;
-  m.backbone.dcn_stages = {0, 0, 0, 1};
-  m.backbone.norm_eval = false;
-  m.backbone.norm_requires_grad = true;
-  m.neck.out_channels = 64;
-  m.encoder.embed_dims = 64;
-  m.encoder.num_layers = 2;
-  m.encoder.num_heads = 4;
-  m.encoder.ffn_channels = 128;
-  m.encoder.dropout = 0.0;
-  m.decoder.conv_num = 1;
-  m.decoder.aspp_dilations = {1, 2};
-  m.decoder.pillar_h = 2;
-  m.decoder.predicter_hidden = 32;
-  m.positional_height_rows = 8;
-  m.fusion.kind = kind;
-  m.fusion.slots = 3;
-  m.fusion.temporal_net_plan = {4, 8, 8, 4};
-  return m;
-}
-
-// A forward-looking camera ring: camera c looks along yaw 2πc/N, 1.5 m up; ego2img = K · ego2cam.
-torch::Tensor ring_ego2img(int64_t N, double width, double height) {
-  std::vector<torch::Tensor> mats;
-  for (int64_t c = 0; c < N; ++c) {
-    const double yaw = 2.0 * M_PI * c / N;
-    // camera axes in ego: z_cam = (cos, sin, 0), x_cam = (sin, -cos, 0), y_cam = (0, 0, -1)
-    auto R = torch::tensor({{std::sin(yaw), -std::cos(yaw), 0.0}, {0.0, 0.0, -1.0}, {std::cos(yaw), std::sin(yaw), 0.0}},
-                           torch::kFloat64);
-    auto E = torch::eye(4, torch::kFloat64);
-    E.slice(0, 0, 3).slice(1, 0, 3).copy_(R);
-    E.slice(0, 0, 3).select(1, 3).copy_(-torch::matmul(R, torch::tensor({0.0, 0.0, 1.5}, torch::kFloat64)));
-    auto K = torch::eye(4, torch::kFloat64);
-    K[0][0] = K[1][1] = width / 2.0;
-    K[0][2] = width / 2.0;
-    K[1][2] = height / 2.0;
-    mats.push_back(torch::matmul(K, E));
-  }
-  return torch::stack(mats);
-}
+using testing::tiny_grid;
+using testing::tiny_model;
 
 TEST(OccupancyNetwork, TinyShapesThroughEveryStage) {
   torch::manual_seed(0);
@@ -76,7 +28,7 @@ TEST(OccupancyNetwork, TinyShapesThroughEveryStage) {
   for (size_t l = 0; l < 4; ++l) {
     EXPECT_EQ(feats[l].sizes(), (std::vector<int64_t>{5, 64, sizes[l][0], sizes[l][1]}));
   }
-  const auto ego2img = ring_ego2img(5, 160, 96);
+  const auto ego2img = testing::waymo_rig_ego2img(160, 96);
   const auto bev = net->encode(feats, ego2img, 96, 160);
   EXPECT_EQ(bev.sizes(), (std::vector<int64_t>{2500, 64}));
   const auto logits = net->decode(bev);
@@ -97,7 +49,7 @@ TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
     auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
     poses[0][0][3] = -2.0;
     poses[1][0][3] = -1.0;
-    const auto out = net->forward(torch::rand({5, 3, 96, 160}) * 255, ring_ego2img(5, 160, 96), 96, 160, history, poses);
+    const auto out = net->forward(torch::rand({5, 3, 96, 160}) * 255, testing::waymo_rig_ego2img(160, 96), 96, 160, history, poses);
     EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << enum_name(kind, fusion_kind_names());
     EXPECT_EQ(out.refine_logits.defined(), kind == FusionKind::CostVolume);
     if (kind == FusionKind::CostVolume) { EXPECT_EQ(out.refine_logits.sizes(), (std::vector<int64_t>{50, 50, 8, 2})); }

@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/synth/camera_rig.h"
 
 namespace cvtocc {
 namespace {
@@ -23,17 +24,7 @@ NamedTensors run(const ExperimentConfig& cfg, const std::string& stage, const Na
   return run_stage(cfg, stage, in, "inputs.safetensors", {}, "", o);
 }
 
-torch::Tensor cameras() {
-  auto m = torch::eye(4, torch::kFloat64).repeat({5, 1, 1});
-  for (int c = 0; c < 5; ++c) {
-    const double yaw = 2.0 * M_PI * c / 5;
-    auto R = torch::tensor({{std::sin(yaw), -std::cos(yaw), 0.0}, {0.0, 0.0, -1.0}, {std::cos(yaw), std::sin(yaw), 0.0}},
-                           torch::kFloat64);
-    auto K = torch::tensor({{80.0, 0.0, 80.0}, {0.0, 80.0, 48.0}, {0.0, 0.0, 1.0}}, torch::kFloat64);
-    m[c].slice(0, 0, 3).slice(1, 0, 3).copy_(torch::matmul(K, R));
-  }
-  return m;
-}
+torch::Tensor cameras() { return stack_ego2img(synth::make_rig(synth::RigKind::Waymo5, 160, 96)); }
 
 TEST(StageRunner, StagesComposeToTheModel) {
   const auto cfg = tiny();

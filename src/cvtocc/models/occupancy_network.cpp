@@ -135,6 +135,8 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
   pts_bbox_head = register_module("pts_bbox_head", OccupancyHead(cfg, grid_cfg));
   anchors_ = pillar_reference_points(grid_, cfg.encoder.num_points_in_pillar);
   ref_2d_ = bev_reference_points_2d(grid_.size_y(), grid_.size_x());
+  const auto mesh = torch::meshgrid({grid_.axis_centres(1), grid_.axis_centres(0)}, "ij");  // (H, W): y, x
+  bev_cells_ = torch::stack({mesh[1], mesh[0], torch::zeros_like(mesh[0]), torch::ones_like(mesh[0])}, -1).view({-1, 4});
   reset_parameters();
 }
 
@@ -210,10 +212,7 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
   // Each current cell centre (z = 0) mapped into the previous frame by inv(P_prev)·P_t, sampled bilinearly.
   const int64_t H = grid_.size_y(), W = grid_.size_x(), E = prev_bev.size(1);
   const auto rel = relative_transforms(torch::stack({prev_ego2global, ego2global}).to(torch::kFloat64))[0];
-  const auto xs = grid_.axis_centres(0), ys = grid_.axis_centres(1);
-  const auto mesh = torch::meshgrid({ys, xs}, "ij");  // (H, W): y, x
-  const auto pts = torch::stack({mesh[1], mesh[0], torch::zeros_like(mesh[0]), torch::ones_like(mesh[0])}, -1);
-  const auto warped = torch::matmul(pts.view({-1, 4}), rel.t()).slice(1, 0, 3);  // (Q, 3)
+  const auto warped = torch::matmul(bev_cells_, rel.t()).slice(1, 0, 3);  // (Q, 3)
   const auto g = grid_.normalize(warped).to(prev_bev.scalar_type()).slice(1, 0, 2).view({1, H, W, 2});
   const auto img = prev_bev.view({H, W, E}).permute({2, 0, 1}).unsqueeze(0);
   namespace F = torch::nn::functional;
@@ -225,6 +224,13 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
 NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
                                             int64_t image_w, const torch::Tensor& history_bevs,
                                             const torch::Tensor& ego2global) {
+  return forward_features(image_features(images), ego2img, image_h, image_w, history_bevs, ego2global);
+}
+
+NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Tensor>& features,
+                                                     const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
+                                                     const torch::Tensor& history_bevs,
+                                                     const torch::Tensor& ego2global) {
   const bool has_history = history_bevs.defined() && history_bevs.size(0) > 0;
   if (has_history) {
     TORCH_CHECK(ego2global.defined() && ego2global.size(0) == history_bevs.size(0) + 1,
@@ -237,7 +243,7 @@ NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const t
     const int64_t T = ego2global.size(0);
     prev = previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);
   }
-  out.bev = encode(image_features(images), ego2img, image_h, image_w, prev);
+  out.bev = encode(features, ego2img, image_h, image_w, prev);
   if (has_history && (cfg_.fusion.kind == FusionKind::CostVolume || cfg_.fusion.kind == FusionKind::WarpConcat)) {
     auto fused = fuse(torch::cat({history_bevs, out.bev.unsqueeze(0)}), ego2global);
     out.fused_bev = fused.bev;

@@ -115,6 +115,10 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// (history_bevs undefined or empty: no history).
   NetworkOutput forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
                         const torch::Tensor& history_bevs, const torch::Tensor& ego2global);
+  /// forward() from the neck's maps on: encoder, fusion, decoder (the head).
+  NetworkOutput forward_features(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
+                                 int64_t image_h, int64_t image_w, const torch::Tensor& history_bevs,
+                                 const torch::Tensor& ego2global);
 
   /// The official initialisation when training from scratch (spec §3.14).
   void reset_parameters();
@@ -135,6 +139,7 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   VoxelGrid grid_;
   torch::Tensor anchors_;  ///< (A, Q, 3) float32 pillar reference points
   torch::Tensor ref_2d_;   ///< (Q, 2) float32
+  torch::Tensor bev_cells_;  ///< (Q, 4) float64 homogeneous BEV cell centres at z = 0 (aligned TSA)
 };
 TORCH_MODULE(OccupancyNetwork);
 

@@ -30,13 +30,17 @@ void list(std::ostringstream& msg, const char* what, const std::vector<std::stri
 }  // namespace
 
 void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors, const std::string& source,
-                            const std::string& prefix) {
+                            const StrictLoadScope& scope) {
+  // The scope's tensors under the names the file uses (the prefix removed).
   std::map<std::string, torch::Tensor> targets;
-  for (auto& [k, v] : state_dict(module)) targets.emplace(prefix + k, v);
+  for (auto& [k, v] : state_dict(module)) {
+    if (k.compare(0, scope.prefix.size(), scope.prefix) != 0) continue;
+    if (scope.include && !scope.include(k)) continue;
+    targets.emplace(k.substr(scope.prefix.size()), v);
+  }
   std::map<std::string, const torch::Tensor*> given;
   std::vector<std::string> unknown, missing, misshaped;
   for (const auto& [k, v] : tensors) {
-    if (k.compare(0, prefix.size(), prefix) != 0) continue;
     if (!targets.count(k)) {
       unknown.push_back(k);
     } else {
@@ -53,7 +57,7 @@ void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors,
   }
   if (!unknown.empty() || !missing.empty() || !misshaped.empty()) {
     std::ostringstream msg;
-    msg << "weights do not match the model";
+    msg << "weights do not match " << scope.what;
     list(msg, "unknown", unknown);
     list(msg, "missing", missing);
     list(msg, "mis-shaped", misshaped);

@@ -2,6 +2,7 @@
 // loading: unknown, missing and mis-shaped tensors are all listed in one error.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -15,10 +16,20 @@ using StateDict = std::vector<std::pair<std::string, torch::Tensor>>;
 /// Parameters then buffers, in registration order.
 StateDict state_dict(const torch::nn::Module& module);
 
-/// Copies `tensors` into the module's parameters and buffers (converting dtype). Keys are `prefix` + the
-/// module's own names; tensors whose key does not start with `prefix` are ignored. Throws an input Error
-/// naming `source` and listing every unknown, missing and mis-shaped key (at most 10 of each, with counts).
+/// Which of a module's tensors a strict load covers, and how the file names them.
+struct StrictLoadScope {
+  /// Only module keys starting with this take part; the file names them without it.
+  std::string prefix;
+  /// Further restricts the module keys (full names) that take part; empty = all under `prefix`.
+  std::function<bool(const std::string&)> include;
+  /// What the weights are for, in the error ("the model", "stage 'decoder'").
+  std::string what = "the model";
+};
+
+/// Copies `tensors` into the scope's parameters and buffers (converting dtype and device). Every tensor of
+/// the file must match one in the scope and vice versa, with equal shapes; otherwise throws an input Error
+/// naming `source` and listing every unknown, missing and mis-shaped name (at most 10 of each, with counts).
 void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors, const std::string& source,
-                            const std::string& prefix = "");
+                            const StrictLoadScope& scope = {});
 
 }  // namespace cvtocc

@@ -14,10 +14,6 @@ namespace cvtocc {
 /// backbone, neck, encoder, temporal_fusion, decoder, head, loss, model
 const std::vector<std::string>& stage_names();
 
-/// The official key prefix the stage's own parameter names continue ("img_backbone." for the backbone,
-/// "" for the whole model; the encoder, decoder and fusion stages take a subset of their prefix).
-std::string stage_weight_prefix(const ExperimentConfig& cfg, const std::string& stage);
-
 struct StageRunOptions {
   bool train = false;  ///< train mode (dropout, batch statistics) instead of eval mode
   bool grad = false;   ///< also the gradients of Σ outputs w.r.t. the float inputs and the parameters

@@ -17,6 +17,11 @@ ModulatedDeformConv2dPackImpl::ModulatedDeformConv2dPackImpl(int64_t in, int64_t
   conv_offset = register_module(
       "conv_offset",
       torch::nn::Conv2d(torch::nn::Conv2dOptions(in, 27, 3).stride(stride).padding(padding).dilation(dilation)));
+  zero_offsets();
+}
+
+void ModulatedDeformConv2dPackImpl::zero_offsets() {
+  torch::NoGradGuard no_grad;
   conv_offset->weight.zero_();
   conv_offset->bias.zero_();
 }

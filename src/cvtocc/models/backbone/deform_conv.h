@@ -19,6 +19,8 @@ class ModulatedDeformConv2dPackImpl : public torch::nn::Module {
                                 int64_t dilation = 1);
   /// (N, in, H, W) -> (N, out, Ho, Wo)
   torch::Tensor forward(const torch::Tensor& x);
+  /// Zero offsets and modulation logits: the layer acts as a plain convolution with masks 1/2.
+  void zero_offsets();
   /// Multiply-accumulates of the offset conv and the deformable conv for an input of H x W.
   int64_t macs(int64_t H, int64_t W) const;
 

@@ -128,12 +128,15 @@ ResNetImpl::ResNetImpl(const BackboneConfig& cfg) : cfg_(cfg) {
   torch::NoGradGuard no_grad;
   for (auto& m : modules(/*include_self=*/false)) {
     if (auto* c = m->as<torch::nn::Conv2d>()) {
-      if (c->options.out_channels() == 27 && c->bias.defined()) continue;  // conv_offset
       torch::nn::init::kaiming_normal_(c->weight, 0.0, torch::kFanOut, torch::kReLU);
     } else if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
       bn->weight.fill_(1.0);
       bn->bias.zero_();
     }
+  }
+  // The pass above also hit the DCN offset convs: back to zero, so the DCN layers start as plain convs.
+  for (auto& m : modules(false)) {
+    if (auto* dcn = m->as<ModulatedDeformConv2dPackImpl>()) dcn->zero_offsets();
   }
   for (auto& layer : layers) {
     for (auto& child : layer->children()) {

@@ -1,0 +1,50 @@
+// Shared fixtures of the network tests: the tiny family's model config (configs/tiny/bevformer_wotsa.yaml,
+// as C++ for the suites below the config layer) and the synthetic Waymo-like camera rig.
+#pragma once
+
+#include <torch/types.h>
+
+#include "cvtocc/geometry/camera.h"
+#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/synth/camera_rig.h"
+
+namespace cvtocc::testing {
+
+/// The 50 x 50 x 8 grid of 1.6 x 1.6 x 0.8 m voxels.
+inline GridConfig tiny_grid() {
+  GridConfig g;
+  g.voxel_size = {1.6, 1.6, 0.8};
+  return g;
+}
+
+inline ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
+  ModelConfig m;
+  m.backbone.depth = 18;
+  m.backbone.style = "pytorch";
+  m.backbone.frozen_stages = -1;
+  m.backbone.dcn_stages = {0, 0, 0, 1};
+  m.backbone.norm_eval = false;
+  m.backbone.norm_requires_grad = true;
+  m.neck.out_channels = 64;
+  m.encoder.embed_dims = 64;
+  m.encoder.num_layers = 2;
+  m.encoder.num_heads = 4;
+  m.encoder.ffn_channels = 128;
+  m.encoder.dropout = 0.0;
+  m.decoder.conv_num = 1;
+  m.decoder.aspp_dilations = {1, 2};
+  m.decoder.pillar_h = 2;
+  m.decoder.predicter_hidden = 32;
+  m.positional_height_rows = 8;
+  m.fusion.kind = kind;
+  m.fusion.slots = 3;
+  m.fusion.temporal_net_plan = {4, 8, 8, 4};
+  return m;
+}
+
+/// ego2img (5, 4, 4) float64 of the synthetic Waymo-like rig for a front image of width x height.
+inline torch::Tensor waymo_rig_ego2img(int64_t width, int64_t height) {
+  return stack_ego2img(synth::make_rig(synth::RigKind::Waymo5, width, height));
+}
+
+}  // namespace cvtocc::testing
