@@ -2,9 +2,11 @@
 
 #include <torch/nn/functional/activation.h>
 
+#include "cvtocc/ops/conv3d_depth_slices.h"
+
 namespace cvtocc {
 
-ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
+ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : opts_(o), relu_(o.relu) {
   TORCH_CHECK(o.in > 0 && o.out > 0, "ConvModule3d: expected positive channel counts, got ", o.in, " -> ", o.out);
   conv = register_module("conv", torch::nn::Conv3d(torch::nn::Conv3dOptions(o.in, o.out, o.kernel)
                                                        .stride(o.stride)
@@ -15,7 +17,14 @@ ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
 }
 
 torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) {
-  auto y = conv(x);
+  // Stride-1, undilated kernels with depth > 1 go through the depth-slice form (same result, far faster on
+  // the thin volumes of TemporalNet and WarpConcat); everything else is torch's conv3d.
+  torch::Tensor y;
+  if (opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1) {
+    y = ops::conv3d_depth_slices(x, conv->weight, conv->bias, {opts_.padding, opts_.padding, opts_.padding});
+  } else {
+    y = conv(x);
+  }
   if (bn) y = bn(y);
   return relu_ ? torch::relu(y) : y;
 }

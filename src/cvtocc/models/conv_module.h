@@ -24,6 +24,7 @@ class ConvModule3dImpl : public torch::nn::Module {
   torch::nn::BatchNorm3d bn{nullptr};
 
  private:
+  ConvModuleOptions opts_;
   bool relu_;
 };
 TORCH_MODULE(ConvModule3d);

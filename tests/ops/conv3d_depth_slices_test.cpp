@@ -1,0 +1,63 @@
+#include "cvtocc/ops/conv3d_depth_slices.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+namespace cvtocc::ops {
+namespace {
+
+struct Shape {
+  int64_t n, c, d, h, w, o, kd, kh, kw, pd, ph, pw;
+  bool bias;
+};
+
+const Shape kShapes[] = {
+    {1, 3, 5, 7, 6, 4, 3, 3, 3, 1, 1, 1, true},   // the TemporalNet case
+    {2, 2, 4, 5, 9, 3, 3, 3, 3, 1, 1, 1, false},  // batch > 1: shifts never cross samples
+    {1, 4, 3, 6, 5, 2, 3, 1, 3, 0, 0, 1, true},   // no depth padding: output depth shrinks
+    {1, 2, 2, 4, 4, 3, 5, 3, 3, 2, 1, 1, false},  // kernel deeper than the volume
+    {1, 3, 6, 5, 5, 2, 1, 1, 1, 0, 0, 0, true},   // 1 x 1 x 1
+    {1, 2, 6, 5, 7, 2, 2, 2, 2, 1, 0, 1, true},   // even kernel, asymmetric output size
+};
+
+TEST(Conv3dDepthSlices, ForwardMatchesConv3dOnRandomInputs) {
+  for (const auto& s : kShapes) {
+    for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+      torch::manual_seed(s.c * 31 + s.d);
+      const auto opt = torch::TensorOptions().dtype(dtype);
+      auto x = torch::randn({s.n, s.c, s.d, s.h, s.w}, opt);
+      auto w = torch::randn({s.o, s.c, s.kd, s.kh, s.kw}, opt);
+      auto b = s.bias ? torch::randn({s.o}, opt) : torch::Tensor();
+      const auto fast = conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw});
+      const auto ref = conv3d_reference(x, w, b, {s.pd, s.ph, s.pw});
+      ASSERT_EQ(fast.sizes(), ref.sizes());
+      const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-4;
+      EXPECT_LT((fast - ref).abs().max().item<double>(), tol) << "shape c=" << s.c << " d=" << s.d;
+    }
+  }
+}
+
+TEST(Conv3dDepthSlices, GradientsMatchConv3d) {
+  for (const auto& s : kShapes) {
+    torch::manual_seed(7 + s.o);
+    const auto opt = torch::TensorOptions().dtype(torch::kFloat64);
+    auto x = torch::randn({s.n, s.c, s.d, s.h, s.w}, opt).requires_grad_();
+    auto w = torch::randn({s.o, s.c, s.kd, s.kh, s.kw}, opt).requires_grad_();
+    auto b = torch::randn({s.o}, opt).requires_grad_();
+    const auto probe = torch::randn_like(conv3d_reference(x, w, b, {s.pd, s.ph, s.pw}));
+    auto grads = [&](bool fast) {
+      auto y = fast ? conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw}) : conv3d_reference(x, w, b, {s.pd, s.ph, s.pw});
+      return torch::autograd::grad({(y * probe).sum()}, {x, w, b});
+    };
+    const auto g_fast = grads(true), g_ref = grads(false);
+    for (size_t i = 0; i < 3; ++i) EXPECT_LT((g_fast[i] - g_ref[i]).abs().max().item<double>(), 1e-10) << i;
+  }
+}
+
+TEST(Conv3dDepthSlices, RejectsMismatchedChannels) {
+  EXPECT_THROW(conv3d_depth_slices(torch::zeros({1, 3, 4, 4, 4}), torch::zeros({2, 4, 3, 3, 3}), {}, {1, 1, 1}),
+               c10::Error);
+}
+
+}  // namespace
+}  // namespace cvtocc::ops
