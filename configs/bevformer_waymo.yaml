@@ -5,6 +5,7 @@ _base_: cvtocc_waymo.yaml
 data:
   temporal:
     policy: large_interval
+    zero_bev_when_empty: false  # Waymo TSA: no zero BEV at scene start (spec §2.3)
 model:
   fusion:
     kind: temporal_self_attention

@@ -26,6 +26,9 @@ struct TemporalConfig {
   int64_t interval = 5;          ///< the fixed interval of the interval policies (frames)
   int64_t sampled_frames = 7;    ///< frames the interval policies keep (sampled_queue_length)
   std::vector<int64_t> test_offsets{0};  ///< test-time history offsets incl. 0 (sample_num: [30, 25, …, 5, 0])
+  /// Test time with no usable history: fuse one zero BEV posed like the current frame (official: every config
+  /// but BEVFormer-TSA on Waymo, which then runs without a previous BEV).
+  bool zero_bev_when_empty = true;
 
   void visit(ConfigVisitor& v);
   /// The number of frames a training sample holds.

@@ -7,5 +7,5 @@ cvtocc_add_layer(models
           encoder/temporal_self_attention.cpp encoder/bev_encoder.cpp
           fusion/temporal_net.cpp fusion/cost_volume.cpp fusion/warp_concat.cpp
           decoder/occupancy_decoder.cpp
-          occupancy_network.cpp state_dict.cpp
+          occupancy_network.cpp bev_history.cpp state_dict.cpp
   DEPENDS cvtocc::ops)

@@ -154,8 +154,8 @@ void OccupancyNetworkImpl::reset_parameters() {
 std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Tensor& images) {
   TORCH_CHECK(images.dim() == 4 && images.size(1) == 3, "OccupancyNetwork: expected images (N_cam, 3, H, W), got ",
               images.sizes());
-  TORCH_CHECK(images.size(0) == cfg_.num_cameras, "OccupancyNetwork: expected ", cfg_.num_cameras, " cameras, got ",
-              images.size(0));
+  TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
+              " cameras, got ", images.size(0));
   return img_neck->forward(img_backbone->forward(images));
 }
 

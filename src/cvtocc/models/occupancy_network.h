@@ -96,7 +96,7 @@ class OccupancyNetworkImpl : public torch::nn::Module {
  public:
   OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid);
 
-  /// Backbone + neck: images (N_cam, 3, H, W) -> num_levels maps (N_cam, E, h_l, w_l).
+  /// Backbone + neck: images (F·N_cam, 3, H, W) -> num_levels maps (F·N_cam, E, h_l, w_l) for F frames.
   std::vector<torch::Tensor> image_features(const torch::Tensor& images);
   /// The BEV encoder on the neck's maps: ego2img (N_cam, 4, 4) float64 with the image resize included;
   /// image_h, image_w the padded image size; prev_bev (Q, E) for temporal self-attention (undefined: none).

@@ -1,0 +1,107 @@
+#include "cvtocc/models/bev_history.h"
+
+#include <algorithm>
+
+#include <torch/torch.h>
+
+namespace cvtocc {
+
+HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor& images, const torch::Tensor& ego2img,
+                                  const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
+                                  int64_t image_h, int64_t image_w) {
+  const int64_t T = images.size(0), N = images.size(1);
+  TORCH_CHECK(images.dim() == 5 && ego2img.size(0) == T && ego2global.size(0) == T && prev_bev_exists.numel() == T,
+              "training_history: expected T frames of images, ego2img, ego2global and prev_bev_exists, got ",
+              images.sizes(), ", ", ego2img.sizes(), ", ", ego2global.sizes(), ", ", prev_bev_exists.sizes());
+  const auto exists = prev_bev_exists.to(torch::kBool).contiguous();
+  const bool* ex = exists.data_ptr<bool>();
+  HistorySelection sel;
+  sel.ego2global = ego2global.slice(0, T - 1, T);
+  if (T == 1 || !ex[T - 1]) return sel;  // no frame of the current scene in the queue: fusion is bypassed
+
+  torch::NoGradGuard no_grad;
+  // Backbone and neck on all history frames in one batch, in the network's current (train) mode.
+  const auto hist = images.slice(0, 0, T - 1).reshape({(T - 1) * N, images.size(2), images.size(3), images.size(4)});
+  const auto feats = net.image_features(hist);
+  const bool was_training = net.is_training();
+  net.eval();
+  const bool tsa = net.config().fusion.kind == FusionKind::TemporalSelfAttention;
+  std::vector<torch::Tensor> bevs;
+  std::vector<int64_t> frames;
+  for (int64_t i = 0; i < T - 1; ++i) {
+    if (!ex[i]) {  // a new scene starts here: the previous scene's BEVs are dropped
+      bevs.clear();
+      frames.clear();
+    }
+    std::vector<torch::Tensor> f;
+    for (const auto& level : feats) f.push_back(level.narrow(0, i * N, N));
+    torch::Tensor prev;
+    if (tsa && !bevs.empty()) prev = net.previous_bev_for_tsa(bevs.back(), ego2global[frames.back()], ego2global[i]);
+    bevs.push_back(net.encode(f, ego2img[i], image_h, image_w, prev));
+    frames.push_back(i);
+  }
+  net.train(was_training);
+  frames.push_back(T - 1);
+  sel.bevs = torch::stack(bevs);
+  sel.ego2global = ego2global.index_select(0, torch::tensor(frames, torch::kLong));
+  return sel;
+}
+
+BevHistory::BevHistory(BevHistoryOptions opts) : opts_(std::move(opts)) {
+  for (int64_t s : opts_.offsets) {
+    TORCH_CHECK(s >= 0, "BevHistory: offsets must be non-negative, got ", s);
+    if (s > 0) offsets_.push_back(s);
+  }
+  std::sort(offsets_.begin(), offsets_.end(), std::greater<>());
+  offsets_.erase(std::unique(offsets_.begin(), offsets_.end()), offsets_.end());
+  capacity_ = offsets_.empty() ? 0 : offsets_.front();
+}
+
+void BevHistory::reset() {
+  entries_.clear();
+  started_ = false;
+  scene_.clear();
+}
+
+bool BevHistory::begin_frame(const std::string& scene) {
+  if (started_ && scene == scene_) return false;
+  entries_.clear();
+  scene_ = scene;
+  started_ = true;
+  return true;
+}
+
+HistorySelection BevHistory::select(const torch::Tensor& ego2global, const std::vector<int64_t>& bev_shape,
+                                    const torch::TensorOptions& bev_options) const {
+  HistorySelection sel;
+  const int64_t n = size();
+  std::vector<torch::Tensor> bevs, poses;
+  for (int64_t s : offsets_) {  // oldest first
+    if (s > n) continue;
+    bevs.push_back(entries_[n - s].bev);
+    poses.push_back(entries_[n - s].ego2global);
+  }
+  if (bevs.empty() && opts_.zero_bev_when_empty && capacity_ > 0) {
+    bevs.push_back(torch::zeros(bev_shape, bev_options));
+    poses.push_back(ego2global);  // identity warp
+  }
+  poses.push_back(ego2global);
+  if (!bevs.empty()) sel.bevs = torch::stack(bevs);
+  sel.ego2global = torch::stack(poses);
+  return sel;
+}
+
+void BevHistory::push(const torch::Tensor& bev, const torch::Tensor& ego2global) {
+  if (capacity_ == 0) return;  // single-frame configs keep nothing
+  entries_.push_back({bev.detach(), ego2global.detach()});
+  while (size() > capacity_) entries_.pop_front();
+  peak_bytes_ = std::max(peak_bytes_, bytes());
+}
+
+int64_t BevHistory::bytes() const {
+  int64_t b = 0;
+  for (const auto& e : entries_) b += e.bev.nbytes() + e.ego2global.nbytes();
+  return b;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,147 @@
+#include "cvtocc/models/bev_history.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "tiny_network.h"
+
+namespace cvtocc {
+namespace {
+
+torch::Tensor pose_at(double x) {
+  auto p = torch::eye(4, torch::kFloat64);
+  p[0][3] = x;
+  return p;
+}
+
+// Frame k's BEV is filled with k, its pose is a translation by k metres.
+void push_frame(BevHistory& h, int64_t k) { h.push(torch::full({6, 4}, static_cast<float>(k)), pose_at(k)); }
+
+std::vector<int64_t> selected_frames(const HistorySelection& sel) {
+  std::vector<int64_t> out;
+  for (int64_t i = 0; i < sel.size(); ++i) out.push_back(static_cast<int64_t>(sel.bevs[i][0][0].item<float>()));
+  return out;
+}
+
+TEST(BevHistory, SelectsTheConfiguredOffsetsOldestFirst) {
+  BevHistory h({{6, 4, 2, 0}, true});
+  EXPECT_EQ(h.capacity(), 6);
+  ASSERT_TRUE(h.begin_frame("a"));
+  for (int64_t t = 0; t < 10; ++t) {
+    ASSERT_FALSE(t > 0 && h.begin_frame("a"));
+    const auto sel = h.select(pose_at(t), {6, 4}, torch::kFloat32);
+    std::vector<int64_t> expected;
+    for (int64_t s : {6, 4, 2}) {
+      if (s <= t) expected.push_back(t - s);
+    }
+    if (expected.empty()) {
+      // The zero BEV posed like the current frame.
+      ASSERT_EQ(sel.size(), 1) << t;
+      EXPECT_EQ(sel.bevs.abs().sum().item<float>(), 0.f);
+      EXPECT_TRUE(torch::equal(sel.ego2global[0], pose_at(t)));
+    } else {
+      EXPECT_EQ(selected_frames(sel), expected) << "frame " << t;
+      for (size_t i = 0; i < expected.size(); ++i) {
+        EXPECT_TRUE(torch::equal(sel.ego2global[i], pose_at(expected[i])));
+      }
+    }
+    ASSERT_EQ(sel.ego2global.size(0), sel.size() + 1);
+    EXPECT_TRUE(torch::equal(sel.ego2global[-1], pose_at(t)));
+    push_frame(h, t);
+    EXPECT_LE(h.size(), 6);
+  }
+}
+
+TEST(BevHistory, NoZeroBevWhenDisabledAndNothingForSingleFrameConfigs) {
+  BevHistory tsa({{30, 25, 20, 15, 10, 5, 0}, false});
+  tsa.begin_frame("a");
+  for (int64_t t = 0; t < 5; ++t) {
+    const auto sel = tsa.select(pose_at(t), {6, 4}, torch::kFloat32);
+    EXPECT_EQ(sel.size(), 0);
+    EXPECT_FALSE(sel.bevs.defined());
+    EXPECT_EQ(sel.ego2global.size(0), 1);
+    push_frame(tsa, t);
+  }
+  EXPECT_EQ(selected_frames(tsa.select(pose_at(5), {6, 4}, torch::kFloat32)), std::vector<int64_t>{0});
+
+  BevHistory single({{0}, true});
+  EXPECT_EQ(single.capacity(), 0);
+  single.begin_frame("a");
+  push_frame(single, 0);
+  EXPECT_EQ(single.size(), 0);
+  EXPECT_EQ(single.select(pose_at(1), {6, 4}, torch::kFloat32).size(), 0);
+}
+
+TEST(BevHistory, ANewSceneClearsTheCacheAndMemoryIsBounded) {
+  BevHistory h({{3, 2, 1, 0}, true});
+  h.begin_frame("a");
+  for (int64_t t = 0; t < 8; ++t) push_frame(h, t);
+  const int64_t per_entry = 6 * 4 * 4 + 16 * 8;
+  EXPECT_EQ(h.size(), 3);
+  EXPECT_EQ(h.bytes(), 3 * per_entry);
+  EXPECT_EQ(h.peak_bytes(), 3 * per_entry);
+  EXPECT_EQ(selected_frames(h.select(pose_at(8), {6, 4}, torch::kFloat32)), (std::vector<int64_t>{5, 6, 7}));
+  EXPECT_TRUE(h.begin_frame("b"));
+  EXPECT_EQ(h.size(), 0);
+  EXPECT_EQ(h.bytes(), 0);
+  h.reset();
+  EXPECT_TRUE(h.begin_frame("b"));  // after reset even the same scene starts afresh
+}
+
+class TrainingHistory : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    torch::manual_seed(3);
+    images = torch::rand({3, 5, 3, 96, 160}) * 255;
+    ego2img = testing::waymo_rig_ego2img(160, 96).unsqueeze(0).repeat({3, 1, 1, 1});
+    ego2global = torch::stack({pose_at(0), pose_at(1.5), pose_at(3)});
+  }
+  torch::Tensor images, ego2img, ego2global;
+};
+
+TEST_F(TrainingHistory, HistoryBevsAreEvalModeEncoderOutputsWithoutGradient) {
+  for (auto kind : {FusionKind::CostVolume, FusionKind::TemporalSelfAttention}) {
+    OccupancyNetwork net(testing::tiny_model(kind), testing::tiny_grid());
+    net->train();
+    const auto sel = training_history(*net, images, ego2img, ego2global, torch::tensor({false, true, true}), 96, 160);
+    EXPECT_TRUE(net->is_training());
+    ASSERT_EQ(sel.size(), 2);
+    EXPECT_FALSE(sel.bevs.requires_grad());
+    EXPECT_TRUE(torch::equal(sel.ego2global, ego2global));
+    // The same BEVs by hand: features in train mode (batch of both frames), encoder in eval mode, oldest first,
+    // the TSA chain feeding frame 0's BEV to frame 1.
+    torch::NoGradGuard no_grad;
+    const auto feats = net->image_features(images.slice(0, 0, 2).reshape({10, 3, 96, 160}));
+    net->eval();
+    auto frame_feats = [&](int64_t i) {
+      std::vector<torch::Tensor> f;
+      for (const auto& l : feats) f.push_back(l.narrow(0, 5 * i, 5));
+      return f;
+    };
+    const auto bev0 = net->encode(frame_feats(0), ego2img[0], 96, 160);
+    const auto prev = kind == FusionKind::TemporalSelfAttention ? bev0 : torch::Tensor();
+    const auto bev1 = net->encode(frame_feats(1), ego2img[1], 96, 160, prev);
+    EXPECT_LT((sel.bevs[0] - bev0).abs().max().item<float>(), 1e-4);
+    EXPECT_LT((sel.bevs[1] - bev1).abs().max().item<float>(), 1e-4);
+  }
+}
+
+TEST_F(TrainingHistory, SceneChangesResetTheListAndAFirstFrameHasNoHistory) {
+  OccupancyNetwork net(testing::tiny_model(FusionKind::CostVolume), testing::tiny_grid());
+  net->train();
+  // Frame 1 starts the current scene: frame 0 (previous scene) is dropped.
+  const auto sel = training_history(*net, images, ego2img, ego2global, torch::tensor({false, false, true}), 96, 160);
+  ASSERT_EQ(sel.size(), 1);
+  EXPECT_TRUE(torch::equal(sel.ego2global, ego2global.slice(0, 1, 3)));
+  // The current frame starts its scene: no history at all.
+  const auto none = training_history(*net, images, ego2img, ego2global, torch::tensor({false, true, false}), 96, 160);
+  EXPECT_EQ(none.size(), 0);
+  EXPECT_TRUE(torch::equal(none.ego2global, ego2global.slice(0, 2, 3)));
+  // A single-frame queue.
+  const auto single = training_history(*net, images.slice(0, 2, 3), ego2img.slice(0, 2, 3), ego2global.slice(0, 2, 3),
+                                        torch::tensor({false}), 96, 160);
+  EXPECT_EQ(single.size(), 0);
+}
+
+}  // namespace
+}  // namespace cvtocc
