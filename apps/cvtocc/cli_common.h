@@ -42,5 +42,6 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals);
 void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals);
 void register_inspect_model_command(CLI::App& app, const GlobalOptions& globals);
 void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
+void register_train_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

@@ -20,6 +20,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_bench_command,
     cvtocc::cli::register_inspect_model_command,
     cvtocc::cli::register_run_module_command,
+    cvtocc::cli::register_train_command,
 };
 
 int run(int argc, char** argv) {

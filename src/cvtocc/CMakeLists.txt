@@ -12,3 +12,4 @@ add_subdirectory(losses)
 # and below the layers that consume a whole experiment (train, eval, infer).
 add_subdirectory(config)
 add_subdirectory(parity)
+add_subdirectory(train)

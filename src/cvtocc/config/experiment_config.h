@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "cvtocc/config/run_config.h"
 #include "cvtocc/core/config.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/geometry/voxel_grid.h"
@@ -23,6 +24,10 @@ struct ExperimentConfig {
   ModelConfig model;
   /// Loss terms and weights.
   OccupancyLossConfig loss;
+  /// Optimiser, schedule, epochs, checkpoints.
+  TrainConfig train;
+  /// Evaluation split and the analysis splits.
+  EvalConfig eval;
 
   void visit(ConfigVisitor& v);
 };
@@ -30,6 +35,10 @@ struct ExperimentConfig {
 /// Defaults, then `file` (if not empty) with its _base_ chain, then the --set overrides.
 ExperimentConfig load_experiment_config(const std::filesystem::path& file,
                                         const std::vector<std::string>& overrides = {});
+
+/// Checks that a dataset can feed the config: the same grid, class count and camera count. Throws an input
+/// Error naming the manifest and the mismatch.
+void validate_against_dataset(const ExperimentConfig& cfg, const Manifest& manifest);
 
 /// The resolved config as commented YAML (what `cvtocc config` prints and what runs save next to outputs).
 std::string experiment_config_yaml(const ExperimentConfig& cfg, bool with_docs = true);

@@ -1,0 +1,43 @@
+// cvtocc train: trains a config on a dataset folder (spec §4), with checkpoints and --resume.
+#include <cstdio>
+
+#include <spdlog/spdlog.h>
+
+#include "cli_common.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/train/trainer.h"
+
+namespace cvtocc::cli {
+
+void register_train_command(CLI::App& app, const GlobalOptions& globals) {
+  struct Options {
+    ConfigOptions config;
+    TrainOptions train;
+    std::string data, work_dir;
+  };
+  auto opts = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("train", "train a config on a dataset folder (checkpoints, --resume, JSONL log)");
+  opts->config.add_to(cmd, true);
+  cmd->add_option("-d,--data", opts->data, "dataset folder (manifest.json)")->required();
+  cmd->add_option("-w,--work-dir", opts->work_dir,
+                  "output folder: config.yaml, train.jsonl, checkpoints/, model.safetensors")->required();
+  cmd->add_flag("--resume", opts->train.resume,
+                "continue from WORK_DIR/checkpoints/latest.safetensors; default: start afresh");
+  cmd->add_option("--abort-after-step", opts->train.abort_after_step,
+                  "testing: kill the process right after this step, as a crash would; default: 0 (never)");
+  cmd->callback([opts, &globals]() {
+    const ExperimentConfig cfg = opts->config.resolve();
+    spdlog::info("resolved config:\n{}", experiment_config_yaml(cfg, false));
+    opts->train.data = opts->data;
+    opts->train.work_dir = opts->work_dir;
+    opts->train.seed = globals.seed;
+    const TrainSummary s = train_model(cfg, opts->train);
+    std::printf("trained %lld steps (%lld this run, %lld skipped) in %.1f s; last loss %.4f; peak memory %.0f MiB\n",
+                (long long)s.steps, (long long)s.steps_this_run, (long long)s.skipped_steps, s.seconds, s.last_loss,
+                static_cast<double>(s.peak_rss_bytes) / (1 << 20));
+    std::printf("weights: %s\nlog: %s\n", s.weights.string().c_str(),
+                train_log_path(opts->work_dir).string().c_str());
+  });
+}
+
+}  // namespace cvtocc::cli

@@ -1,0 +1,61 @@
+#include "cvtocc/config/run_config.h"
+
+namespace cvtocc {
+
+void OptimizerConfig::visit(ConfigVisitor& v) {
+  field(v, "lr", lr, "AdamW base learning rate");
+  field(v, "beta1", beta1, "AdamW beta1");
+  field(v, "beta2", beta2, "AdamW beta2");
+  field(v, "eps", eps, "AdamW epsilon");
+  field(v, "weight_decay", weight_decay, "decoupled weight decay on every parameter");
+  field(v, "backbone_lr_mult", backbone_lr_mult, "learning-rate multiplier of the img_backbone parameters");
+  field(v, "grad_clip", grad_clip, "L2 max norm of the gradients (0 = no clipping)");
+  v.check(lr > 0, "lr", "must be positive");
+  v.check(beta1 >= 0 && beta1 < 1, "beta1", "must be in [0, 1)");
+  v.check(beta2 >= 0 && beta2 < 1, "beta2", "must be in [0, 1)");
+  v.check(eps > 0, "eps", "must be positive");
+  v.check(weight_decay >= 0, "weight_decay", "must be non-negative");
+  v.check(backbone_lr_mult >= 0, "backbone_lr_mult", "must be non-negative");
+  v.check(grad_clip >= 0, "grad_clip", "must be non-negative");
+}
+
+const std::vector<std::pair<const char*, ScheduleUnit>>& schedule_unit_names() {
+  static const std::vector<std::pair<const char*, ScheduleUnit>> names{{"epoch", ScheduleUnit::Epoch},
+                                                                       {"iteration", ScheduleUnit::Iteration}};
+  return names;
+}
+
+void ScheduleConfig::visit(ConfigVisitor& v) {
+  enum_field(v, "by", by, schedule_unit_names(), "cosine steps per epoch (official) or per iteration");
+  field(v, "warmup_iters", warmup_iters, "linear warmup iterations (0 = none)");
+  field(v, "warmup_ratio", warmup_ratio, "warmup start as a fraction of the regular LR");
+  field(v, "min_lr_ratio", min_lr_ratio, "cosine floor as a fraction of the base LR");
+  v.check(warmup_iters >= 0, "warmup_iters", "must be non-negative");
+  v.check(warmup_ratio > 0 && warmup_ratio <= 1, "warmup_ratio", "must be in (0, 1]");
+  v.check(min_lr_ratio >= 0 && min_lr_ratio <= 1, "min_lr_ratio", "must be in [0, 1]");
+}
+
+void TrainConfig::visit(ConfigVisitor& v) {
+  field(v, "optimizer", optimizer, "AdamW and gradient clipping");
+  field(v, "schedule", schedule, "warmup and cosine annealing");
+  field(v, "epochs", epochs, "passes over the train split");
+  field(v, "max_iters", max_iters, "stop after this many steps in total (0 = all epochs)");
+  field(v, "checkpoint_interval", checkpoint_interval, "also checkpoint every N steps (0 = epoch ends only)");
+  field(v, "max_nonfinite_steps", max_nonfinite_steps, "non-finite steps skipped before the run stops");
+  field(v, "split", split, "manifest split to train on");
+  v.check(epochs >= 1, "epochs", "must be at least 1");
+  v.check(max_iters >= 0, "max_iters", "must be non-negative");
+  v.check(checkpoint_interval >= 0, "checkpoint_interval", "must be non-negative");
+  v.check(max_nonfinite_steps >= 0, "max_nonfinite_steps", "must be non-negative");
+}
+
+void EvalConfig::visit(ConfigVisitor& v) {
+  field(v, "split", split, "manifest split to evaluate");
+  field(v, "fast_speed_threshold", fast_speed_threshold,
+        "speed split: scenes faster than this many metres per frame are 'fast' (spec 5.3)");
+  field(v, "range_split", range_split, "range split: near/far boundary as a fraction of the grid's max |x|");
+  v.check(fast_speed_threshold >= 0, "fast_speed_threshold", "must be non-negative");
+  v.check(range_split > 0 && range_split < 1, "range_split", "must be in (0, 1)");
+}
+
+}  // namespace cvtocc

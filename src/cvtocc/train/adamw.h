@@ -1,0 +1,68 @@
+// AdamW with parameter groups (spec §4): decoupled weight decay on every parameter, the backbone at a reduced
+// learning rate, and an optimizer state that is plain named tensors so that checkpoints store it exactly.
+// The update is torch.optim.AdamW's (amsgrad off); a test compares it with torch::optim::AdamW.
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <torch/nn/module.h>
+#include <torch/types.h>
+
+#include "cvtocc/config/run_config.h"
+#include "cvtocc/data/npy.h"
+
+namespace cvtocc {
+
+struct ParamGroup {
+  std::string name;     ///< "backbone", "others"
+  double lr_mult = 1.0;
+  std::vector<std::pair<std::string, torch::Tensor>> params;  ///< official names
+};
+
+/// The trainable parameters of `model` (requires_grad) in two groups: names under img_backbone. with
+/// `backbone_lr_mult`, everything else with 1. Frozen parameters are left out (they never get gradients).
+std::vector<ParamGroup> parameter_groups(const torch::nn::Module& model, double backbone_lr_mult);
+
+class AdamW {
+ public:
+  AdamW(std::vector<ParamGroup> groups, const OptimizerConfig& cfg);
+
+  /// Sets every group's learning rate to base_lr × its multiplier.
+  void set_lr(double base_lr);
+  double group_lr(size_t g) const { return lrs_.at(g); }
+  void zero_grad();
+  /// One update of every parameter that has a gradient.
+  void step();
+
+  /// The state as named tensors: "optimizer/exp_avg/<name>", "optimizer/exp_avg_sq/<name>",
+  /// "optimizer/step/<name>" (int64 scalar) for every parameter updated at least once.
+  NamedTensors state() const;
+  /// Restores state(); an unknown name or a mis-shaped tensor is an input Error naming `source`.
+  void load_state(const NamedTensors& tensors, const std::string& source);
+
+  const std::vector<ParamGroup>& groups() const { return groups_; }
+  std::vector<torch::Tensor> parameters() const;
+
+ private:
+  struct Slot {
+    torch::Tensor exp_avg, exp_avg_sq;
+    int64_t step = 0;
+  };
+  std::vector<ParamGroup> groups_;
+  OptimizerConfig cfg_;
+  std::vector<double> lrs_;
+  std::vector<std::vector<Slot>> slots_;  ///< per group, per parameter
+};
+
+/// The step guard of the training loop: backward has run; clips the gradients to `max_norm` (0 = no clipping)
+/// and applies the step unless the loss or the gradient norm is non-finite.
+struct StepResult {
+  bool applied = false;
+  double grad_norm = 0.0;  ///< before clipping
+  std::string skipped_because;  ///< "non-finite loss", "non-finite gradient"
+};
+StepResult guarded_step(AdamW& optimizer, double loss_value, double max_norm);
+
+}  // namespace cvtocc

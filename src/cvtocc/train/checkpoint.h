@@ -1,0 +1,47 @@
+// Training checkpoints: one .safetensors file, written atomically. The model's tensors carry their official
+// names (so a checkpoint is also a weights file that `eval`, `infer` and the Python tools read); the training
+// state lives under names with a '/' — optimizer/… (AdamW moments and steps) and rng/torch (the global CPU
+// generator) — and in the metadata: format, version, progress (step, epoch, position in the epoch's order,
+// skipped steps), the resolved config and the cvtocc version.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include <torch/types.h>
+
+#include "cvtocc/data/npy.h"
+#include "cvtocc/models/state_dict.h"
+
+namespace cvtocc {
+
+inline constexpr const char* kCheckpointFormat = "cvtocc-checkpoint";
+inline constexpr int kCheckpointVersion = 1;
+
+struct TrainingProgress {
+  int64_t step = 0;             ///< optimizer steps taken (skipped steps included)
+  int64_t epoch = 0;            ///< the epoch to continue
+  int64_t epoch_position = 0;   ///< the next position in that epoch's visiting order
+  int64_t nonfinite_steps = 0;  ///< steps skipped so far for a non-finite loss or gradient
+};
+
+struct Checkpoint {
+  StateDict model;
+  NamedTensors optimizer;
+  torch::Tensor torch_rng;  ///< uint8 state of the default CPU generator
+  TrainingProgress progress;
+  std::string config_yaml;
+  std::string cvtocc_version;
+};
+
+void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt);
+/// Throws an input Error naming the file if it is not a readable cvtocc checkpoint.
+Checkpoint load_checkpoint(const std::filesystem::path& path);
+
+/// The model tensors of a checkpoint or of a plain weights file (names without '/').
+StateDict load_model_weights(const std::filesystem::path& path);
+
+/// The resolved config stored in a checkpoint ("" for a plain weights file).
+std::string checkpoint_config_yaml(const std::filesystem::path& path);
+
+}  // namespace cvtocc

@@ -1,0 +1,224 @@
+#include "cvtocc/train/trainer.h"
+
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/progress.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/data/safetensors.h"
+#include "cvtocc/data/sample_loader.h"
+#include "cvtocc/models/bev_history.h"
+#include "cvtocc/train/adamw.h"
+#include "cvtocc/train/checkpoint.h"
+#include "cvtocc/train/lr_schedule.h"
+
+namespace cvtocc {
+
+namespace fs = std::filesystem;
+
+fs::path latest_checkpoint_path(const fs::path& work_dir) { return work_dir / "checkpoints" / "latest.safetensors"; }
+fs::path final_weights_path(const fs::path& work_dir) { return work_dir / "model.safetensors"; }
+fs::path train_log_path(const fs::path& work_dir) { return work_dir / "train.jsonl"; }
+
+namespace {
+
+torch::Tensor torch_rng_state() {
+  auto gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  return gen.get_state();
+}
+
+void set_torch_rng_state(const torch::Tensor& state) {
+  auto gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  gen.set_state(state);
+}
+
+// Keeps the log lines of steps <= `step` (the resumed checkpoint's), so that a resumed log reads as one run.
+void truncate_log(const fs::path& log, int64_t step) {
+  if (!fs::exists(log)) return;
+  std::istringstream in(read_text_file(log));
+  std::string line, kept;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    try {
+      if (nlohmann::json::parse(line).at("step").get<int64_t>() > step) continue;
+    } catch (const nlohmann::json::exception&) {
+      continue;  // a line cut short by a crash
+    }
+    kept += line + "\n";
+  }
+  write_text_atomically(log, kept);
+}
+
+}  // namespace
+
+TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
+  const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
+  validate_against_dataset(cfg, *manifest);
+  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, opts.seed);
+  if (loader.size() == 0) {
+    throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
+  }
+  const int64_t iters_per_epoch = loader.size();
+  int64_t total_steps = cfg.train.epochs * iters_per_epoch;
+  if (cfg.train.max_iters > 0) total_steps = std::min(total_steps, cfg.train.max_iters);
+
+  fs::create_directories(opts.work_dir / "checkpoints");
+  const std::string config_yaml = experiment_config_yaml(cfg);
+  write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
+
+  torch::manual_seed(opts.seed);
+  OccupancyNetwork net(cfg.model, cfg.grid);
+  net->reset_parameters();
+  AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
+  const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, iters_per_epoch);
+
+  TrainingProgress progress;
+  const fs::path latest = latest_checkpoint_path(opts.work_dir);
+  const fs::path log_path = train_log_path(opts.work_dir);
+  if (opts.resume) {
+    if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
+    auto ckpt = load_checkpoint(latest);
+    if (ckpt.config_yaml != config_yaml) {
+      spdlog::warn("resuming {} with a config that differs from the one it was written with", latest.string());
+    }
+    load_state_dict_strict(*net, ckpt.model, latest.string());
+    optimizer.load_state(ckpt.optimizer, latest.string());
+    if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
+    progress = ckpt.progress;
+    truncate_log(log_path, progress.step);
+    spdlog::info("resumed {} at step {} (epoch {}, position {})", latest.string(), progress.step, progress.epoch + 1,
+                 progress.epoch_position);
+  } else if (fs::exists(log_path)) {
+    fs::remove(log_path);  // a fresh run starts a fresh log
+  }
+
+  const auto save = [&](const fs::path& path) {
+    Checkpoint c;
+    c.model = state_dict(*net);
+    c.optimizer = optimizer.state();
+    c.torch_rng = torch_rng_state();
+    c.progress = progress;
+    c.config_yaml = config_yaml;
+    c.cvtocc_version = build_info().version;
+    save_checkpoint(path, c);
+  };
+
+  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters", total_steps,
+               cfg.train.epochs, iters_per_epoch,
+               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step,
+               [&] {
+                 int64_t n = 0;
+                 for (const auto& p : optimizer.parameters()) n += p.numel();
+                 return n;
+               }());
+  std::ofstream log(log_path, std::ios::app);
+  if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
+
+  TrainSummary summary;
+  const auto run_start = std::chrono::steady_clock::now();
+  ProgressBar bar("train", total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
+  bool done = progress.step >= total_steps;
+  while (!done && progress.epoch < cfg.train.epochs) {
+    auto epoch = loader.epoch(progress.epoch, progress.epoch_position);
+    for (int64_t pos = progress.epoch_position; pos < iters_per_epoch; ++pos) {
+      const auto step_start = std::chrono::steady_clock::now();
+      auto sample = epoch.next();
+      CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
+      const int64_t T = sample->T();
+      if (!sample->semantics.defined()) {
+        throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(), " of scene '",
+                          sample->scenes.back(), "' has no label file");
+      }
+      const double lr = schedule.lr(progress.step);
+      optimizer.set_lr(lr);
+      net->train();
+      const auto history = training_history(*net, sample->images, sample->ego2img, sample->ego2global,
+                                            sample->prev_bev_exists, sample->image_height, sample->image_width);
+      const auto out = net->forward(sample->images[T - 1], sample->ego2img[T - 1], sample->image_height,
+                                    sample->image_width, history.bevs, history.ego2global);
+      const auto terms = occupancy_losses(cfg.loss, out.logits, sample->semantics.to(torch::kLong), sample->valid,
+                                          out.refine_logits);
+      torch::Tensor total;
+      for (const auto& [name, t] : terms) total = total.defined() ? total + t : t;
+      const double loss_value = total.item<double>();
+      optimizer.zero_grad();
+      StepResult result;
+      if (std::isfinite(loss_value)) total.backward();
+      result = guarded_step(optimizer, loss_value, cfg.train.optimizer.grad_clip);
+      ++progress.step;
+      progress.epoch_position = pos + 1;
+      if (!result.applied) {
+        ++progress.nonfinite_steps;
+        ++summary.skipped_steps;
+        spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step, result.skipped_because,
+                     loss_value, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
+      }
+      const double step_seconds =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
+      nlohmann::json line = {{"step", progress.step},
+                             {"epoch", progress.epoch + 1},
+                             {"iter", pos},
+                             {"lr", lr},
+                             {"loss", loss_value},
+                             {"grad_norm", result.grad_norm},
+                             {"skipped", !result.applied},
+                             {"history_frames", history.size()},
+                             {"scene", sample->scenes.back()},
+                             {"frame", sample->frame_indices.back()},
+                             {"step_seconds", step_seconds},
+                             {"elapsed_seconds",
+                              std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count()},
+                             {"peak_rss_mib", static_cast<double>(peak_rss_bytes()) / (1 << 20)}};
+      for (const auto& [name, t] : terms) line[name] = t.item<double>();
+      log << line.dump() << "\n" << std::flush;
+      summary.last_loss = loss_value;
+      bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", loss_value, lr));
+      bar.advance();
+
+      if (progress.nonfinite_steps > cfg.train.max_nonfinite_steps) {
+        save(latest);
+        throw input_error("training stopped: ", progress.nonfinite_steps,
+                          " non-finite steps exceed train.max_nonfinite_steps = ", cfg.train.max_nonfinite_steps,
+                          " (last checkpoint: ", latest.string(), ")");
+      }
+      done = progress.step >= total_steps;
+      const bool epoch_end = pos + 1 == iters_per_epoch;
+      if (epoch_end) {
+        ++progress.epoch;
+        progress.epoch_position = 0;
+        save(opts.work_dir / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress.epoch));
+        save(latest);
+      } else if (done || (cfg.train.checkpoint_interval > 0 && progress.step % cfg.train.checkpoint_interval == 0)) {
+        save(latest);
+      }
+      if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step) {
+        log.close();
+        std::fflush(nullptr);
+        std::raise(SIGKILL);
+      }
+      ++summary.steps_this_run;
+      if (done) break;
+    }
+  }
+  bar.finish();
+  const auto weights = final_weights_path(opts.work_dir);
+  save_safetensors(weights, state_dict(*net), {{"format", "cvtocc-weights"}, {"config", config_yaml}});
+  summary.steps = progress.step;
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+  summary.peak_rss_bytes = peak_rss_bytes();
+  summary.weights = weights;
+  return summary;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,46 @@
+// The training loop (spec §2.1, §2.2, §4): temporal queues from the data layer, history BEVs without gradient,
+// the occupancy and refine losses, AdamW with the backbone group, clipping, warmup + cosine, checkpoints that
+// resume to the same losses, skipped non-finite steps, a progress bar and a JSONL log.
+//
+// Work folder:
+//   config.yaml                      the resolved config
+//   train.jsonl                      one line per step: step, epoch, lr, every loss term, grad norm, time, memory
+//   checkpoints/latest.safetensors   the newest checkpoint (every train.checkpoint_interval steps and epoch end)
+//   checkpoints/epoch_NNN.safetensors
+//   model.safetensors                the final weights (official names only)
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "cvtocc/config/experiment_config.h"
+
+namespace cvtocc {
+
+struct TrainOptions {
+  std::filesystem::path data;       ///< dataset folder
+  std::filesystem::path work_dir;   ///< outputs (created)
+  bool resume = false;              ///< continue from work_dir/checkpoints/latest.safetensors
+  uint64_t seed = 0;                ///< model initialisation, data order and queue draws
+  int64_t abort_after_step = 0;     ///< testing: kill the process (SIGKILL) right after this step, as a crash would
+  bool progress_bar = true;
+};
+
+struct TrainSummary {
+  int64_t steps = 0;            ///< total steps taken, earlier runs included
+  int64_t steps_this_run = 0;
+  int64_t skipped_steps = 0;
+  double seconds = 0.0;         ///< this run
+  double last_loss = 0.0;
+  int64_t peak_rss_bytes = 0;
+  std::filesystem::path weights;  ///< work_dir/model.safetensors
+};
+
+TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts);
+
+/// Paths inside a work folder.
+std::filesystem::path latest_checkpoint_path(const std::filesystem::path& work_dir);
+std::filesystem::path final_weights_path(const std::filesystem::path& work_dir);
+std::filesystem::path train_log_path(const std::filesystem::path& work_dir);
+
+}  // namespace cvtocc
