@@ -51,6 +51,10 @@ cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp
   DEPENDS cvtocc::config LABELS unit)
 
+cvtocc_add_test_suite(train_tests
+  SOURCES train/train_test.cpp
+  DEPENDS cvtocc::train LABELS unit)
+
 cvtocc_add_test_suite(parity_tests
   SOURCES parity/stage_runner_test.cpp
   DEPENDS cvtocc::parity cvtocc::synth LABELS unit)

@@ -1,0 +1,165 @@
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "cvtocc/core/error.h"
+#include "cvtocc/data/safetensors.h"
+#include "cvtocc/train/adamw.h"
+#include "cvtocc/train/checkpoint.h"
+#include "cvtocc/train/lr_schedule.h"
+#include "../test_util.h"
+
+namespace cvtocc {
+namespace {
+
+struct TwoLayer : torch::nn::Module {
+  TwoLayer() {
+    img_backbone = register_module("img_backbone", torch::nn::Linear(4, 3));
+    head = register_module("head", torch::nn::Linear(3, 2));
+    frozen = register_parameter("frozen", torch::ones({2}), /*requires_grad=*/false);
+  }
+  torch::Tensor forward(const torch::Tensor& x) { return head(torch::tanh(img_backbone(x))); }
+  torch::nn::Linear img_backbone{nullptr}, head{nullptr};
+  torch::Tensor frozen;
+};
+
+TEST(AdamW, GroupsPutTheBackboneApartAndLeaveFrozenParametersOut) {
+  TwoLayer m;
+  const auto groups = parameter_groups(m, 0.1);
+  ASSERT_EQ(groups.size(), 2u);
+  EXPECT_EQ(groups[0].name, "backbone");
+  EXPECT_DOUBLE_EQ(groups[0].lr_mult, 0.1);
+  EXPECT_EQ(groups[0].params.size(), 2u);
+  EXPECT_EQ(groups[0].params[0].first, "img_backbone.weight");
+  EXPECT_EQ(groups[1].params.size(), 2u);  // head.weight, head.bias; "frozen" is left out
+}
+
+TEST(AdamW, MatchesTorchAdamWWithGroupLearningRates) {
+  torch::manual_seed(0);
+  TwoLayer ours, theirs;
+  {
+    torch::NoGradGuard g;
+    for (size_t i = 0; i < ours.parameters().size(); ++i) theirs.parameters()[i].copy_(ours.parameters()[i]);
+  }
+  OptimizerConfig cfg;
+  cfg.lr = 1e-2;
+  cfg.weight_decay = 0.05;
+  AdamW mine(parameter_groups(ours, 0.1), cfg);
+  std::vector<torch::optim::OptimizerParamGroup> tg;
+  tg.emplace_back(std::vector<torch::Tensor>{theirs.img_backbone->weight, theirs.img_backbone->bias},
+                  std::make_unique<torch::optim::AdamWOptions>(1e-3));
+  tg.emplace_back(std::vector<torch::Tensor>{theirs.head->weight, theirs.head->bias},
+                  std::make_unique<torch::optim::AdamWOptions>(1e-2));
+  for (auto& g : tg) static_cast<torch::optim::AdamWOptions&>(g.options()).weight_decay(0.05);
+  torch::optim::AdamW reference(tg, torch::optim::AdamWOptions(1e-2).weight_decay(0.05));
+  for (int step = 0; step < 6; ++step) {
+    const auto x = torch::randn({5, 4});
+    mine.zero_grad();
+    ours.forward(x).pow(2).sum().backward();
+    mine.step();
+    reference.zero_grad();
+    theirs.forward(x).pow(2).sum().backward();
+    reference.step();
+  }
+  for (size_t i = 0; i < ours.parameters().size(); ++i) {
+    EXPECT_LT((ours.parameters()[i] - theirs.parameters()[i]).abs().max().item<float>(), 1e-6) << i;
+  }
+}
+
+TEST(AdamW, StateRoundTripsAndBadStateIsNamed) {
+  torch::manual_seed(1);
+  TwoLayer m;
+  AdamW a(parameter_groups(m, 0.1), {});
+  m.forward(torch::randn({3, 4})).sum().backward();
+  a.step();
+  const auto state = a.state();
+  EXPECT_EQ(state.size(), 12u);  // 4 parameters x (exp_avg, exp_avg_sq, step)
+  AdamW b(parameter_groups(m, 0.1), {});
+  b.load_state(state, "ckpt.safetensors");
+  const auto again = b.state();
+  ASSERT_EQ(again.size(), state.size());
+  for (size_t i = 0; i < state.size(); ++i) {
+    EXPECT_EQ(again[i].first, state[i].first);
+    EXPECT_TRUE(torch::equal(again[i].second, state[i].second));
+  }
+  auto bad = state;
+  bad[0].second = torch::zeros({7});
+  EXPECT_NE(test::error_message([&] { b.load_state(bad, "ckpt.safetensors"); }).find("ckpt.safetensors"), std::string::npos);
+  NamedTensors unknown{{"optimizer/exp_avg/nope", torch::zeros({1})}};
+  EXPECT_NE(test::error_message([&] { b.load_state(unknown, "ckpt.safetensors"); }).find("nope"), std::string::npos);
+}
+
+TEST(GuardedStep, SkipsNonFiniteLossesAndGradientsAndClips) {
+  TwoLayer m;
+  AdamW opt(parameter_groups(m, 1.0), {});
+  const auto before = m.head->weight.clone();
+  auto r = guarded_step(opt, std::nan(""), 35.0);
+  EXPECT_FALSE(r.applied);
+  EXPECT_EQ(r.skipped_because, "non-finite loss");
+  (m.forward(torch::randn({2, 4})).sum() * std::numeric_limits<float>::infinity()).backward();
+  r = guarded_step(opt, 1.0, 35.0);
+  EXPECT_FALSE(r.applied);
+  EXPECT_EQ(r.skipped_because, "non-finite gradient");
+  EXPECT_TRUE(torch::equal(before, m.head->weight));
+  // A finite step with a huge gradient is clipped to norm 1e-3.
+  opt.zero_grad();
+  (m.forward(torch::randn({2, 4})).sum() * 1e4).backward();
+  double sq = 0;
+  r = guarded_step(opt, 1.0, 1e-3);
+  for (const auto& p : opt.parameters()) sq += p.grad().pow(2).sum().item<double>();
+  EXPECT_TRUE(r.applied);
+  EXPECT_GT(r.grad_norm, 1.0);
+  EXPECT_NEAR(std::sqrt(sq), 1e-3, 1e-6);
+}
+
+TEST(LrSchedule, OfficialEpochMultipliersAndWarmup) {
+  ScheduleConfig cfg;  // by epoch, warmup 100 from 1/3, floor 1e-3
+  const LrSchedule s(cfg, 4e-4, 8, 1000);
+  const double expected[] = {1.000, 0.962, 0.854, 0.692, 0.5005, 0.309, 0.147, 0.039};  // spec §4
+  for (int e = 0; e < 8; ++e) EXPECT_NEAR(s.lr(e * 1000 + 500) / 4e-4, expected[e], 1e-3) << e;
+  EXPECT_DOUBLE_EQ(s.lr(999), s.lr(100));  // constant within an epoch
+  EXPECT_NEAR(s.lr(0), 4e-4 / 3, 1e-12);
+  EXPECT_NEAR(s.lr(50), 4e-4 * (1 - 0.5 * 2.0 / 3.0), 1e-12);
+  EXPECT_DOUBLE_EQ(s.lr(100), 4e-4);
+  cfg.by = ScheduleUnit::Iteration;
+  cfg.warmup_iters = 0;
+  const LrSchedule it(cfg, 1.0, 2, 10);
+  EXPECT_NEAR(it.lr(10), 1e-3 + (1 - 1e-3) * 0.5, 1e-12);  // half way through: cos(pi/2) = 0
+  EXPECT_LT(it.lr(12), it.lr(11));
+}
+
+TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
+  const auto dir = test::temp_dir();
+  Checkpoint c;
+  c.model = {{"a.weight", torch::randn({2, 3})}, {"a.running_mean", torch::randn({3})}};
+  c.optimizer = {{"optimizer/exp_avg/a.weight", torch::randn({2, 3})},
+                 {"optimizer/exp_avg_sq/a.weight", torch::rand({2, 3})},
+                 {"optimizer/step/a.weight", torch::tensor(int64_t{7})}};
+  c.torch_rng = torch::randint(0, 255, {16}, torch::kUInt8);
+  c.progress = {42, 3, 5, 1};
+  c.config_yaml = "grid: {}\n";
+  c.cvtocc_version = "0.1.0";
+  save_checkpoint(dir / "c.safetensors", c);
+  const auto back = load_checkpoint(dir / "c.safetensors");
+  EXPECT_EQ(back.progress.step, 42);
+  EXPECT_EQ(back.progress.epoch, 3);
+  EXPECT_EQ(back.progress.epoch_position, 5);
+  EXPECT_EQ(back.progress.nonfinite_steps, 1);
+  EXPECT_EQ(back.config_yaml, c.config_yaml);
+  ASSERT_EQ(back.model.size(), 2u);
+  EXPECT_TRUE(torch::equal(back.model[0].second, c.model[0].second));
+  EXPECT_EQ(back.optimizer.size(), 3u);
+  EXPECT_TRUE(torch::equal(back.torch_rng, c.torch_rng));
+  // The model part is also a weights file.
+  const auto weights = load_model_weights(dir / "c.safetensors");
+  EXPECT_EQ(weights.size(), 2u);
+  EXPECT_EQ(checkpoint_config_yaml(dir / "c.safetensors"), c.config_yaml);
+  // A plain weights file is not a checkpoint; a missing file is named.
+  save_safetensors(dir / "w.safetensors", {{"a.weight", torch::zeros({1})}});
+  EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "w.safetensors"); }).find("not a cvtocc training checkpoint"), std::string::npos);
+  EXPECT_NE(test::error_message([&] { load_model_weights(dir / "missing.safetensors"); }).find("missing.safetensors"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace cvtocc
