@@ -8,8 +8,11 @@ add_executable(cvtocc
   cmd_bench_network.cpp
   cmd_inspect_model.cpp
   cmd_run_module.cpp
-  cmd_train.cpp)
-target_link_libraries(cvtocc PRIVATE cvtocc::parity cvtocc::train cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
+  cmd_train.cpp
+  cmd_eval.cpp
+  cmd_infer.cpp
+  cmd_baseline.cpp)
+target_link_libraries(cvtocc PRIVATE cvtocc::parity cvtocc::eval cvtocc::train cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.
 set_target_properties(cvtocc PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

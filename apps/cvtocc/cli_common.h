@@ -43,5 +43,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals);
 void register_inspect_model_command(CLI::App& app, const GlobalOptions& globals);
 void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
 void register_train_command(CLI::App& app, const GlobalOptions& globals);
+void register_eval_command(CLI::App& app, const GlobalOptions& globals);
+void register_infer_command(CLI::App& app, const GlobalOptions& globals);
+void register_baseline_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

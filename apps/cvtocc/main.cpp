@@ -21,6 +21,9 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_inspect_model_command,
     cvtocc::cli::register_run_module_command,
     cvtocc::cli::register_train_command,
+    cvtocc::cli::register_eval_command,
+    cvtocc::cli::register_infer_command,
+    cvtocc::cli::register_baseline_command,
 };
 
 int run(int argc, char** argv) {

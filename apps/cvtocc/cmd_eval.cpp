@@ -1,0 +1,46 @@
+// cvtocc eval: the Occ3D protocol and the paper's splits, for a model (--ckpt) or a prediction folder (--pred-dir).
+#include <cstdio>
+
+#include "cli_common.h"
+#include "cvtocc/eval/evaluate.h"
+#include "cvtocc/eval/occupancy_evaluator.h"
+
+namespace cvtocc::cli {
+
+void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
+  struct Options {
+    ConfigOptions config;
+    std::string data, out, ckpt, pred_dir, method;
+    bool save_predictions = false;
+  };
+  auto opts = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("eval", "score a model (--ckpt) or prediction files (--pred-dir): report.json, report.md");
+  opts->config.add_to(cmd, false);
+  cmd->add_option("-d,--data", opts->data, "dataset folder (manifest.json)")->required();
+  cmd->add_option("-o,--out", opts->out, "report folder (report.json, report.md)")->required();
+  cmd->add_option("-k,--ckpt", opts->ckpt, "weights or training checkpoint to stream through (needs --config); default: none");
+  cmd->add_option("-p,--pred-dir", opts->pred_dir,
+                  "score PRED_DIR/<scene>/<frame>.npz from any method instead of a model; default: none");
+  cmd->add_option("--method", opts->method, "a name for the method in the report; default: model / prediction files");
+  cmd->add_flag("--save-predictions", opts->save_predictions,
+                "with --ckpt: also write OUT/predictions/<scene>/<frame>.npz; default: off");
+  cmd->callback([opts]() {
+    if (!opts->ckpt.empty() && opts->config.file.empty()) {
+      throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
+    }
+    const ExperimentConfig cfg = opts->config.resolve();
+    EvalOptions e;
+    e.data = opts->data;
+    e.out = opts->out;
+    e.weights = opts->ckpt;
+    e.pred_dir = opts->pred_dir;
+    e.config_file = opts->config.file;
+    e.method = opts->method;
+    e.save_predictions = opts->save_predictions;
+    const auto report = evaluate(cfg, e);
+    std::fputs(report_markdown(report).c_str(), stdout);
+    std::printf("\nwrote %s/report.json and report.md\n", opts->out.c_str());
+  });
+}
+
+}  // namespace cvtocc::cli

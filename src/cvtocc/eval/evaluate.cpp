@@ -1,0 +1,84 @@
+#include "cvtocc/eval/evaluate.h"
+
+#include <torch/torch.h>
+
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/progress.h"
+#include "cvtocc/eval/occupancy_evaluator.h"
+#include "cvtocc/geometry/voxel_grid.h"
+#include "cvtocc/infer/prediction_files.h"
+#include "cvtocc/infer/stream_runner.h"
+
+namespace cvtocc {
+
+nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
+  if (opts.weights.empty() == opts.pred_dir.empty()) {
+    throw usage_error("eval: give exactly one of --ckpt (score a model) and --pred-dir (score prediction files)");
+  }
+  const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
+  OccupancyEvaluator evaluator(*manifest, cfg.eval, cfg.data.masks);
+  EvalProvenance from;
+  from.config = opts.config_file;
+  from.dataset = opts.data.string();
+  nlohmann::json extra;
+  if (!opts.weights.empty()) {
+    from.method = opts.method.empty() ? "model" : opts.method;
+    from.checkpoint = opts.weights.string();
+    OccupancyPredictor predictor(cfg, opts.weights);
+    const auto pred_out = opts.out / "predictions";
+    int64_t unlabelled = 0;
+    const auto stats = stream_split(
+        cfg, manifest, cfg.eval.split, "", predictor,
+        [&](const Sample& s, const PredictorOutput& out) {
+          if (opts.save_predictions) {
+            write_prediction(prediction_path(pred_out, s.scenes.back(), s.frame_indices.back()), out.semantics);
+          }
+          if (!s.semantics.defined()) {
+            ++unlabelled;
+            return;
+          }
+          evaluator.add(s.scenes.back(), s.semantics, s.valid, out.semantics);
+        },
+        opts.progress_bar);
+    extra["unlabelled_frames"] = unlabelled;
+    extra["streaming"] = {{"seconds_per_frame", {{"mean", stats.mean_seconds},
+                                                 {"median", stats.median_seconds},
+                                                 {"max", stats.max_seconds}}},
+                          {"peak_rss_mib", stats.peak_rss_bytes / double(1 << 20)},
+                          {"history_peak_mib", stats.history_peak_bytes / double(1 << 20)}};
+    if (opts.save_predictions) extra["predictions"] = pred_out.string();
+  } else {
+    from.method = opts.method.empty() ? "prediction files" : opts.method;
+    from.pred_dir = opts.pred_dir.string();
+    if (!std::filesystem::is_directory(opts.pred_dir)) {
+      throw input_error(opts.pred_dir.string(), ": no such prediction folder");
+    }
+    const VoxelGrid grid(manifest->grid);
+    const int64_t C = static_cast<int64_t>(manifest->classes.size());
+    int64_t unlabelled = 0;
+    ProgressBar bar("eval", manifest->num_frames(cfg.eval.split), "frame", opts.progress_bar ? nullptr : stderr);
+    for (const Scene* s : manifest->scenes_of(cfg.eval.split)) {
+      for (const Frame& f : s->frames) {
+        bar.advance();
+        if (f.label.empty()) {
+          ++unlabelled;
+          continue;
+        }
+        const auto labels = read_occ_labels(manifest->resolve(f.label), manifest->label_format, grid.dims(), C,
+                                            cfg.data.masks);
+        const auto pred = read_prediction(prediction_path(opts.pred_dir, s->name, f.index), grid.dims(), C);
+        evaluator.add(s->name, labels.semantics, labels.valid, pred);
+      }
+    }
+    bar.finish();
+    extra["unlabelled_frames"] = unlabelled;
+  }
+  if (evaluator.frames() == 0) {
+    throw input_error(opts.data.string(), ": split '", cfg.eval.split, "' has no labelled frames to evaluate");
+  }
+  const auto report = evaluator.report(from, extra);
+  write_report(opts.out, report);
+  return report;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,28 @@
+// `cvtocc eval`: score a model by streaming each scene of the split in order with the test-time history
+// protocol (spec §2.3), or score a folder of prediction files from any method; write report.json and report.md.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "cvtocc/config/experiment_config.h"
+
+namespace cvtocc {
+
+struct EvalOptions {
+  std::filesystem::path data;      ///< dataset folder
+  std::filesystem::path out;       ///< report folder
+  std::filesystem::path weights;   ///< model mode: weights or checkpoint
+  std::filesystem::path pred_dir;  ///< prediction-files mode
+  std::string config_file;         ///< recorded in the report
+  std::string method;              ///< a name for the report ("" = "model" / "prediction files")
+  bool save_predictions = false;   ///< model mode: also write out/predictions/<scene>/<frame>.npz
+  bool progress_bar = true;
+};
+
+/// Runs the evaluation, writes the report files and returns the report. Exactly one of weights and pred_dir.
+nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts);
+
+}  // namespace cvtocc

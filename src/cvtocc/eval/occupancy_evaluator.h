@@ -1,0 +1,70 @@
+// The Occ3D evaluation with the paper's analysis (spec §5, paper Table 3): one global confusion matrix over the
+// valid voxels of every frame, and beside it the same matrix restricted to
+//   range: voxels whose centre has |x| below / above eval.range_split of the grid's reach (Occ3D: 20 of 40 m);
+//   speed: frames of "fast" / "slow" scenes, speed = ‖t_last − t_first‖ / frames (net displacement per frame,
+//          spec §5.3), fast when above eval.fast_speed_threshold (default 1.0 m per frame at 10 Hz);
+// and the binary occupied/free scores of the whole matrix. report() gives report.json's content; the Markdown
+// table follows the column order of the paper's Table 1 (headline classes) and Table 3 (splits).
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <torch/types.h>
+
+#include "cvtocc/config/run_config.h"
+#include "cvtocc/data/manifest.h"
+#include "cvtocc/data/occ_labels.h"
+#include "cvtocc/eval/confusion_matrix.h"
+
+namespace cvtocc {
+
+struct SceneSpeed {
+  std::string scene;
+  double metres_per_frame = 0.0;
+  bool fast = false;
+};
+/// Speeds of the split's scenes from the manifest poses (spec §5.3).
+std::vector<SceneSpeed> scene_speeds(const Manifest& manifest, const std::string& split, double threshold);
+
+/// Where the numbers came from; all of it goes into the report.
+struct EvalProvenance {
+  std::string method;      ///< "model" or "prediction files"
+  std::string config;      ///< config file ("" = defaults)
+  std::string checkpoint;  ///< weights or checkpoint file
+  std::string pred_dir;    ///< prediction folder
+  std::string dataset;     ///< dataset folder
+};
+
+class OccupancyEvaluator {
+ public:
+  OccupancyEvaluator(const Manifest& manifest, const EvalConfig& cfg, const MaskPolicy& masks);
+
+  /// One frame of `scene`: gt and pred integer [X, Y, Z], valid bool [X, Y, Z].
+  void add(const std::string& scene, const torch::Tensor& gt, const torch::Tensor& valid, const torch::Tensor& pred);
+  int64_t frames() const { return frames_; }
+  const ConfusionMatrix& overall() const { return overall_; }
+
+  /// The report (see the file comment); `extra` is merged in (latency, memory, ...).
+  nlohmann::json report(const EvalProvenance& from, const nlohmann::json& extra = {}) const;
+
+ private:
+  const Manifest& manifest_;
+  EvalConfig cfg_;
+  MaskPolicy masks_;
+  std::map<std::string, SceneSpeed> speeds_;
+  torch::Tensor near_;  ///< bool [X, 1, 1]
+  double range_boundary_ = 0.0, range_reach_ = 0.0;
+  ConfusionMatrix overall_, near_m_, far_m_, fast_m_, slow_m_;
+  int64_t frames_ = 0;
+};
+
+/// The Markdown version of a report: provenance, the Table 1 row, the Table 3 row, and all per-class IoUs.
+std::string report_markdown(const nlohmann::json& report);
+/// Writes out_dir/report.json and out_dir/report.md atomically.
+void write_report(const std::filesystem::path& out_dir, const nlohmann::json& report);
+
+}  // namespace cvtocc

@@ -1,0 +1,62 @@
+// Streaming inference: construct from a config and weights, push the frames of a stream in order, get the
+// voxel labels and logits of each. The predictor owns the BEV history (models/bev_history.h), so each frame
+// costs one backbone + encoder pass; the previous frames' BEVs are cached, never recomputed. A frame of
+// another scene resets the history (as does reset()).
+//
+//   cvtocc::OccupancyPredictor predictor(cfg, "work_dirs/demo/train/model.safetensors");
+//   for (const auto& frame : stream) {            // PredictorFrame: images, ego2img, ego2global, scene
+//     const auto out = predictor.push(frame);     // out.semantics uint8 [X, Y, Z], out.logits [X, Y, Z, C]
+//   }
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include <torch/types.h>
+
+#include "cvtocc/config/experiment_config.h"
+#include "cvtocc/data/sample_loader.h"
+#include "cvtocc/models/bev_history.h"
+#include "cvtocc/models/occupancy_network.h"
+
+namespace cvtocc {
+
+struct PredictorFrame {
+  torch::Tensor images;      ///< (N_cam, 3, H, W) float32 BGR, as the image pipeline makes them
+  torch::Tensor ego2img;     ///< (N_cam, 4, 4) float64, the image resize included
+  torch::Tensor ego2global;  ///< (4, 4) float64
+  int64_t image_height = 0;  ///< padded H
+  int64_t image_width = 0;   ///< padded W
+  std::string scene;         ///< a change of scene resets the history
+};
+
+struct PredictorOutput {
+  torch::Tensor semantics;     ///< uint8 [X, Y, Z], argmax of the logits
+  torch::Tensor logits;        ///< float32 [X, Y, Z, C]
+  int64_t history_frames = 0;  ///< BEVs the fusion saw (a zero BEV counts)
+  double seconds = 0.0;        ///< wall time of push()
+};
+
+/// The current frame of a test-mode sample (T = 1).
+PredictorFrame predictor_frame(const Sample& sample);
+
+class OccupancyPredictor {
+ public:
+  /// Loads `weights` (a weights file or a training checkpoint) strictly into the config's network.
+  OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights);
+  /// Wraps a network in memory (put in eval mode).
+  OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net);
+
+  void reset() { history_.reset(); }
+  PredictorOutput push(const PredictorFrame& frame);
+
+  const BevHistory& history() const { return history_; }
+  OccupancyNetwork network() const { return net_; }
+
+ private:
+  ExperimentConfig cfg_;
+  OccupancyNetwork net_;
+  BevHistory history_;
+};
+
+}  // namespace cvtocc

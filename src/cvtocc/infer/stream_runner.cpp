@@ -1,0 +1,98 @@
+#include "cvtocc/infer/stream_runner.h"
+
+#include <algorithm>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/progress.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/infer/prediction_files.h"
+
+namespace cvtocc {
+
+StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<const Manifest>& manifest,
+                         const std::string& split, const std::string& scene, OccupancyPredictor& predictor,
+                         const FrameCallback& on_frame, bool progress_bar) {
+  validate_against_dataset(cfg, *manifest);
+  SampleLoader loader(manifest, split, cfg.data, SampleMode::Test, 0);
+  std::vector<int64_t> indices;
+  for (int64_t i = 0; i < loader.size(); ++i) {
+    if (scene.empty() || loader.index().scene(i).name == scene) indices.push_back(i);
+  }
+  if (!scene.empty() && indices.empty()) {
+    std::string names;
+    for (const Scene* s : loader.index().scenes()) names += (names.empty() ? "" : ", ") + s->name;
+    throw usage_error("--scene: no scene '", scene, "' in split '", split, "' (scenes: ", names, ")");
+  }
+  if (indices.empty()) throw input_error(manifest->root.string(), ": split '", split, "' has no frames");
+  predictor.reset();
+  StreamStats stats;
+  std::vector<double> times;
+  ProgressBar bar("stream", static_cast<int64_t>(indices.size()), "frame", progress_bar ? nullptr : stderr);
+  const auto start = std::chrono::steady_clock::now();
+  auto run = [&](const Sample& sample) {
+    const auto out = predictor.push(predictor_frame(sample));
+    times.push_back(out.seconds);
+    on_frame(sample, out);
+    bar.advance();
+  };
+  if (scene.empty()) {
+    auto epoch = loader.epoch(0);  // test mode: 0..n-1 in order, prefetched
+    while (auto s = epoch.next()) run(*s);
+  } else {
+    for (int64_t i : indices) run(loader.load(i));
+  }
+  bar.finish();
+  stats.frames = static_cast<int64_t>(times.size());
+  stats.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  double sum = 0;
+  for (double t : times) sum += t;
+  stats.mean_seconds = sum / static_cast<double>(times.size());
+  auto sorted = times;
+  std::sort(sorted.begin(), sorted.end());
+  stats.median_seconds = sorted[sorted.size() / 2];
+  stats.max_seconds = sorted.back();
+  stats.peak_rss_bytes = peak_rss_bytes();
+  stats.history_peak_bytes = predictor.history().peak_bytes();
+  return stats;
+}
+
+StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts) {
+  const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
+  OccupancyPredictor predictor(cfg, opts.weights);
+  std::filesystem::create_directories(opts.out);
+  std::string latency;
+  const auto stats = stream_split(cfg, manifest, opts.split, opts.scene, predictor,
+                                  [&](const Sample& s, const PredictorOutput& out) {
+                                    const auto& scene = s.scenes.back();
+                                    const int64_t frame = s.frame_indices.back();
+                                    write_prediction(prediction_path(opts.out, scene, frame), out.semantics);
+                                    latency += nlohmann::json{{"scene", scene},
+                                                              {"frame", frame},
+                                                              {"seconds", out.seconds},
+                                                              {"history_frames", out.history_frames},
+                                                              {"peak_rss_mib", peak_rss_bytes() / double(1 << 20)}}
+                                                   .dump() +
+                                               "\n";
+                                  });
+  write_text_atomically(opts.out / "latency.jsonl", latency);
+  const nlohmann::json summary = {{"frames", stats.frames},
+                                  {"seconds_per_frame", {{"mean", stats.mean_seconds},
+                                                         {"median", stats.median_seconds},
+                                                         {"max", stats.max_seconds}}},
+                                  {"peak_rss_mib", stats.peak_rss_bytes / double(1 << 20)},
+                                  {"history_peak_mib", stats.history_peak_bytes / double(1 << 20)},
+                                  {"threads", build_info().threads},
+                                  {"weights", opts.weights.string()},
+                                  {"dataset", opts.data.string()},
+                                  {"split", opts.split},
+                                  {"scene", opts.scene}};
+  write_text_atomically(opts.out / "summary.json", summary.dump(2) + "\n");
+  return stats;
+}
+
+}  // namespace cvtocc

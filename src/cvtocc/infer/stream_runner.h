@@ -1,0 +1,40 @@
+// Streams the frames of a dataset split (or one scene) through an OccupancyPredictor in scene and frame order,
+// the test-time protocol of spec §2.3, and hands each frame's sample and output to a callback. `cvtocc infer`
+// writes prediction files from it, `cvtocc eval` scores it.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <string>
+
+#include "cvtocc/config/experiment_config.h"
+#include "cvtocc/infer/occupancy_predictor.h"
+
+namespace cvtocc {
+
+struct StreamStats {
+  int64_t frames = 0;
+  double mean_seconds = 0.0, median_seconds = 0.0, max_seconds = 0.0;  ///< per push()
+  double total_seconds = 0.0;
+  int64_t peak_rss_bytes = 0;
+  int64_t history_peak_bytes = 0;  ///< the BEV cache at its largest
+};
+
+using FrameCallback = std::function<void(const Sample& sample, const PredictorOutput& out)>;
+
+/// scene: "" = every scene of `split`. An unknown scene is a usage Error listing the split's scenes.
+StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<const Manifest>& manifest,
+                         const std::string& split, const std::string& scene, OccupancyPredictor& predictor,
+                         const FrameCallback& on_frame, bool progress_bar = true);
+
+struct InferOptions {
+  std::filesystem::path data, weights, out;
+  std::string split = "val";
+  std::string scene;  ///< "" = all scenes of the split
+};
+
+/// cvtocc infer: prediction files out/<scene>/<frame>.npz, out/latency.jsonl (one line per frame: scene, frame,
+/// seconds, history frames, peak memory) and out/summary.json. Returns the stream statistics.
+StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts);
+
+}  // namespace cvtocc
