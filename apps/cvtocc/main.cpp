@@ -24,6 +24,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_eval_command,
     cvtocc::cli::register_infer_command,
     cvtocc::cli::register_baseline_command,
+    cvtocc::cli::register_render_command,
 };
 
 int run(int argc, char** argv) {

@@ -35,3 +35,12 @@ model:
     pillar_h: 2
     predicter_hidden: 32
   positional_height_rows: 8
+# Training in minutes: 2 epochs over the tiny preset's 160 train frames, a higher LR with a short warmup, and
+# the cosine stepped per iteration (the paper steps it per epoch over 8 epochs).
+train:
+  epochs: 2
+  optimizer:
+    lr: 1.0e-3
+  schedule:
+    by: iteration
+    warmup_iters: 20
