@@ -20,13 +20,11 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD_DIR) -j$(JOBS)
 
-# The main job so far: generate the tiny synthetic dataset and inspect it (training and evaluation join it
-# when they land).
+# The main job: synthetic data, tiny CVT-Occ training, evaluation beside the class-prior baseline, pictures.
 DEMO_DIR ?= work_dirs/demo
 
 demo: build
-	./$(BUILD_DIR)/cvtocc synth --preset tiny --out $(DEMO_DIR)/data --force
-	./$(BUILD_DIR)/cvtocc inspect-data --data $(DEMO_DIR)/data --check
+	bash scripts/demo.sh $(BUILD_DIR) $(DEMO_DIR)
 
 test: build
 	cd $(BUILD_DIR) && ctest -L '$(CTEST_LABELS)' --output-on-failure -j$(JOBS)

@@ -77,3 +77,11 @@ set_tests_properties(tools.converters PROPERTIES LABELS unit)
 add_test(NAME tools.pth_to_safetensors
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_pth_to_safetensors.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(tools.pth_to_safetensors PROPERTIES LABELS unit)
+
+cvtocc_add_test_suite(eval_tests
+  SOURCES eval/eval_test.cpp
+  DEPENDS cvtocc::eval LABELS unit)
+
+cvtocc_add_test_suite(infer_tests
+  SOURCES infer/predictor_test.cpp
+  DEPENDS cvtocc::infer cvtocc::synth LABELS unit)

@@ -1,0 +1,77 @@
+#include "cvtocc/infer/occupancy_predictor.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "../models/tiny_network.h"
+
+namespace cvtocc {
+namespace {
+
+ExperimentConfig tiny_experiment(FusionKind kind) {
+  ExperimentConfig cfg;
+  cfg.grid = testing::tiny_grid();
+  cfg.model = testing::tiny_model(kind);
+  cfg.data.temporal.test_offsets = {4, 2, 0};
+  return cfg;
+}
+
+PredictorFrame frame(int64_t t, const std::string& scene) {
+  torch::manual_seed(100 + t);
+  PredictorFrame f;
+  f.images = torch::rand({5, 3, 96, 160}) * 255;
+  f.ego2img = testing::waymo_rig_ego2img(160, 96);
+  f.ego2global = torch::eye(4, torch::kFloat64);
+  f.ego2global[0][3] = 1.2 * static_cast<double>(t);
+  f.image_height = 96;
+  f.image_width = 160;
+  f.scene = scene;
+  return f;
+}
+
+// The streaming predictor must give, at every frame, what one forward pass gives with the history BEVs of
+// frames t − 4 and t − 2 computed afresh (spec §2.3), a zero BEV when there are none, and it must reset on a
+// new scene.
+TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
+  for (auto kind : {FusionKind::CostVolume, FusionKind::TemporalSelfAttention}) {
+    const auto cfg = tiny_experiment(kind);
+    torch::manual_seed(0);
+    OccupancyNetwork net(cfg.model, cfg.grid);
+    net->eval();
+    OccupancyPredictor predictor(cfg, net);
+    torch::NoGradGuard no_grad;
+    std::vector<torch::Tensor> bevs;  // fresh pre-fusion BEVs of every frame, recomputed from scratch
+    for (int64_t t = 0; t < 6; ++t) {
+      const auto f = frame(t, "a");
+      const auto out = predictor.push(f);
+      std::vector<torch::Tensor> hist, poses;
+      for (int64_t s : {4, 2}) {
+        if (s <= t) {
+          hist.push_back(bevs[t - s]);
+          poses.push_back(frame(t - s, "a").ego2global);
+        }
+      }
+      if (hist.empty()) {
+        hist.push_back(torch::zeros({2500, 64}));
+        poses.push_back(f.ego2global);
+      }
+      poses.push_back(f.ego2global);
+      const auto ref = net->forward(f.images, f.ego2img, 96, 160, torch::stack(hist), torch::stack(poses));
+      // Each stored BEV is the one the streaming pass computed with its own history (TSA is recurrent).
+      bevs.push_back(ref.bev);
+      EXPECT_EQ(out.history_frames, static_cast<int64_t>(hist.size())) << t;
+      EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << "frame " << t;
+      EXPECT_TRUE(torch::equal(out.semantics, out.logits.argmax(-1).to(torch::kUInt8)));
+    }
+    EXPECT_EQ(predictor.history().size(), 4);
+    // A new scene starts afresh: the same output as the first frame of a fresh predictor.
+    const auto again = predictor.push(frame(0, "b"));
+    OccupancyPredictor fresh(cfg, net);
+    const auto first = fresh.push(frame(0, "b"));
+    EXPECT_EQ(predictor.history().size(), 1);
+    EXPECT_LT((again.logits - first.logits).abs().max().item<float>(), 1e-5);
+  }
+}
+
+}  // namespace
+}  // namespace cvtocc
