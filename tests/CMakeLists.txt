@@ -85,3 +85,8 @@ cvtocc_add_test_suite(eval_tests
 cvtocc_add_test_suite(infer_tests
   SOURCES infer/predictor_test.cpp
   DEPENDS cvtocc::infer cvtocc::synth LABELS unit)
+
+# The end-to-end pipeline through the binary: train, kill + resume, eval, infer, render, bad inputs.
+add_test(NAME smoke.pipeline
+         COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/smoke/test_pipeline.py" --cvtocc $<TARGET_FILE:cvtocc>)
+set_tests_properties(smoke.pipeline PROPERTIES LABELS smoke TIMEOUT 1200)

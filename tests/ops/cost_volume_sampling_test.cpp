@@ -121,6 +121,33 @@ TEST(CostVolumeSampling, GradientsMatchTheReferenceAndFiniteDifferences) {
   }
 }
 
+// The paper's line of sight: per-voxel origins (camera centres). Zero origins are exactly the official op;
+// random origins agree with the reference, forward and backward.
+TEST(CostVolumeSampling, PerVoxelOriginsMatchTheReference) {
+  const auto grid = small_grid();
+  const std::vector<double> scales = {0.8, 1.0, 1.2};
+  const auto poses = random_poses(3, 9);
+  torch::manual_seed(10);
+  const auto vol = torch::randn({3, 2, 5, 7, 9}, torch::kFloat64);
+  const auto zero = torch::zeros({5, 7, 9, 3}, torch::kFloat64);
+  EXPECT_TRUE(torch::equal(cost_volume_sample(vol, poses, scales, grid, 4, zero),
+                           cost_volume_sample(vol, poses, scales, grid, 4)));
+  const auto origins = torch::randn({5, 7, 9, 3}, torch::kFloat64) * 2.0;
+  const auto fast = cost_volume_sample(vol, poses, scales, grid, 4, origins);
+  const auto ref = cost_volume_sample_reference(vol, poses, scales, grid, 4, origins);
+  EXPECT_LT((fast - ref).abs().max().item<double>(), 1e-9);
+  EXPECT_GT((fast - cost_volume_sample(vol, poses, scales, grid, 4)).abs().max().item<double>(), 1e-3);
+  // At scale 1 the origin does not matter (the point is the voxel itself).
+  const auto one = cost_volume_sample(vol, poses, {1.0}, grid, 3, origins);
+  EXPECT_LT((one - cost_volume_sample(vol, poses, {1.0}, grid, 3)).abs().max().item<double>(), 1e-12);
+  auto v1 = vol.clone().requires_grad_(), v2 = vol.clone().requires_grad_();
+  const auto r = torch::randn_like(fast);
+  (cost_volume_sample(v1, poses, scales, grid, 4, origins) * r).sum().backward();
+  (cost_volume_sample_reference(v2, poses, scales, grid, 4, origins) * r).sum().backward();
+  EXPECT_LT((v1.grad() - v2.grad()).abs().max().item<double>(), 1e-9);
+  EXPECT_THROW(cost_volume_sample(vol, poses, scales, grid, 4, torch::zeros({5, 7, 3}, torch::kFloat64)), c10::Error);
+}
+
 TEST(CostVolumeSampling, RejectsBadShapes) {
   const auto grid = small_grid();
   const auto vol = torch::randn({2, 4, 5, 7, 9});

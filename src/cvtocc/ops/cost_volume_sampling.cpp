@@ -12,7 +12,7 @@ namespace cvtocc::ops {
 namespace {
 
 void check(const torch::Tensor& volumes, const torch::Tensor& m, const std::vector<double>& scales,
-           const VoxelGrid& grid, int64_t slots) {
+           const VoxelGrid& grid, int64_t slots, const torch::Tensor& origins) {
   TORCH_CHECK(volumes.dim() == 5, "cost_volume_sample: expected volumes (T, C, Z, H, W), got ", volumes.sizes());
   TORCH_CHECK(volumes.size(2) == grid.size_z() && volumes.size(3) == grid.size_y() && volumes.size(4) == grid.size_x(),
               "cost_volume_sample: expected volumes of (Z, H, W) = (", grid.size_z(), ", ", grid.size_y(), ", ",
@@ -21,6 +21,9 @@ void check(const torch::Tensor& volumes, const torch::Tensor& m, const std::vect
               "cost_volume_sample: expected curr_to_frame (", volumes.size(0), ", 4, 4), got ", m.sizes());
   TORCH_CHECK(!scales.empty(), "cost_volume_sample: expected at least one scale");
   TORCH_CHECK(slots >= volumes.size(0), "cost_volume_sample: ", volumes.size(0), " frames do not fit ", slots, " slots");
+  TORCH_CHECK(!origins.defined() || origins.sizes() == at::IntArrayRef({grid.size_z(), grid.size_y(), grid.size_x(), 3}),
+              "cost_volume_sample: expected origins (Z, H, W, 3) = (", grid.size_z(), ", ", grid.size_y(), ", ",
+              grid.size_x(), ", 3), got ", origins.sizes());
 }
 
 struct Setup {
@@ -30,6 +33,7 @@ struct Setup {
   double lo[3], hi[3];         // range
   double cx[3], half[3];       // normalisation
   std::vector<double> centre[3];  // voxel centres per axis (x, y, z), as VoxelGrid::axis_centres
+  const double* origins = nullptr;  // (Z, H, W, 3) line-of-sight origins, or none (the ego origin)
 };
 
 Setup make_setup(const torch::Tensor& volumes, const torch::Tensor& mats, const std::vector<double>& scales,
@@ -60,9 +64,17 @@ struct Trilinear {
 
 template <class T>
 bool sample_point(const Setup& s, int64_t t, double scale, int64_t z, int64_t h, int64_t w, Trilinear<T>& tri) {
-  // Voxel centre of (x = w, y = h, z) scaled about the ego origin, then warped (float64).
-  const double p[3] = {scale * s.centre[0][static_cast<size_t>(w)], scale * s.centre[1][static_cast<size_t>(h)],
-                       scale * s.centre[2][static_cast<size_t>(z)]};
+  // The voxel centre of (x = w, y = h, z) moved along its line of sight, p_s = o + s · (p − o), about the ego
+  // origin (o = 0: exactly s · p) or about the voxel's own origin (the paper's camera centre), then warped.
+  const double c[3] = {s.centre[0][static_cast<size_t>(w)], s.centre[1][static_cast<size_t>(h)],
+                       s.centre[2][static_cast<size_t>(z)]};
+  double p[3];
+  if (s.origins) {
+    const double* o = s.origins + ((z * s.H + h) * s.W + w) * 3;
+    for (int a = 0; a < 3; ++a) p[a] = o[a] + scale * (c[a] - o[a]);
+  } else {
+    for (int a = 0; a < 3; ++a) p[a] = scale * c[a];
+  }
   const double* m = &s.m[static_cast<size_t>(t) * 16];
   double q[3];
   for (int r = 0; r < 3; ++r) q[r] = m[r * 4] * p[0] + m[r * 4 + 1] * p[1] + m[r * 4 + 2] * p[2] + m[r * 4 + 3];
@@ -94,25 +106,33 @@ bool sample_point(const Setup& s, int64_t t, double scale, int64_t z, int64_t h,
 
 template <class T>
 void forward_kernel(const T* vol, T* out, const Setup& s) {
-  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T;
-  at::parallel_for(0, s.Z * s.H, 1, [&](int64_t a, int64_t b) {
-    for (int64_t zh = a; zh < b; ++zh) {
+  // One task per (frame, scale, z, y) row: the row's W taps are computed once, then every channel's output row
+  // is written contiguously while its reads stay local (neighbouring voxels sample neighbouring features).
+  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, rows = s.Z * s.H;
+  at::parallel_for(0, s.T * s.S * rows, 1, [&](int64_t a, int64_t b) {
+    std::vector<Trilinear<T>> taps(static_cast<size_t>(s.W));
+    std::vector<char> ok(static_cast<size_t>(s.W));
+    for (int64_t task = a; task < b; ++task) {
+      const int64_t zh = task % rows, ts = task / rows, t = ts / s.S, si = ts % s.S;
       const int64_t z = zh / s.H, h = zh % s.H;
+      bool any = false;
       for (int64_t w = 0; w < s.W; ++w) {
-        const int64_t voxel = zh * s.W + w;
-        for (int64_t t = 0; t < s.T; ++t) {
-          for (int64_t si = 0; si < s.S; ++si) {
-            T* o = out + (((pad + t) * s.S + si) * s.C) * plane + voxel;
-            Trilinear<T> tri;
-            if (!sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, tri)) continue;  // stays zero
-            const T* v = vol + t * s.C * plane;
-            for (int64_t c = 0; c < s.C; ++c) {
-              const T* vc = v + c * plane;
-              T acc = 0;
-              for (int n = 0; n < 8; ++n) acc += tri.w[n] * vc[tri.off[n]];
-              o[c * plane] = acc;
-            }
-          }
+        taps[static_cast<size_t>(w)] = Trilinear<T>{};
+        ok[static_cast<size_t>(w)] = sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, taps[static_cast<size_t>(w)]);
+        any |= ok[static_cast<size_t>(w)] != 0;
+      }
+      if (!any) continue;  // the row stays zero
+      const T* v = vol + t * s.C * plane;
+      T* o = out + (((pad + t) * s.S + si) * s.C) * plane + zh * s.W;
+      for (int64_t c = 0; c < s.C; ++c) {
+        const T* vc = v + c * plane;
+        T* oc = o + c * plane;
+        for (int64_t w = 0; w < s.W; ++w) {
+          if (!ok[static_cast<size_t>(w)]) continue;
+          const auto& tri = taps[static_cast<size_t>(w)];
+          T acc = 0;
+          for (int n = 0; n < 8; ++n) acc += tri.w[n] * vc[tri.off[n]];
+          oc[w] = acc;
         }
       }
     }
@@ -145,15 +165,17 @@ void backward_kernel(const T* grad_out, T* grad_vol, const Setup& s) {
 class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSampleFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& volumes,
-                               const torch::Tensor& mats, std::vector<double> scales, std::vector<double> range,
-                               std::vector<double> voxel, int64_t slots) {
+                               const torch::Tensor& mats, const torch::Tensor& origins, std::vector<double> scales,
+                               std::vector<double> range, std::vector<double> voxel, int64_t slots) {
     GridConfig gc;
     std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
     std::copy(voxel.begin(), voxel.end(), gc.voxel_size.begin());
     const VoxelGrid grid(gc);
     const auto v = volumes.contiguous();
-    const Setup s = make_setup(v, mats, scales, grid, slots);
-    ctx->save_for_backward({mats});
+    Setup s = make_setup(v, mats, scales, grid, slots);
+    const auto o = origins.to(torch::kCPU, torch::kFloat64).contiguous();
+    if (o.numel() > 0) s.origins = o.data_ptr<double>();
+    ctx->save_for_backward({mats, o});
     ctx->saved_data["scales"] = scales;
     ctx->saved_data["range"] = range;
     ctx->saved_data["voxel"] = voxel;
@@ -168,7 +190,9 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
-    const auto mats = ctx->get_saved_variables()[0];
+    const auto saved = ctx->get_saved_variables();
+    const auto& mats = saved[0];
+    const auto& origins = saved[1];
     const auto scales = ctx->saved_data["scales"].toDoubleVector();
     const auto range = ctx->saved_data["range"].toDoubleVector();
     const auto voxel = ctx->saved_data["voxel"].toDoubleVector();
@@ -180,29 +204,34 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     const VoxelGrid grid(gc);
     const auto g = grads[0].contiguous();
     auto gv = torch::zeros(shape, g.options());
-    const Setup s = make_setup(gv, mats, scales, grid, slots);
+    Setup s = make_setup(gv, mats, scales, grid, slots);
+    if (origins.numel() > 0) s.origins = origins.data_ptr<double>();
     AT_DISPATCH_FLOATING_TYPES(g.scalar_type(), "cost_volume_sample_backward", [&] {
       backward_kernel<scalar_t>(g.data_ptr<scalar_t>(), gv.data_ptr<scalar_t>(), s);
     });
-    return {gv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    return {gv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
   }
 };
 
 }  // namespace
 
 torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
-                                 const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots) {
-  check(volumes, curr_to_frame, scales, grid, slots);
+                                 const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
+                                 const torch::Tensor& origins) {
+  check(volumes, curr_to_frame, scales, grid, slots, origins);
   TORCH_CHECK(volumes.device().is_cpu(), "cost_volume_sample: this build has the CPU kernel only; use "
               "cost_volume_sample_reference for ", volumes.device(), " tensors");
   std::vector<double> range(grid.range().begin(), grid.range().end());
   std::vector<double> voxel(grid.voxel_size().begin(), grid.voxel_size().end());
-  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, scales, range, voxel, slots);
+  // autograd::Function wants defined tensors: "no origins" travels as an empty one.
+  const auto o = origins.defined() ? origins : torch::empty({0}, torch::kFloat64);
+  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, o, scales, range, voxel, slots);
 }
 
 torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
-                                           const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots) {
-  check(volumes, curr_to_frame, scales, grid, slots);
+                                           const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
+                                           const torch::Tensor& origins) {
+  check(volumes, curr_to_frame, scales, grid, slots, origins);
   namespace F = torch::nn::functional;
   const int64_t T = volumes.size(0), C = volumes.size(1), Z = grid.size_z(), H = grid.size_y(), W = grid.size_x();
   const int64_t S = static_cast<int64_t>(scales.size());
@@ -210,7 +239,13 @@ torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const t
   // Reference grid in float64, meshed (w, h, z) as the official code does, scaled: (S, W, H, Z, 3).
   const auto centres = grid.centres().to(dev);  // (X, Y, Z, 3) = (w, h, z, 3)
   const auto sc = torch::tensor(scales, torch::TensorOptions().dtype(torch::kFloat64).device(dev)).view({S, 1, 1, 1, 1});
-  const auto pts = sc * centres.unsqueeze(0);
+  torch::Tensor pts;
+  if (origins.defined()) {
+    const auto o = origins.to(dev, torch::kFloat64).permute({2, 1, 0, 3}).unsqueeze(0);  // (1, W, H, Z, 3)
+    pts = o + sc * (centres.unsqueeze(0) - o);
+  } else {
+    pts = sc * centres.unsqueeze(0);
+  }
   const auto homo = torch::cat({pts, torch::ones_like(pts.narrow(-1, 0, 1))}, -1);  // (S, W, H, Z, 4)
   const Vec3 c = grid.range_centre(), h = grid.half_extent();
   const auto fopt = volumes.options();

@@ -1,5 +1,5 @@
 // The cost volume's sampling step (spec §3.7 steps 3-12) as one op: for every voxel of the current grid,
-// points along the line of sight (s · p about the ego origin) are warped into each frame and sampled there
+// points along the line of sight (s · p about the ego origin, or about a per-voxel origin) are warped into each frame and sampled there
 // trilinearly, written straight into TemporalNet's input layout. Neither per-scale feature copies nor per-point
 // matrices are materialised (spec §8.3).
 //
@@ -7,6 +7,8 @@
 //   curr_to_frame  (T, 4, 4) float64: inv(P_k) · P_t per frame (identity for the current frame)
 //   scales         the S line-of-sight scales (pass them through float32 to reproduce the official bits)
 //   slots          T_max ≥ T: missing history is zero at the front (the real frames fill the last T slots)
+//   origins        optional (Z, H, W, 3) float64: each voxel's line-of-sight origin o, the points being
+//                  o + s · (p − o) (the paper's camera centre); undefined = the ego origin, s · p (official)
 //   returns        (slots · S · C, Z, H, W), channel (t · S + s) · C + c
 //
 // A sample is zero when its warped point is not strictly inside the grid's range, or falls outside the
@@ -22,11 +24,13 @@
 namespace cvtocc::ops {
 
 torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
-                                 const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots);
+                                 const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
+                                 const torch::Tensor& origins = {});
 
 /// The plain formulation of the official code: warp all points, then grid_sample each frame's volume once per
 /// scale, then mask and lay out. Memory-hungry by design; the reference for tests and benchmarks.
 torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
-                                           const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots);
+                                           const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
+                                           const torch::Tensor& origins = {});
 
 }  // namespace cvtocc::ops

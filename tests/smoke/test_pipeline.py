@@ -1,0 +1,134 @@
+#!/usr/bin/env python3
+"""Smoke test of the whole pipeline through the cvtocc binary (ctest label `smoke`).
+
+On a small synthetic dataset: trains tiny CVT-Occ for a few dozen steps and checks that the loss falls; kills a
+second run mid-way (SIGKILL after a step) and resumes it from its checkpoint, checking that the resumed losses
+equal the uninterrupted run's exactly; evaluates the model and a prediction folder; streams one scene with
+`infer`; renders; and checks that bad inputs (missing checkpoint, mismatched config, corrupt prediction file)
+fail with one line naming the file. Standard library only.
+"""
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import unittest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+CONFIG = os.path.join(ROOT, "configs", "tiny", "cvtocc.yaml")
+WOTSA = os.path.join(ROOT, "configs", "tiny", "bevformer_wotsa.yaml")
+BIN = None
+STEPS = 24
+TRAIN_SET = ["--set", f"train.max_iters={STEPS}", "--set", "train.checkpoint_interval=8",
+             "--set", "train.schedule.warmup_iters=4"]
+
+
+def run(*args, ok=True):
+    p = subprocess.run([BIN, "--log-level", "warn", *args], capture_output=True, text=True)
+    if ok and p.returncode != 0:
+        raise AssertionError(f"cvtocc {' '.join(args)} failed ({p.returncode}):\n{p.stderr[-3000:]}")
+    return p
+
+
+def losses(work):
+    with open(os.path.join(work, "train.jsonl")) as f:
+        return {j["step"]: j["loss"] for j in map(json.loads, f)}
+
+
+class Pipeline(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.mkdtemp(prefix="cvtocc_smoke_")
+        cls.data = os.path.join(cls.tmp, "data")
+        run("synth", "--preset", "tiny", "--out", cls.data, "--scenes", "3", "--frames", "12")
+        cls.work = os.path.join(cls.tmp, "train")
+        run("train", "--config", CONFIG, "--data", cls.data, "--work-dir", cls.work, *TRAIN_SET)
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    def test_1_loss_falls_and_outputs_exist(self):
+        l = losses(self.work)
+        self.assertEqual(sorted(l), list(range(1, STEPS + 1)))
+        first, last = sum(l[s] for s in range(1, 7)) / 6, sum(l[s] for s in range(STEPS - 5, STEPS + 1)) / 6
+        self.assertLess(last, 0.8 * first, f"loss {first:.2f} -> {last:.2f}")
+        for name in ["config.yaml", "model.safetensors", "checkpoints/latest.safetensors", "checkpoints/epoch_001.safetensors"]:
+            self.assertTrue(os.path.exists(os.path.join(self.work, name)), name)
+
+    def test_2_killed_run_resumes_to_the_same_losses(self):
+        work = os.path.join(self.tmp, "killed")
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET,
+                "--abort-after-step", "19", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertEqual(max(losses(work)), 19)  # it died after step 19; the last checkpoint is step 16
+        run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume")
+        resumed, straight = losses(work), losses(self.work)
+        self.assertEqual(sorted(resumed), list(range(1, STEPS + 1)))
+        for s in range(1, STEPS + 1):
+            self.assertEqual(resumed[s], straight[s], f"step {s}")
+
+    def test_3_eval_infer_render(self):
+        out = os.path.join(self.tmp, "eval")
+        run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", os.path.join(self.work, "model.safetensors"),
+            "--out", out, "--save-predictions")
+        with open(os.path.join(out, "report.json")) as f:
+            report = json.load(f)
+        for key in ["miou", "miou_nonfree", "per_class_iou", "confusion_matrix", "mask_policy", "splits", "config",
+                    "checkpoint", "cvtocc_version"]:
+            self.assertIn(key, report)
+        self.assertEqual(len(report["confusion_matrix"]), 16)
+        # The same predictions scored from the folder give the same matrix.
+        out2 = os.path.join(self.tmp, "eval_dir")
+        run("eval", "--data", self.data, "--pred-dir", os.path.join(out, "predictions"), "--out", out2)
+        with open(os.path.join(out2, "report.json")) as f:
+            self.assertEqual(json.load(f)["confusion_matrix"], report["confusion_matrix"])
+        infer = os.path.join(self.tmp, "infer")
+        scene = report["splits"]["speed"]["slow"]["scenes"] + report["splits"]["speed"]["fast"]["scenes"]
+        run("infer", "--config", CONFIG, "--data", self.data, "--ckpt",
+            os.path.join(self.work, "checkpoints", "latest.safetensors"), "--out", infer, "--scene", scene[0]["scene"])
+        with open(os.path.join(infer, "latency.jsonl")) as f:
+            self.assertEqual(len(f.readlines()), 12)
+        self.assertTrue(os.path.exists(os.path.join(infer, scene[0]["scene"], "011.npz")))
+        pics = os.path.join(self.tmp, "render")
+        run("render", "--data", self.data, "--pred-dir", os.path.join(out, "predictions"), "--log",
+            os.path.join(self.work, "train.jsonl"), "--out", pics)
+        names = os.listdir(pics)
+        for prefix in ["bev_", "voxels_", "cameras_", "training_curves"]:
+            self.assertTrue(any(n.startswith(prefix) and n.endswith(".png") for n in names), prefix)
+
+    def test_4_bad_inputs_fail_with_one_line_naming_the_file(self):
+        missing = os.path.join(self.tmp, "nope.safetensors")
+        p = run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", missing, "--out",
+                os.path.join(self.tmp, "bad1"), ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn(missing, p.stderr)
+        self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
+        ckpt = os.path.join(self.work, "model.safetensors")
+        p = run("eval", "--config", WOTSA, "--data", self.data, "--ckpt", ckpt, "--out", os.path.join(self.tmp, "bad2"), ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn(ckpt, p.stderr)
+        self.assertIn("costvolume", p.stderr)  # the unknown tensors are listed
+        pred = os.path.join(self.tmp, "bad_pred")
+        run("baseline", "--data", self.data, "--out", pred)
+        victim = sorted(os.path.join(dp, f) for dp, _, fs in os.walk(pred) for f in fs)[0]
+        with open(victim, "wb") as f:
+            f.write(b"PK\x03\x04 truncated")
+        p = run("eval", "--data", self.data, "--pred-dir", pred, "--out", os.path.join(self.tmp, "bad3"), ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn(victim, p.stderr)
+        self.assertFalse(os.path.exists(os.path.join(self.tmp, "bad3", "report.json")))
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", os.path.join(self.tmp, "fresh"),
+                "--resume", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn("latest.safetensors", p.stderr)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cvtocc", required=True)
+    args, rest = ap.parse_known_args()
+    BIN = os.path.abspath(args.cvtocc)
+    unittest.main(argv=[sys.argv[0], *rest], verbosity=2)
