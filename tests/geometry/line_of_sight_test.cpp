@@ -67,6 +67,12 @@ TEST(LineOfSight, ViewingCameraPicksTheCameraThatSeesThePoint) {
   EXPECT_DOUBLE_EQ(centres[0][0].item<double>(), 1.5);
   EXPECT_DOUBLE_EQ(centres[1][1].item<double>(), 1.0);
   EXPECT_DOUBLE_EQ(centres[2][0].item<double>(), 0.0);  // fallback: the ego origin
+  // From the projection matrices alone (what the network has): the same centres.
+  std::vector<torch::Tensor> mats;
+  for (const auto& cam : rig) mats.push_back(cam.ego2img().to_tensor());
+  const auto from_mats = viewing_camera_centres(torch::stack(mats), static_cast<double>(rig[0].width),
+                                                static_cast<double>(rig[0].height), pts);
+  EXPECT_LT((from_mats - centres).abs().max().item<double>(), 1e-9);
 }
 
 }  // namespace

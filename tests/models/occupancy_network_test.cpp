@@ -56,6 +56,37 @@ TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
   }
 }
 
+TEST(OccupancyNetwork, CameraCentreLineOfSightChangesOnlyTheCostVolume) {
+  torch::NoGradGuard no_grad;
+  const auto images = torch::rand({5, 3, 96, 160}) * 255;
+  const auto ego2img = testing::waymo_rig_ego2img(160, 96);
+  const auto history = torch::randn({2, 2500, 64});
+  auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
+  poses[0][0][3] = -3.0;
+  poses[1][0][3] = -1.5;
+  auto cfg = tiny_model(FusionKind::CostVolume);
+  torch::manual_seed(4);
+  OccupancyNetwork ego(cfg, tiny_grid());
+  cfg.fusion.line_of_sight = LineOfSight::CameraCentre;
+  OccupancyNetwork cam(cfg, tiny_grid());
+  cam->eval();
+  ego->eval();
+  {
+    auto src = ego->named_parameters(true);
+    auto dst = cam->named_parameters(true);
+    for (const auto& p : src) dst[p.key()].copy_(p.value());
+  }
+  const auto a = ego->forward(images, ego2img, 96, 160, history, poses);
+  const auto b = cam->forward(images, ego2img, 96, 160, history, poses);
+  EXPECT_TRUE(torch::equal(a.bev, b.bev));  // the encoder is untouched
+  EXPECT_GT((a.refine_logits - b.refine_logits).abs().max().item<float>(), 0.f);
+  // Origins: camera centres for the voxels in front, the ego origin behind (the Waymo rig looks forward).
+  const auto origins = cam->line_of_sight_origins(ego2img, 96, 160);
+  ASSERT_EQ(origins.sizes(), (std::vector<int64_t>{8, 50, 50, 3}));
+  EXPECT_GT(origins.abs().sum().item<double>(), 0.0);
+  EXPECT_EQ(origins[0][25][0].abs().sum().item<double>(), 0.0);  // x = -39.2 m, behind every camera
+}
+
 TEST(OccupancyNetwork, PillarReferencePointsAtPaperScale) {
   const VoxelGrid grid;  // Occ3D 200 x 200 x 16
   const auto ref = pillar_reference_points(grid, 4);

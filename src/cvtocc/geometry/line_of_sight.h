@@ -40,4 +40,11 @@ torch::Tensor viewing_camera(const std::vector<Camera>& cameras, const torch::Te
 torch::Tensor viewing_camera_centres(const std::vector<Camera>& cameras, const torch::Tensor& points,
                                      const Vec3& fallback = {});
 
+/// The same choice from projection matrices alone, as the network has them: ego2img (N, 4, 4) float64 with
+/// every camera's image `width` x `height` (the padded network input), points (P, 3) -> centres (P, 3) float64.
+/// Each camera's optical centre solves P · (c, 1) = 0, i.e. c = −M⁻¹ m for P = [M | m]; points no camera sees
+/// get `fallback`.
+torch::Tensor viewing_camera_centres(const torch::Tensor& ego2img, double width, double height,
+                                     const torch::Tensor& points, const Vec3& fallback = {});
+
 }  // namespace cvtocc

@@ -7,6 +7,7 @@
 #include <torch/nn/modules/normalization.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/geometry/line_of_sight.h"
 
 namespace cvtocc {
 
@@ -19,6 +20,12 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
   return names;
 }
 
+const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names() {
+  static const std::vector<std::pair<const char*, LineOfSight>> names{{"ego_origin", LineOfSight::EgoOrigin},
+                                                                      {"camera_centre", LineOfSight::CameraCentre}};
+  return names;
+}
+
 void FusionConfig::visit(ConfigVisitor& v) {
   enum_field(v, "kind", kind, fusion_kind_names(),
              "none (BEVFormer w/o TSA), cost_volume (CVT-Occ), warp_concat, temporal_self_attention (BEVFormer)");
@@ -27,6 +34,8 @@ void FusionConfig::visit(ConfigVisitor& v) {
   field(v, "temporal_net_plan", temporal_net_plan, "cost volume: TemporalNet widths [head, layer1, layer2, layer3]");
   field(v, "strict_range_mask", strict_range_mask, "warp_concat: mask out-of-range warps (the official OR mask never masks)");
   field(v, "align_previous_bev", align_previous_bev, "temporal_self_attention: warp the previous BEV by ego motion (official: false)");
+  enum_field(v, "line_of_sight", line_of_sight, line_of_sight_names(),
+             "cost volume: rays from the ego origin (official code) or from the viewing camera's centre (paper)");
   v.check(slots >= 1, "slots", "must be at least 1");
   v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
   for (double s : scales) v.check(s > 0, "scales", "must be positive");
@@ -192,9 +201,17 @@ torch::Tensor OccupancyNetworkImpl::encode(const std::vector<torch::Tensor>& fea
   return t->encoder->forward(bev_query, in);
 }
 
-FusionOutput OccupancyNetworkImpl::fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global) {
+torch::Tensor OccupancyNetworkImpl::line_of_sight_origins(const torch::Tensor& ego2img, int64_t image_h,
+                                                          int64_t image_w) const {
+  const auto centres = grid_.centres().permute({2, 1, 0, 3}).reshape({-1, 3});  // (Z·Y·X, 3) in the op's order
+  return viewing_camera_centres(ego2img, static_cast<double>(image_w), static_cast<double>(image_h), centres)
+      .view({grid_.size_z(), grid_.size_y(), grid_.size_x(), 3});
+}
+
+FusionOutput OccupancyNetworkImpl::fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global,
+                                        const torch::Tensor& origins) {
   auto& t = pts_bbox_head->transformer;
-  if (t->costvolume) return t->costvolume->forward(bevs, ego2global);
+  if (t->costvolume) return t->costvolume->forward(bevs, ego2global, origins);
   if (t->concatconv) return t->concatconv->forward(bevs, ego2global);
   FusionOutput out;
   out.bev = bevs[bevs.size(0) - 1];
@@ -245,7 +262,11 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
   }
   out.bev = encode(features, ego2img, image_h, image_w, prev);
   if (has_history && (cfg_.fusion.kind == FusionKind::CostVolume || cfg_.fusion.kind == FusionKind::WarpConcat)) {
-    auto fused = fuse(torch::cat({history_bevs, out.bev.unsqueeze(0)}), ego2global);
+    torch::Tensor origins;
+    if (cfg_.fusion.kind == FusionKind::CostVolume && cfg_.fusion.line_of_sight == LineOfSight::CameraCentre) {
+      origins = line_of_sight_origins(ego2img, image_h, image_w);
+    }
+    auto fused = fuse(torch::cat({history_bevs, out.bev.unsqueeze(0)}), ego2global, origins);
     out.fused_bev = fused.bev;
     out.refine_logits = fused.refine_logits;
   } else {

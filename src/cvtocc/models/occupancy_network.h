@@ -37,6 +37,9 @@ enum class FusionKind {
 };
 const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
 
+enum class LineOfSight { EgoOrigin, CameraCentre };
+const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names();
+
 struct FusionConfig {
   FusionKind kind = FusionKind::CostVolume;
   int64_t slots = 7;                  ///< sampled_queue_length: history zero-padded at the front up to it
@@ -44,6 +47,9 @@ struct FusionConfig {
   std::vector<int64_t> temporal_net_plan{16, 128, 64, 32};  ///< cost volume: TemporalNet widths
   bool strict_range_mask = false;     ///< warp-concat: apply the in-range mask the official OR disables
   bool align_previous_bev = false;    ///< bevformer: warp the previous BEV by ego motion (official: false)
+  /// cost volume: the rays the scales move along — from the ego origin (official code) or from the optical
+  /// centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego origin).
+  LineOfSight line_of_sight = LineOfSight::EgoOrigin;
   void visit(ConfigVisitor& v);
 };
 
@@ -104,7 +110,10 @@ class OccupancyNetworkImpl : public torch::nn::Module {
                        int64_t image_w, const torch::Tensor& prev_bev = {});
   /// Temporal fusion: bevs (T, Q, E) oldest -> current, ego2global (T, 4, 4) float64. Identity for kinds
   /// None and TemporalSelfAttention (whose fusion happens inside the encoder).
-  FusionOutput fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global);
+  /// origins: the cost volume's per-voxel line-of-sight origins (Z, H, W, 3), undefined = the ego origin.
+  FusionOutput fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global, const torch::Tensor& origins = {});
+  /// The per-voxel origins of line_of_sight = camera_centre for the current cameras (Z, H, W, 3) float64.
+  torch::Tensor line_of_sight_origins(const torch::Tensor& ego2img, int64_t image_h, int64_t image_w) const;
   /// Decoder + predicter: (Q, E) -> (X, Y, Z, classes).
   torch::Tensor decode(const torch::Tensor& bev);
   /// The previous BEV as temporal self-attention reads it: as is (official) or warped into the current frame.

@@ -37,7 +37,8 @@ CostVolumeFusionImpl::CostVolumeFusionImpl(const CostVolumeOptions& o)
   resnet = register_module("resnet", TemporalNet(in, opts_.plan, 2));
 }
 
-FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& bev, const torch::Tensor& ego2global) {
+FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& bev, const torch::Tensor& ego2global,
+                                           const torch::Tensor& origins) {
   const int64_t T = bev.size(0), Z = grid_.size_z(), H = grid_.size_y(), W = grid_.size_x();
   TORCH_CHECK(bev.dim() == 3 && ego2global.size(0) == T, "CostVolumeFusion: expected bev (T, H·W, E) and ego2global (T, 4, 4), got ",
               bev.sizes(), " and ", ego2global.sizes());
@@ -48,7 +49,7 @@ FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& bev, const torch
     return out;
   }
   const auto volumes = bev_to_volume(bev, opts_.channels, Z, H, W);  // (T, C, Z, H, W)
-  const auto cost = ops::cost_volume_sample(volumes, relative_transforms(ego2global), scales_, grid_, opts_.slots);
+  const auto cost = ops::cost_volume_sample(volumes, relative_transforms(ego2global), scales_, grid_, opts_.slots, origins);
   const auto logits = resnet->forward(cost.unsqueeze(0));  // (1, 2, Z, H, W)
   // Gate the current volume by sigmoid of logit 1 (channel 0 only enters the refine loss).
   const auto fused = volumes[T - 1] * torch::sigmoid(logits[0][1]).unsqueeze(0);

@@ -31,7 +31,9 @@ class CostVolumeFusionImpl : public torch::nn::Module {
  public:
   explicit CostVolumeFusionImpl(const CostVolumeOptions& o);
   /// bev: (T, H·W, E) oldest -> current; ego2global: (T, 4, 4) float64. With T = 1 the current BEV passes through.
-  FusionOutput forward(const torch::Tensor& bev, const torch::Tensor& ego2global);
+  /// origins: optional (Z, H, W, 3) float64 per-voxel line-of-sight origins (the paper's camera centres);
+  /// undefined = the ego origin (official).
+  FusionOutput forward(const torch::Tensor& bev, const torch::Tensor& ego2global, const torch::Tensor& origins = {});
   const std::vector<double>& scales() const { return scales_; }
 
   TemporalNet resnet{nullptr};  ///< official key: pts_bbox_head.transformer.costvolume.resnet.*
