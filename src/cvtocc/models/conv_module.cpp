@@ -17,10 +17,14 @@ ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : opts_(o), relu_
 }
 
 torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) {
-  // Stride-1, undilated kernels with depth > 1 go through the depth-slice form (same result, far faster on
-  // the thin volumes of TemporalNet and WarpConcat); everything else is torch's conv3d.
+  // Stride-1, undilated kernels with depth > 1 on small volumes go through the depth-slice form: the same
+  // result, and on this machine 10-40x faster on the tiny configs' 8 x 50 x 50 volumes, where oneDNN's direct 3-D
+  // convolution is slow. On large volumes (paper scale, 16 x 200 x 200) oneDNN's conv3d is the faster one
+  // (`cvtocc bench cost-volume --preset paper`: module 63 s with it, 126 s with slices), so it keeps them.
+  constexpr int64_t kDepthSliceMaxVoxels = 1 << 17;
   torch::Tensor y;
-  if (opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1) {
+  const int64_t voxels = x.dim() == 5 ? x.size(2) * x.size(3) * x.size(4) : 0;
+  if (opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1 && voxels <= kDepthSliceMaxVoxels) {
     y = ops::conv3d_depth_slices(x, conv->weight, conv->bias, {opts_.padding, opts_.padding, opts_.padding});
   } else {
     y = conv(x);

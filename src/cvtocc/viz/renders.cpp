@@ -17,7 +17,7 @@
 namespace cvtocc {
 
 namespace {
-const cv::Scalar kUnobserved(110, 110, 110);
+const cv::Scalar kUnobserved(196, 196, 196);  // hatched; distinct from building (70) and free (236)
 const cv::Scalar kFree(236, 236, 236);  // light: general_object is black in the Waymo palette
 cv::Scalar bgr(const std::array<uint8_t, 3>& c) { return cv::Scalar(c[0], c[1], c[2]); }
 }  // namespace
@@ -66,7 +66,7 @@ cv::Mat render_bev(const torch::Tensor& semantics, const torch::Tensor& valid, i
       const cv::Rect cell(static_cast<int>((Y - 1 - j) * scale), static_cast<int>((X - 1 - i) * scale), scale, scale);
       if (!any_valid) {
         img(cell).setTo(kUnobserved);
-        if (scale >= 4) cv::line(img, cell.tl(), cell.br() - cv::Point(1, 1), cv::Scalar(150, 150, 150), 1);
+        if (scale >= 4) cv::line(img, cell.tl(), cell.br() - cv::Point(1, 1), cv::Scalar(140, 140, 140), 1);
       } else if (top >= 0) {
         img(cell).setTo(bgr(palette.at(static_cast<size_t>(top))));
       }
