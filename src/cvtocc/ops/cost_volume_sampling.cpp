@@ -106,37 +106,46 @@ bool sample_point(const Setup& s, int64_t t, double scale, int64_t z, int64_t h,
 
 template <class T>
 void forward_kernel(const T* vol, T* out, const Setup& s) {
-  // One task per (frame, scale, z, y) row: the row's W taps are computed once, then every channel's output row
-  // is written contiguously while its reads stay local (neighbouring voxels sample neighbouring features).
-  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, rows = s.Z * s.H;
-  at::parallel_for(0, s.T * s.S * rows, 1, [&](int64_t a, int64_t b) {
-    std::vector<Trilinear<T>> taps(static_cast<size_t>(s.W));
-    std::vector<char> ok(static_cast<size_t>(s.W));
-    for (int64_t task = a; task < b; ++task) {
-      const int64_t zh = task % rows, ts = task / rows, t = ts / s.S, si = ts % s.S;
-      const int64_t z = zh / s.H, h = zh % s.H;
-      bool any = false;
-      for (int64_t w = 0; w < s.W; ++w) {
-        taps[static_cast<size_t>(w)] = Trilinear<T>{};
-        ok[static_cast<size_t>(w)] = sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, taps[static_cast<size_t>(w)]);
-        any |= ok[static_cast<size_t>(w)] != 0;
-      }
-      if (!any) continue;  // the row stays zero
-      const T* v = vol + t * s.C * plane;
-      T* o = out + (((pad + t) * s.S + si) * s.C) * plane + zh * s.W;
-      for (int64_t c = 0; c < s.C; ++c) {
-        const T* vc = v + c * plane;
-        T* oc = o + c * plane;
+  // Frame by frame: a channels-last copy of the frame's volume (Z, H, W, C) makes each trilinear tap one
+  // contiguous run of C features. One task per (scale, z, y) row computes the row's W taps, accumulates the
+  // W x C samples in a small buffer, and writes them as C contiguous output rows (TemporalNet's layout).
+  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, rows = s.Z * s.H, C = s.C;
+  std::vector<T> last(static_cast<size_t>(plane * C));
+  for (int64_t t = 0; t < s.T; ++t) {
+    const T* v = vol + t * C * plane;
+    at::parallel_for(0, plane, 4096, [&](int64_t a, int64_t b) {
+      for (int64_t i = a; i < b; ++i)
+        for (int64_t c = 0; c < C; ++c) last[static_cast<size_t>(i * C + c)] = v[c * plane + i];
+    });
+    at::parallel_for(0, s.S * rows, 1, [&](int64_t a, int64_t b) {
+      std::vector<T> acc(static_cast<size_t>(s.W * C));
+      std::vector<char> ok(static_cast<size_t>(s.W));
+      for (int64_t task = a; task < b; ++task) {
+        const int64_t si = task / rows, zh = task % rows, z = zh / s.H, h = zh % s.H;
+        bool any = false;
         for (int64_t w = 0; w < s.W; ++w) {
+          Trilinear<T> tri;
+          ok[static_cast<size_t>(w)] = sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, tri);
+          T* dst = acc.data() + w * C;
+          std::fill(dst, dst + C, T(0));
           if (!ok[static_cast<size_t>(w)]) continue;
-          const auto& tri = taps[static_cast<size_t>(w)];
-          T acc = 0;
-          for (int n = 0; n < 8; ++n) acc += tri.w[n] * vc[tri.off[n]];
-          oc[w] = acc;
+          any = true;
+          for (int n = 0; n < 8; ++n) {
+            if (tri.w[n] == T(0)) continue;
+            const T wn = tri.w[n];
+            const T* src = last.data() + tri.off[n] * C;
+            for (int64_t c = 0; c < C; ++c) dst[c] += wn * src[c];
+          }
+        }
+        if (!any) continue;  // the row stays zero
+        T* o = out + (((pad + t) * s.S + si) * C) * plane + zh * s.W;
+        for (int64_t c = 0; c < C; ++c) {
+          T* oc = o + c * plane;
+          for (int64_t w = 0; w < s.W; ++w) oc[w] = acc[static_cast<size_t>(w * C + c)];
         }
       }
-    }
-  });
+    });
+  }
 }
 
 template <class T>
