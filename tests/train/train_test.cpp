@@ -137,7 +137,7 @@ TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
                  {"optimizer/exp_avg_sq/a.weight", torch::rand({2, 3})},
                  {"optimizer/step/a.weight", torch::tensor(int64_t{7})}};
   c.torch_rng = torch::randint(0, 255, {16}, torch::kUInt8);
-  c.progress = {42, 3, 5, 1};
+  c.progress = {42, 3, 5, 1, 77};
   c.config_yaml = "grid: {}\n";
   c.cvtocc_version = "0.1.0";
   save_checkpoint(dir / "c.safetensors", c);
@@ -146,6 +146,7 @@ TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
   EXPECT_EQ(back.progress.epoch, 3);
   EXPECT_EQ(back.progress.epoch_position, 5);
   EXPECT_EQ(back.progress.nonfinite_steps, 1);
+  EXPECT_EQ(back.progress.seed, 77u);
   EXPECT_EQ(back.config_yaml, c.config_yaml);
   ASSERT_EQ(back.model.size(), 2u);
   EXPECT_TRUE(torch::equal(back.model[0].second, c.model[0].second));

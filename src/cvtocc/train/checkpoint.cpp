@@ -15,7 +15,8 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
   const nlohmann::json progress = {{"step", ckpt.progress.step},
                                    {"epoch", ckpt.progress.epoch},
                                    {"epoch_position", ckpt.progress.epoch_position},
-                                   {"nonfinite_steps", ckpt.progress.nonfinite_steps}};
+                                   {"nonfinite_steps", ckpt.progress.nonfinite_steps},
+                                   {"seed", ckpt.progress.seed}};
   save_safetensors(path, tensors,
                    {{"format", kCheckpointFormat},
                     {"version", std::to_string(kCheckpointVersion)},
@@ -47,6 +48,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
     c.progress.epoch = p.at("epoch").get<int64_t>();
     c.progress.epoch_position = p.at("epoch_position").get<int64_t>();
     c.progress.nonfinite_steps = p.at("nonfinite_steps").get<int64_t>();
+    c.progress.seed = p.at("seed").get<uint64_t>();
   } catch (const nlohmann::json::exception& e) {
     throw input_error(path.string(), ": malformed checkpoint progress: ", e.what());
   }

@@ -3,6 +3,7 @@
 #include <csignal>
 #include <cstdio>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include <ATen/CPUGeneratorImpl.h>
@@ -63,9 +64,23 @@ void truncate_log(const fs::path& log, int64_t step) {
 }  // namespace
 
 TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
+  const fs::path latest = latest_checkpoint_path(opts.work_dir);
+  const fs::path log_path = train_log_path(opts.work_dir);
+  std::optional<Checkpoint> resumed;
+  if (opts.resume) {
+    if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
+    resumed = load_checkpoint(latest);
+  }
+  // The seed fixes the model initialisation, the data order and the queue draws; a resumed run keeps its own.
+  uint64_t seed = opts.seed;
+  if (resumed && resumed->progress.seed != seed) {
+    spdlog::warn("resuming with the checkpoint's seed {} (not --seed {}) so that the data order continues",
+                 resumed->progress.seed, seed);
+    seed = resumed->progress.seed;
+  }
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   validate_against_dataset(cfg, *manifest);
-  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, opts.seed);
+  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, seed);
   if (loader.size() == 0) {
     throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
   }
@@ -77,18 +92,16 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   const std::string config_yaml = experiment_config_yaml(cfg);
   write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
 
-  torch::manual_seed(opts.seed);
+  torch::manual_seed(seed);
   OccupancyNetwork net(cfg.model, cfg.grid);
   net->reset_parameters();
   AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
   const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, iters_per_epoch);
 
   TrainingProgress progress;
-  const fs::path latest = latest_checkpoint_path(opts.work_dir);
-  const fs::path log_path = train_log_path(opts.work_dir);
-  if (opts.resume) {
-    if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
-    auto ckpt = load_checkpoint(latest);
+  progress.seed = seed;
+  if (resumed) {
+    auto& ckpt = *resumed;
     if (ckpt.config_yaml != config_yaml) {
       spdlog::warn("resuming {} with a config that differs from the one it was written with", latest.string());
     }
@@ -97,6 +110,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
     if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
     progress = ckpt.progress;
     truncate_log(log_path, progress.step);
+    resumed.reset();  // free the checkpoint's copy of the weights
     spdlog::info("resumed {} at step {} (epoch {}, position {})", latest.string(), progress.step, progress.epoch + 1,
                  progress.epoch_position);
   } else if (fs::exists(log_path)) {
