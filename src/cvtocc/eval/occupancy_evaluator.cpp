@@ -8,6 +8,7 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/runtime.h"
+#include "cvtocc/data/dataset_stats.h"
 #include "cvtocc/eval/occupancy_metrics.h"
 #include "cvtocc/geometry/voxel_grid.h"
 
@@ -16,12 +17,7 @@ namespace cvtocc {
 std::vector<SceneSpeed> scene_speeds(const Manifest& manifest, const std::string& split, double threshold) {
   std::vector<SceneSpeed> out;
   for (const Scene* s : manifest.scenes_of(split)) {
-    SceneSpeed sp{s->name, 0.0, false};
-    if (!s->frames.empty()) {
-      const Vec3 d3 = s->frames.back().ego2global.translation() - s->frames.front().ego2global.translation();
-      const double d = std::sqrt(d3.dot(d3));
-      sp.metres_per_frame = d / static_cast<double>(s->frames.size());
-    }
+    SceneSpeed sp{s->name, scene_speed(*s), false};
     sp.fast = sp.metres_per_frame > threshold;
     out.push_back(sp);
   }

@@ -27,7 +27,7 @@ struct SceneSpeed {
   double metres_per_frame = 0.0;
   bool fast = false;
 };
-/// Speeds of the split's scenes from the manifest poses (spec §5.3).
+/// Speeds of the split's scenes from the manifest poses (data/dataset_stats.h scene_speed, spec §5.3).
 std::vector<SceneSpeed> scene_speeds(const Manifest& manifest, const std::string& split, double threshold);
 
 /// Where the numbers came from; all of it goes into the report.

@@ -31,7 +31,6 @@ class AdamW {
 
   /// Sets every group's learning rate to base_lr × its multiplier.
   void set_lr(double base_lr);
-  double group_lr(size_t g) const { return lrs_.at(g); }
   void zero_grad();
   /// One update of every parameter that has a gradient.
   void step();

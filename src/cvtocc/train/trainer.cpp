@@ -167,9 +167,8 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       for (const auto& [name, t] : terms) total = total.defined() ? total + t : t;
       const double loss_value = total.item<double>();
       optimizer.zero_grad();
-      StepResult result;
       if (std::isfinite(loss_value)) total.backward();
-      result = guarded_step(optimizer, loss_value, cfg.train.optimizer.grad_clip);
+      const StepResult result = guarded_step(optimizer, loss_value, cfg.train.optimizer.grad_clip);
       ++progress.step;
       progress.epoch_position = pos + 1;
       if (!result.applied) {
@@ -211,8 +210,12 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       if (epoch_end) {
         ++progress.epoch;
         progress.epoch_position = 0;
-        save(opts.work_dir / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress.epoch));
-        save(latest);
+        const auto epoch_path = opts.work_dir / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress.epoch);
+        save(epoch_path);
+        // latest is the same checkpoint: copy the file instead of serialising the state twice.
+        write_atomically(latest, [&](const fs::path& tmp) {
+          fs::copy_file(epoch_path, tmp, fs::copy_options::overwrite_existing);
+        });
       } else if (done || (cfg.train.checkpoint_interval > 0 && progress.step % cfg.train.checkpoint_interval == 0)) {
         save(latest);
       }

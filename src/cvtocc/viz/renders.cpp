@@ -20,6 +20,13 @@ namespace {
 const cv::Scalar kUnobserved(196, 196, 196);  // hatched; distinct from building (70) and free (236)
 const cv::Scalar kFree(236, 236, 236);  // light: general_object is black in the Waymo palette
 cv::Scalar bgr(const std::array<uint8_t, 3>& c) { return cv::Scalar(c[0], c[1], c[2]); }
+
+// Contiguous uint8 labels and bool mask (undefined mask = all valid), the inputs of both voxel renders.
+std::pair<torch::Tensor, torch::Tensor> labels_and_mask(const torch::Tensor& semantics, const torch::Tensor& valid) {
+  const auto sem = semantics.to(torch::kUInt8).contiguous();
+  const auto val = (valid.defined() ? valid : torch::ones_like(semantics, torch::kBool)).to(torch::kBool).contiguous();
+  return {sem, val};
+}
 }  // namespace
 
 std::vector<std::array<uint8_t, 3>> class_palette(LabelFormat format, int64_t num_classes) {
@@ -43,8 +50,7 @@ std::vector<std::array<uint8_t, 3>> class_palette(LabelFormat format, int64_t nu
 
 cv::Mat render_bev(const torch::Tensor& semantics, const torch::Tensor& valid, int64_t free_label,
                    const std::vector<std::array<uint8_t, 3>>& palette, int scale) {
-  const auto sem = semantics.to(torch::kUInt8).contiguous();
-  const auto val = (valid.defined() ? valid : torch::ones_like(semantics, torch::kBool)).to(torch::kBool).contiguous();
+  const auto [sem, val] = labels_and_mask(semantics, valid);
   const int64_t X = sem.size(0), Y = sem.size(1), Z = sem.size(2);
   const uint8_t* s = sem.data_ptr<uint8_t>();
   const bool* v = val.data_ptr<bool>();
@@ -79,8 +85,7 @@ cv::Mat render_bev(const torch::Tensor& semantics, const torch::Tensor& valid, i
 
 cv::Mat render_voxels(const torch::Tensor& semantics, const torch::Tensor& valid, int64_t free_label,
                       const std::vector<std::array<uint8_t, 3>>& palette, int width) {
-  const auto sem = semantics.to(torch::kUInt8).contiguous();
-  const auto val = (valid.defined() ? valid : torch::ones_like(semantics, torch::kBool)).to(torch::kBool).contiguous();
+  const auto [sem, val] = labels_and_mask(semantics, valid);
   const int64_t X = sem.size(0), Y = sem.size(1), Z = sem.size(2);
   const uint8_t* s = sem.data_ptr<uint8_t>();
   const bool* v = val.data_ptr<bool>();
