@@ -24,6 +24,11 @@ include(CvtoccWarnings)
 # Dependencies (Debian packages; scripts/install-deps.sh installs them). LibTorch comes from Debian's
 # libtorch-dev (1.13, CPU) or from any LibTorch 2.x tree given through CMAKE_PREFIX_PATH.
 find_package(Torch REQUIRED)
+# ATen's at::parallel_for is a header template: with LibTorch's OpenMP backend (Debian's and the official
+# builds) it runs on several threads only in code compiled with OpenMP. Without the flag every custom kernel
+# here would silently run on one thread, so OpenMP is required and every target gets it with LibTorch.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+set(CVTOCC_TORCH_LIBRARIES ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX)
 find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)

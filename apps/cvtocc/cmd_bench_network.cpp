@@ -1,7 +1,9 @@
 // cvtocc bench model | cost-volume: time and peak memory of the network and of the cost-volume construction.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -55,6 +57,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   struct CvOptions {
     std::string preset = "paper";
     int repeat = 0;
+    std::vector<std::string> parts = {"op", "reference", "module"};
     std::string json;
   };
   auto cv = std::make_shared<CvOptions>();
@@ -62,6 +65,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   c->add_option("--preset", cv->preset, "paper (200x200x16, 7 frames x 9 scales, 16 channels) | tiny (50x50x8, 4 x 9, 8)")
       ->check(CLI::IsMember({"paper", "tiny"}));
   c->add_option("--repeat", cv->repeat, "runs of each part, the fastest reported; default: paper 1, tiny 3");
+  c->add_option("--parts", cv->parts, "which parts to run: op, reference, module; default: all three")
+      ->check(CLI::IsMember({"op", "reference", "module"}))->delimiter(',');
   c->add_option("--json", cv->json, "also write the figures as JSON to this file; default: none");
   c->callback([cv, &globals]() {
     torch::manual_seed(globals.seed);
@@ -89,34 +94,40 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       }
       return m;
     };
-    const auto op = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+    const auto has = [&](const char* part) {
+      return std::find(cv->parts.begin(), cv->parts.end(), part) != cv->parts.end();
+    };
+    std::optional<Measured> op, ref, mod;
+    if (has("op")) op = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample(v, r, scales, grid, T); });
-    const auto ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+    if (has("reference")) ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample_reference(v, r, scales, grid, T); });
     // Agreement on one shared input (after the timed runs, so their peaks stay separate).
-    double max_diff = 0;
-    {
+    std::optional<double> max_diff;
+    if (op && ref) {
       const auto volumes = torch::randn({T, C, Z, H, W});
       const auto rel = relative_transforms(driving_poses(T, 1.0));
       max_diff = (ops::cost_volume_sample(volumes, rel, scales, grid, T) -
                   ops::cost_volume_sample_reference(volumes, rel, scales, grid, T)).abs().max().item<double>();
     }
-    CostVolumeOptions mo;
-    mo.grid = g;
-    mo.channels = C;
-    mo.slots = T;
-    CostVolumeFusion module(mo);
-    module->eval();
-    Measured mod;
-    for (int r = 0; r < repeat; ++r) {
-      const int64_t base = current_rss_bytes();
-      reset_peak_rss();
-      const auto bev = torch::randn({T, H * W, C * Z});
-      const auto poses = driving_poses(T, 1.0);
-      const auto t0 = Clock::now();
-      const auto out = module->forward(bev, poses);
-      mod.seconds = std::min(mod.seconds, seconds_since(t0));
-      mod.peak_bytes = std::max(mod.peak_bytes, peak_rss_bytes() - base);
+    if (has("module")) {
+      CostVolumeOptions mo;
+      mo.grid = g;
+      mo.channels = C;
+      mo.slots = T;
+      CostVolumeFusion module(mo);
+      module->eval();
+      mod = Measured{};
+      for (int r = 0; r < repeat; ++r) {
+        const int64_t base = current_rss_bytes();
+        reset_peak_rss();
+        const auto bev = torch::randn({T, H * W, C * Z});
+        const auto poses = driving_poses(T, 1.0);
+        const auto t0 = Clock::now();
+        const auto out = module->forward(bev, poses);
+        mod->seconds = std::min(mod->seconds, seconds_since(t0));
+        mod->peak_bytes = std::max(mod->peak_bytes, peak_rss_bytes() - base);
+      }
     }
     const BuildInfo info = build_info();
     std::printf("bench cost-volume --preset %s: grid %lldx%lldx%lld, %lld frames x %lld scales x %lld channels; %d threads\n",
@@ -124,17 +135,24 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                 info.threads);
     std::printf("  inputs %.1f MiB, output %.1f MiB (bound for the op: (inputs + output) x 1.1 = %.1f MiB)\n",
                 mib(in_bytes), mib(out_bytes), mib(in_bytes + out_bytes) * 1.1);
-    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "op (cost_volume_sample)", op.seconds, mib(op.peak_bytes));
-    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "reference (grid_sample per scale)", ref.seconds, mib(ref.peak_bytes));
-    std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", "module (op + TemporalNet + gate)", mod.seconds, mib(mod.peak_bytes));
-    std::printf("  op / reference time: %.3f; op max |diff| vs reference: %.3g\n", op.seconds / ref.seconds, max_diff);
+    const auto row = [](const char* name, const std::optional<Measured>& m) {
+      if (m) std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", name, m->seconds, mib(m->peak_bytes));
+    };
+    row("op (cost_volume_sample)", op);
+    row("reference (grid_sample per scale)", ref);
+    row("module (op + TemporalNet + gate)", mod);
+    if (max_diff) std::printf("  op / reference time: %.3f; op max |diff| vs reference: %.3g\n", op->seconds / ref->seconds, *max_diff);
     if (!cv->json.empty()) {
       nlohmann::json j = {{"bench", "cost-volume"}, {"preset", cv->preset}, {"threads", info.threads},
                           {"input_bytes", in_bytes}, {"output_bytes", out_bytes},
-                          {"op", {{"seconds", op.seconds}, {"peak_bytes", op.peak_bytes}}},
-                          {"reference", {{"seconds", ref.seconds}, {"peak_bytes", ref.peak_bytes}}},
-                          {"module", {{"seconds", mod.seconds}, {"peak_bytes", mod.peak_bytes}}},
-                          {"max_abs_diff", max_diff}, {"cvtocc", info.version + " " + info.commit}};
+                          {"cvtocc", info.version + " " + info.commit}};
+      const auto put = [&](const char* name, const std::optional<Measured>& m) {
+        if (m) j[name] = {{"seconds", m->seconds}, {"peak_bytes", m->peak_bytes}};
+      };
+      put("op", op);
+      put("reference", ref);
+      put("module", mod);
+      if (max_diff) j["max_abs_diff"] = *max_diff;
       write_text_atomically(cv->json, j.dump(1) + "\n");
     }
   });

@@ -11,6 +11,16 @@ TEST(Runtime, ThreadCount) {
   EXPECT_EQ(set_num_threads(0), hardware_threads());
 }
 
+// ATen's parallel_for is a header template that runs serially in code compiled without OpenMP (LibTorch's
+// OpenMP backend): the custom kernels must really get the threads they are given.
+TEST(Runtime, ParallelForRunsOnTheThreadsItIsGiven) {
+  set_num_threads(2);
+  EXPECT_EQ(parallel_for_threads(), 2);
+  set_num_threads(1);
+  EXPECT_EQ(parallel_for_threads(), 1);
+  set_num_threads(0);
+}
+
 TEST(Runtime, BuildReportNamesWhatABugReportNeeds) {
   set_num_threads(1);
   const BuildInfo info = build_info();

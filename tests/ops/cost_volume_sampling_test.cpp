@@ -46,6 +46,32 @@ TEST(CostVolumeSampling, MatchesTheGridSampleReference) {
   }
 }
 
+// The kernel sums channels in SIMD blocks (16 and 4 floats, 8 and 2 doubles) with a scalar tail: every split
+// agrees with the reference, forward and backward.
+TEST(CostVolumeSampling, EveryChannelBlockingMatchesTheReference) {
+  const auto grid = small_grid();
+  const std::vector<double> scales = {0.9, 1.0, 1.2};
+  const auto poses = random_poses(2, 12);
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    for (const int64_t C : {1, 2, 3, 4, 5, 8, 11, 16, 21, 37}) {
+      torch::manual_seed(C);
+      const auto vol = torch::randn({2, C, 5, 7, 9}, torch::TensorOptions().dtype(dtype));
+      const double tol = dtype == torch::kFloat64 ? 1e-9 : 1e-5;
+      EXPECT_LT((cost_volume_sample(vol, poses, scales, grid, 3) -
+                 cost_volume_sample_reference(vol, poses, scales, grid, 3)).abs().max().item<double>(), tol)
+          << dtype << " C=" << C;
+      const auto r = torch::randn({3 * 3 * C, 5, 7, 9}, vol.options());
+      auto grad = [&](bool fast) {
+        auto v = vol.clone().requires_grad_();
+        const auto out = fast ? cost_volume_sample(v, poses, scales, grid, 3) : cost_volume_sample_reference(v, poses, scales, grid, 3);
+        (out * r).sum().backward();
+        return v.grad();
+      };
+      EXPECT_LT((grad(true) - grad(false)).abs().max().item<double>(), 10 * tol) << dtype << " C=" << C;
+    }
+  }
+}
+
 TEST(CostVolumeSampling, IdentityAtScaleOneReproducesTheCurrentVolume) {
   const auto grid = small_grid();
   torch::manual_seed(3);

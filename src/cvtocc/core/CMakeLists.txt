@@ -14,6 +14,7 @@ cvtocc_add_layer(core
     config.cpp
     config_yaml.cpp
     atomic_file.cpp
+    large_tensor.cpp
     runtime.cpp
     random.cpp
     "${CVTOCC_COMMIT_CPP}"

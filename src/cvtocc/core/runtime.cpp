@@ -3,6 +3,7 @@
 #include <dlfcn.h>
 #include <link.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -27,6 +28,15 @@ int set_num_threads(int n) {
   const int count = n > 0 ? n : hardware_threads();
   at::set_num_threads(count);
   return at::get_num_threads();
+}
+
+int parallel_for_threads() {
+  std::vector<int> seen(64, -1);
+  at::parallel_for(0, 64, 1, [&](int64_t a, int64_t b) {
+    for (int64_t i = a; i < b; ++i) seen[static_cast<size_t>(i)] = at::get_thread_num();
+  });
+  std::sort(seen.begin(), seen.end());
+  return static_cast<int>(std::unique(seen.begin(), seen.end()) - seen.begin());
 }
 
 namespace {
@@ -83,6 +93,7 @@ BuildInfo build_info() {
   info.cuda_available = torch::cuda::is_available();
   info.cuda_devices = info.cuda_available ? static_cast<int>(torch::cuda::device_count()) : 0;
   info.threads = at::get_num_threads();
+  info.parallel_threads = parallel_for_threads();
   info.blas = detect_blas();
   return info;
 }
@@ -95,7 +106,8 @@ std::string build_report() {
       << "CUDA available: " << (info.cuda_available ? "yes" : "no");
   if (info.cuda_available) out << " (" << info.cuda_devices << " device(s))";
   out << "\n"
-      << "threads: " << info.threads << " of " << hardware_threads() << " cores\n"
+      << "threads: " << info.threads << " of " << hardware_threads() << " cores (kernels' parallel_for runs on "
+      << info.parallel_threads << ")\n"
       << "BLAS: " << info.blas << "\n";
   return out.str();
 }

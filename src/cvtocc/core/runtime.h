@@ -12,6 +12,11 @@ int set_num_threads(int n);
 /// Cores visible to this process.
 int hardware_threads();
 
+/// The distinct threads one at::parallel_for over 64 items actually ran on, in code compiled as cvtocc's own
+/// kernels are. ATen's parallel_for is a header template: with the OpenMP backend it runs serially in code
+/// compiled without OpenMP, which this detects (the build requires OpenMP for that reason).
+int parallel_for_threads();
+
 /// What a bug report needs to know about this build and this machine.
 struct BuildInfo {
   std::string version;          ///< cvtocc version (CMake project version)
@@ -22,6 +27,7 @@ struct BuildInfo {
   bool cuda_available = false;  ///< a CUDA device is usable now
   int cuda_devices = 0;
   int threads = 0;              ///< intra-op threads in effect
+  int parallel_threads = 0;     ///< threads a parallel_for in cvtocc's kernels runs on (parallel_for_threads)
   std::string blas;             ///< the BLAS library actually loaded (OpenBLAS config string or path)
 };
 

@@ -1,11 +1,15 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 
+#include "cvtocc/core/large_tensor.h"
+
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 #include <torch/autograd.h>
 #include <torch/nn/functional.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace cvtocc::ops {
 
@@ -57,59 +61,162 @@ Setup make_setup(const torch::Tensor& volumes, const torch::Tensor& mats, const 
 /// The trilinear taps of one sample, following grid_sample(align_corners = false) in the feature dtype.
 template <class T>
 struct Trilinear {
-  int64_t off[8];
-  T w[8];
-  bool any = false;
+  int64_t off[8];  ///< (z · H + y) · W + x of each corner, 0 where outside
+  T w[8];          ///< weights, 0 where outside
 };
 
+/// The samples of one output row (t, scale, z, y; all x) computed together: each step is one plain loop over
+/// the row, which the compiler vectorises (the divisions above all). ok[x] is false where the warped point is
+/// not strictly inside the range or no tap is inside the volume; such samples are zero.
 template <class T>
-bool sample_point(const Setup& s, int64_t t, double scale, int64_t z, int64_t h, int64_t w, Trilinear<T>& tri) {
-  // The voxel centre of (x = w, y = h, z) moved along its line of sight, p_s = o + s · (p − o), about the ego
-  // origin (o = 0: exactly s · p) or about the voxel's own origin (the paper's camera centre), then warped.
-  const double c[3] = {s.centre[0][static_cast<size_t>(w)], s.centre[1][static_cast<size_t>(h)],
-                       s.centre[2][static_cast<size_t>(z)]};
-  double p[3];
-  if (s.origins) {
-    const double* o = s.origins + ((z * s.H + h) * s.W + w) * 3;
-    for (int a = 0; a < 3; ++a) p[a] = o[a] + scale * (c[a] - o[a]);
-  } else {
-    for (int a = 0; a < 3; ++a) p[a] = scale * c[a];
+struct RowSamples {
+  std::vector<double> q[3];
+  std::vector<T> pos[3];
+  std::vector<char> ok;
+  std::vector<Trilinear<T>> taps;
+
+  explicit RowSamples(int64_t W) : ok(static_cast<size_t>(W)), taps(static_cast<size_t>(W)) {
+    for (int a = 0; a < 3; ++a) {
+      q[a].resize(static_cast<size_t>(W));
+      pos[a].resize(static_cast<size_t>(W));
+    }
   }
-  const double* m = &s.m[static_cast<size_t>(t) * 16];
-  double q[3];
-  for (int r = 0; r < 3; ++r) q[r] = m[r * 4] * p[0] + m[r * 4 + 1] * p[1] + m[r * 4 + 2] * p[2] + m[r * 4 + 3];
-  for (int a = 0; a < 3; ++a) {
-    if (!(s.lo[a] < q[a] && q[a] < s.hi[a])) return false;  // strict in-range mask
-  }
-  // Normalise in the feature dtype, then grid_sample's unnormalisation: ((g + 1) · size − 1) / 2.
-  const int64_t size[3] = {s.W, s.H, s.Z};
-  T pos[3];
-  for (int a = 0; a < 3; ++a) {
-    const T g = (static_cast<T>(q[a]) - static_cast<T>(s.cx[a])) / static_cast<T>(s.half[a]);
-    pos[a] = ((g + T(1)) * static_cast<T>(size[a]) - T(1)) / T(2);
-  }
-  const T fx = std::floor(pos[0]), fy = std::floor(pos[1]), fz = std::floor(pos[2]);
-  const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
-  const T lx = pos[0] - fx, ly = pos[1] - fy, lz = pos[2] - fz;
-  int n = 0;
-  for (int dz = 0; dz < 2; ++dz)
-    for (int dy = 0; dy < 2; ++dy)
-      for (int dx = 0; dx < 2; ++dx, ++n) {
-        const int64_t xi = x0 + dx, yi = y0 + dy, zi = z0 + dz;
-        const bool in = xi >= 0 && xi < s.W && yi >= 0 && yi < s.H && zi >= 0 && zi < s.Z;
-        tri.w[n] = in ? (dx ? lx : 1 - lx) * (dy ? ly : 1 - ly) * (dz ? lz : 1 - lz) : T(0);
-        tri.off[n] = in ? (zi * s.H + yi) * s.W + xi : 0;
-        tri.any |= in;
+
+  void compute(const Setup& s, int64_t t, double scale, int64_t z, int64_t h) {
+    const int64_t W = s.W;
+    // The voxel centres of the row moved along their lines of sight, p_s = o + s · (p − o), about the ego
+    // origin (o = 0: exactly s · p) or about each voxel's own origin (the paper's camera centre), then warped.
+    const double* m = &s.m[static_cast<size_t>(t) * 16];
+    const double* cx = s.centre[0].data();
+    const double cy = s.centre[1][static_cast<size_t>(h)], cz = s.centre[2][static_cast<size_t>(z)];
+    double* qa[3] = {q[0].data(), q[1].data(), q[2].data()};
+    if (s.origins) {
+      const double* o = s.origins + (z * s.H + h) * s.W * 3;
+      for (int64_t w = 0; w < W; ++w) {
+        const double* ow = o + w * 3;
+        const double p0 = ow[0] + scale * (cx[w] - ow[0]), p1 = ow[1] + scale * (cy - ow[1]),
+                     p2 = ow[2] + scale * (cz - ow[2]);
+        for (int r = 0; r < 3; ++r) qa[r][w] = m[r * 4] * p0 + m[r * 4 + 1] * p1 + m[r * 4 + 2] * p2 + m[r * 4 + 3];
       }
-  return tri.any;
+    } else {
+      const double p1 = scale * cy, p2 = scale * cz;
+      for (int r = 0; r < 3; ++r) {
+        const double m0 = m[r * 4], m1 = m[r * 4 + 1], m2 = m[r * 4 + 2], m3 = m[r * 4 + 3];
+        double* qr = qa[r];
+        for (int64_t w = 0; w < W; ++w) qr[w] = m0 * (scale * cx[w]) + m1 * p1 + m2 * p2 + m3;
+      }
+    }
+    // Strict in-range mask.
+    char* okp = ok.data();
+    for (int64_t w = 0; w < W; ++w) {
+      okp[w] = s.lo[0] < qa[0][w] && qa[0][w] < s.hi[0] && s.lo[1] < qa[1][w] && qa[1][w] < s.hi[1] &&
+               s.lo[2] < qa[2][w] && qa[2][w] < s.hi[2];
+    }
+    // Normalise in the feature dtype, then grid_sample's unnormalisation: ((g + 1) · size − 1) / 2.
+    const int64_t size[3] = {s.W, s.H, s.Z};
+    for (int a = 0; a < 3; ++a) {
+      const T centre = static_cast<T>(s.cx[a]), half = static_cast<T>(s.half[a]), n = static_cast<T>(size[a]);
+      const double* qr = qa[a];
+      T* pr = pos[a].data();
+      for (int64_t w = 0; w < W; ++w) {
+        const T g = (static_cast<T>(qr[w]) - centre) / half;
+        pr[w] = ((g + T(1)) * n - T(1)) / T(2);
+      }
+    }
+    for (int64_t w = 0; w < W; ++w) {
+      if (!okp[w]) continue;
+      const T px = pos[0][static_cast<size_t>(w)], py = pos[1][static_cast<size_t>(w)],
+              pz = pos[2][static_cast<size_t>(w)];
+      const T fx = std::floor(px), fy = std::floor(py), fz = std::floor(pz);
+      const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy), z0 = static_cast<int64_t>(fz);
+      const T lx = px - fx, ly = py - fy, lz = pz - fz;
+      Trilinear<T>& tri = taps[static_cast<size_t>(w)];
+      const T wx[2] = {1 - lx, lx}, wy[2] = {1 - ly, ly}, wz[2] = {1 - lz, lz};
+      const int64_t base = (z0 * s.H + y0) * s.W + x0;
+      const int64_t step[2][2][2] = {{{0, 1}, {s.W, s.W + 1}}, {{s.H * s.W, s.H * s.W + 1}, {s.H * s.W + s.W, s.H * s.W + s.W + 1}}};
+      bool any = true;
+      if (x0 >= 0 && x0 + 1 < s.W && y0 >= 0 && y0 + 1 < s.H && z0 >= 0 && z0 + 1 < s.Z) {
+        // All eight corners inside the volume (the common case): no per-corner tests.
+        int n = 0;
+        for (int dz = 0; dz < 2; ++dz)
+          for (int dy = 0; dy < 2; ++dy)
+            for (int dx = 0; dx < 2; ++dx, ++n) {
+              tri.w[n] = wx[dx] * wy[dy] * wz[dz];
+              tri.off[n] = base + step[dz][dy][dx];
+            }
+      } else {
+        any = false;
+        int n = 0;
+        for (int dz = 0; dz < 2; ++dz)
+          for (int dy = 0; dy < 2; ++dy)
+            for (int dx = 0; dx < 2; ++dx, ++n) {
+              const int64_t xi = x0 + dx, yi = y0 + dy, zi = z0 + dz;
+              const bool in = xi >= 0 && xi < s.W && yi >= 0 && yi < s.H && zi >= 0 && zi < s.Z;
+              tri.w[n] = in ? wx[dx] * wy[dy] * wz[dz] : T(0);
+              tri.off[n] = in ? base + step[dz][dy][dx] : 0;
+              any |= in;
+            }
+      }
+      okp[w] = any;
+    }
+  }
+};
+
+/// A 16-byte SIMD vector of T (GCC/Clang vector extension: SSE on x86-64, NEON on ARM, plain code elsewhere).
+template <class T>
+struct Lanes;
+template <>
+struct Lanes<float> {
+  typedef float type __attribute__((vector_size(16)));
+};
+template <>
+struct Lanes<double> {
+  typedef double type __attribute__((vector_size(16)));
+};
+
+/// NV · lanes channels c0 ... of one sample: the taps' weighted sum in the order grid_sample adds them (so that
+/// the result is bit-identical; no fused multiply-add), kept in registers and stored into a (C, W) row buffer
+/// at column w.
+template <class T, int NV>
+inline void sample_channel_block(const Trilinear<T>& tri, const T* frame, int64_t C, int64_t c0, T* rows,
+                                 int64_t W, int64_t w) {
+  using V = typename Lanes<T>::type;
+  constexpr int L = static_cast<int>(16 / sizeof(T));
+  V sum[NV] = {};
+  for (int n = 0; n < 8; ++n) {
+    const T wn = tri.w[n];
+    if (wn == T(0)) continue;
+    const T* src = frame + tri.off[n] * C + c0;
+    for (int k = 0; k < NV; ++k) {
+      V x;
+      std::memcpy(&x, src + k * L, sizeof(V));
+      sum[k] += wn * x;
+    }
+  }
+  for (int k = 0; k < NV; ++k)
+    for (int l = 0; l < L; ++l) rows[(c0 + k * L + l) * W + w] = sum[k][l];
+}
+
+/// One channel c of one sample, the same sum in scalar code (the channels a block does not cover).
+template <class T>
+inline void sample_channel(const Trilinear<T>& tri, const T* frame, int64_t C, int64_t c, T* rows, int64_t W,
+                           int64_t w) {
+  T sum = T(0);
+  for (int n = 0; n < 8; ++n) {
+    if (tri.w[n] == T(0)) continue;
+    sum += tri.w[n] * frame[tri.off[n] * C + c];
+  }
+  rows[c * W + w] = sum;
 }
 
 template <class T>
 void forward_kernel(const T* vol, T* out, const Setup& s) {
   // Frame by frame: a channels-last copy of the frame's volume (Z, H, W, C) makes each trilinear tap one
-  // contiguous run of C features. One task per (scale, z, y) row computes the row's W taps, accumulates the
-  // W x C samples in a small buffer, and writes them as C contiguous output rows (TemporalNet's layout).
-  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, rows = s.Z * s.H, C = s.C;
+  // contiguous run of C features. One task per (scale, z, y) row computes the row's W taps, sums each sample's
+  // channels in registers into a (C, W) buffer, and copies it out as C contiguous output rows (TemporalNet's
+  // layout).
+  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, rows = s.Z * s.H, C = s.C, W = s.W;
+  // `out` comes zero-filled: the missing-history slots stay zero, every row of a real frame is written below.
   std::vector<T> last(static_cast<size_t>(plane * C));
   for (int64_t t = 0; t < s.T; ++t) {
     const T* v = vol + t * C * plane;
@@ -118,31 +225,26 @@ void forward_kernel(const T* vol, T* out, const Setup& s) {
         for (int64_t c = 0; c < C; ++c) last[static_cast<size_t>(i * C + c)] = v[c * plane + i];
     });
     at::parallel_for(0, s.S * rows, 1, [&](int64_t a, int64_t b) {
-      std::vector<T> acc(static_cast<size_t>(s.W * C));
-      std::vector<char> ok(static_cast<size_t>(s.W));
+      std::vector<T> buf(static_cast<size_t>(C * W));
+      T* row_buf = buf.data();
+      RowSamples<T> row(W);
       for (int64_t task = a; task < b; ++task) {
         const int64_t si = task / rows, zh = task % rows, z = zh / s.H, h = zh % s.H;
-        bool any = false;
-        for (int64_t w = 0; w < s.W; ++w) {
-          Trilinear<T> tri;
-          ok[static_cast<size_t>(w)] = sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, tri);
-          T* dst = acc.data() + w * C;
-          std::fill(dst, dst + C, T(0));
-          if (!ok[static_cast<size_t>(w)]) continue;
-          any = true;
-          for (int n = 0; n < 8; ++n) {
-            if (tri.w[n] == T(0)) continue;
-            const T wn = tri.w[n];
-            const T* src = last.data() + tri.off[n] * C;
-            for (int64_t c = 0; c < C; ++c) dst[c] += wn * src[c];
+        row.compute(s, t, s.scales[static_cast<size_t>(si)], z, h);
+        for (int64_t w = 0; w < W; ++w) {
+          if (!row.ok[static_cast<size_t>(w)]) {
+            for (int64_t c = 0; c < C; ++c) row_buf[c * W + w] = T(0);
+            continue;
           }
+          const Trilinear<T>& tri = row.taps[static_cast<size_t>(w)];
+          constexpr int64_t lanes = 16 / static_cast<int64_t>(sizeof(T));
+          int64_t c0 = 0;
+          for (; c0 + 4 * lanes <= C; c0 += 4 * lanes) sample_channel_block<T, 4>(tri, last.data(), C, c0, row_buf, W, w);
+          for (; c0 + lanes <= C; c0 += lanes) sample_channel_block<T, 1>(tri, last.data(), C, c0, row_buf, W, w);
+          for (; c0 < C; ++c0) sample_channel(tri, last.data(), C, c0, row_buf, W, w);
         }
-        if (!any) continue;  // the row stays zero
-        T* o = out + (((pad + t) * s.S + si) * C) * plane + zh * s.W;
-        for (int64_t c = 0; c < C; ++c) {
-          T* oc = o + c * plane;
-          for (int64_t w = 0; w < s.W; ++w) oc[w] = acc[static_cast<size_t>(w * C + c)];
-        }
+        T* o = out + (((pad + t) * s.S + si) * C) * plane + zh * W;
+        for (int64_t c = 0; c < C; ++c) std::copy(row_buf + c * W, row_buf + (c + 1) * W, o + c * plane);
       }
     });
   }
@@ -150,22 +252,34 @@ void forward_kernel(const T* vol, T* out, const Setup& s) {
 
 template <class T>
 void backward_kernel(const T* grad_out, T* grad_vol, const Setup& s) {
-  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T;
-  // Each (frame, channel) owns its slice of grad_vol.
-  at::parallel_for(0, s.T * s.C, 1, [&](int64_t a, int64_t b) {
-    for (int64_t tc = a; tc < b; ++tc) {
-      const int64_t t = tc / s.C, c = tc % s.C;
-      T* gv = grad_vol + tc * plane;
+  const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, C = s.C, W = s.W;
+  // Each task owns the grad_vol slices of one frame's block of channels (deterministic, no atomics) and computes
+  // the taps of each row once for the whole block. Blocks are small enough to give every thread work.
+  const int64_t want = 4 * static_cast<int64_t>(at::get_num_threads());
+  const int64_t blocks = std::max<int64_t>(1, std::min<int64_t>(C, (want + s.T - 1) / s.T));
+  const int64_t width = (C + blocks - 1) / blocks;
+  at::parallel_for(0, s.T * blocks, 1, [&](int64_t a, int64_t b) {
+    RowSamples<T> row(W);
+    for (int64_t task = a; task < b; ++task) {
+      const int64_t t = task / blocks, c_begin = (task % blocks) * width, c_end = std::min(C, c_begin + width);
+      if (c_begin >= c_end) continue;
+      T* gv = grad_vol + t * C * plane;
       for (int64_t si = 0; si < s.S; ++si) {
-        const T* g = grad_out + (((pad + t) * s.S + si) * s.C + c) * plane;
+        const T* g = grad_out + ((pad + t) * s.S + si) * C * plane;
         for (int64_t z = 0; z < s.Z; ++z)
-          for (int64_t h = 0; h < s.H; ++h)
-            for (int64_t w = 0; w < s.W; ++w) {
-              Trilinear<T> tri;
-              if (!sample_point(s, t, s.scales[static_cast<size_t>(si)], z, h, w, tri)) continue;
-              const T go = g[(z * s.H + h) * s.W + w];
-              for (int n = 0; n < 8; ++n) gv[tri.off[n]] += tri.w[n] * go;
+          for (int64_t h = 0; h < s.H; ++h) {
+            row.compute(s, t, s.scales[static_cast<size_t>(si)], z, h);
+            const int64_t base = (z * s.H + h) * W;
+            for (int64_t w = 0; w < W; ++w) {
+              if (!row.ok[static_cast<size_t>(w)]) continue;
+              const Trilinear<T>& tri = row.taps[static_cast<size_t>(w)];
+              for (int64_t c = c_begin; c < c_end; ++c) {
+                const T go = g[c * plane + base + w];
+                T* gvc = gv + c * plane;
+                for (int n = 0; n < 8; ++n) gvc[tri.off[n]] += tri.w[n] * go;
+              }
             }
+          }
       }
     }
   });
@@ -190,7 +304,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     ctx->saved_data["voxel"] = voxel;
     ctx->saved_data["slots"] = slots;
     ctx->saved_data["shape"] = v.sizes().vec();
-    auto out = torch::zeros({slots * s.S * s.C, s.Z, s.H, s.W}, v.options());
+    auto out = zeros_large_cpu({slots * s.S * s.C, s.Z, s.H, s.W}, v.scalar_type());
     AT_DISPATCH_FLOATING_TYPES(v.scalar_type(), "cost_volume_sample", [&] {
       forward_kernel<scalar_t>(v.data_ptr<scalar_t>(), out.data_ptr<scalar_t>(), s);
     });
