@@ -46,8 +46,16 @@ torch::Tensor driving_poses(int64_t T, double speed) {
 }
 
 struct Measured {
-  double seconds = 1e300;
-  int64_t peak_bytes = 0;  ///< peak RSS above the RSS before the inputs were made
+  double first_seconds = 0;  ///< the first run (cold: fresh memory from the system)
+  double seconds = 1e300;    ///< the fastest run
+  int64_t peak_bytes = 0;    ///< peak RSS above the RSS before the inputs were made, the largest over runs
+  int runs = 0;
+
+  void add(double s, int64_t peak) {
+    if (runs++ == 0) first_seconds = s;
+    seconds = std::min(seconds, s);
+    peak_bytes = std::max(peak_bytes, peak);
+  }
 };
 
 }  // namespace
@@ -64,9 +72,11 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   auto* c = bench->add_subcommand("cost-volume", "time and peak memory of the cost-volume op, its grid_sample reference and the whole module");
   c->add_option("--preset", cv->preset, "paper (200x200x16, 7 frames x 9 scales, 16 channels) | tiny (50x50x8, 4 x 9, 8)")
       ->check(CLI::IsMember({"paper", "tiny"}));
-  c->add_option("--repeat", cv->repeat, "runs of each part, the fastest reported; default: paper 1, tiny 3");
-  c->add_option("--parts", cv->parts, "which parts to run: op, reference, module; default: all three")
-      ->check(CLI::IsMember({"op", "reference", "module"}))->delimiter(',');
+  c->add_option("--repeat", cv->repeat, "runs of each part; the first and the fastest are reported; default: paper 2, tiny 3");
+  c->add_option("--parts", cv->parts,
+                "which parts to run: op, reference, module, op-backward (the op's gradient pass, after a forward); "
+                "default: op, reference, module")
+      ->check(CLI::IsMember({"op", "reference", "module", "op-backward"}))->delimiter(',');
   c->add_option("--json", cv->json, "also write the figures as JSON to this file; default: none");
   c->callback([cv, &globals]() {
     torch::manual_seed(globals.seed);
@@ -76,7 +86,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     if (!paper) g.voxel_size = {1.6, 1.6, 0.8};
     const VoxelGrid grid(g);
     const int64_t T = paper ? 7 : 4, C = paper ? 16 : 8, Z = grid.size_z(), H = grid.size_y(), W = grid.size_x();
-    const int repeat = cv->repeat > 0 ? cv->repeat : (paper ? 1 : 3);
+    const int repeat = cv->repeat > 0 ? cv->repeat : (paper ? 2 : 3);
     const auto scales = round_scales_to_float32(default_line_of_sight_scales());
     const int64_t S = static_cast<int64_t>(scales.size());
     const int64_t out_bytes = T * S * C * Z * H * W * 4, in_bytes = T * C * Z * H * W * 4;
@@ -89,19 +99,33 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
         const auto rel = relative_transforms(driving_poses(T, 1.0));
         const auto t0 = Clock::now();
         const auto out = f(volumes, rel);
-        m.seconds = std::min(m.seconds, seconds_since(t0));
-        m.peak_bytes = std::max(m.peak_bytes, peak_rss_bytes() - base);
+        m.add(seconds_since(t0), peak_rss_bytes() - base);
       }
       return m;
     };
     const auto has = [&](const char* part) {
       return std::find(cv->parts.begin(), cv->parts.end(), part) != cv->parts.end();
     };
-    std::optional<Measured> op, ref, mod;
+    std::optional<Measured> op, ref, mod, back;
     if (has("op")) op = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample(v, r, scales, grid, T); });
     if (has("reference")) ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample_reference(v, r, scales, grid, T); });
+    if (has("op-backward")) {
+      // The gradient pass alone: d(sum of the cost volume) / d(volumes), after an untimed forward.
+      torch::AutoGradMode grad_mode(true);
+      back = Measured{};
+      for (int r = 0; r < repeat; ++r) {
+        const auto volumes = torch::randn({T, C, Z, H, W}).requires_grad_();
+        const auto rel = relative_transforms(driving_poses(T, 1.0));
+        const auto loss = ops::cost_volume_sample(volumes, rel, scales, grid, T).sum();
+        const int64_t base = current_rss_bytes();
+        reset_peak_rss();
+        const auto t0 = Clock::now();
+        loss.backward();
+        back->add(seconds_since(t0), peak_rss_bytes() - base);
+      }
+    }
     // Agreement on one shared input (after the timed runs, so their peaks stay separate).
     std::optional<double> max_diff;
     if (op && ref) {
@@ -125,8 +149,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
         const auto poses = driving_poses(T, 1.0);
         const auto t0 = Clock::now();
         const auto out = module->forward(bev, poses);
-        mod->seconds = std::min(mod->seconds, seconds_since(t0));
-        mod->peak_bytes = std::max(mod->peak_bytes, peak_rss_bytes() - base);
+        mod->add(seconds_since(t0), peak_rss_bytes() - base);
       }
     }
     const BuildInfo info = build_info();
@@ -135,23 +158,29 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                 info.threads);
     std::printf("  inputs %.1f MiB, output %.1f MiB (bound for the op: (inputs + output) x 1.1 = %.1f MiB)\n",
                 mib(in_bytes), mib(out_bytes), mib(in_bytes + out_bytes) * 1.1);
+    std::printf("  %-34s %11s %11s %14s   (%d runs)\n", "", "first run", "fastest", "peak", repeat);
     const auto row = [](const char* name, const std::optional<Measured>& m) {
-      if (m) std::printf("  %-34s %9.3f s   peak %9.1f MiB\n", name, m->seconds, mib(m->peak_bytes));
+      if (m) std::printf("  %-34s %9.3f s %9.3f s %10.1f MiB\n", name, m->first_seconds, m->seconds, mib(m->peak_bytes));
     };
     row("op (cost_volume_sample)", op);
     row("reference (grid_sample per scale)", ref);
     row("module (op + TemporalNet + gate)", mod);
-    if (max_diff) std::printf("  op / reference time: %.3f; op max |diff| vs reference: %.3g\n", op->seconds / ref->seconds, *max_diff);
+    row("op backward (after a forward)", back);
+    if (op && ref)
+      std::printf("  op / reference time: first run %.3f, fastest %.3f\n", op->first_seconds / ref->first_seconds,
+                  op->seconds / ref->seconds);
+    if (max_diff) std::printf("  op max |diff| vs reference: %.3g\n", *max_diff);
     if (!cv->json.empty()) {
       nlohmann::json j = {{"bench", "cost-volume"}, {"preset", cv->preset}, {"threads", info.threads},
                           {"input_bytes", in_bytes}, {"output_bytes", out_bytes},
                           {"cvtocc", info.version + " " + info.commit}};
       const auto put = [&](const char* name, const std::optional<Measured>& m) {
-        if (m) j[name] = {{"seconds", m->seconds}, {"peak_bytes", m->peak_bytes}};
+        if (m) j[name] = {{"first_seconds", m->first_seconds}, {"seconds", m->seconds}, {"peak_bytes", m->peak_bytes}, {"runs", m->runs}};
       };
       put("op", op);
       put("reference", ref);
       put("module", mod);
+      put("op_backward", back);
       if (max_diff) j["max_abs_diff"] = *max_diff;
       write_text_atomically(cv->json, j.dump(1) + "\n");
     }
