@@ -112,17 +112,18 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     if (has("reference")) ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample_reference(v, r, scales, grid, T); });
     if (has("op-backward")) {
-      // The gradient pass alone: d(sum of the cost volume) / d(volumes), after an untimed forward.
+      // The gradient pass alone: a dense random output gradient back to the volumes, after an untimed forward.
       torch::AutoGradMode grad_mode(true);
       back = Measured{};
       for (int r = 0; r < repeat; ++r) {
         const auto volumes = torch::randn({T, C, Z, H, W}).requires_grad_();
         const auto rel = relative_transforms(driving_poses(T, 1.0));
-        const auto loss = ops::cost_volume_sample(volumes, rel, scales, grid, T).sum();
+        const auto out = ops::cost_volume_sample(volumes, rel, scales, grid, T);
+        const auto grad = torch::randn_like(out);  // as dense as the gradient TemporalNet hands back
         const int64_t base = current_rss_bytes();
         reset_peak_rss();
         const auto t0 = Clock::now();
-        loss.backward();
+        out.backward(grad);
         back->add(seconds_since(t0), peak_rss_bytes() - base);
       }
     }

@@ -254,33 +254,43 @@ template <class T>
 void backward_kernel(const T* grad_out, T* grad_vol, const Setup& s) {
   const int64_t plane = s.Z * s.H * s.W, pad = s.slots - s.T, C = s.C, W = s.W;
   // Each task owns the grad_vol slices of one frame's block of channels (deterministic, no atomics) and computes
-  // the taps of each row once for the whole block. Blocks are small enough to give every thread work.
+  // the taps of each row once for the whole block. Blocks are small enough to give every thread work. The
+  // block's gradient is accumulated channels-last, so that each tap adds one contiguous run of `width` values,
+  // in the same order per element as a plain loop over the samples, then transposed into grad_vol.
   const int64_t want = 4 * static_cast<int64_t>(at::get_num_threads());
   const int64_t blocks = std::max<int64_t>(1, std::min<int64_t>(C, (want + s.T - 1) / s.T));
   const int64_t width = (C + blocks - 1) / blocks;
   at::parallel_for(0, s.T * blocks, 1, [&](int64_t a, int64_t b) {
     RowSamples<T> row(W);
+    std::vector<T> acc, go(static_cast<size_t>(width));
     for (int64_t task = a; task < b; ++task) {
       const int64_t t = task / blocks, c_begin = (task % blocks) * width, c_end = std::min(C, c_begin + width);
-      if (c_begin >= c_end) continue;
-      T* gv = grad_vol + t * C * plane;
+      const int64_t n_c = c_end - c_begin;
+      if (n_c <= 0) continue;
+      acc.assign(static_cast<size_t>(plane * n_c), T(0));
+      T* ac = acc.data();
       for (int64_t si = 0; si < s.S; ++si) {
-        const T* g = grad_out + ((pad + t) * s.S + si) * C * plane;
+        const T* g = grad_out + (((pad + t) * s.S + si) * C + c_begin) * plane;
         for (int64_t z = 0; z < s.Z; ++z)
           for (int64_t h = 0; h < s.H; ++h) {
             row.compute(s, t, s.scales[static_cast<size_t>(si)], z, h);
             const int64_t base = (z * s.H + h) * W;
             for (int64_t w = 0; w < W; ++w) {
               if (!row.ok[static_cast<size_t>(w)]) continue;
+              for (int64_t k = 0; k < n_c; ++k) go[static_cast<size_t>(k)] = g[k * plane + base + w];
               const Trilinear<T>& tri = row.taps[static_cast<size_t>(w)];
-              for (int64_t c = c_begin; c < c_end; ++c) {
-                const T go = g[c * plane + base + w];
-                T* gvc = gv + c * plane;
-                for (int n = 0; n < 8; ++n) gvc[tri.off[n]] += tri.w[n] * go;
+              for (int n = 0; n < 8; ++n) {
+                const T wn = tri.w[n];
+                if (wn == T(0)) continue;
+                T* dst = ac + tri.off[n] * n_c;
+                for (int64_t k = 0; k < n_c; ++k) dst[k] += wn * go[static_cast<size_t>(k)];
               }
             }
           }
       }
+      T* gv = grad_vol + (t * C + c_begin) * plane;
+      for (int64_t k = 0; k < n_c; ++k)
+        for (int64_t i = 0; i < plane; ++i) gv[k * plane + i] = ac[i * n_c + k];
     }
   });
 }
