@@ -29,6 +29,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
 
 int run(int argc, char** argv) {
   using namespace cvtocc;
+  keep_freed_memory_in_heap();
   cli::GlobalOptions globals;
   CLI::App app{"cvtocc: camera-only 3D occupancy prediction with cost-volume temporal fusion (CVT-Occ)", "cvtocc"};
   app.option_defaults()->always_capture_default();

@@ -2,9 +2,14 @@
 
 #include <dlfcn.h>
 #include <link.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+#include <link.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <limits>
 #include <cstdlib>
 #include <cstring>
 #include <sstream>
@@ -18,6 +23,15 @@
 #include "cvtocc/core/build_config.h"
 
 namespace cvtocc {
+
+bool keep_freed_memory_in_heap() {
+#if defined(__GLIBC__)
+  return mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, std::numeric_limits<int>::max()) == 1 &&
+         mallopt(M_TOP_PAD, 256 << 20) == 1;
+#else
+  return false;
+#endif
+}
 
 int hardware_threads() {
   const unsigned n = std::thread::hardware_concurrency();

@@ -9,6 +9,13 @@ namespace cvtocc {
 /// Returns the count in effect.
 int set_num_threads(int n);
 
+/// Keeps freed memory in glibc's heap instead of returning it to the system after every tensor: large
+/// allocations below 32 MiB come from the heap (M_MMAP_THRESHOLD), the heap keeps up to 2 GiB free at its top
+/// (M_TRIM_THRESHOLD) and grows 256 MiB at a time (M_TOP_PAD). Tensor-sized blocks are otherwise mapped and
+/// unmapped on every use, and their page faults dominate CPU time on a virtual machine (paper-scale
+/// forward on the 2-core VM: 65 s -> 48 s). The CLI calls it first thing; embedders may. False where not glibc.
+bool keep_freed_memory_in_heap();
+
 /// Cores visible to this process.
 int hardware_threads();
 

@@ -1,7 +1,11 @@
 // The cost volume's sampling step (spec §3.7 steps 3-12) as one op: for every voxel of the current grid,
 // points along the line of sight (s · p about the ego origin, or about a per-voxel origin) are warped into each frame and sampled there
 // trilinearly, written straight into TemporalNet's input layout. Neither per-scale feature copies nor per-point
-// matrices are materialised (spec §8.3).
+// matrices are materialised (spec §8.3): the only memory beyond the inputs and the output is a channels-last copy
+// of one frame and a few rows of scratch per thread. The output is a zeros_large_cpu tensor (pre-faulted huge
+// pages: at paper scale the 2.4 GiB output's page faults would otherwise cost more than the sampling).
+// Each output row (frame, scale, z, y) computes its samples in vectorised loops and sums each sample's channels
+// in SIMD registers, in grid_sample's order, so that float32 results equal the reference's bit for bit.
 //
 //   volumes        (T, C, Z, H, W): the frames' feature volumes, oldest first, current last (H = Y, W = X)
 //   curr_to_frame  (T, 4, 4) float64: inv(P_k) · P_t per frame (identity for the current frame)
