@@ -5,13 +5,12 @@
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
-#include <link.h>
 
 #include <algorithm>
 #include <cstdio>
-#include <limits>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <sstream>
 #include <thread>
 #include <vector>

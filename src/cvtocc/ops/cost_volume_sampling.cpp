@@ -258,15 +258,15 @@ void backward_kernel(const T* grad_out, T* grad_vol, const Setup& s) {
   // block's gradient is accumulated channels-last, so that each tap adds one contiguous run of `width` values,
   // in the same order per element as a plain loop over the samples, then transposed into grad_vol.
   const int64_t want = 4 * static_cast<int64_t>(at::get_num_threads());
-  const int64_t blocks = std::max<int64_t>(1, std::min<int64_t>(C, (want + s.T - 1) / s.T));
-  const int64_t width = (C + blocks - 1) / blocks;
+  const int64_t wanted = std::max<int64_t>(1, std::min<int64_t>(C, (want + s.T - 1) / s.T));
+  const int64_t width = std::max<int64_t>(1, (C + wanted - 1) / wanted);
+  const int64_t blocks = (C + width - 1) / width;  // every block holds at least one channel
   at::parallel_for(0, s.T * blocks, 1, [&](int64_t a, int64_t b) {
     RowSamples<T> row(W);
     std::vector<T> acc, go(static_cast<size_t>(width));
     for (int64_t task = a; task < b; ++task) {
       const int64_t t = task / blocks, c_begin = (task % blocks) * width, c_end = std::min(C, c_begin + width);
       const int64_t n_c = c_end - c_begin;
-      if (n_c <= 0) continue;
       acc.assign(static_cast<size_t>(plane * n_c), T(0));
       T* ac = acc.data();
       for (int64_t si = 0; si < s.S; ++si) {
