@@ -90,3 +90,13 @@ cvtocc_add_test_suite(infer_tests
 add_test(NAME smoke.pipeline
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/smoke/test_pipeline.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(smoke.pipeline PROPERTIES LABELS smoke TIMEOUT 1200)
+
+cvtocc_add_test_suite(experiments_tests
+  SOURCES experiments/experiments_test.cpp
+  DEPENDS cvtocc::experiments LABELS unit)
+# The runner trains and evaluates through the binary: the everyday suite's smoke label.
+cvtocc_add_test_suite(experiments_runner_tests
+  SOURCES experiments/runner_test.cpp
+  DEPENDS cvtocc::experiments LABELS smoke)
+target_compile_definitions(experiments_runner_tests PRIVATE CVTOCC_BINARY="$<TARGET_FILE:cvtocc>")
+add_dependencies(experiments_runner_tests cvtocc)

@@ -12,8 +12,9 @@ add_executable(cvtocc
   cmd_eval.cpp
   cmd_infer.cpp
   cmd_baseline.cpp
-  cmd_render.cpp)
-target_link_libraries(cvtocc PRIVATE cvtocc::parity cvtocc::viz cvtocc::eval cvtocc::train cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
+  cmd_render.cpp
+  cmd_experiment.cpp)
+target_link_libraries(cvtocc PRIVATE cvtocc::experiments cvtocc::parity cvtocc::viz cvtocc::eval cvtocc::train cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)
 # The binary lands at the top of the build tree: build/cvtocc.
 set_target_properties(cvtocc PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

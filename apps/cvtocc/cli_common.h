@@ -47,5 +47,6 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals);
 void register_infer_command(CLI::App& app, const GlobalOptions& globals);
 void register_baseline_command(CLI::App& app, const GlobalOptions& globals);
 void register_render_command(CLI::App& app, const GlobalOptions& globals);
+void register_experiment_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

@@ -14,16 +14,22 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
     std::string out;
     int scenes = 0;
     int frames = 0;
+    int val_scenes = 0;
     bool preview = false;
     bool force = false;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand("synth", "generate a synthetic Occ3D-Waymo-style dataset (images, labels, masks)");
-  cmd->add_option("--preset", opts->preset, "tiny (demo data) | waymo (paper scale) | nuscenes (6-camera 360° rig)")
-      ->check(CLI::IsMember({"tiny", "waymo", "nuscenes"}));
+  cmd->add_option("--preset", opts->preset,
+                  "tiny (demo data) | experiment (the world of docs/results.md) | waymo (paper scale) | nuscenes "
+                  "(6-camera 360° rig)")
+      ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
   cmd->add_option("--out,-o", opts->out, "dataset folder to write")->required();
-  cmd->add_option("--scenes", opts->scenes, "number of scenes (a third are val); default: the preset's (tiny 6, waymo 4)");
-  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default: the preset's (40)");
+  cmd->add_option("--scenes", opts->scenes, "number of scenes; default: the preset's (tiny 6, experiment 32, waymo 4)");
+  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default: the preset's (40; experiment 80)");
+  cmd->add_option("--val-scenes", opts->val_scenes,
+                  "the last N scenes are val; default: the preset's (experiment 8, others a third of the scenes)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--preview", opts->preview, "also write preview/<scene>_<frame>.png for every frame; default: off");
   cmd->add_flag("--force", opts->force, "replace an existing non-empty output folder; default: refuse");
   cmd->callback([opts, &globals]() {
@@ -32,6 +38,7 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
     o.out = opts->out;
     o.scenes = opts->scenes > 0 ? opts->scenes : o.preset.scenes;
     o.frames = opts->frames > 0 ? opts->frames : o.preset.frames;
+    o.val_scenes = opts->val_scenes > 0 ? opts->val_scenes : o.preset.val_scenes;
     o.seed = globals.seed;
     o.preview = opts->preview;
     o.overwrite = opts->force;

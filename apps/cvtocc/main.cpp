@@ -25,6 +25,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_infer_command,
     cvtocc::cli::register_baseline_command,
     cvtocc::cli::register_render_command,
+    cvtocc::cli::register_experiment_command,
 };
 
 int run(int argc, char** argv) {

@@ -40,19 +40,31 @@ void TrainConfig::visit(ConfigVisitor& v) {
   field(v, "schedule", schedule, "warmup and cosine annealing");
   field(v, "epochs", epochs, "passes over the train split");
   field(v, "max_iters", max_iters, "stop after this many steps in total (0 = all epochs)");
+  field(v, "epoch_length", epoch_length,
+        "steps per epoch (0 = every frame of the split; N = the first N of each epoch's shuffled order)");
   field(v, "checkpoint_interval", checkpoint_interval, "also checkpoint every N steps (0 = epoch ends only)");
   field(v, "max_nonfinite_steps", max_nonfinite_steps, "non-finite steps skipped before the run stops");
   field(v, "split", split, "manifest split to train on");
   v.check(epochs >= 1, "epochs", "must be at least 1");
   v.check(max_iters >= 0, "max_iters", "must be non-negative");
+  v.check(epoch_length >= 0, "epoch_length", "must be non-negative");
   v.check(checkpoint_interval >= 0, "checkpoint_interval", "must be non-negative");
   v.check(max_nonfinite_steps >= 0, "max_nonfinite_steps", "must be non-negative");
 }
 
+const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names() {
+  static const std::vector<std::pair<const char*, SpeedSplit>> names = {{"threshold", SpeedSplit::Threshold},
+                                                                        {"median", SpeedSplit::Median}};
+  return names;
+}
+
 void EvalConfig::visit(ConfigVisitor& v) {
   field(v, "split", split, "manifest split to evaluate");
+  enum_field(v, "speed_split", speed_split, speed_split_names(),
+             "speed split: threshold (fast above fast_speed_threshold, the official script) | median (fast above "
+             "the median scene speed of the split: two equal halves, as the paper describes)");
   field(v, "fast_speed_threshold", fast_speed_threshold,
-        "speed split: scenes faster than this many metres per frame are 'fast' (spec 5.3)");
+        "speed split 'threshold': scenes faster than this many metres per frame are 'fast' (spec 5.3)");
   field(v, "range_split", range_split, "range split: near/far boundary as a fraction of the grid's max |x|");
   v.check(fast_speed_threshold >= 0, "fast_speed_threshold", "must be non-negative");
   v.check(range_split > 0 && range_split < 1, "range_split", "must be in (0, 1)");

@@ -39,15 +39,26 @@ struct TrainConfig {
   ScheduleConfig schedule;
   int64_t epochs = 8;                ///< passes over the train split
   int64_t max_iters = 0;             ///< stop after this many steps in total (0 = all epochs); the schedule keeps its epoch length
+  /// Steps per epoch: 0 = one per frame of the split (official); N = the first N positions of each epoch's
+  /// shuffled order, so that epochs × N steps make a fixed budget over which the whole schedule runs.
+  int64_t epoch_length = 0;
   int64_t checkpoint_interval = 0;   ///< also checkpoint every N steps (0 = only at epoch ends)
   int64_t max_nonfinite_steps = 10;  ///< skipped non-finite steps tolerated before the run stops
   std::string split = "train";       ///< the manifest split trained on
   void visit(ConfigVisitor& v);
 };
 
+/// How scenes are split into fast and slow (the paper's Table 3).
+enum class SpeedSplit {
+  Threshold,  ///< fast above eval.fast_speed_threshold (the official script: 1.0 m per frame)
+  Median,     ///< fast above the median speed of the split's scenes ("two roughly equal parts", the paper)
+};
+const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names();
+
 /// Evaluation (spec §5): the paper's Table 3 splits on top of the Occ3D confusion matrix.
 struct EvalConfig {
   std::string split = "val";              ///< the manifest split evaluated
+  SpeedSplit speed_split = SpeedSplit::Threshold;  ///< the rule that makes a scene "fast"
   double fast_speed_threshold = 1.0;      ///< m per frame (net start-to-end displacement / frames); > is "fast"
   double range_split = 0.5;               ///< near/far boundary as a fraction of the grid's max |x| (Occ3D: 20 of 40 m)
   void visit(ConfigVisitor& v);

@@ -17,6 +17,7 @@ cvtocc_add_layer(core
     large_tensor.cpp
     runtime.cpp
     random.cpp
+    subprocess.cpp
     "${CVTOCC_COMMIT_CPP}"
   DEPENDS spdlog::spdlog Threads::Threads
   PRIVATE_DEPENDS yaml-cpp ${CMAKE_DL_LIBS})

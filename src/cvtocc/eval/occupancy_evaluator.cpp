@@ -1,5 +1,6 @@
 #include "cvtocc/eval/occupancy_evaluator.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -13,6 +14,16 @@
 #include "cvtocc/geometry/voxel_grid.h"
 
 namespace cvtocc {
+
+double fast_speed_threshold(const Manifest& manifest, const EvalConfig& cfg) {
+  if (cfg.speed_split == SpeedSplit::Threshold) return cfg.fast_speed_threshold;
+  std::vector<double> v;
+  for (const Scene* s : manifest.scenes_of(cfg.split)) v.push_back(scene_speed(*s));
+  if (v.empty()) return cfg.fast_speed_threshold;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
 
 std::vector<SceneSpeed> scene_speeds(const Manifest& manifest, const std::string& split, double threshold) {
   std::vector<SceneSpeed> out;
@@ -33,7 +44,8 @@ OccupancyEvaluator::OccupancyEvaluator(const Manifest& manifest, const EvalConfi
       far_m_(overall_.num_classes()),
       fast_m_(overall_.num_classes()),
       slow_m_(overall_.num_classes()) {
-  for (const auto& s : scene_speeds(manifest, cfg.split, cfg.fast_speed_threshold)) speeds_[s.scene] = s;
+  speed_threshold_ = fast_speed_threshold(manifest, cfg);
+  for (const auto& s : scene_speeds(manifest, cfg.split, speed_threshold_)) speeds_[s.scene] = s;
   const VoxelGrid grid(manifest.grid);
   const auto& r = manifest.grid.point_cloud_range;
   range_reach_ = std::max(std::abs(r[0]), std::abs(r[3]));
@@ -112,7 +124,8 @@ nlohmann::json OccupancyEvaluator::report(const EvalProvenance& from, const nloh
         {"near", {{"metres", {0.0, range_boundary_}}, {"miou", number(near.miou)}, {"voxels", near.voxels}}},
         {"far", {{"metres", {range_boundary_, range_reach_}}, {"miou", number(far.miou)}, {"voxels", far.voxels}}}}},
       {"speed",
-       {{"threshold_metres_per_frame", cfg_.fast_speed_threshold},
+       {{"threshold_metres_per_frame", speed_threshold_},
+        {"rule", enum_name(cfg_.speed_split, speed_split_names())},
         {"fast", {{"miou", number(fast.miou)}, {"voxels", fast.voxels}, {"scenes", fast_scenes}}},
         {"slow", {{"miou", number(slow.miou)}, {"voxels", slow.voxels}, {"scenes", slow_scenes}}}}}};
   for (const auto& [k, v] : extra.items()) j[k] = v;

@@ -27,6 +27,10 @@ struct SceneSpeed {
   double metres_per_frame = 0.0;
   bool fast = false;
 };
+/// The speed above which a scene of cfg.split is "fast": cfg.fast_speed_threshold, or the median scene speed
+/// of the split (an even count: the mean of the middle two, so the halves are equal when speeds differ).
+double fast_speed_threshold(const Manifest& manifest, const EvalConfig& cfg);
+
 /// Speeds of the split's scenes from the manifest poses (data/dataset_stats.h scene_speed, spec §5.3).
 std::vector<SceneSpeed> scene_speeds(const Manifest& manifest, const std::string& split, double threshold);
 
@@ -56,6 +60,7 @@ class OccupancyEvaluator {
   EvalConfig cfg_;
   MaskPolicy masks_;
   std::map<std::string, SceneSpeed> speeds_;
+  double speed_threshold_ = 1.0;
   torch::Tensor near_;  ///< bool [X, 1, 1]
   double range_boundary_ = 0.0, range_reach_ = 0.0;
   ConfusionMatrix overall_, near_m_, far_m_, fast_m_, slow_m_;

@@ -20,6 +20,12 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
   return names;
 }
 
+const std::vector<std::pair<const char*, HistorySource>>& history_source_names() {
+  static const std::vector<std::pair<const char*, HistorySource>> names{
+      {"frames", HistorySource::Frames}, {"current_copies", HistorySource::CurrentCopies}};
+  return names;
+}
+
 const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names() {
   static const std::vector<std::pair<const char*, LineOfSight>> names{{"ego_origin", LineOfSight::EgoOrigin},
                                                                       {"camera_centre", LineOfSight::CameraCentre}};
@@ -36,6 +42,9 @@ void FusionConfig::visit(ConfigVisitor& v) {
   field(v, "align_previous_bev", align_previous_bev, "temporal_self_attention: warp the previous BEV by ego motion (official: false)");
   enum_field(v, "line_of_sight", line_of_sight, line_of_sight_names(),
              "cost volume: rays from the ego origin (official code) or from the viewing camera's centre (paper)");
+  enum_field(v, "history_source", history_source, history_source_names(),
+             "cost volume / warp_concat: fuse the history frames, or copies of the current frame in their place "
+             "(a zero-parallax control with the same parameters)");
   v.check(slots >= 1, "slots", "must be at least 1");
   v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
   for (double s : scales) v.check(s > 0, "scales", "must be positive");
@@ -266,7 +275,16 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
     if (cfg_.fusion.kind == FusionKind::CostVolume && cfg_.fusion.line_of_sight == LineOfSight::CameraCentre) {
       origins = line_of_sight_origins(ego2img, image_h, image_w);
     }
-    auto fused = fuse(torch::cat({history_bevs, out.bev.unsqueeze(0)}), ego2global, origins);
+    const int64_t T = history_bevs.size(0) + 1;
+    auto bevs = torch::cat({history_bevs, out.bev.unsqueeze(0)});  // (T, Q, E) oldest -> current
+    auto poses = ego2global;
+    if (cfg_.fusion.history_source == HistorySource::CurrentCopies) {
+      // The control: every slot that holds a history frame holds the current BEV and pose instead, detached as
+      // the real history is (it comes from a no-grad pass), so only the content of the slots differs.
+      bevs = torch::cat({out.bev.detach().unsqueeze(0).repeat({T - 1, 1, 1}), out.bev.unsqueeze(0)});
+      poses = ego2global[T - 1].unsqueeze(0).expand({T, 4, 4}).contiguous();
+    }
+    auto fused = fuse(bevs, poses, origins);
     out.fused_bev = fused.bev;
     out.refine_logits = fused.refine_logits;
   } else {

@@ -40,6 +40,13 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
 enum class LineOfSight { EgoOrigin, CameraCentre };
 const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names();
 
+/// What the cost volume and warp-concat fuse in the history slots.
+enum class HistorySource {
+  Frames,         ///< the history frames' BEVs and poses (every method of the paper)
+  CurrentCopies,  ///< copies of the current BEV and pose: a control with no parallax (docs/results.md)
+};
+const std::vector<std::pair<const char*, HistorySource>>& history_source_names();
+
 struct FusionConfig {
   FusionKind kind = FusionKind::CostVolume;
   int64_t slots = 7;                  ///< sampled_queue_length: history zero-padded at the front up to it
@@ -50,6 +57,9 @@ struct FusionConfig {
   /// cost volume: the rays the scales move along — from the ego origin (official code) or from the optical
   /// centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego origin).
   LineOfSight line_of_sight = LineOfSight::EgoOrigin;
+  /// cost volume and warp-concat: fuse the history frames (default), or, as a control experiment, copies of the
+  /// current frame's BEV and pose in their place: the same parameters and slots, zero parallax.
+  HistorySource history_source = HistorySource::Frames;
   void visit(ConfigVisitor& v);
 };
 

@@ -224,7 +224,7 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     }
     // Parked vehicles at the curb.
     for (double ss = rng.uniform(0, 10); ss < length; ss += rng.uniform(6, 16)) {
-      if (near_crossing(ss, 4) || !rng.bernoulli(0.5)) continue;
+      if (near_crossing(ss, 4) || !rng.bernoulli(spec.parked_probability)) continue;
       b.vehicle_parts(w.statics, main.at(ss, side * (curb - 1.2)), main.heading_at(ss), rng.bernoulli(0.1));
     }
     // Sidewalk furniture: generic objects, parked bicycles and motorcycles.

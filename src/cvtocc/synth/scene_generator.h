@@ -23,6 +23,7 @@ struct SceneSpec {
   int frames = 40;
   double fps = 10.0;
   SpeedProfile profile = SpeedProfile::Urban;
+  double parked_probability = 0.5;  ///< chance of a parked vehicle at each curb slot (6 - 16 m apart)
 };
 
 struct GeneratedScene {

@@ -32,6 +32,16 @@ SynthPreset synth_preset(const std::string& name) {
     p.camera_stride = 2;
     p.lidar.beams = 32;
     p.lidar.azimuths = 512;
+  } else if (name == "experiment") {
+    // The tiny rig and grid (the compute budget of docs/results.md), more and longer scenes: 24 train and 8 val
+    // scenes (the profile cycle puts 4 fast and 4 slow ones in val) of 8 s each, so that the paper's 3 s history
+    // span fits with room to spare, and denser parked rows for occlusion and parallax.
+    p = synth_preset("tiny");
+    p.name = name;
+    p.scenes = 32;
+    p.frames = 80;
+    p.val_scenes = 8;
+    p.parked_probability = 0.8;
   } else if (name == "waymo") {
     p.image_width = 1920;
     p.image_height = 1280;
@@ -48,7 +58,7 @@ SynthPreset synth_preset(const std::string& name) {
     p.frames = 40;
     p.camera_stride = 4;
   } else {
-    throw usage_error("--preset: expected tiny, waymo or nuscenes, got '", name, "'");
+    throw usage_error("--preset: expected tiny, experiment, waymo or nuscenes, got '", name, "'");
   }
   return p;
 }
@@ -156,7 +166,9 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
     m.classes = occ3d_waymo_classes();
     m.free_label = kFree;
     for (const auto& c : rig) m.cameras.push_back(c.name);
-    const int val = opts.scenes >= 2 ? std::max(1, opts.scenes / 3) : 0;
+    CVTOCC_CHECK(opts.val_scenes >= 0 && (opts.val_scenes == 0 || opts.val_scenes < opts.scenes),
+                 "--val-scenes: expected 0 (a third) up to scenes - 1 = ", opts.scenes - 1, ", got ", opts.val_scenes);
+    const int val = opts.val_scenes > 0 ? opts.val_scenes : opts.scenes >= 2 ? std::max(1, opts.scenes / 3) : 0;
     const int64_t total = static_cast<int64_t>(opts.scenes) * opts.frames;
     int64_t done = 0;
     for (int n = 0; n < opts.scenes; ++n) {
@@ -164,6 +176,7 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
       spec.seed = opts.seed * 1000003ULL + static_cast<uint64_t>(n);
       spec.frames = opts.frames;
       spec.profile = profile_for_scene(n);
+      spec.parked_probability = p.parked_probability;
       const auto w0 = std::chrono::steady_clock::now();
       const GeneratedScene scene = generate_scene(spec);
       stats.world_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();

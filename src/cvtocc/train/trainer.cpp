@@ -84,7 +84,8 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   if (loader.size() == 0) {
     throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
   }
-  const int64_t iters_per_epoch = loader.size();
+  const int64_t iters_per_epoch =
+      cfg.train.epoch_length > 0 ? std::min(cfg.train.epoch_length, loader.size()) : loader.size();
   int64_t total_steps = cfg.train.epochs * iters_per_epoch;
   if (cfg.train.max_iters > 0) total_steps = std::min(total_steps, cfg.train.max_iters);
 
@@ -147,7 +148,11 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
     auto epoch = loader.epoch(progress.epoch, progress.epoch_position);
     for (int64_t pos = progress.epoch_position; pos < iters_per_epoch; ++pos) {
       const auto step_start = std::chrono::steady_clock::now();
+      auto since = [](std::chrono::steady_clock::time_point t) {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+      };
       auto sample = epoch.next();
+      const double data_seconds = since(step_start);
       CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
       const int64_t T = sample->T();
       if (!sample->semantics.defined()) {
@@ -157,8 +162,11 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       const double lr = schedule.lr(progress.step);
       optimizer.set_lr(lr);
       net->train();
+      const auto history_start = std::chrono::steady_clock::now();
       const auto history = training_history(*net, sample->images, sample->ego2img, sample->ego2global,
                                             sample->prev_bev_exists, sample->image_height, sample->image_width);
+      const double history_seconds = since(history_start);
+      const auto forward_start = std::chrono::steady_clock::now();
       const auto out = net->forward(sample->images[T - 1], sample->ego2img[T - 1], sample->image_height,
                                     sample->image_width, history.bevs, history.ego2global);
       const auto terms = occupancy_losses(cfg.loss, out.logits, sample->semantics.to(torch::kLong), sample->valid,
@@ -166,9 +174,14 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       torch::Tensor total;
       for (const auto& [name, t] : terms) total = total.defined() ? total + t : t;
       const double loss_value = total.item<double>();
+      const double forward_seconds = since(forward_start);
+      const auto backward_start = std::chrono::steady_clock::now();
       optimizer.zero_grad();
       if (std::isfinite(loss_value)) total.backward();
+      const double backward_seconds = since(backward_start);
+      const auto optimizer_start = std::chrono::steady_clock::now();
       const StepResult result = guarded_step(optimizer, loss_value, cfg.train.optimizer.grad_clip);
+      const double optimizer_seconds = since(optimizer_start);
       ++progress.step;
       progress.epoch_position = pos + 1;
       if (!result.applied) {
@@ -190,6 +203,12 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
                              {"scene", sample->scenes.back()},
                              {"frame", sample->frame_indices.back()},
                              {"step_seconds", step_seconds},
+                             {"split_seconds",
+                              {{"data", data_seconds},
+                               {"history", history_seconds},
+                               {"forward", forward_seconds},
+                               {"backward", backward_seconds},
+                               {"optimizer", optimizer_seconds}}},
                              {"elapsed_seconds",
                               std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count()},
                              {"peak_rss_mib", static_cast<double>(peak_rss_bytes()) / (1 << 20)}};

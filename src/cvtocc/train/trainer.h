@@ -4,7 +4,8 @@
 //
 // Work folder:
 //   config.yaml                      the resolved config
-//   train.jsonl                      one line per step: step, epoch, lr, every loss term, grad norm, time, memory
+//   train.jsonl                      one line per step: step, epoch, lr, every loss term, grad norm, time (and its
+//                                    split: data wait, history pass, forward + loss, backward, optimizer), memory
 //   checkpoints/latest.safetensors   the newest checkpoint (every train.checkpoint_interval steps and epoch end)
 //   checkpoints/epoch_NNN.safetensors
 //   model.safetensors                the final weights (official names only)

@@ -1,0 +1,7 @@
+# The experiment family (docs/results.md): the tiny network on the synthetic `experiment` world, with the
+# paper's temporal layout (7 frames 0.5 s apart, a 3 s span) and one small-scale recipe and budget shared by
+# every method of every table. This file is the single-frame model (BEVFormer w/o TSA) and holds the recipe;
+# the others add their temporal fusion and change nothing else.
+_base_: ../tiny/bevformer_wotsa.yaml
+eval:
+  speed_split: median   # fast / slow at the median scene speed of the val split: two equal halves (the paper)

@@ -1,0 +1,280 @@
+#include "cvtocc/experiments/results_report.h"
+
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/experiments/aggregate.h"
+#include "cvtocc/viz/charts.h"
+#include "cvtocc/viz/renders.h"
+
+namespace cvtocc::experiments {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string num(double v, int digits = 2) {
+  if (std::isnan(v)) return "–";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
+  return buf;
+}
+
+std::string mean_std(const Stats& s) {
+  if (s.n == 0) return "–";
+  if (s.n == 1) return num(s.mean);
+  return num(s.mean) + " ± " + num(s.std);
+}
+
+std::string paper_value(const TableSpec& t, const std::string& cell, const std::string& metric) {
+  const auto c = t.paper.find(cell);
+  if (c == t.paper.end()) return "";
+  const auto m = c->second.find(metric);
+  return m == c->second.end() ? "" : num(m->second);
+}
+
+bool has_paper(const TableSpec& t) { return !t.paper.empty(); }
+
+struct Column {
+  std::string header, metric;
+};
+
+std::vector<Column> split_columns() {
+  return {{"mIoU", "miou"},          {"Non-Free", "occupied_iou"}, {"Free", "free_iou"}, {"[0, 20] m", "near_miou"},
+          {"[20, 40] m", "far_miou"}, {"Fast", "fast_miou"},       {"Slow", "slow_miou"}};
+}
+
+std::string per_seed_line(const GridSpec& g, const std::vector<RunRecord>& recs, const std::vector<std::string>& cells,
+                          const std::string& metric) {
+  std::ostringstream o;
+  o << "Per seed (" << metric << "): ";
+  bool first = true;
+  for (const auto& c : cells) {
+    const Stats s = cell_stats(recs, c, metric);
+    if (s.n == 0) continue;
+    o << (first ? "" : "; ") << g.cell(c).label << " ";
+    for (size_t i = 0; i < s.values.size(); ++i) {
+      o << (i ? ", " : "") << num(s.values[i]) << " (seed " << s.seeds[i] << ")";
+    }
+    first = false;
+  }
+  return first ? "" : o.str() + ".\n\n";
+}
+
+void write_chart(const ReportOptions& opts, const std::string& name, const cv::Mat& img, std::ostringstream& md,
+                 const std::string& alt) {
+  if (opts.charts_dir.empty()) return;
+  fs::create_directories(opts.charts_dir);
+  write_png(opts.charts_dir / name, img);
+  md << "![" << alt << "](" << opts.charts_link_prefix << name << ")\n\n";
+}
+
+double numeric_attr(const CellSpec& c, const std::string& key, const std::string& origin) {
+  const auto it = c.attrs.find(key);
+  if (it == c.attrs.end()) throw input_error(origin, ": cell '", c.name, "' has no attr '", key, "' for the curve");
+  try {
+    return std::stod(it->second);
+  } catch (const std::exception&) {
+    throw input_error(origin, ": cell '", c.name, "' attr '", key, "' is not a number ('", it->second, "')");
+  }
+}
+
+}  // namespace
+
+std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& all, const ReportOptions& opts) {
+  std::vector<RunRecord> recs;
+  for (const auto& r : all) {
+    if (r.grid == g.name && r.tier == opts.tier) recs.push_back(r);
+  }
+  std::vector<std::string> headline;
+  for (const auto& r : recs) {
+    if (r.json.contains("headline_classes") && !r.json["headline_classes"].empty()) {
+      headline = r.json["headline_classes"].get<std::vector<std::string>>();
+      break;
+    }
+  }
+  std::ostringstream md;
+  const std::string stem = g.name + "_" + opts.tier + "_";
+  for (const auto& t : g.tables) {
+    md << "### " << t.title << "\n\n";
+    if (t.kind == TableKind::Classes) {
+      md << "| Method | runs | mIoU |";
+      for (const auto& c : headline) md << " " << c << " |";
+      md << "\n|---|---|---|";
+      for (size_t i = 0; i < headline.size(); ++i) md << "---|";
+      md << "\n";
+      for (const auto& c : t.cells) {
+        const Stats m = cell_stats(recs, c, "miou");
+        md << "| " << g.cell(c).label << " | " << m.n << " | " << mean_std(m) << " |";
+        for (const auto& h : headline) md << " " << mean_std(cell_stats(recs, c, "class:" + h)) << " |";
+        md << "\n";
+      }
+      if (has_paper(t)) {
+        for (const auto& c : t.cells) {
+          if (!t.paper.count(c)) continue;
+          md << "| *" << g.cell(c).label << ", paper (Occ3D-Waymo)* | – | " << paper_value(t, c, "miou") << " |";
+          for (const auto& h : headline) md << " " << paper_value(t, c, "class:" + h) << " |";
+          md << "\n";
+        }
+      }
+      md << "\n" << per_seed_line(g, recs, t.cells, "miou");
+      ChartSeries s{"mIoU (mean ± std over seeds)", {}, {}, {}};
+      std::vector<std::string> groups;
+      for (const auto& c : t.cells) {
+        const Stats m = cell_stats(recs, c, "miou");
+        groups.push_back(g.cell(c).label);
+        s.value.push_back(m.mean);
+        s.error.push_back(m.std);
+      }
+      write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "mIoU (%)", groups, {s}, 760, 380), md, t.title);
+    } else if (t.kind == TableKind::Summary) {
+      md << "| Exp |";
+      for (const auto& c : t.columns) md << " " << c << " |";
+      md << " runs | mIoU |" << (has_paper(t) ? " paper mIoU (Occ3D-Waymo) |" : "") << "\n|---|";
+      for (size_t i = 0; i < t.columns.size(); ++i) md << "---|";
+      md << "---|---|" << (has_paper(t) ? "---|" : "") << "\n";
+      ChartSeries s{"mIoU (mean ± std over seeds)", {}, {}, {}};
+      std::vector<std::string> groups;
+      for (const auto& c : t.cells) {
+        const CellSpec& cell = g.cell(c);
+        const Stats m = cell_stats(recs, c, "miou");
+        md << "| " << cell.label << " |";
+        for (const auto& col : t.columns) {
+          const auto it = cell.attrs.find(col);
+          md << " " << (it == cell.attrs.end() ? "" : it->second) << " |";
+        }
+        md << " " << m.n << " | " << mean_std(m) << " |";
+        if (has_paper(t)) md << " " << paper_value(t, c, "miou") << " |";
+        md << "\n";
+        groups.push_back(cell.label);
+        s.value.push_back(m.mean);
+        s.error.push_back(m.std);
+      }
+      md << "\n" << per_seed_line(g, recs, t.cells, "miou");
+      write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "mIoU (%)", groups, {s}, 760, 380), md, t.title);
+    } else if (t.kind == TableKind::Splits) {
+      const auto cols = split_columns();
+      md << "| Method | runs |";
+      for (const auto& c : cols) md << " " << c.header << " |";
+      md << "\n|---|---|";
+      for (size_t i = 0; i < cols.size(); ++i) md << "---|";
+      md << "\n";
+      std::vector<ChartSeries> series;
+      for (const auto& c : t.cells) {
+        md << "| " << g.cell(c).label << " | " << cell_stats(recs, c, "miou").n << " |";
+        ChartSeries s{g.cell(c).label, {}, {}, {}};
+        for (const auto& col : cols) {
+          const Stats st = cell_stats(recs, c, col.metric);
+          md << " " << mean_std(st) << " |";
+          s.value.push_back(st.mean);
+          s.error.push_back(st.std);
+        }
+        md << "\n";
+        series.push_back(s);
+      }
+      for (const auto& c : t.cells) {
+        if (!t.paper.count(c)) continue;
+        md << "| *" << g.cell(c).label << ", paper (Occ3D-Waymo)* | – |";
+        for (const auto& col : cols) md << " " << paper_value(t, c, col.metric) << " |";
+        md << "\n";
+      }
+      md << "\n";
+      std::vector<std::string> groups;
+      for (const auto& col : cols) groups.push_back(col.header);
+      write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "IoU (%)", groups, series, 900, 400), md,
+                  t.title);
+    } else {  // Curve
+      std::set<double> xs_set;
+      for (const auto& c : t.cells) xs_set.insert(numeric_attr(g.cell(c), t.x, g.file.string()));
+      const std::vector<double> xs(xs_set.begin(), xs_set.end());
+      md << "| " << t.x_label << " |";
+      for (double x : xs) md << " " << num(x, 1) << " |";
+      md << "\n|---|";
+      for (size_t i = 0; i < xs.size(); ++i) md << "---|";
+      md << "\n";
+      std::vector<ChartSeries> series;
+      for (const auto& [label, cells] : t.series) {
+        ChartSeries s{label, {}, {}, {}};
+        std::map<double, std::string> by_x;
+        for (const auto& c : cells) {
+          const double x = numeric_attr(g.cell(c), t.x, g.file.string());
+          by_x[x] = mean_std(cell_stats(recs, c, "miou"));
+          const Stats m = cell_stats(recs, c, "miou");
+          s.x.push_back(x);
+          s.value.push_back(m.mean);
+          s.error.push_back(m.std);
+        }
+        md << "| " << label << " |";
+        for (double x : xs) md << " " << (by_x.count(x) ? by_x[x] : "") << " |";
+        md << "\n";
+        series.push_back(s);
+      }
+      md << "\n" << per_seed_line(g, recs, t.cells, "miou");
+      write_chart(opts, stem + t.name + ".png",
+                  render_line_chart(t.title, t.x_label, "mIoU (%)", series, 760, 400), md, t.title);
+    }
+    if (!t.note.empty()) md << t.note << "\n\n";
+  }
+
+  if (!g.claims.empty()) {
+    md << "### The paper's claims\n\n";
+    md << "A claim is a signed sum of cell means (percentage points); it reproduces when it exceeds twice the "
+          "pooled standard deviation σ_p of its cells' seeds, is reversed below −2 σ_p, and is otherwise not "
+          "significant; with one run per cell there is no σ_p and no verdict.\n\n";
+    md << "| claim | table | value | 2 σ_p | fewest runs | verdict |\n|---|---|---|---|---|---|\n";
+    for (const auto& c : g.claims) {
+      const ClaimResult r = evaluate_claim(c, recs);
+      md << "| " << c.text << " | " << c.table << " | " << num(r.value) << " | " << num(2 * r.pooled_std) << " | "
+         << r.min_runs << " | **" << verdict_name(r.verdict) << "** |\n";
+    }
+    md << "\n";
+  }
+
+  // Provenance.
+  std::set<std::string> commits, machines;
+  double train_s = 0, eval_s = 0, peak = 0, sps = 0;
+  for (const auto& r : recs) {
+    commits.insert(r.json["cvtocc"].value("commit", "?"));
+    const auto& m = r.json["machine"];
+    machines.insert(m.value("cpu", "?") + ", " + std::to_string(m.value("cores", 0)) + " cores, " +
+                    m.value("memory", "?"));
+    train_s += r.json["train"].value("wall_seconds", 0.0);
+    eval_s += r.json["eval"].value("wall_seconds", 0.0);
+    peak = std::max({peak, r.json["train"].value("peak_rss_mib", 0.0), r.json["eval"].value("peak_rss_mib", 0.0)});
+    sps += r.json["train"]["log"].value("seconds_per_step", 0.0);
+  }
+  md << "Runs: " << recs.size() << " records of tier `" << opts.tier << "`";
+  if (!recs.empty()) {
+    md << "; training " << num(train_s / 3600.0, 2) << " h and evaluation " << num(eval_s / 3600.0, 2)
+       << " h of wall time in all (" << num(sps / recs.size(), 3) << " s per training step on average); peak memory "
+       << num(peak, 0) << " MiB. Commits:";
+    for (const auto& c : commits) md << " `" << c << "`";
+    md << ". Machines:";
+    for (const auto& m : machines) md << " " << m << ";";
+  }
+  md << "\n";
+  return md.str();
+}
+
+void update_generated_block(const fs::path& file, const std::string& key, const std::string& text) {
+  const std::string begin = "<!-- BEGIN GENERATED: " + key + " -->", end = "<!-- END GENERATED: " + key + " -->";
+  std::string doc = fs::exists(file) ? read_text_file(file) : std::string();
+  const std::string block = begin + "\n" + text + end;
+  const auto b = doc.find(begin);
+  if (b == std::string::npos) {
+    if (!doc.empty() && doc.back() != '\n') doc += "\n";
+    doc += "\n" + block + "\n";
+  } else {
+    const auto e = doc.find(end, b);
+    if (e == std::string::npos) throw input_error(file.string(), ": '", begin, "' has no matching '", end, "'");
+    doc.replace(b, e + end.size() - b, block);
+  }
+  write_text_atomically(file, doc);
+}
+
+}  // namespace cvtocc::experiments

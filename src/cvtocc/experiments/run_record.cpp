@@ -1,0 +1,106 @@
+#include "cvtocc/experiments/run_record.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/runtime.h"
+
+namespace cvtocc::experiments {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+double percent(const nlohmann::json& v) {
+  return v.is_number() ? 100.0 * v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+}
+
+}  // namespace
+
+std::map<std::string, double> metrics_from_report(const nlohmann::json& r, const std::string& origin) {
+  try {
+    std::map<std::string, double> m;
+    m["miou"] = percent(r.at("miou"));
+    m["miou_nonfree"] = percent(r.at("miou_nonfree"));
+    const auto& s = r.at("splits");
+    m["occupied_iou"] = percent(s.at("binary").at("occupied_iou"));
+    m["free_iou"] = percent(s.at("binary").at("free_iou"));
+    m["near_miou"] = percent(s.at("range").at("near").at("miou"));
+    m["far_miou"] = percent(s.at("range").at("far").at("miou"));
+    m["fast_miou"] = percent(s.at("speed").at("fast").at("miou"));
+    m["slow_miou"] = percent(s.at("speed").at("slow").at("miou"));
+    for (const auto& [name, v] : r.at("per_class_iou").items()) m["class:" + name] = percent(v);
+    return m;
+  } catch (const nlohmann::json::exception& e) {
+    throw input_error(origin, ": not an evaluation report (", e.what(), ")");
+  }
+}
+
+RunRecord read_run_record(const fs::path& file) {
+  RunRecord rec;
+  rec.file = file;
+  try {
+    rec.json = nlohmann::json::parse(read_text_file(file));
+    if (rec.json.value("schema", std::string()) != kRunRecordSchema) {
+      throw input_error(file.string(), ": not a run record (schema is not ", kRunRecordSchema, ")");
+    }
+    rec.grid = rec.json.at("grid").get<std::string>();
+    rec.tier = rec.json.at("tier").get<std::string>();
+    rec.cell = rec.json.at("cell").get<std::string>();
+    rec.seed = rec.json.at("seed").get<uint64_t>();
+    rec.fingerprint = rec.json.at("fingerprint").get<std::string>();
+    for (const auto& [k, v] : rec.json.at("metrics").items()) {
+      rec.metrics[k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw input_error(file.string(), ": not a run record (", e.what(), ")");
+  }
+  return rec;
+}
+
+std::vector<RunRecord> read_run_records(const fs::path& dir) {
+  std::vector<RunRecord> out;
+  if (!fs::exists(dir)) return out;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (e.is_regular_file() && e.path().extension() == ".json") out.push_back(read_run_record(e.path()));
+  }
+  std::sort(out.begin(), out.end(), [](const RunRecord& a, const RunRecord& b) {
+    return std::tie(a.tier, a.cell, a.seed) < std::tie(b.tier, b.cell, b.seed);
+  });
+  return out;
+}
+
+nlohmann::json machine_description() {
+  char host[256] = {0};
+  ::gethostname(host, sizeof(host) - 1);
+  std::string cpu, mem;
+  std::ifstream cpuinfo("/proc/cpuinfo");
+  for (std::string line; std::getline(cpuinfo, line);) {
+    if (line.rfind("model name", 0) == 0) {
+      cpu = line.substr(line.find(':') + 2);
+      break;
+    }
+  }
+  std::ifstream meminfo("/proc/meminfo");
+  for (std::string line; std::getline(meminfo, line);) {
+    if (line.rfind("MemTotal:", 0) == 0) {
+      std::istringstream in(line.substr(9));
+      double kib = 0;
+      in >> kib;
+      char buf[32];
+      std::snprintf(buf, sizeof(buf), "%.1f GiB", kib / (1 << 20));
+      mem = buf;
+      break;
+    }
+  }
+  return {{"host", host}, {"cores", hardware_threads()}, {"cpu", cpu}, {"memory", mem}};
+}
+
+}  // namespace cvtocc::experiments

@@ -1,0 +1,289 @@
+#include "cvtocc/experiments/runner.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <iostream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "cvtocc/config/experiment_config.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/core/subprocess.h"
+#include "cvtocc/experiments/run_record.h"
+
+namespace cvtocc::experiments {
+
+namespace fs = std::filesystem;
+
+std::string fingerprint_of(const std::string& text) {
+  uint64_t h = 1469598103934665603ULL;
+  for (unsigned char c : text) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  char buf[17];
+  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+fs::path world_dir(const GridSpec& grid, const RunnerOptions& opts) {
+  return opts.data_dir / grid.tier(opts.tier).dataset.key();
+}
+
+fs::path records_dir(const GridSpec& grid, const RunnerOptions& opts) {
+  if (!opts.records_dir.empty()) return opts.records_dir;
+  const fs::path dir = grid.file.has_parent_path() ? grid.file.parent_path() : fs::path(".");
+  return dir / "records" / grid.name;
+}
+
+namespace {
+
+std::string utc_now() {
+  const std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  return buf;
+}
+
+std::string seed_dir(uint64_t seed) { return "seed_" + std::to_string(seed); }
+
+// Steps, the training compute time (Σ step_seconds of the kept log lines, so a resumed run counts each step
+// once) and the peak memory the trainer logged.
+nlohmann::json training_stats(const fs::path& log) {
+  std::istringstream in(read_text_file(log));
+  int64_t steps = 0, skipped = 0;
+  double seconds = 0, peak = 0, last_loss = 0;
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty()) continue;
+    try {
+      const auto j = nlohmann::json::parse(line);
+      steps = std::max<int64_t>(steps, j.at("step").get<int64_t>());
+      seconds += j.value("step_seconds", 0.0);
+      peak = std::max(peak, j.value("peak_rss_mib", 0.0));
+      skipped += j.value("skipped", false) ? 1 : 0;
+      last_loss = j.value("loss", last_loss);
+    } catch (const nlohmann::json::exception&) {
+      throw input_error(log.string(), ": a line is not a training log entry");
+    }
+  }
+  return {{"steps", steps},
+          {"skipped_steps", skipped},
+          {"step_seconds_total", seconds},
+          {"seconds_per_step", steps > 0 ? seconds / steps : 0.0},
+          {"peak_rss_mib", peak},
+          {"last_loss", last_loss}};
+}
+
+void say(const RunnerOptions& opts, const std::string& line) {
+  if (opts.log) {
+    opts.log(line);
+  } else {
+    std::cout << line << std::endl;
+  }
+}
+
+std::vector<std::string> common_args(const RunnerOptions& opts, uint64_t seed) {
+  return {opts.cvtocc.string(), "--threads", std::to_string(opts.threads), "--seed", std::to_string(seed),
+          "--log-level", "warn"};
+}
+
+}  // namespace
+
+std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opts) {
+  const TierSpec& tier = grid.tier(opts.tier);
+  std::vector<std::string> cells = grid.cells_of(opts.tables);
+  if (!opts.cells.empty()) {
+    std::vector<std::string> kept;
+    for (const auto& c : opts.cells) {
+      grid.cell(c);  // unknown cells are errors
+      for (const auto& have : cells) {
+        if (have == c) kept.push_back(c);
+      }
+    }
+    cells = kept;
+  }
+  const fs::path records = records_dir(grid, opts);
+  std::vector<PlannedRun> out;
+  for (const auto& name : cells) {
+    const CellSpec& cell = grid.cell(name);
+    std::vector<std::string> overrides = tier.set;
+    overrides.insert(overrides.end(), cell.set.begin(), cell.set.end());
+    const ExperimentConfig cfg = load_experiment_config(cell.config, overrides);
+    const std::string canonical = experiment_config_yaml(cfg, false);
+    for (uint64_t seed : tier.seeds) {
+      PlannedRun r;
+      r.cell = name;
+      r.seed = seed;
+      r.fingerprint = fingerprint_of(canonical + "\nrun.seed: " + std::to_string(seed) + "\nrun.world: " +
+                                     tier.dataset.key() + "\n");
+      r.config_yaml = experiment_config_yaml(cfg, true);
+      r.run_dir = opts.runs_dir / grid.name / tier.name / name / seed_dir(seed);
+      r.record = records / tier.name / name / (seed_dir(seed) + ".json");
+      if (fs::exists(r.record)) {
+        r.state = read_run_record(r.record).fingerprint == r.fingerprint ? PlannedRun::State::Done
+                                                                        : PlannedRun::State::Changed;
+      } else if (fs::exists(r.run_dir / "fingerprint") && read_text_file(r.run_dir / "fingerprint") == r.fingerprint &&
+                 fs::exists(r.run_dir / "train" / "checkpoints" / "latest.safetensors")) {
+        r.state = PlannedRun::State::Resumable;
+      }
+      out.push_back(std::move(r));
+    }
+  }
+  return out;
+}
+
+RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
+  const TierSpec& tier = grid.tier(opts.tier);
+  const auto runs = plan_runs(grid, opts);
+  RunnerSummary summary;
+  summary.planned = static_cast<int>(runs.size());
+  for (const auto& r : runs) {
+    if (r.state == PlannedRun::State::Changed && !opts.rerun_changed) {
+      throw input_error(r.record.string(), ": the record was made with another config, seed or world than the grid ",
+                        "now gives (fingerprint ", read_run_record(r.record).fingerprint, ", now ", r.fingerprint,
+                        "); pass --rerun-changed to replace it");
+    }
+  }
+  const char* state_names[] = {"done", "pending", "resumable", "changed"};
+  if (opts.dry_run) {
+    for (const auto& r : runs) {
+      say(opts, "  " + r.cell + " seed " + std::to_string(r.seed) + ": " + state_names[static_cast<int>(r.state)] +
+                    " (" + r.run_dir.string() + ")");
+    }
+    return summary;
+  }
+  const fs::path world = world_dir(grid, opts);
+  if (!fs::exists(world / "manifest.json")) {
+    const auto& d = tier.dataset;
+    say(opts, "world: generating " + world.string());
+    std::vector<std::string> argv = common_args(opts, d.seed);
+    for (const char* a : {"synth", "--preset"}) argv.emplace_back(a);
+    argv.push_back(d.preset);
+    argv.insert(argv.end(), {"--out", world.string(), "--force"});
+    if (d.scenes > 0) argv.insert(argv.end(), {"--scenes", std::to_string(d.scenes)});
+    if (d.frames > 0) argv.insert(argv.end(), {"--frames", std::to_string(d.frames)});
+    if (d.val_scenes > 0) argv.insert(argv.end(), {"--val-scenes", std::to_string(d.val_scenes)});
+    const fs::path log = opts.data_dir / (d.key() + ".log");
+    const auto res = run_process(argv, log);
+    if (!res.ok()) throw input_error(log.string(), ": generating the world failed (", res.describe(), ")");
+  }
+  bool first_training = true;
+  int index = 0;
+  for (const auto& r : runs) {
+    ++index;
+    const std::string name = r.cell + " seed " + std::to_string(r.seed);
+    const std::string tag = "[" + std::to_string(index) + "/" + std::to_string(runs.size()) + "] " + name;
+    if (r.state == PlannedRun::State::Done) {
+      ++summary.skipped;
+      say(opts, tag + ": done (" + r.record.string() + ")");
+      continue;
+    }
+    const CellSpec& cell = grid.cell(r.cell);
+    const auto started = utc_now();
+    // A run folder left by another fingerprint is stale: start it afresh.
+    if (fs::exists(r.run_dir) && (!fs::exists(r.run_dir / "fingerprint") ||
+                                  read_text_file(r.run_dir / "fingerprint") != r.fingerprint)) {
+      fs::remove_all(r.run_dir);
+    }
+    fs::create_directories(r.run_dir);
+    write_text_atomically(r.run_dir / "fingerprint", r.fingerprint);
+    const fs::path config = r.run_dir / "config.yaml";
+    write_text_atomically(config, r.config_yaml);
+    const fs::path train_dir = r.run_dir / "train";
+    const fs::path done_marker = r.run_dir / "train.done.json";
+    nlohmann::json sessions = nlohmann::json::array();
+    if (fs::exists(r.run_dir / "train.sessions.json")) {
+      sessions = nlohmann::json::parse(read_text_file(r.run_dir / "train.sessions.json"));
+    }
+    if (!fs::exists(done_marker)) {
+      const bool resume = fs::exists(train_dir / "checkpoints" / "latest.safetensors");
+      say(opts, tag + (resume ? ": resuming training" : ": training"));
+      std::vector<std::string> argv = common_args(opts, r.seed);
+      argv.insert(argv.end(), {"train", "--config", config.string(), "--data", world.string(), "--work-dir",
+                               train_dir.string()});
+      if (resume) argv.push_back("--resume");
+      if (first_training && opts.abort_after_step > 0) {
+        argv.insert(argv.end(), {"--abort-after-step", std::to_string(opts.abort_after_step)});
+      }
+      first_training = false;
+      const auto res = run_process(argv, r.run_dir / "train.log");
+      sessions.push_back({{"started", started}, {"resumed", resume}, {"wall_seconds", res.wall_seconds},
+                          {"peak_rss_mib", res.peak_rss_mib}, {"result", res.describe()}});
+      write_text_atomically(r.run_dir / "train.sessions.json", sessions.dump(2));
+      if (!res.ok()) {
+        throw input_error((r.run_dir / "train.log").string(), ": training ", name, " failed (", res.describe(),
+                          "); run the grid again to resume it");
+      }
+      write_text_atomically(done_marker, sessions.back().dump(2));
+      if (resume) ++summary.resumed;
+    }
+    say(opts, tag + ": evaluating");
+    std::vector<std::string> argv = common_args(opts, r.seed);
+    argv.insert(argv.end(), {"eval", "--config", config.string(), "--data", world.string(), "--ckpt",
+                             (train_dir / "model.safetensors").string(), "--out", (r.run_dir / "eval").string(),
+                             "--method", cell.label});
+    const auto ev = run_process(argv, r.run_dir / "eval.log");
+    if (!ev.ok()) {
+      throw input_error((r.run_dir / "eval.log").string(), ": evaluating ", name, " failed (", ev.describe(), ")");
+    }
+    const fs::path report_path = r.run_dir / "eval" / "report.json";
+    const auto report = nlohmann::json::parse(read_text_file(report_path));
+    double train_wall = 0, train_peak = 0;
+    for (const auto& s : sessions) {
+      train_wall += s.at("wall_seconds").get<double>();
+      train_peak = std::max(train_peak, s.at("peak_rss_mib").get<double>());
+    }
+    const BuildInfo info = build_info();
+    nlohmann::json rec = {
+        {"schema", kRunRecordSchema},
+        {"grid", grid.name},
+        {"grid_file", grid.file.string()},
+        {"tier", tier.name},
+        {"cell", r.cell},
+        {"label", cell.label},
+        {"seed", r.seed},
+        {"fingerprint", r.fingerprint},
+        {"config_file", cell.config.string()},
+        {"overrides", [&] {
+           std::vector<std::string> o = tier.set;
+           o.insert(o.end(), cell.set.begin(), cell.set.end());
+           return o;
+         }()},
+        {"attrs", cell.attrs},
+        {"config_yaml", r.config_yaml},
+        {"world", {{"key", tier.dataset.key()}, {"preset", tier.dataset.preset}, {"seed", tier.dataset.seed},
+                   {"path", world.string()}}},
+        {"cvtocc", {{"version", info.version}, {"commit", info.commit}}},
+        {"machine", machine_description()},
+        {"threads", opts.threads},
+        {"finished", utc_now()},
+        {"train", {{"sessions", sessions}, {"wall_seconds", train_wall}, {"peak_rss_mib", train_peak},
+                   {"log", training_stats(train_dir / "train.jsonl")}}},
+        {"eval", {{"wall_seconds", ev.wall_seconds}, {"peak_rss_mib", ev.peak_rss_mib},
+                  {"frames", report.value("frames", 0)}, {"streaming", report.value("streaming", nlohmann::json())},
+                  {"speed_split", report.at("splits").at("speed")}}},
+        {"headline_classes", report.value("headline_classes", nlohmann::json::array())},
+        {"metrics", metrics_from_report(report, report_path.string())},
+        {"run_dir", r.run_dir.string()},
+    };
+    // NaN metrics are written as null.
+    for (auto& [k, v] : rec["metrics"].items()) {
+      if (v.is_number() && std::isnan(v.get<double>())) v = nullptr;
+    }
+    fs::create_directories(r.record.parent_path());
+    write_text_atomically(r.record, rec.dump(2) + "\n");
+    ++summary.ran;
+    char buf[160];
+    std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec["metrics"]["miou"].is_number()
+                  ? rec["metrics"]["miou"].get<double>() : 0.0, train_wall, ev.wall_seconds);
+    say(opts, tag + buf);
+  }
+  return summary;
+}
+
+}  // namespace cvtocc::experiments

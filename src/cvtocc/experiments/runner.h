@@ -1,0 +1,70 @@
+// The resumable grid runner: for each cell of the chosen tables and each seed of the tier, train the cell's
+// config on the grid's synthetic world and evaluate it with the test-time history protocol, one run at a time,
+// each in its own child process (`cvtocc train`, `cvtocc eval`).
+//
+//   RUNS/<grid>/<tier>/<cell>/seed_<s>/   config.yaml (resolved), train/ (the training work folder), eval/
+//                                         (report.json, report.md), train.log, eval.log
+//   RECORDS/<tier>/<cell>/seed_<s>.json   the run record (run_record.h): its existence means "done"
+//   DATA/<world key>/                     the synthetic world, generated once (cvtocc synth)
+//
+// A run whose record exists with the same fingerprint is skipped; one with a different fingerprint (its config,
+// seed or world changed) is an error unless `rerun_changed`. A run interrupted during training resumes from its
+// latest checkpoint (`cvtocc train --resume`, bit-identical to an uninterrupted run); one interrupted during
+// evaluation evaluates again.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "cvtocc/experiments/grid_spec.h"
+
+namespace cvtocc::experiments {
+
+struct RunnerOptions {
+  std::filesystem::path cvtocc;        ///< the binary that trains and evaluates (normally this one)
+  std::filesystem::path runs_dir = "work_dirs/experiments";
+  std::filesystem::path records_dir;   ///< default: <grid file folder>/records/<grid name>
+  std::filesystem::path data_dir = "work_dirs/experiments/data";
+  std::string tier = "full";
+  std::vector<std::string> tables;     ///< empty: every table of the grid
+  std::vector<std::string> cells;      ///< further restrict to these cells (empty: all of the tables')
+  int threads = 0;                     ///< passed to the children (0 = all cores)
+  bool dry_run = false;                ///< list what would run
+  bool rerun_changed = false;          ///< replace records whose fingerprint changed instead of failing
+  int64_t abort_after_step = 0;        ///< testing: the first training started is killed after this step
+  std::function<void(const std::string&)> log;  ///< progress lines (default: stdout)
+};
+
+struct PlannedRun {
+  std::string cell;
+  uint64_t seed = 0;
+  std::string fingerprint;
+  std::string config_yaml;             ///< the resolved config with its documentation
+  std::filesystem::path run_dir, record;
+  enum class State { Done, Pending, Resumable, Changed } state = State::Pending;
+};
+
+struct RunnerSummary {
+  int planned = 0, skipped = 0, ran = 0, resumed = 0;
+};
+
+/// The runs of the tier and tables, with their state, without running anything.
+std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opts);
+
+/// Generates the world if needed, then runs every pending run in order. A failing child stops the grid with an
+/// input Error naming the run and its log (finished runs keep their records).
+RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts);
+
+/// The folder of the tier's world under opts.data_dir.
+std::filesystem::path world_dir(const GridSpec& grid, const RunnerOptions& opts);
+
+/// The records folder of a grid (opts.records_dir or the default).
+std::filesystem::path records_dir(const GridSpec& grid, const RunnerOptions& opts);
+
+/// FNV-1a 64 of the text, as 16 hex digits.
+std::string fingerprint_of(const std::string& text);
+
+}  // namespace cvtocc::experiments

@@ -1,0 +1,260 @@
+// The experiments layer: grid files, aggregation over seeds and the 2-sigma rule on hand-made records, the
+// report's tables, the parallax budget against a worked pinhole case, (the runner: runner_test.cpp).
+#include <cmath>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "../test_util.h"
+#include "cvtocc/config/experiment_config.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/experiments/aggregate.h"
+#include "cvtocc/experiments/grid_spec.h"
+#include "cvtocc/experiments/parallax.h"
+#include "cvtocc/experiments/results_report.h"
+#include "cvtocc/experiments/run_record.h"
+
+namespace fs = std::filesystem;
+using namespace cvtocc;
+using namespace cvtocc::experiments;
+
+namespace {
+
+RunRecord record(const std::string& cell, uint64_t seed, double miou, double near = NAN, double far = NAN) {
+  RunRecord r;
+  r.grid = "g";
+  r.tier = "full";
+  r.cell = cell;
+  r.seed = seed;
+  r.metrics["miou"] = miou;
+  if (!std::isnan(near)) r.metrics["near_miou"] = near;
+  if (!std::isnan(far)) r.metrics["far_miou"] = far;
+  r.json = {{"cvtocc", {{"commit", "abc"}}},
+            {"machine", {{"cpu", "test cpu"}, {"cores", 2}, {"memory", "1 GiB"}}},
+            {"train", {{"wall_seconds", 10.0}, {"peak_rss_mib", 100.0}, {"log", {{"seconds_per_step", 0.5}}}}},
+            {"eval", {{"wall_seconds", 2.0}, {"peak_rss_mib", 50.0}}},
+            {"headline_classes", {"ROAD"}}};
+  r.metrics["class:ROAD"] = miou + 1;
+  return r;
+}
+
+ClaimSpec claim(const std::vector<ClaimTerm>& terms) {
+  ClaimSpec c;
+  c.text = "t";
+  c.terms = terms;
+  return c;
+}
+
+void write(const fs::path& p, const std::string& text) {
+  fs::create_directories(p.parent_path());
+  std::ofstream(p) << text;
+}
+
+}  // namespace
+
+TEST(Aggregate, MeanAndSampleStandardDeviation) {
+  const Stats s = stats_of({1.0, 2.0, 3.0, 6.0});
+  EXPECT_EQ(s.n, 4);
+  EXPECT_DOUBLE_EQ(s.mean, 3.0);
+  EXPECT_NEAR(s.std, std::sqrt(14.0 / 3.0), 1e-12);  // Σ (x − 3)² = 4 + 1 + 0 + 9, over n − 1 = 3
+  const Stats one = stats_of({5.0, NAN});
+  EXPECT_EQ(one.n, 1);
+  EXPECT_DOUBLE_EQ(one.mean, 5.0);
+  EXPECT_TRUE(std::isnan(one.std));
+  EXPECT_TRUE(std::isnan(stats_of({}).mean));
+}
+
+TEST(Aggregate, PooledStandardDeviationWeighsByDegreesOfFreedom) {
+  const Stats a = stats_of({1, 2, 3});       // s² = 1, 2 dof
+  const Stats b = stats_of({0, 4});          // s² = 8, 1 dof
+  EXPECT_NEAR(pooled_std({a, b}), std::sqrt((2 * 1.0 + 1 * 8.0) / 3.0), 1e-12);
+  EXPECT_TRUE(std::isnan(pooled_std({a, stats_of({1})})));
+}
+
+TEST(Aggregate, CellStatsKeepSeedOrderAndSkipOtherCells) {
+  const std::vector<RunRecord> recs = {record("a", 0, 10), record("b", 0, 50), record("a", 1, 12), record("a", 2, 14)};
+  const Stats s = cell_stats(recs, "a", "miou");
+  EXPECT_EQ(s.n, 3);
+  EXPECT_DOUBLE_EQ(s.mean, 12.0);
+  EXPECT_DOUBLE_EQ(s.std, 2.0);
+  EXPECT_EQ(s.seeds, (std::vector<uint64_t>{0, 1, 2}));
+  EXPECT_EQ(cell_stats(recs, "a", "near_miou").n, 0);
+}
+
+TEST(Aggregate, TwoSigmaRuleGivesEachVerdict) {
+  // a: 10, 12, 14 (s = 2); b: 4, 6, 8 (s = 2); σ_p = 2.
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 3; ++k) {
+    recs.push_back(record("a", k, 10 + 2.0 * k));
+    recs.push_back(record("b", k, 4 + 2.0 * k));
+    recs.push_back(record("c", k, 7 + 2.0 * k));
+  }
+  const auto ab = evaluate_claim(claim({{1, "a", "miou"}, {-1, "b", "miou"}}), recs);
+  EXPECT_DOUBLE_EQ(ab.value, 6.0);
+  EXPECT_DOUBLE_EQ(ab.pooled_std, 2.0);
+  EXPECT_EQ(ab.verdict, Verdict::Reproduced);  // 6 > 4
+  EXPECT_EQ(evaluate_claim(claim({{1, "a", "miou"}, {-1, "c", "miou"}}), recs).verdict,
+            Verdict::NotSignificant);  // 3 < 4
+  EXPECT_EQ(evaluate_claim(claim({{1, "b", "miou"}, {-1, "a", "miou"}}), recs).verdict, Verdict::Reversed);
+  // Exactly 2σ is not enough.
+  recs.push_back(record("d", 0, 8));
+  recs.push_back(record("d", 1, 10));
+  recs.push_back(record("d", 2, 12));
+  EXPECT_EQ(evaluate_claim(claim({{1, "d", "miou"}, {-1, "b", "miou"}}), recs).verdict, Verdict::NotSignificant);
+  // One run in a cell: no σ, no verdict.
+  recs.push_back(record("e", 0, 100));
+  const auto one = evaluate_claim(claim({{1, "e", "miou"}, {-1, "b", "miou"}}), recs);
+  EXPECT_EQ(one.verdict, Verdict::Undetermined);
+  EXPECT_EQ(one.min_runs, 1);
+  EXPECT_EQ(evaluate_claim(claim({{1, "missing", "miou"}}), recs).verdict, Verdict::Undetermined);
+}
+
+TEST(Aggregate, DifferenceOfDifferencesPoolsAllFourGroups) {
+  // Gain near = (20 − 10) = 10, gain far = (12 − 10) = 2: 8 points; every group has s = 1.
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 3; ++k) {
+    const double d = static_cast<double>(k) - 1.0;
+    recs.push_back(record("cvt", k, 0, 20 + d, 12 + d));
+    recs.push_back(record("bev", k, 0, 10 + d, 10 + d));
+  }
+  const auto r = evaluate_claim(
+      claim({{1, "cvt", "near_miou"}, {-1, "bev", "near_miou"}, {-1, "cvt", "far_miou"}, {1, "bev", "far_miou"}}), recs);
+  EXPECT_DOUBLE_EQ(r.value, 8.0);
+  EXPECT_DOUBLE_EQ(r.pooled_std, 1.0);
+  EXPECT_EQ(r.verdict, Verdict::Reproduced);
+}
+
+TEST(GridSpec, ReadsCellsTablesClaimsAndRejectsBadKeys) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+dataset: {preset: tiny, seed: 3, scenes: 3}
+tiers:
+  full: {seeds: [0, 1]}
+  quick: {seeds: [5], set: [train.max_iters=2], dataset: {frames: 9}}
+cells:
+  a: {label: A, config: c.yaml, attrs: {span_s: 0.6}}
+  b: {config: c.yaml, set: [loss.top_weight=0]}
+tables:
+  t1: {kind: classes, cells: [a, b], paper: {a: {miou: 27.37}}}
+  f4: {kind: curve, x: span_s, series: {A: [a]}}
+claims:
+  - {text: a beats b, table: t1, terms: [[1, a, miou], [-1, b, miou]]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  EXPECT_EQ(g.name, "g");
+  ASSERT_EQ(g.cells.size(), 2u);
+  EXPECT_EQ(g.cell("a").label, "A");
+  EXPECT_EQ(g.cell("b").label, "b");
+  EXPECT_EQ(g.cell("b").set, (std::vector<std::string>{"loss.top_weight=0"}));
+  EXPECT_EQ(g.tier("quick").dataset.key(), "tiny-w3-3x9-vp");
+  EXPECT_EQ(g.tier("full").dataset.key(), "tiny-w3-3xp-vp");
+  EXPECT_EQ(g.tier("quick").seeds, (std::vector<uint64_t>{5}));
+  EXPECT_DOUBLE_EQ(g.table("t1").paper.at("a").at("miou"), 27.37);
+  EXPECT_EQ(g.table("f4").kind, TableKind::Curve);
+  EXPECT_EQ(g.cells_of({"f4"}), (std::vector<std::string>{"a"}));
+  EXPECT_EQ(g.cells_of({}), (std::vector<std::string>{"a", "b"}));
+  ASSERT_EQ(g.claims.size(), 1u);
+  EXPECT_EQ(g.claims[0].terms[1].coef, -1.0);
+
+  write(dir / "bad1.yaml", "name: x\ntiers: {full: {seeds: [0]}}\ncells: {a: {config: c.yaml, colour: red}}\n");
+  auto msg = test::error_message([&] { load_grid_spec(dir / "bad1.yaml"); });
+  EXPECT_NE(msg.find("bad1.yaml"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("cells.a.colour"), std::string::npos) << msg;
+  write(dir / "bad2.yaml", "name: x\ntiers: {full: {seeds: [0]}}\ncells: {a: {config: c.yaml}}\n"
+                           "tables: {t: {kind: summary, cells: [a, zz]}}\n");
+  msg = test::error_message([&] { load_grid_spec(dir / "bad2.yaml"); });
+  EXPECT_NE(msg.find("no cell 'zz'"), std::string::npos) << msg;
+  write(dir / "bad3.yaml", "name: x\ntiers: {full: {seeds: [0]}}\ncells: {a: {config: nothere.yaml}}\n");
+  msg = test::error_message([&] { load_grid_spec(dir / "bad3.yaml"); });
+  EXPECT_NE(msg.find("no such file"), std::string::npos) << msg;
+  write(dir / "bad4.yaml", "name: x\ntiers: {full: {seeds: [0]}}\ncells: {a: {config: c.yaml}}\n"
+                           "claims: [{text: t, terms: [[1, a, accuracy]]}]\n");
+  msg = test::error_message([&] { load_grid_spec(dir / "bad4.yaml"); });
+  EXPECT_NE(msg.find("unknown metric 'accuracy'"), std::string::npos) << msg;
+  msg = test::error_message([&] { g.tier("huge"); });
+  EXPECT_NE(msg.find("tiers: full, quick"), std::string::npos) << msg;
+}
+
+TEST(ResultsReport, TablesShowMeanSpreadPaperAndVerdicts) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1, 2]}}
+cells:
+  a: {label: Method A, config: c.yaml, attrs: {frames: 7, span_s: 3.0}}
+  b: {label: Method B, config: c.yaml, attrs: {frames: 3, span_s: 0.6}}
+tables:
+  t1: {title: Table 1, kind: classes, cells: [a, b], paper: {a: {miou: 27.37}}}
+  t2: {title: Table 2, kind: summary, columns: [frames], cells: [a, b]}
+  t3: {title: Table 3, kind: splits, cells: [a, b]}
+  f4: {title: Fig 4, kind: curve, x: span_s, x_label: span (s), series: {A and B: [b, a]}}
+claims:
+  - {text: A beats B, table: t1, terms: [[1, a, miou], [-1, b, miou]]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 3; ++k) {
+    recs.push_back(record("a", k, 9 + k));   // 10 ± 1
+    recs.push_back(record("b", k, 4 + k));   // 5 ± 1
+  }
+  RunRecord other = record("a", 9, 99);
+  other.tier = "quick";  // another tier's record is ignored
+  recs.push_back(other);
+  ReportOptions ro;
+  ro.charts_dir = dir / "charts";
+  ro.charts_link_prefix = "charts/";
+  const std::string md = results_markdown(g, recs, ro);
+  EXPECT_NE(md.find("| Method A | 3 | 10.00 ± 1.00 | 11.00 ± 1.00 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| *Method A, paper (Occ3D-Waymo)* | – | 27.37 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| Method B | 3 | 3 | 5.00 ± 1.00 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("9.00 (seed 0), 10.00 (seed 1), 11.00 (seed 2)"), std::string::npos) << md;
+  EXPECT_NE(md.find("| A and B | 5.00 ± 1.00 | 10.00 ± 1.00 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| A beats B | t1 | 5.00 | 2.00 | 3 | **reproduced** |"), std::string::npos) << md;
+  EXPECT_NE(md.find("Runs: 6 records"), std::string::npos) << md;
+  for (const char* t : {"t1", "t2", "t3", "f4"}) {
+    EXPECT_TRUE(fs::exists(dir / "charts" / (std::string("g_full_") + t + ".png"))) << t;
+  }
+  EXPECT_NE(md.find("](charts/g_full_t1.png)"), std::string::npos);
+}
+
+TEST(ResultsReport, GeneratedBlockIsReplacedOrAppended) {
+  const auto dir = test::temp_dir();
+  const auto f = dir / "results.md";
+  write(f, "# Results\n\nprose\n");
+  update_generated_block(f, "g full", "one\n");
+  update_generated_block(f, "g quick", "q\n");
+  update_generated_block(f, "g full", "two\n");
+  const std::string doc = read_text_file(f);
+  EXPECT_EQ(doc, "# Results\n\nprose\n\n<!-- BEGIN GENERATED: g full -->\ntwo\n<!-- END GENERATED: g full -->\n\n"
+                 "<!-- BEGIN GENERATED: g quick -->\nq\n<!-- END GENERATED: g quick -->\n");
+}
+
+TEST(Parallax, MatchesAWorkedPinholeCase) {
+  // The experiment preset's SIDE_LEFT camera: 160 px wide, 50.4° field of view, at (1.1, 0.3, 2.1), looking
+  // along +y. The voxel (0, r, 1) is at (d + 0, s r, s) in the oldest frame for the sweep s; the camera sees it at
+  // u = cx − f (x − 1.1) / (y − 0.3), v = cy + f (2.1 − z) / (y − 0.3).
+  ExperimentConfig cfg = load_experiment_config(fs::path(CVTOCC_SOURCE_DIR) / "configs/tiny/cvtocc.yaml");
+  cfg.data.temporal.test_offsets = {30, 0};  // 3 s back at 10 Hz
+  const double r = 20, v = 1.0, d = v * 3.0;
+  const auto rows = parallax_budget(cfg, "experiment", {r}, {v});
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].camera, "SIDE_LEFT");
+  EXPECT_DOUBLE_EQ(rows[0].span_s, 3.0);
+  const double f = 80.0 / std::tan(25.2 * M_PI / 180.0);
+  double len = 0, pu = 0, pv = 0;
+  for (int i = 0; i <= 4000; ++i) {
+    const double s = 0.8 + 0.4 * i / 4000.0, y = s * r - 0.3;
+    const double u = -f * (d - 1.1) / y, w = f * (2.1 - s) / y;
+    if (i > 0) len += std::hypot(u - pu, w - pv);
+    pu = u;
+    pv = w;
+  }
+  EXPECT_NEAR(rows[0].pixels, len, 1e-3 * len);
+  EXPECT_NEAR(rows[0].feature_cells, rows[0].pixels / 8.0, 1e-12);  // ResNet out_indices (1, 2, 3): stride 8
+  EXPECT_NEAR(rows[0].voxels_swept, 0.4 * r / 1.6, 1e-12);
+  // A longer span sweeps more cells.
+  cfg.data.temporal.test_offsets = {6, 0};
+  EXPECT_LT(parallax_budget(cfg, "experiment", {r}, {v})[0].feature_cells, rows[0].feature_cells);
+}
+

@@ -1,0 +1,92 @@
+// The grid runner through the cvtocc binary on a micro grid: 2 methods x 1 seed x 4 steps on a 3-scene world;
+// a crash mid-training, the resume, the skip of finished runs, and the refusal of a changed cell.
+#include <cmath>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "../test_util.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/experiments/grid_spec.h"
+#include "cvtocc/experiments/run_record.h"
+#include "cvtocc/experiments/runner.h"
+
+namespace fs = std::filesystem;
+using namespace cvtocc;
+using namespace cvtocc::experiments;
+
+namespace {
+void write(const fs::path& p, const std::string& text) {
+  fs::create_directories(p.parent_path());
+  std::ofstream(p) << text;
+}
+}  // namespace
+
+// The runner through the binary on a micro grid: 2 methods × 1 seed × 4 steps on a 3-scene world.
+TEST(Runner, MicroGridRunsSkipsAndResumes) {
+  const auto dir = test::temp_dir();
+  const std::string configs = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";
+  write(dir / "micro.yaml", "name: micro\n"
+                            "dataset: {preset: tiny, seed: 7, scenes: 3, frames: 10, val_scenes: 1}\n"
+                            "tiers:\n"
+                            "  quick: {seeds: [0], set: [train.epochs=1, train.epoch_length=4, train.schedule.warmup_iters=1, train.checkpoint_interval=1]}\n"
+                            "cells:\n"
+                            "  single: {label: Single frame, config: " + configs + "bevformer_wotsa.yaml}\n"
+                            "  warp: {label: WarpConcat, config: " + configs + "warp_concat.yaml}\n"
+                            "tables:\n"
+                            "  t: {kind: summary, cells: [single, warp]}\n");
+  const GridSpec g = load_grid_spec(dir / "micro.yaml");
+  RunnerOptions o;
+  o.cvtocc = CVTOCC_BINARY;
+  o.tier = "quick";
+  o.runs_dir = dir / "runs";
+  o.data_dir = dir / "data";
+  o.records_dir = dir / "records";
+  o.threads = 2;
+  std::vector<std::string> lines;
+  o.log = [&](const std::string& l) { lines.push_back(l); };
+
+  // First sitting: the first training is killed after step 2, as a crash would.
+  o.abort_after_step = 2;
+  const auto msg = test::error_message([&] { run_grid(g, o); });
+  EXPECT_NE(msg.find("killed by signal 9"), std::string::npos) << msg;
+  auto plan = plan_runs(g, o);
+  ASSERT_EQ(plan.size(), 2u);
+  EXPECT_EQ(plan[0].state, PlannedRun::State::Resumable);
+  EXPECT_EQ(plan[1].state, PlannedRun::State::Pending);
+
+  // Second sitting: resumes the first, runs the second.
+  o.abort_after_step = 0;
+  auto s = run_grid(g, o);
+  EXPECT_EQ(s.planned, 2);
+  EXPECT_EQ(s.ran, 2);
+  EXPECT_EQ(s.resumed, 1);
+  EXPECT_EQ(s.skipped, 0);
+  const auto recs = read_run_records(dir / "records" / "quick");
+  ASSERT_EQ(recs.size(), 2u);
+  for (const auto& r : recs) {
+    EXPECT_EQ(r.json["train"]["log"]["steps"].get<int64_t>(), 4) << r.cell;
+    EXPECT_TRUE(std::isfinite(r.metrics.at("miou"))) << r.cell;
+    EXPECT_GT(r.json["eval"]["frames"].get<int64_t>(), 0);
+    EXPECT_FALSE(r.json["cvtocc"]["commit"].get<std::string>().empty());
+    EXPECT_EQ(r.json["machine"]["cores"].get<int>() > 0, true);
+  }
+  const auto& first = recs[0].cell == "single" ? recs[0] : recs[1];
+  EXPECT_EQ(first.json["train"]["sessions"].size(), 2u);  // killed, then resumed
+  // The resumed log holds each step once.
+  EXPECT_EQ(first.json["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
+
+  // Third sitting: nothing left to do.
+  s = run_grid(g, o);
+  EXPECT_EQ(s.skipped, 2);
+  EXPECT_EQ(s.ran, 0);
+
+  // A changed cell (another config) is refused unless asked to rerun.
+  write(dir / "micro2.yaml", read_text_file(dir / "micro.yaml")
+                                 .replace(read_text_file(dir / "micro.yaml").find("train.epoch_length=4"),
+                                          std::string("train.epoch_length=4").size(), "train.epoch_length=3"));
+  const GridSpec g2 = load_grid_spec(dir / "micro2.yaml");
+  EXPECT_EQ(plan_runs(g2, o)[0].state, PlannedRun::State::Changed);
+  const auto changed = test::error_message([&] { run_grid(g2, o); });
+  EXPECT_NE(changed.find("--rerun-changed"), std::string::npos) << changed;
+}
