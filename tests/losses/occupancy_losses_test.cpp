@@ -90,3 +90,15 @@ TEST(OccupancyLosses, OnlyValidVoxelsCount) {
 
 }  // namespace
 }  // namespace cvtocc
+
+TEST(PowerClassWeights, FollowTheFrequencyRatioWithFreeAtOne) {
+  // free 1000 voxels; class 0: 10 (ratio 100), class 1: 1000 (ratio 1), class 2: none.
+  const auto w = cvtocc::power_class_weights({10, 1000, 0, 1000}, 0.5);
+  ASSERT_EQ(w.size(), 4u);
+  EXPECT_DOUBLE_EQ(w[0], 10.0);
+  EXPECT_DOUBLE_EQ(w[1], 1.0);
+  EXPECT_DOUBLE_EQ(w[2], 10.0);  // absent: the largest present weight
+  EXPECT_DOUBLE_EQ(w[3], 1.0);
+  const auto flat = cvtocc::power_class_weights({10, 1000, 0, 1000}, 0.0);
+  for (double x : flat) EXPECT_DOUBLE_EQ(x, 1.0);
+}

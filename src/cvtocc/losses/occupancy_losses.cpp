@@ -22,6 +22,8 @@ void OccupancyLossConfig::visit(ConfigVisitor& v) {
   enum_field(v, "kind", kind, {{"ce_ohem", OccupancyLossKind::CeOhem}, {"cross_entropy", OccupancyLossKind::CrossEntropy}},
              "occupancy loss: CE with OHEM and class weights (Waymo) or plain CE (nuScenes)");
   field(v, "class_weights", class_weights, "CE-OHEM weight per class (empty: none); default: the official Waymo weights");
+  field(v, "class_weight_power", class_weight_power,
+        "> 0: replace class_weights by (n_free / n_c)^power fitted to the train split's valid voxels; 0: as given");
   field(v, "top_ratio", top_ratio, "OHEM: fraction of the hardest voxels");
   field(v, "top_weight", top_weight, "OHEM: weight of the hardest voxels' mean loss");
   field(v, "use_refine_loss", use_refine_loss, "train the cost volume's 2-channel refine logits");
@@ -30,6 +32,26 @@ void OccupancyLossConfig::visit(ConfigVisitor& v) {
   field(v, "focal_alpha", focal_alpha, "refine focal loss alpha");
   v.check(top_ratio > 0 && top_ratio <= 1, "top_ratio", "must be in (0, 1]");
   v.check(refine_weight >= 0, "refine_weight", "must be non-negative");
+  v.check(class_weight_power >= 0 && class_weight_power <= 2, "class_weight_power", "must be in [0, 2]");
+}
+
+std::vector<double> power_class_weights(const std::vector<int64_t>& counts, double power) {
+  TORCH_CHECK(counts.size() >= 2, "power_class_weights: expected at least 2 classes, got ", counts.size());
+  const double n_free = static_cast<double>(counts.back());
+  TORCH_CHECK(n_free > 0, "power_class_weights: the free class has no voxel");
+  std::vector<double> w(counts.size(), 0.0);
+  double largest = 1.0;
+  for (size_t c = 0; c + 1 < counts.size(); ++c) {
+    if (counts[c] > 0) {
+      w[c] = std::pow(n_free / static_cast<double>(counts[c]), power);
+      largest = std::max(largest, w[c]);
+    }
+  }
+  for (size_t c = 0; c + 1 < counts.size(); ++c) {
+    if (counts[c] == 0) w[c] = largest;
+  }
+  w.back() = 1.0;
+  return w;
 }
 
 torch::Tensor ce_ohem_loss(const torch::Tensor& logits, const torch::Tensor& labels,

@@ -19,6 +19,10 @@ namespace cvtocc {
 /// The official Waymo class weights, indices 0..15 (spec §3.11).
 const std::vector<double>& waymo_class_weights();
 
+/// Weights fitted to class frequencies: w_c = (n_free / n_c)^power, free = 1; a class with no voxel gets the
+/// largest weight of the classes that have some. counts (C) over the valid voxels, free = C − 1.
+std::vector<double> power_class_weights(const std::vector<int64_t>& counts, double power);
+
 /// Class-weighted cross entropy with online hard example mining. logits (N, C), labels (N) int64,
 /// class_weights (C) or empty for none. An empty N gives 0 (still connected to the graph).
 torch::Tensor ce_ohem_loss(const torch::Tensor& logits, const torch::Tensor& labels,
@@ -36,6 +40,9 @@ enum class OccupancyLossKind { CeOhem, CrossEntropy };
 struct OccupancyLossConfig {
   OccupancyLossKind kind = OccupancyLossKind::CeOhem;  ///< ce_ohem (Waymo) | cross_entropy (nuScenes)
   std::vector<double> class_weights = waymo_class_weights();  ///< CE-OHEM class weights (empty: none)
+  /// > 0: the trainer replaces class_weights by power_class_weights of the train split's class histogram over
+  /// the valid voxels with this exponent (the official weights follow about 0.37 on Occ3D-Waymo); 0: as given.
+  double class_weight_power = 0.0;
   double top_ratio = 0.2;   ///< OHEM: fraction of hardest voxels
   double top_weight = 4.0;  ///< OHEM: weight of their mean
   bool use_refine_loss = true;      ///< the CVT refine loss (when the fusion returns refine logits)

@@ -8,6 +8,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <nlohmann/json.hpp>
+#include <fmt/ranges.h>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -15,6 +16,7 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/core/runtime.h"
+#include "cvtocc/data/dataset_stats.h"
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/models/bev_history.h"
@@ -83,6 +85,18 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, seed);
   if (loader.size() == 0) {
     throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
+  }
+  // Class weights fitted to the train split (loss.class_weight_power), the same at every (re)start.
+  OccupancyLossConfig loss_cfg = cfg.loss;
+  if (loss_cfg.class_weight_power > 0) {
+    const auto stats = compute_dataset_stats(*manifest, cfg.train.split, cfg.data.masks, true);
+    loss_cfg.class_weights = power_class_weights(stats.class_counts, loss_cfg.class_weight_power);
+    nlohmann::json w = {{"power", loss_cfg.class_weight_power}, {"class_counts", stats.class_counts},
+                        {"class_weights", loss_cfg.class_weights}, {"classes", manifest->classes}};
+    fs::create_directories(opts.work_dir);
+    write_text_atomically(opts.work_dir / "class_weights.json", w.dump(2) + "\n");
+    spdlog::info("class weights fitted to split '{}' (power {}): {}", cfg.train.split, loss_cfg.class_weight_power,
+                 fmt::format("{:.3f}", fmt::join(loss_cfg.class_weights, ", ")));
   }
   const int64_t iters_per_epoch =
       cfg.train.epoch_length > 0 ? std::min(cfg.train.epoch_length, loader.size()) : loader.size();
@@ -169,7 +183,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       const auto forward_start = std::chrono::steady_clock::now();
       const auto out = net->forward(sample->images[T - 1], sample->ego2img[T - 1], sample->image_height,
                                     sample->image_width, history.bevs, history.ego2global);
-      const auto terms = occupancy_losses(cfg.loss, out.logits, sample->semantics.to(torch::kLong), sample->valid,
+      const auto terms = occupancy_losses(loss_cfg, out.logits, sample->semantics.to(torch::kLong), sample->valid,
                                           out.refine_logits);
       torch::Tensor total;
       for (const auto& [name, t] : terms) total = total.defined() ? total + t : t;
