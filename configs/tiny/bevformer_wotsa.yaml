@@ -35,12 +35,16 @@ model:
     pillar_h: 2
     predicter_hidden: 32
   positional_height_rows: 8
-# Training in minutes: 2 epochs over the tiny preset's 160 train frames, a higher LR with a short warmup, and
-# the cosine stepped per iteration (the paper steps it per epoch over 8 epochs).
+# The small-scale recipe (docs/results.md §1): 6 epochs over the tiny preset's 160 train frames (960 steps), a
+# higher LR with a short warmup, the cosine stepped per iteration (the paper steps it per epoch over 8 epochs),
+# and CE-OHEM class weights fitted to the train split's class frequencies with a soft exponent, (n_free / n_c)^0.15
+# (the official Waymo weights follow about 0.37, which makes a from-scratch model call most free space occupied).
+loss:
+  class_weight_power: 0.15
 train:
-  epochs: 2
+  epochs: 6
   optimizer:
-    lr: 1.0e-3
+    lr: 2.0e-3
   schedule:
     by: iteration
     warmup_iters: 20

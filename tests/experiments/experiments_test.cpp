@@ -207,6 +207,7 @@ claims:
   const std::string md = results_markdown(g, recs, ro);
   EXPECT_NE(md.find("| Method A | 3 | 10.00 ± 1.00 | 11.00 ± 1.00 |"), std::string::npos) << md;
   EXPECT_NE(md.find("| *Method A, paper (Occ3D-Waymo)* | – | 27.37 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| Method | frames | runs | mIoU |"), std::string::npos) << md;
   EXPECT_NE(md.find("| Method B | 3 | 3 | 5.00 ± 1.00 |"), std::string::npos) << md;
   EXPECT_NE(md.find("9.00 (seed 0), 10.00 (seed 1), 11.00 (seed 2)"), std::string::npos) << md;
   EXPECT_NE(md.find("| A and B | 5.00 ± 1.00 | 10.00 ± 1.00 |"), std::string::npos) << md;

@@ -90,3 +90,29 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   const auto changed = test::error_message([&] { run_grid(g2, o); });
   EXPECT_NE(changed.find("--rerun-changed"), std::string::npos) << changed;
 }
+
+// Seed-major order: a grid stopped part-way has whole seeds of every method.
+TEST(Runner, PlansEveryCellsSeedBeforeTheNextSeed) {
+  const auto dir = test::temp_dir();
+  const std::string configs = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";
+  write(dir / "g.yaml", "name: g\n"
+                        "tiers: {full: {seeds: [0, 1]}}\n"
+                        "cells:\n"
+                        "  a: {config: " + configs + "bevformer_wotsa.yaml}\n"
+                        "  b: {config: " + configs + "warp_concat.yaml}\n"
+                        "tables: {t: {kind: summary, cells: [a, b]}}\n");
+  RunnerOptions o;
+  o.tier = "full";
+  o.runs_dir = dir / "runs";
+  o.records_dir = dir / "records";
+  const auto plan = plan_runs(load_grid_spec(dir / "g.yaml"), o);
+  ASSERT_EQ(plan.size(), 4u);
+  const std::vector<std::pair<std::string, uint64_t>> order = {{"a", 0}, {"b", 0}, {"a", 1}, {"b", 1}};
+  for (size_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(plan[i].cell, order[i].first) << i;
+    EXPECT_EQ(plan[i].seed, order[i].second) << i;
+    EXPECT_EQ(plan[i].state, PlannedRun::State::Pending);
+  }
+  EXPECT_NE(plan[0].fingerprint, plan[2].fingerprint);  // the seed is part of the fingerprint
+  EXPECT_NE(plan[0].fingerprint, plan[1].fingerprint);
+}

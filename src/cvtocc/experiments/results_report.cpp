@@ -74,6 +74,13 @@ void write_chart(const ReportOptions& opts, const std::string& name, const cv::M
   md << "![" << alt << "](" << opts.charts_link_prefix << name << ")\n\n";
 }
 
+// "interval_s" -> "interval (s)", "cvt_supervision" -> "cvt supervision".
+std::string attr_header(std::string a) {
+  if (a.size() > 2 && a.compare(a.size() - 2, 2, "_s") == 0) a = a.substr(0, a.size() - 2) + " (s)";
+  for (auto& ch : a) ch = ch == '_' ? ' ' : ch;
+  return a;
+}
+
 double numeric_attr(const CellSpec& c, const std::string& key, const std::string& origin) {
   const auto it = c.attrs.find(key);
   if (it == c.attrs.end()) throw input_error(origin, ": cell '", c.name, "' has no attr '", key, "' for the curve");
@@ -133,8 +140,8 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       }
       write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "mIoU (%)", groups, {s}, 760, 380), md, t.title);
     } else if (t.kind == TableKind::Summary) {
-      md << "| Exp |";
-      for (const auto& c : t.columns) md << " " << c << " |";
+      md << "| Method |";
+      for (const auto& c : t.columns) md << " " << attr_header(c) << " |";
       md << " runs | mIoU |" << (has_paper(t) ? " paper mIoU (Occ3D-Waymo) |" : "") << "\n|---|";
       for (size_t i = 0; i < t.columns.size(); ++i) md << "---|";
       md << "---|---|" << (has_paper(t) ? "---|" : "") << "\n";

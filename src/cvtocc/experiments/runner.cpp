@@ -108,20 +108,29 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
     cells = kept;
   }
   const fs::path records = records_dir(grid, opts);
-  std::vector<PlannedRun> out;
+  // Seed-major order: every cell's first seed before any cell's second, so that a grid stopped part-way has
+  // whole seeds of every method.
+  std::vector<std::pair<std::string, std::string>> resolved;  // (cell, canonical config without docs)
+  std::vector<std::string> documented;                        // the same configs with their documentation
   for (const auto& name : cells) {
     const CellSpec& cell = grid.cell(name);
     std::vector<std::string> overrides = tier.set;
     overrides.insert(overrides.end(), cell.set.begin(), cell.set.end());
     const ExperimentConfig cfg = load_experiment_config(cell.config, overrides);
-    const std::string canonical = experiment_config_yaml(cfg, false);
-    for (uint64_t seed : tier.seeds) {
+    resolved.emplace_back(name, experiment_config_yaml(cfg, false));
+    documented.push_back(experiment_config_yaml(cfg, true));
+  }
+  std::vector<PlannedRun> out;
+  for (uint64_t seed : tier.seeds) {
+    for (size_t i = 0; i < resolved.size(); ++i) {
+      const std::string& name = resolved[i].first;
+      const std::string& canonical = resolved[i].second;
       PlannedRun r;
       r.cell = name;
       r.seed = seed;
       r.fingerprint = fingerprint_of(canonical + "\nrun.seed: " + std::to_string(seed) + "\nrun.world: " +
                                      tier.dataset.key() + "\n");
-      r.config_yaml = experiment_config_yaml(cfg, true);
+      r.config_yaml = documented[i];
       r.run_dir = opts.runs_dir / grid.name / tier.name / name / seed_dir(seed);
       r.record = records / tier.name / name / (seed_dir(seed) + ".json");
       if (fs::exists(r.record)) {

@@ -1,6 +1,7 @@
 // The resumable grid runner: for each cell of the chosen tables and each seed of the tier, train the cell's
 // config on the grid's synthetic world and evaluate it with the test-time history protocol, one run at a time,
-// each in its own child process (`cvtocc train`, `cvtocc eval`).
+// each in its own child process (`cvtocc train`, `cvtocc eval`), seed-major: every cell with the first seed,
+// then every cell with the next.
 //
 //   RUNS/<grid>/<tier>/<cell>/seed_<s>/   config.yaml (resolved), train/ (the training work folder), eval/
 //                                         (report.json, report.md), train.log, eval.log
