@@ -130,7 +130,7 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
         }
       }
       md << "\n" << per_seed_line(g, recs, t.cells, "miou");
-      ChartSeries s{"mIoU (mean ± std over seeds)", {}, {}, {}};
+      ChartSeries s{"mIoU, mean and standard deviation over seeds", {}, {}, {}};
       std::vector<std::string> groups;
       for (const auto& c : t.cells) {
         const Stats m = cell_stats(recs, c, "miou");
@@ -145,7 +145,7 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       md << " runs | mIoU |" << (has_paper(t) ? " paper mIoU (Occ3D-Waymo) |" : "") << "\n|---|";
       for (size_t i = 0; i < t.columns.size(); ++i) md << "---|";
       md << "---|---|" << (has_paper(t) ? "---|" : "") << "\n";
-      ChartSeries s{"mIoU (mean ± std over seeds)", {}, {}, {}};
+      ChartSeries s{"mIoU, mean and standard deviation over seeds", {}, {}, {}};
       std::vector<std::string> groups;
       for (const auto& c : t.cells) {
         const CellSpec& cell = g.cell(c);
