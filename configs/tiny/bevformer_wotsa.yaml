@@ -38,7 +38,7 @@ model:
 # The small-scale recipe (docs/results.md §1): 6 epochs over the tiny preset's 160 train frames (960 steps), a
 # higher LR with a short warmup, the cosine stepped per iteration (the paper steps it per epoch over 8 epochs),
 # and CE-OHEM class weights fitted to the train split's class frequencies with a soft exponent, (n_free / n_c)^0.15
-# (the official Waymo weights follow about 0.37, which makes a from-scratch model call most free space occupied).
+# (with the official Waymo weights, 3.5-22 against free's 1, the from-scratch model called most free space occupied).
 loss:
   class_weight_power: 0.15
 train:

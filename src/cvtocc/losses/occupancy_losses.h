@@ -41,7 +41,7 @@ struct OccupancyLossConfig {
   OccupancyLossKind kind = OccupancyLossKind::CeOhem;  ///< ce_ohem (Waymo) | cross_entropy (nuScenes)
   std::vector<double> class_weights = waymo_class_weights();  ///< CE-OHEM class weights (empty: none)
   /// > 0: the trainer replaces class_weights by power_class_weights of the train split's class histogram over
-  /// the valid voxels with this exponent (the official weights follow about 0.37 on Occ3D-Waymo); 0: as given.
+  /// the valid voxels with this exponent; 0: as given.
   double class_weight_power = 0.0;
   double top_ratio = 0.2;   ///< OHEM: fraction of hardest voxels
   double top_weight = 4.0;  ///< OHEM: weight of their mean
