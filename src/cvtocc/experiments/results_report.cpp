@@ -210,8 +210,8 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
         std::map<double, std::string> by_x;
         for (const auto& c : cells) {
           const double x = numeric_attr(g.cell(c), t.x, g.file.string());
-          by_x[x] = mean_std(cell_stats(recs, c, "miou"));
           const Stats m = cell_stats(recs, c, "miou");
+          by_x[x] = mean_std(m);
           s.x.push_back(x);
           s.value.push_back(m.mean);
           s.error.push_back(m.std);
