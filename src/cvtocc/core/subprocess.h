@@ -19,7 +19,8 @@ struct ProcessResult {
 };
 
 /// Runs argv[0] (a path, not searched in PATH) with its arguments, stdout and stderr appended to `log` (created),
-/// stdin from /dev/null, and waits for it. Throws an input Error if it cannot be started.
+/// stdin from /dev/null, and waits for it. The child gets SIGTERM when the calling process dies (even by SIGKILL),
+/// so a killed runner leaves no training behind. Throws an input Error if it cannot be started.
 ProcessResult run_process(const std::vector<std::string>& argv, const std::filesystem::path& log);
 
 /// The path of the running executable (/proc/self/exe).
