@@ -76,7 +76,12 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   // The resumed log holds each step once.
   EXPECT_EQ(first.json["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
 
-  // Third sitting: nothing left to do.
+  // Third sitting: nothing left to do; a dry run counts the finished runs too.
+  o.dry_run = true;
+  s = run_grid(g, o);
+  EXPECT_EQ(s.skipped, 2);
+  EXPECT_EQ(s.ran, 0);
+  o.dry_run = false;
   s = run_grid(g, o);
   EXPECT_EQ(s.skipped, 2);
   EXPECT_EQ(s.ran, 0);

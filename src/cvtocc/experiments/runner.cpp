@@ -161,6 +161,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   const char* state_names[] = {"done", "pending", "resumable", "changed"};
   if (opts.dry_run) {
     for (const auto& r : runs) {
+      if (r.state == PlannedRun::State::Done) ++summary.skipped;
       say(opts, "  " + r.cell + " seed " + std::to_string(r.seed) + ": " + state_names[static_cast<int>(r.state)] +
                     " (" + r.run_dir.string() + ")");
     }
