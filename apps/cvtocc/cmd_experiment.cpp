@@ -54,15 +54,10 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
       o.cvtocc = current_executable();
       o.threads = globals.threads;
       const auto s = experiments::run_grid(grid, o);
-      if (o.dry_run) {
-        std::printf("%s tier %s: %d runs, %d already done, %d to run; records in %s\n", grid.name.c_str(),
-                    o.tier.c_str(), s.planned, s.skipped, s.planned - s.skipped,
-                    experiments::records_dir(grid, o).string().c_str());
-        return;
-      }
-      std::printf("%s tier %s: %d runs, %d already done, %d run now (%d resumed); records in %s\n", grid.name.c_str(),
-                  o.tier.c_str(), s.planned, s.skipped, s.ran, s.resumed,
-                  experiments::records_dir(grid, o).string().c_str());
+      const std::string work = o.dry_run ? std::to_string(s.planned - s.skipped) + " to run"
+                                         : std::to_string(s.ran) + " run now (" + std::to_string(s.resumed) + " resumed)";
+      std::printf("%s tier %s: %d runs, %d already done, %s; records in %s\n", grid.name.c_str(), o.tier.c_str(),
+                  s.planned, s.skipped, work.c_str(), experiments::records_dir(grid, o).string().c_str());
     });
   }
   {
