@@ -124,6 +124,18 @@ tables:
       camera-centre run moves the line-of-sight scales about the optical centre of the camera that sees each
       voxel (the paper's wording) instead of the ego origin (the authors' code).
 
+  volume:
+    title: "Beyond the paper: how much each method predicts occupied (a diagnostic)"
+    kind: volume
+    cells: [wotsa, bevformer, warp_concat, cvtocc, cvtocc_copies, cvtocc_no_cvt_loss, cvtocc_camera_centre]
+    note: >-
+      From each run's confusion matrix over the evaluated voxels: the voxels a method predicts occupied (any
+      class) as a percentage of the voxels occupied in the ground truth (100 = as many), the share of free voxels
+      it calls occupied and of occupied voxels it calls free, and the same volume per class for the classes some
+      method predicts at all. Runs counts the records that carry the matrix: records are given it from their
+      run folders by `cvtocc experiment refresh`, so runs made on another machine before the matrix was recorded
+      have none.
+
 claims:
   - {text: BEVFormer (TSA) beats BEVFormer w/o TSA, table: table1, terms: [[1, bevformer, miou], [-1, wotsa, miou]]}
   - {text: WarpConcat beats BEVFormer w/o TSA, table: table1, terms: [[1, warp_concat, miou], [-1, wotsa, miou]]}

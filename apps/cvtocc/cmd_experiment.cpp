@@ -1,6 +1,7 @@
 // cvtocc experiment: the paper's tables on the synthetic world (docs/results.md).
 //   experiment run GRID [--tier T] [--table NAME ...]   train + evaluate every pending run, resumably
 //   experiment report GRID [--tier T] [--update FILE]   tables, claims and charts from the run records
+//   experiment refresh GRID [--tier T]                   re-derive finished records from their runs' reports
 //   experiment parallax --config C --preset P            the parallax budget of a temporal configuration
 #include <cstdio>
 #include <iostream>
@@ -92,6 +93,31 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
       } else {
         std::cout << md;
       }
+    });
+  }
+  {
+    struct Options {
+      std::string grid;
+      experiments::RunnerOptions runner;
+    };
+    auto opts = std::make_shared<Options>();
+    auto* ref = cmd->add_subcommand(
+        "refresh", "re-derive finished records' metrics from their runs' evaluation reports (nothing is rerun)");
+    ref->add_option("grid", opts->grid, "grid file (experiments/*.yaml)")->required();
+    add_location_options(ref, opts->runner);
+    ref->add_option("--table", opts->runner.tables, "only the cells of these tables (repeatable); default: all");
+    ref->add_option("--cell", opts->runner.cells, "only these cells (repeatable); default: all of the tables'");
+    ref->add_option("--runs-dir", opts->runner.runs_dir, "work folders of the runs (checkpoints, logs, reports)");
+    ref->callback([opts]() {
+      const auto grid = experiments::load_grid_spec(opts->grid);
+      const auto s = experiments::refresh_records(grid, opts->runner);
+      for (const auto& f : s.disagreeing) {
+        std::fprintf(stderr, "%s: left as it is: its run's eval/report.json no longer gives its metrics\n", f.c_str());
+      }
+      std::printf("%s tier %s: %d records refreshed, %d unchanged, %d without their run folder, %zu whose report "
+                  "disagrees\n",
+                  grid.name.c_str(), opts->runner.tier.c_str(), s.refreshed, s.unchanged, s.no_run_dir,
+                  s.disagreeing.size());
     });
   }
   {

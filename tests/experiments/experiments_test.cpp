@@ -219,6 +219,90 @@ claims:
   EXPECT_NE(md.find("](charts/g_full_t1.png)"), std::string::npos);
 }
 
+namespace {
+
+// A hand-made 3-class report: A, B and FREE (label 2); rows ground truth, columns prediction.
+nlohmann::json three_class_report(const nlohmann::json& matrix) {
+  const nlohmann::json split = {{"miou", 0.5}};
+  return {{"miou", 0.5},
+          {"miou_nonfree", 0.4},
+          {"classes", {"A", "B", "FREE"}},
+          {"free_label", 2},
+          {"per_class_iou", {{"A", 0.5}, {"B", 0.25}, {"FREE", 0.75}}},
+          {"splits",
+           {{"binary", {{"occupied_iou", 0.6}, {"free_iou", 0.7}}},
+            {"range", {{"near", split}, {"far", split}}},
+            {"speed", {{"fast", split}, {"slow", split}}}}},
+          {"confusion_matrix", matrix}};
+}
+
+}  // namespace
+
+TEST(RunRecord, PredictionVolumeFromTheConfusionMatrix) {
+  // Ground truth A = 5, B = 4, FREE = 13 voxels; predicted A = 7, B = 3, FREE = 12.
+  const auto m = metrics_from_report(three_class_report({{4, 0, 1}, {1, 2, 1}, {2, 1, 10}}), "r.json");
+  EXPECT_DOUBLE_EQ(m.at("miou"), 50.0);
+  EXPECT_DOUBLE_EQ(m.at("class:B"), 25.0);
+  EXPECT_NEAR(m.at("volume:A"), 100.0 * 7 / 5, 1e-12);
+  EXPECT_NEAR(m.at("volume:B"), 100.0 * 3 / 4, 1e-12);
+  EXPECT_EQ(m.count("volume:FREE"), 0u);
+  EXPECT_NEAR(m.at("occupied_volume"), 100.0 * 10 / 9, 1e-12);
+  EXPECT_NEAR(m.at("free_as_occupied"), 100.0 * 3 / 13, 1e-12);  // FREE row: 2 called A, 1 called B
+  EXPECT_NEAR(m.at("occupied_as_free"), 100.0 * 2 / 9, 1e-12);   // one A and one B called FREE
+  // A class absent from the ground truth has no volume (NaN), however much is predicted.
+  const auto absent = metrics_from_report(three_class_report({{0, 0, 0}, {1, 2, 1}, {2, 1, 10}}), "r.json");
+  EXPECT_TRUE(std::isnan(absent.at("volume:A")));
+  // An older report without the matrix gives the IoU metrics only.
+  auto old = three_class_report({});
+  old.erase("confusion_matrix");
+  EXPECT_EQ(metrics_from_report(old, "r.json").count("occupied_volume"), 0u);
+  // A malformed matrix is an error naming the report.
+  auto msg = test::error_message([] { metrics_from_report(three_class_report({{4, 0}, {1, 2}}), "r.json"); });
+  EXPECT_NE(msg.find("r.json: confusion_matrix is not 3 x 3"), std::string::npos) << msg;
+  msg = test::error_message([] { metrics_from_report(three_class_report({{4, 0, 1}, {1, -2, 1}, {2, 1, 10}}), "r.json"); });
+  EXPECT_NE(msg.find("r.json: confusion_matrix[1][1] is not a count"), std::string::npos) << msg;
+  EXPECT_TRUE(is_known_metric("occupied_volume"));
+  EXPECT_TRUE(is_known_metric("volume:VEHICLE"));
+  EXPECT_FALSE(is_known_metric("volume:"));
+}
+
+TEST(ResultsReport, VolumeTableShowsPredictedClassesOnly) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1]}}
+cells:
+  a: {label: Method A, config: c.yaml}
+  b: {label: Method B, config: c.yaml}
+tables:
+  v: {title: Volume, kind: volume, cells: [a, b]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  EXPECT_EQ(g.table("v").kind, TableKind::Volume);
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 2; ++k) {
+    RunRecord r = record("a", k, 10);
+    r.json["headline_classes"] = {"ROAD", "POLE"};
+    r.metrics["occupied_volume"] = 190 + 20.0 * k;  // 200 ± 14.14
+    r.metrics["free_as_occupied"] = 25;
+    r.metrics["occupied_as_free"] = 20;
+    r.metrics["volume:ROAD"] = 100;
+    r.metrics["volume:POLE"] = 0;  // never predicted: no column
+    recs.push_back(r);
+  }
+  recs.push_back(record("b", 0, 10));  // an older record without the volume: no runs in the table
+  const std::string md = results_markdown(g, recs, ReportOptions{});
+  EXPECT_NE(md.find("| Method | runs | occupied volume (% of true) | free called occupied (%) | occupied called free "
+                    "(%) | ROAD volume (%) |\n"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| Method A | 2 | 200.00 ± 14.14 | 25.00 ± 0.00 | 20.00 ± 0.00 | 100.00 ± 0.00 |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| Method B | 0 | – | – | – | – |"), std::string::npos) << md;
+  EXPECT_EQ(md.find("POLE volume"), std::string::npos) << md;
+}
+
 TEST(ResultsReport, GeneratedBlockIsReplacedOrAppended) {
   const auto dir = test::temp_dir();
   const auto f = dir / "results.md";

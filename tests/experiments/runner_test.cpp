@@ -86,6 +86,43 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_EQ(s.skipped, 2);
   EXPECT_EQ(s.ran, 0);
 
+  // Records carry the confusion matrix and the prediction volume derived from it.
+  for (const auto& r : recs) {
+    const auto& cm = r.json["eval"]["confusion_matrix"];
+    ASSERT_EQ(cm.size(), r.json["eval"]["classes"].size()) << r.cell;
+    EXPECT_TRUE(std::isfinite(r.metrics.at("occupied_volume"))) << r.cell;
+    EXPECT_TRUE(r.metrics.count("volume:VEHICLE")) << r.cell;
+  }
+
+  // Refresh: a record made before the volume existed gets it from its run's report; nothing else changes.
+  const fs::path rec_file = recs[0].file;
+  const nlohmann::json full = recs[0].json;
+  nlohmann::json older = full;
+  older["eval"].erase("confusion_matrix");
+  for (const char* k : {"occupied_volume", "free_as_occupied", "occupied_as_free"}) older["metrics"].erase(k);
+  write(rec_file, older.dump(2));
+  auto rs = refresh_records(g, o);
+  EXPECT_EQ(rs.refreshed, 1);
+  EXPECT_EQ(rs.unchanged, 1);
+  EXPECT_EQ(rs.no_run_dir, 0);
+  EXPECT_TRUE(rs.disagreeing.empty());
+  EXPECT_EQ(read_run_record(rec_file).json, full);
+  // A record whose metrics its run's report no longer gives is left as it is.
+  nlohmann::json tampered = full;
+  tampered["metrics"]["miou"] = full["metrics"]["miou"].get<double>() + 1.0;
+  write(rec_file, tampered.dump(2));
+  rs = refresh_records(g, o);
+  ASSERT_EQ(rs.disagreeing.size(), 1u);
+  EXPECT_EQ(rs.disagreeing[0], rec_file.string());
+  EXPECT_EQ(read_run_record(rec_file).json, tampered);
+  write(rec_file, full.dump(2));
+  // A run folder that is gone (the run was made elsewhere) leaves its record alone.
+  fs::rename(dir / "runs", dir / "runs-moved");
+  rs = refresh_records(g, o);
+  EXPECT_EQ(rs.no_run_dir, 2);
+  EXPECT_EQ(rs.refreshed + rs.unchanged, 0);
+  fs::rename(dir / "runs-moved", dir / "runs");
+
   // A changed cell (another config) is refused unless asked to rerun.
   write(dir / "micro2.yaml", read_text_file(dir / "micro.yaml")
                                  .replace(read_text_file(dir / "micro.yaml").find("train.epoch_length=4"),

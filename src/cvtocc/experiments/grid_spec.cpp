@@ -67,15 +67,19 @@ TableKind table_kind(const Reader& r, const std::string& s, const std::string& k
   if (s == "summary") return TableKind::Summary;
   if (s == "splits") return TableKind::Splits;
   if (s == "curve") return TableKind::Curve;
-  r.fail(key, "expected classes, summary, splits or curve, got '" + s + "'");
+  if (s == "volume") return TableKind::Volume;
+  r.fail(key, "expected classes, summary, splits, curve or volume, got '" + s + "'");
 }
 
 }  // namespace
 
 bool is_known_metric(const std::string& m) {
-  static const std::set<std::string> known = {"miou",     "miou_nonfree", "occupied_iou", "free_iou",
-                                              "near_miou", "far_miou",    "fast_miou",    "slow_miou"};
-  return known.count(m) > 0 || (m.rfind("class:", 0) == 0 && m.size() > 6);
+  static const std::set<std::string> known = {"miou",          "miou_nonfree",     "occupied_iou",
+                                              "free_iou",      "near_miou",        "far_miou",
+                                              "fast_miou",     "slow_miou",        "occupied_volume",
+                                              "free_as_occupied", "occupied_as_free"};
+  return known.count(m) > 0 || (m.rfind("class:", 0) == 0 && m.size() > 6) ||
+         (m.rfind("volume:", 0) == 0 && m.size() > 7);
 }
 
 const TierSpec& GridSpec::tier(const std::string& n) const {

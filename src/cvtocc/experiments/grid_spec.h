@@ -56,6 +56,7 @@ enum class TableKind {
   Summary,     ///< one row per cell: its attrs (`columns`) and mIoU (Table 2, the controls)
   Splits,      ///< the paper's Table 3: mIoU, Non-Free, Free, near, far, fast, slow
   Curve,       ///< a line chart of mIoU against the numeric attr `x` for each series (Fig. 4)
+  Volume,      ///< a diagnostic beyond the paper: how much each cell predicts occupied against the ground truth
 };
 
 struct TableSpec {
@@ -108,7 +109,8 @@ struct GridSpec {
 GridSpec load_grid_spec(const std::filesystem::path& file);
 
 /// Metric names a table or claim may use: miou, miou_nonfree, occupied_iou, free_iou, near_miou, far_miou,
-/// fast_miou, slow_miou, and class:<CLASS NAME> (a class IoU).
+/// fast_miou, slow_miou, class:<CLASS NAME> (a class IoU), and the prediction volume of run_record.h
+/// (occupied_volume, free_as_occupied, occupied_as_free, volume:<CLASS NAME>).
 bool is_known_metric(const std::string& metric);
 
 }  // namespace cvtocc::experiments

@@ -195,6 +195,47 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       for (const auto& col : cols) groups.push_back(col.header);
       write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "IoU (%)", groups, series, 900, 400), md,
                   t.title);
+    } else if (t.kind == TableKind::Volume) {
+      // The binary error rates, then the volume of every headline class that some cell predicts at all.
+      std::vector<Column> cols = {{"occupied volume (% of true)", "occupied_volume"},
+                                  {"free called occupied (%)", "free_as_occupied"},
+                                  {"occupied called free (%)", "occupied_as_free"}};
+      for (const auto& h : headline) {
+        bool predicted = false;
+        for (const auto& c : t.cells) {
+          const Stats st = cell_stats(recs, c, "volume:" + h);
+          predicted = predicted || (st.n > 0 && st.mean > 0);
+        }
+        if (predicted) cols.push_back({h + " volume (%)", "volume:" + h});
+      }
+      md << "| Method | runs |";
+      for (const auto& c : cols) md << " " << c.header << " |";
+      md << "\n|---|---|";
+      for (size_t i = 0; i < cols.size(); ++i) md << "---|";
+      md << "\n";
+      std::vector<ChartSeries> series;
+      for (const auto& c : t.cells) {
+        md << "| " << g.cell(c).label << " | " << cell_stats(recs, c, "occupied_volume").n << " |";
+        ChartSeries s{g.cell(c).label, {}, {}, {}};
+        for (const auto& col : cols) {
+          const Stats st = cell_stats(recs, c, col.metric);
+          md << " " << mean_std(st) << " |";
+          if (col.metric == "occupied_volume" || col.metric.rfind("volume:", 0) == 0) {
+            s.value.push_back(st.mean);
+            s.error.push_back(st.std);
+          }
+        }
+        md << "\n";
+        series.push_back(s);
+      }
+      md << "\n" << per_seed_line(g, recs, t.cells, "occupied_volume");
+      std::vector<std::string> groups;
+      for (const auto& col : cols) {
+        if (col.metric == "occupied_volume") groups.push_back("occupied");
+        if (col.metric.rfind("volume:", 0) == 0) groups.push_back(col.metric.substr(7));
+      }
+      write_chart(opts, stem + t.name + ".png",
+                  render_bar_chart(t.title, "predicted / true voxels (%)", groups, series, 900, 400), md, t.title);
     } else {  // Curve
       std::set<double> xs_set;
       for (const auto& c : t.cells) xs_set.insert(numeric_attr(g.cell(c), t.x, g.file.string()));

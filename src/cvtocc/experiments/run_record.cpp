@@ -22,6 +22,46 @@ double percent(const nlohmann::json& v) {
   return v.is_number() ? 100.0 * v.get<double>() : std::numeric_limits<double>::quiet_NaN();
 }
 
+double ratio_percent(double num, double den) {
+  return den > 0 ? 100.0 * num / den : std::numeric_limits<double>::quiet_NaN();
+}
+
+// How much the prediction fills against the ground truth, from the report's confusion matrix (rows ground
+// truth, columns prediction, over the evaluated voxels).
+void add_prediction_volume(const nlohmann::json& r, const std::string& origin, std::map<std::string, double>& m) {
+  const auto classes = r.at("classes").get<std::vector<std::string>>();
+  const auto& cm = r.at("confusion_matrix");
+  const size_t n = classes.size();
+  const int64_t free = r.at("free_label").get<int64_t>();
+  if (free < 0 || static_cast<size_t>(free) >= n) {
+    throw input_error(origin, ": free_label ", free, " is not one of the ", n, " classes");
+  }
+  if (!cm.is_array() || cm.size() != n) throw input_error(origin, ": confusion_matrix is not ", n, " x ", n);
+  std::vector<double> gt(n, 0.0), pred(n, 0.0);
+  double free_as_occupied = 0, occupied_as_free = 0;
+  for (size_t g = 0; g < n; ++g) {
+    if (!cm[g].is_array() || cm[g].size() != n) throw input_error(origin, ": confusion_matrix is not ", n, " x ", n);
+    for (size_t p = 0; p < n; ++p) {
+      const double c = cm[g][p].get<double>();
+      if (!(c >= 0)) throw input_error(origin, ": confusion_matrix[", g, "][", p, "] is not a count");
+      gt[g] += c;
+      pred[p] += c;
+      if (g == static_cast<size_t>(free) && p != g) free_as_occupied += c;
+      if (g != static_cast<size_t>(free) && p == static_cast<size_t>(free)) occupied_as_free += c;
+    }
+  }
+  double gt_occupied = 0, pred_occupied = 0;
+  for (size_t c = 0; c < n; ++c) {
+    if (c == static_cast<size_t>(free)) continue;
+    gt_occupied += gt[c];
+    pred_occupied += pred[c];
+    m["volume:" + classes[c]] = ratio_percent(pred[c], gt[c]);
+  }
+  m["occupied_volume"] = ratio_percent(pred_occupied, gt_occupied);
+  m["free_as_occupied"] = ratio_percent(free_as_occupied, gt[free]);
+  m["occupied_as_free"] = ratio_percent(occupied_as_free, gt_occupied);
+}
+
 }  // namespace
 
 std::map<std::string, double> metrics_from_report(const nlohmann::json& r, const std::string& origin) {
@@ -37,6 +77,7 @@ std::map<std::string, double> metrics_from_report(const nlohmann::json& r, const
     m["fast_miou"] = percent(s.at("speed").at("fast").at("miou"));
     m["slow_miou"] = percent(s.at("speed").at("slow").at("miou"));
     for (const auto& [name, v] : r.at("per_class_iou").items()) m["class:" + name] = percent(v);
+    if (r.contains("confusion_matrix")) add_prediction_volume(r, origin, m);
     return m;
   } catch (const nlohmann::json::exception& e) {
     throw input_error(origin, ": not an evaluation report (", e.what(), ")");

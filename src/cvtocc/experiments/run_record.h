@@ -27,7 +27,12 @@ struct RunRecord {
 
 /// The metrics of an evaluation report.json (cvtocc eval), in %: miou, miou_nonfree, occupied_iou, free_iou,
 /// near_miou, far_miou, fast_miou, slow_miou and class:<NAME> for every class. A report without these keys
-/// is an input Error naming `origin`.
+/// is an input Error naming `origin`. From its confusion matrix (when it has one), the prediction volume:
+///   occupied_volume   voxels predicted occupied / voxels occupied in the ground truth (100 = as many)
+///   free_as_occupied  share of the ground-truth free voxels predicted occupied (any class)
+///   occupied_as_free  share of the ground-truth occupied voxels predicted free
+///   volume:<NAME>     voxels predicted <NAME> / voxels of <NAME> in the ground truth, per non-free class
+/// (NaN where the ground truth has none), all over the evaluated voxels.
 std::map<std::string, double> metrics_from_report(const nlohmann::json& report, const std::string& origin);
 
 /// Reads a record (an input Error naming the file if it is not one).

@@ -1,5 +1,6 @@
 #include "cvtocc/experiments/runner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -84,6 +85,13 @@ void say(const RunnerOptions& opts, const std::string& line) {
     opts.log(line);
   } else {
     std::cout << line << std::endl;
+  }
+}
+
+// NaN metrics are written as null.
+void null_nan_metrics(nlohmann::json& rec) {
+  for (auto& [k, v] : rec["metrics"].items()) {
+    if (v.is_number() && std::isnan(v.get<double>())) v = nullptr;
   }
 }
 
@@ -276,15 +284,14 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
                    {"log", training_stats(train_dir / "train.jsonl")}}},
         {"eval", {{"wall_seconds", ev.wall_seconds}, {"peak_rss_mib", ev.peak_rss_mib},
                   {"frames", report.value("frames", 0)}, {"streaming", report.value("streaming", nlohmann::json())},
-                  {"speed_split", report.at("splits").at("speed")}}},
+                  {"speed_split", report.at("splits").at("speed")},
+                  {"classes", report.value("classes", nlohmann::json::array())},
+                  {"confusion_matrix", report.value("confusion_matrix", nlohmann::json::array())}}},
         {"headline_classes", report.value("headline_classes", nlohmann::json::array())},
         {"metrics", metrics_from_report(report, report_path.string())},
         {"run_dir", r.run_dir.string()},
     };
-    // NaN metrics are written as null.
-    for (auto& [k, v] : rec["metrics"].items()) {
-      if (v.is_number() && std::isnan(v.get<double>())) v = nullptr;
-    }
+    null_nan_metrics(rec);
     fs::create_directories(r.record.parent_path());
     write_text_atomically(r.record, rec.dump(2) + "\n");
     ++summary.ran;
@@ -292,6 +299,56 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec["metrics"]["miou"].is_number()
                   ? rec["metrics"]["miou"].get<double>() : 0.0, train_wall, ev.wall_seconds);
     say(opts, tag + buf);
+  }
+  return summary;
+}
+
+RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) {
+  RefreshSummary summary;
+  for (const PlannedRun& r : plan_runs(grid, opts)) {
+    if (r.state != PlannedRun::State::Done) continue;
+    const fs::path report_path = r.run_dir / "eval" / "report.json";
+    if (!fs::exists(report_path) || !fs::exists(r.run_dir / "fingerprint") ||
+        read_text_file(r.run_dir / "fingerprint") != r.fingerprint) {
+      ++summary.no_run_dir;
+      continue;
+    }
+    RunRecord rec = read_run_record(r.record);
+    nlohmann::json report;
+    try {
+      report = nlohmann::json::parse(read_text_file(report_path));
+    } catch (const nlohmann::json::exception& e) {
+      throw input_error(report_path.string(), ": not JSON (", e.what(), ")");
+    }
+    const auto metrics = metrics_from_report(report, report_path.string());
+    // The report must be the one the record was made from: every metric the record has, unchanged.
+    bool agrees = true;
+    for (const auto& [k, old] : rec.metrics) {
+      const auto it = metrics.find(k);
+      if (it == metrics.end()) {
+        agrees = false;
+      } else if (std::isnan(old) || std::isnan(it->second)) {
+        agrees = agrees && std::isnan(old) && std::isnan(it->second);
+      } else {
+        agrees = agrees && std::abs(old - it->second) <= 1e-9 * std::max(1.0, std::abs(old));
+      }
+    }
+    if (!agrees) {
+      summary.disagreeing.push_back(r.record.string());
+      continue;
+    }
+    nlohmann::json json = rec.json;
+    nlohmann::json derived(metrics);
+    json["metrics"] = derived;
+    null_nan_metrics(json);
+    json["eval"]["classes"] = report.value("classes", nlohmann::json::array());
+    json["eval"]["confusion_matrix"] = report.value("confusion_matrix", nlohmann::json::array());
+    if (json == rec.json) {
+      ++summary.unchanged;
+      continue;
+    }
+    write_text_atomically(r.record, json.dump(2) + "\n");
+    ++summary.refreshed;
   }
   return summary;
 }

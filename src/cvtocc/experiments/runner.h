@@ -59,6 +59,18 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
 /// input Error naming the run and its log (finished runs keep their records).
 RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts);
 
+struct RefreshSummary {
+  int refreshed = 0, unchanged = 0, no_run_dir = 0;
+  std::vector<std::string> disagreeing;  ///< records whose run's report no longer gives their metrics
+};
+
+/// Re-derives the metrics of the tier's finished records (those of opts' tables and cells) from their runs'
+/// eval/report.json, adding what newer code derives (the prediction volume, the confusion matrix) without
+/// rerunning anything. A record is rewritten only when its run folder has the same fingerprint and its report
+/// gives every metric the record already has, unchanged; records whose run folder is gone (a run made on
+/// another machine) are left as they are.
+RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts);
+
 /// The folder of the tier's world under opts.data_dir.
 std::filesystem::path world_dir(const GridSpec& grid, const RunnerOptions& opts);
 
