@@ -111,13 +111,13 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     ref->callback([opts]() {
       const auto grid = experiments::load_grid_spec(opts->grid);
       const auto s = experiments::refresh_records(grid, opts->runner);
-      for (const auto& f : s.disagreeing) {
-        std::fprintf(stderr, "%s: left as it is: its run's eval/report.json no longer gives its metrics\n", f.c_str());
+      for (const auto& line : s.refused) std::fprintf(stderr, "%s\n", line.c_str());
+      std::printf("%s tier %s: %d records refreshed, %d unchanged, %d without their run folder and report, %zu "
+                  "refused\n",
+                  grid.name.c_str(), opts->runner.tier.c_str(), s.refreshed, s.unchanged, s.no_run, s.refused.size());
+      if (!s.refused.empty()) {
+        throw input_error(opts->grid, ": ", s.refused.size(), " records left as they are (listed above)");
       }
-      std::printf("%s tier %s: %d records refreshed, %d unchanged, %d without their run folder, %zu whose report "
-                  "disagrees\n",
-                  grid.name.c_str(), opts->runner.tier.c_str(), s.refreshed, s.unchanged, s.no_run_dir,
-                  s.disagreeing.size());
     });
   }
   {

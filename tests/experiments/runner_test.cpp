@@ -1,5 +1,6 @@
 // The grid runner through the cvtocc binary on a micro grid: 2 methods x 1 seed x 4 steps on a 3-scene world;
-// a crash mid-training, the resume, the skip of finished runs, and the refusal of a changed cell.
+// a crash mid-training, the resume, the skip of finished runs, the refresh of finished records from their run
+// folders, and the refusal of a changed cell.
 #include <cmath>
 #include <fstream>
 
@@ -95,33 +96,61 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   }
 
   // Refresh: a record made before the volume existed gets it from its run's report; nothing else changes.
-  const fs::path rec_file = recs[0].file;
+  const fs::path rec_file = recs[0].file, other_file = recs[1].file;
   const nlohmann::json full = recs[0].json;
   nlohmann::json older = full;
+  older["eval"].erase("classes");
   older["eval"].erase("confusion_matrix");
-  for (const char* k : {"occupied_volume", "free_as_occupied", "occupied_as_free"}) older["metrics"].erase(k);
+  for (auto it = full["metrics"].begin(); it != full["metrics"].end(); ++it) {
+    if (it.key().rfind("class:", 0) != 0 && it.key().find("_iou") == std::string::npos &&
+        it.key().find("miou") == std::string::npos) {
+      older["metrics"].erase(it.key());  // the volume metrics: occupied_volume, volume:<CLASS>, ...
+    }
+  }
+  ASSERT_FALSE(older["metrics"].contains("volume:VEHICLE"));
+  ASSERT_TRUE(older["metrics"].contains("near_miou"));
   write(rec_file, older.dump(2));
   auto rs = refresh_records(g, o);
   EXPECT_EQ(rs.refreshed, 1);
   EXPECT_EQ(rs.unchanged, 1);
-  EXPECT_EQ(rs.no_run_dir, 0);
-  EXPECT_TRUE(rs.disagreeing.empty());
+  EXPECT_EQ(rs.no_run, 0);
+  EXPECT_TRUE(rs.refused.empty());
   EXPECT_EQ(read_run_record(rec_file).json, full);
-  // A record whose metrics its run's report no longer gives is left as it is.
+  // A record whose metrics its run's report does not give is left as it is, and named.
   nlohmann::json tampered = full;
   tampered["metrics"]["miou"] = full["metrics"]["miou"].get<double>() + 1.0;
   write(rec_file, tampered.dump(2));
   rs = refresh_records(g, o);
-  ASSERT_EQ(rs.disagreeing.size(), 1u);
-  EXPECT_EQ(rs.disagreeing[0], rec_file.string());
+  ASSERT_EQ(rs.refused.size(), 1u);
+  EXPECT_EQ(rs.refused[0].rfind(rec_file.string() + ": left as it is: the report gives another miou", 0), 0u)
+      << rs.refused[0];
   EXPECT_EQ(read_run_record(rec_file).json, tampered);
-  write(rec_file, full.dump(2));
-  // A run folder that is gone (the run was made elsewhere) leaves its record alone.
+  // An unreadable report is refused too, and the other records are still looked at.
+  const fs::path other_report = dir / "runs" / "micro" / "quick" / recs[1].cell / "seed_0" / "eval" / "report.json";
+  ASSERT_TRUE(fs::exists(other_report));
+  const std::string report_text = read_text_file(other_report);
+  write(other_report, "{\"miou\": ");
+  write(rec_file, older.dump(2));
+  rs = refresh_records(g, o);
+  EXPECT_EQ(rs.refreshed, 1);
+  ASSERT_EQ(rs.refused.size(), 1u);
+  EXPECT_NE(rs.refused[0].find(other_file.string() + ": left as it is: " + other_report.string() + ": not JSON"),
+            std::string::npos)
+      << rs.refused[0];
+  EXPECT_EQ(read_run_record(rec_file).json, full);
+  write(other_report, report_text);
+  // A run folder that is gone (the run was made elsewhere) or holds another run leaves its record alone.
+  const fs::path other_fingerprint = other_report.parent_path().parent_path() / "fingerprint";
+  write(other_fingerprint, "0000000000000000");
   fs::rename(dir / "runs", dir / "runs-moved");
   rs = refresh_records(g, o);
-  EXPECT_EQ(rs.no_run_dir, 2);
+  EXPECT_EQ(rs.no_run, 2);
   EXPECT_EQ(rs.refreshed + rs.unchanged, 0);
   fs::rename(dir / "runs-moved", dir / "runs");
+  rs = refresh_records(g, o);
+  EXPECT_EQ(rs.no_run, 1);
+  EXPECT_EQ(rs.unchanged, 1);
+  write(other_fingerprint, plan_runs(g, o)[recs[1].cell == "single" ? 0 : 1].fingerprint);
 
   // A changed cell (another config) is refused unless asked to rerun.
   write(dir / "micro2.yaml", read_text_file(dir / "micro.yaml")

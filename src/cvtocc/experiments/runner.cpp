@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <ctime>
 #include <iostream>
+#include <map>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -85,6 +86,15 @@ void say(const RunnerOptions& opts, const std::string& line) {
     opts.log(line);
   } else {
     std::cout << line << std::endl;
+  }
+}
+
+// An evaluation's report.json (an input Error naming the file if it is not JSON).
+nlohmann::json read_eval_report(const fs::path& file) {
+  try {
+    return nlohmann::json::parse(read_text_file(file));
+  } catch (const nlohmann::json::exception& e) {
+    throw input_error(file.string(), ": not JSON (", e.what(), ")");
   }
 }
 
@@ -250,7 +260,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       throw input_error((r.run_dir / "eval.log").string(), ": evaluating ", name, " failed (", ev.describe(), ")");
     }
     const fs::path report_path = r.run_dir / "eval" / "report.json";
-    const auto report = nlohmann::json::parse(read_text_file(report_path));
+    const auto report = read_eval_report(report_path);
     double train_wall = 0, train_peak = 0;
     for (const auto& s : sessions) {
       train_wall += s.at("wall_seconds").get<double>();
@@ -303,6 +313,31 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   return summary;
 }
 
+namespace {
+
+// Why a finished record may not take the metrics of its run's report (empty: it may): the report must be the
+// one the record was made from, so it gives every metric the record has, unchanged, and the same frame count.
+std::string refresh_refusal(const RunRecord& rec, const nlohmann::json& report,
+                            const std::map<std::string, double>& metrics) {
+  if (!rec.metrics.count("miou")) return "the record has no miou to check the report against";
+  if (rec.json.contains("eval") && rec.json["eval"].contains("frames") &&
+      rec.json["eval"]["frames"] != report.value("frames", nlohmann::json())) {
+    return "the report scored another number of frames";
+  }
+  for (const auto& [k, old] : rec.metrics) {
+    const auto it = metrics.find(k);
+    if (it == metrics.end()) return "the report has no " + k;
+    const double now = it->second;
+    const bool same = std::isnan(old) || std::isnan(now)
+                          ? std::isnan(old) && std::isnan(now)
+                          : std::abs(old - now) <= 1e-9 * std::max(1.0, std::abs(old));
+    if (!same) return "the report gives another " + k;
+  }
+  return {};
+}
+
+}  // namespace
+
 RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) {
   RefreshSummary summary;
   for (const PlannedRun& r : plan_runs(grid, opts)) {
@@ -310,39 +345,30 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
     const fs::path report_path = r.run_dir / "eval" / "report.json";
     if (!fs::exists(report_path) || !fs::exists(r.run_dir / "fingerprint") ||
         read_text_file(r.run_dir / "fingerprint") != r.fingerprint) {
-      ++summary.no_run_dir;
+      ++summary.no_run;
       continue;
     }
-    RunRecord rec = read_run_record(r.record);
+    const RunRecord rec = read_run_record(r.record);
     nlohmann::json report;
+    std::map<std::string, double> metrics;
+    std::string refusal;
     try {
-      report = nlohmann::json::parse(read_text_file(report_path));
-    } catch (const nlohmann::json::exception& e) {
-      throw input_error(report_path.string(), ": not JSON (", e.what(), ")");
+      report = read_eval_report(report_path);
+      metrics = metrics_from_report(report, report_path.string());
+      refusal = refresh_refusal(rec, report, metrics);
+    } catch (const Error& e) {
+      refusal = e.what();
     }
-    const auto metrics = metrics_from_report(report, report_path.string());
-    // The report must be the one the record was made from: every metric the record has, unchanged.
-    bool agrees = true;
-    for (const auto& [k, old] : rec.metrics) {
-      const auto it = metrics.find(k);
-      if (it == metrics.end()) {
-        agrees = false;
-      } else if (std::isnan(old) || std::isnan(it->second)) {
-        agrees = agrees && std::isnan(old) && std::isnan(it->second);
-      } else {
-        agrees = agrees && std::abs(old - it->second) <= 1e-9 * std::max(1.0, std::abs(old));
-      }
-    }
-    if (!agrees) {
-      summary.disagreeing.push_back(r.record.string());
+    if (!refusal.empty()) {
+      summary.refused.push_back(r.record.string() + ": left as it is: " + refusal + " (" + report_path.string() + ")");
       continue;
     }
     nlohmann::json json = rec.json;
-    nlohmann::json derived(metrics);
-    json["metrics"] = derived;
+    json["metrics"] = nlohmann::json(metrics);
     null_nan_metrics(json);
-    json["eval"]["classes"] = report.value("classes", nlohmann::json::array());
-    json["eval"]["confusion_matrix"] = report.value("confusion_matrix", nlohmann::json::array());
+    for (const char* key : {"classes", "confusion_matrix"}) {
+      if (report.contains(key)) json["eval"][key] = report[key];
+    }
     if (json == rec.json) {
       ++summary.unchanged;
       continue;

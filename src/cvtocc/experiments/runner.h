@@ -60,15 +60,17 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
 RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts);
 
 struct RefreshSummary {
-  int refreshed = 0, unchanged = 0, no_run_dir = 0;
-  std::vector<std::string> disagreeing;  ///< records whose run's report no longer gives their metrics
+  int refreshed = 0, unchanged = 0;
+  int no_run = 0;                    ///< no run folder with the record's fingerprint and an eval/report.json
+  std::vector<std::string> refused;  ///< "<record>: left as it is: <why> (<report>)", one line each
 };
 
 /// Re-derives the metrics of the tier's finished records (those of opts' tables and cells) from their runs'
 /// eval/report.json, adding what newer code derives (the prediction volume, the confusion matrix) without
-/// rerunning anything. A record is rewritten only when its run folder has the same fingerprint and its report
-/// gives every metric the record already has, unchanged; records whose run folder is gone (a run made on
-/// another machine) are left as they are.
+/// rerunning anything. A record is rewritten (atomically) only when its run folder has the same fingerprint
+/// and its report scored the same frames and gives every metric the record already has, unchanged; records
+/// whose run folder is gone (a run made on another machine) are left as they are, and so is a record whose
+/// report is unreadable or disagrees (listed in `refused`; the others are still refreshed).
 RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts);
 
 /// The folder of the tier's world under opts.data_dir.
