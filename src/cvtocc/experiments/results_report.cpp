@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <map>
 #include <set>
 #include <sstream>
@@ -47,6 +48,35 @@ struct Column {
 std::vector<Column> split_columns() {
   return {{"mIoU", "miou"},          {"Non-Free", "occupied_iou"}, {"Free", "free_iou"}, {"[0, 20] m", "near_miou"},
           {"[20, 40] m", "far_miou"}, {"Fast", "fast_miou"},       {"Slow", "slow_miou"}};
+}
+
+// The header and one row per cell of a table of metric columns: the runs of `runs_metric` and the mean ± std
+// of each column; returns each cell's chart series over the columns `charted` keeps.
+std::vector<ChartSeries> metric_rows(std::ostringstream& md, const GridSpec& g, const std::vector<RunRecord>& recs,
+                                     const std::vector<std::string>& cells, const std::vector<Column>& cols,
+                                     const std::string& runs_metric,
+                                     const std::function<bool(const Column&)>& charted) {
+  md << "| Method | runs |";
+  for (const auto& c : cols) md << " " << c.header << " |";
+  md << "\n|---|---|";
+  for (size_t i = 0; i < cols.size(); ++i) md << "---|";
+  md << "\n";
+  std::vector<ChartSeries> series;
+  for (const auto& c : cells) {
+    md << "| " << g.cell(c).label << " | " << cell_stats(recs, c, runs_metric).n << " |";
+    ChartSeries s{g.cell(c).label, {}, {}, {}};
+    for (const auto& col : cols) {
+      const Stats st = cell_stats(recs, c, col.metric);
+      md << " " << mean_std(st) << " |";
+      if (charted(col)) {
+        s.value.push_back(st.mean);
+        s.error.push_back(st.std);
+      }
+    }
+    md << "\n";
+    series.push_back(s);
+  }
+  return series;
 }
 
 std::string per_seed_line(const GridSpec& g, const std::vector<RunRecord>& recs, const std::vector<std::string>& cells,
@@ -166,24 +196,7 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "mIoU (%)", groups, {s}, 760, 380), md, t.title);
     } else if (t.kind == TableKind::Splits) {
       const auto cols = split_columns();
-      md << "| Method | runs |";
-      for (const auto& c : cols) md << " " << c.header << " |";
-      md << "\n|---|---|";
-      for (size_t i = 0; i < cols.size(); ++i) md << "---|";
-      md << "\n";
-      std::vector<ChartSeries> series;
-      for (const auto& c : t.cells) {
-        md << "| " << g.cell(c).label << " | " << cell_stats(recs, c, "miou").n << " |";
-        ChartSeries s{g.cell(c).label, {}, {}, {}};
-        for (const auto& col : cols) {
-          const Stats st = cell_stats(recs, c, col.metric);
-          md << " " << mean_std(st) << " |";
-          s.value.push_back(st.mean);
-          s.error.push_back(st.std);
-        }
-        md << "\n";
-        series.push_back(s);
-      }
+      const auto series = metric_rows(md, g, recs, t.cells, cols, "miou", [](const Column&) { return true; });
       for (const auto& c : t.cells) {
         if (!t.paper.count(c)) continue;
         md << "| *" << g.cell(c).label << ", paper (Occ3D-Waymo)* | – |";
@@ -208,31 +221,14 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
         }
         if (predicted) cols.push_back({h + " volume (%)", "volume:" + h});
       }
-      md << "| Method | runs |";
-      for (const auto& c : cols) md << " " << c.header << " |";
-      md << "\n|---|---|";
-      for (size_t i = 0; i < cols.size(); ++i) md << "---|";
-      md << "\n";
-      std::vector<ChartSeries> series;
-      for (const auto& c : t.cells) {
-        md << "| " << g.cell(c).label << " | " << cell_stats(recs, c, "occupied_volume").n << " |";
-        ChartSeries s{g.cell(c).label, {}, {}, {}};
-        for (const auto& col : cols) {
-          const Stats st = cell_stats(recs, c, col.metric);
-          md << " " << mean_std(st) << " |";
-          if (col.metric == "occupied_volume" || col.metric.rfind("volume:", 0) == 0) {
-            s.value.push_back(st.mean);
-            s.error.push_back(st.std);
-          }
-        }
-        md << "\n";
-        series.push_back(s);
-      }
+      const auto is_volume = [](const Column& c) {
+        return c.metric == "occupied_volume" || c.metric.rfind("volume:", 0) == 0;
+      };
+      const auto series = metric_rows(md, g, recs, t.cells, cols, "occupied_volume", is_volume);
       md << "\n" << per_seed_line(g, recs, t.cells, "occupied_volume");
       std::vector<std::string> groups;
       for (const auto& col : cols) {
-        if (col.metric == "occupied_volume") groups.push_back("occupied");
-        if (col.metric.rfind("volume:", 0) == 0) groups.push_back(col.metric.substr(7));
+        if (is_volume(col)) groups.push_back(col.metric == "occupied_volume" ? "occupied" : col.metric.substr(7));
       }
       write_chart(opts, stem + t.name + ".png",
                   render_bar_chart(t.title, "predicted / true voxels (%)", groups, series, 900, 400), md, t.title);
