@@ -12,6 +12,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
     ConfigOptions config;
     std::string data, out, ckpt, pred_dir, method;
     bool save_predictions = false;
+    std::vector<double> decision_sweep;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand("eval", "score a model (--ckpt) or prediction files (--pred-dir): report.json, report.md");
@@ -24,6 +25,10 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   cmd->add_option("--method", opts->method, "a name for the method in the report; default: model / prediction files");
   cmd->add_flag("--save-predictions", opts->save_predictions,
                 "with --ckpt: also write OUT/predictions/<scene>/<frame>.npz; default: off");
+  cmd->add_option("--decision-sweep", opts->decision_sweep,
+                  "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
+                  "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
+      ->delimiter(',');
   cmd->callback([opts]() {
     if (!opts->ckpt.empty() && opts->config.file.empty()) {
       throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
@@ -37,6 +42,10 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
     e.config_file = opts->config.file;
     e.method = opts->method;
     e.save_predictions = opts->save_predictions;
+    e.decision_sweep = opts->decision_sweep;
+    if (!e.decision_sweep.empty() && e.weights.empty()) {
+      throw usage_error("eval --decision-sweep: needs --ckpt (prediction files carry no logits)");
+    }
     const auto report = evaluate(cfg, e);
     std::fputs(report_markdown(report).c_str(), stdout);
     std::printf("\nwrote %s/report.json and report.md\n", opts->out.c_str());

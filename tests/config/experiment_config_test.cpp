@@ -1,5 +1,6 @@
 #include "cvtocc/config/experiment_config.h"
 
+#include <cmath>
 #include <fstream>
 
 #include <gtest/gtest.h>
@@ -33,6 +34,43 @@ TEST(ExperimentConfig, GridThatDoesNotDivideNamesTheKey) {
   std::ofstream(dir / "bad.yaml") << "grid:\n  voxel_size: [0.3, 0.4, 0.4]\n";
   const std::string msg = test::error_message([&] { load_experiment_config(dir / "bad.yaml"); });
   EXPECT_NE(msg.find("bad.yaml: grid.voxel_size: each voxel size must divide"), std::string::npos) << msg;
+}
+
+// A resolved config as runs save it parses back to the same config; text that lacks a key gives its default.
+TEST(ExperimentConfig, ParsesResolvedTextAndDefaultsMissingKeys) {
+  auto cfg = load_experiment_config("", {"eval.range_split=0.25"});
+  const std::string yaml = experiment_config_yaml(cfg);
+  EXPECT_EQ(experiment_config_yaml(parse_experiment_config(yaml, "resolved")), yaml);
+  const auto at = yaml.find("  logit_adjustment:");
+  ASSERT_NE(at, std::string::npos) << yaml;
+  std::string older = yaml;
+  older.erase(at, yaml.find('\n', at) + 1 - at);
+  const auto back = parse_experiment_config(older, "older");
+  EXPECT_EQ(back.eval.logit_adjustment, 0.0);
+  EXPECT_EQ(back.eval.range_split, 0.25);
+  const auto msg = test::error_message([&] { parse_experiment_config("eval:\n  no_such_key: 1\n", "rec.json"); });
+  EXPECT_NE(msg.find("rec.json"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("no_such_key"), std::string::npos) << msg;
+}
+
+// eval.logit_adjustment τ gives offsets τ · log w; τ = 0 or no weights gives none; bad values are refused.
+TEST(ExperimentConfig, LogitAdjustmentOffsets) {
+  const std::vector<double> w = {1.0, 2.0, 4.0};
+  const auto off = logit_adjustment_offsets(w, 0.5, 3, "m.json");
+  ASSERT_EQ(off.size(), 3u);
+  EXPECT_DOUBLE_EQ(off[0], 0.0);
+  EXPECT_DOUBLE_EQ(off[1], 0.5 * std::log(2.0));
+  EXPECT_DOUBLE_EQ(off[2], 0.5 * std::log(4.0));
+  EXPECT_TRUE(logit_adjustment_offsets(w, 0.0, 3, "m.json").empty());
+  EXPECT_TRUE(logit_adjustment_offsets({}, 1.0, 3, "m.json").empty());
+  auto msg = test::error_message([&] { logit_adjustment_offsets(w, 1.0, 4, "m.json"); });
+  EXPECT_NE(msg.find("m.json: eval.logit_adjustment needs one class weight per class"), std::string::npos) << msg;
+  msg = test::error_message([&] { logit_adjustment_offsets({1.0, 0.0, 2.0}, 1.0, 3, "m.json"); });
+  EXPECT_NE(msg.find("positive finite"), std::string::npos) << msg;
+  for (const char* bad : {"eval.logit_adjustment=-1", "eval.logit_adjustment=.nan", "eval.logit_adjustment=11"}) {
+    msg = test::error_message([&] { load_experiment_config("", {bad}); });
+    EXPECT_NE(msg.find("logit_adjustment"), std::string::npos) << bad << ": " << msg;
+  }
 }
 
 }  // namespace

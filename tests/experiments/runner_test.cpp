@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include "../test_util.h"
+#include "cvtocc/config/experiment_config.h"
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/experiments/grid_spec.h"
 #include "cvtocc/experiments/run_record.h"
@@ -186,4 +187,100 @@ TEST(Runner, PlansEveryCellsSeedBeforeTheNextSeed) {
   }
   EXPECT_NE(plan[0].fingerprint, plan[2].fingerprint);  // the seed is part of the fingerprint
   EXPECT_NE(plan[0].fingerprint, plan[1].fingerprint);
+}
+
+// A record made before the config gained a key (its resolved config lacks the key, its fingerprint differs)
+// is the same run when its stored config is what its fingerprint was computed from and the current code reads
+// it to the cell's config; another value, seed or world is not, nor a record whose text and fingerprint disagree.
+TEST(Runner, RecordsFromBeforeANewConfigKeyStayDone) {
+  const auto dir = test::temp_dir();
+  const std::string config = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/bevformer_wotsa.yaml";
+  write(dir / "g.yaml", "name: g\n"
+                        "tiers: {full: {seeds: [0]}}\n"
+                        "cells:\n"
+                        "  a: {config: " + config + "}\n"
+                        "tables: {t: {kind: summary, cells: [a]}}\n");
+  const auto grid = load_grid_spec(dir / "g.yaml");
+  RunnerOptions o;
+  o.tier = "full";
+  o.runs_dir = dir / "runs";
+  o.records_dir = dir / "records";
+  const auto planned = plan_runs(grid, o);
+  ASSERT_EQ(planned.size(), 1u);
+  const PlannedRun& p = planned[0];
+  // The config as the code before eval.logit_adjustment wrote it: the line gone from both forms.
+  const auto drop_key = [](std::string text) {
+    const auto at = text.find("  logit_adjustment:");
+    EXPECT_NE(at, std::string::npos) << text;
+    text.erase(at, text.find('\n', at) + 1 - at);
+    return text;
+  };
+  const std::string older = drop_key(p.config_yaml);
+  const std::string older_canonical = drop_key(experiment_config_yaml(load_experiment_config(config), false));
+  const std::string world = grid.tier("full").dataset.key();
+  const auto fp = [&](const std::string& canonical, uint64_t seed, const std::string& w) {
+    return fingerprint_of(canonical + "\nrun.seed: " + std::to_string(seed) + "\nrun.world: " + w + "\n");
+  };
+  EXPECT_EQ(fp(experiment_config_yaml(load_experiment_config(config), false), 0, world), p.fingerprint);
+  const auto write_record = [&](const std::string& config_yaml, uint64_t seed, const std::string& fingerprint) {
+    const nlohmann::json rec = {{"schema", kRunRecordSchema}, {"grid", "g"}, {"tier", "full"}, {"cell", "a"},
+                                {"seed", seed}, {"fingerprint", fingerprint}, {"metrics", {{"miou", 10.0}}},
+                                {"config_yaml", config_yaml}, {"world", {{"key", world}}}};
+    write(p.record, rec.dump(2));
+  };
+  const std::string old_fp = fp(older_canonical, 0, world);
+  write_record(older, 0, old_fp);
+  auto now = plan_runs(grid, o)[0];
+  EXPECT_EQ(now.state, PlannedRun::State::Done);
+  EXPECT_EQ(now.existing_fingerprint, old_fp);
+  EXPECT_NE(now.fingerprint, old_fp);
+  // A fingerprint that is not of the stored text (edited text, another world) is another run.
+  write_record(older, 0, "00000000deadbeef");
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Changed);
+  write_record(older, 0, fp(older_canonical, 0, "another-world"));
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Changed);
+  write_record(older, 1, fp(older_canonical, 1, world));  // the record of seed 1 in seed 0's place
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Changed);
+  // Another value of a key, fingerprinted consistently, is another config.
+  std::string other = older, other_canonical = older_canonical;
+  for (std::string* t : {&other, &other_canonical}) {
+    const auto rs = t->find("range_split: 0.5");
+    ASSERT_NE(rs, std::string::npos);
+    t->replace(rs, 16, "range_split: 0.4");
+  }
+  write_record(other, 0, fp(other_canonical, 0, world));
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Changed);
+  // So is a config with a key the current code does not have.
+  write_record(older + "removed_section:\n  x: 1\n", 0, fp(older_canonical + "removed_section:\n  x: 1\n", 0, world));
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Changed);
+
+  // An interrupted run folder from before the key resumes instead of being wiped.
+  fs::remove(p.record);
+  write(p.run_dir / "fingerprint", old_fp);
+  write(p.run_dir / "config.yaml", older);
+  write(p.run_dir / "train" / "checkpoints" / "latest.safetensors", "stand-in");
+  now = plan_runs(grid, o)[0];
+  EXPECT_EQ(now.state, PlannedRun::State::Resumable);
+  EXPECT_EQ(now.existing_fingerprint, old_fp);
+  write(p.run_dir / "fingerprint", "00000000deadbeef");
+  EXPECT_EQ(plan_runs(grid, o)[0].state, PlannedRun::State::Pending);
+}
+
+// The records committed to the repository are of the grid as it is now: none counts as changed, so that a
+// change of the code that alters a cell's config (or a new config key that the check above misses) shows here.
+TEST(Runner, CommittedRecordsMatchThePaperGrid) {
+  const fs::path root = CVTOCC_SOURCE_DIR;
+  const auto grid = load_grid_spec(root / "experiments" / "paper.yaml");
+  for (const char* tier : {"full", "quick"}) {
+    RunnerOptions o;
+    o.tier = tier;
+    o.runs_dir = test::temp_dir() / "runs";
+    o.records_dir = root / "experiments" / "records" / "paper";
+    int done = 0;
+    for (const auto& r : plan_runs(grid, o)) {
+      EXPECT_NE(r.state, PlannedRun::State::Changed) << r.record;
+      done += r.state == PlannedRun::State::Done;
+    }
+    EXPECT_GT(done, 0) << tier;
+  }
 }

@@ -4,6 +4,7 @@
 #include <torch/torch.h>
 
 #include "../models/tiny_network.h"
+#include "cvtocc/core/error.h"
 
 namespace cvtocc {
 namespace {
@@ -71,6 +72,54 @@ TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
     EXPECT_EQ(predictor.history().size(), 1);
     EXPECT_LT((again.logits - first.logits).abs().max().item<float>(), 1e-5);
   }
+}
+
+// The decision with per-class offsets (eval.logit_adjustment): the fused subtract-and-argmax equals the class
+// by class reference on random logits and offsets, in float32 and float64; no offsets is the plain argmax.
+TEST(DecideClasses, FastPathEqualsTheReferenceOnRandomLogits) {
+  torch::manual_seed(7);
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    const auto logits = torch::randn({6, 5, 4, 16}, dtype) * 3;
+    std::vector<double> offsets;
+    for (int c = 0; c < 16; ++c) offsets.push_back(0.37 * c - 1.5);
+    const auto fast = decide_classes(logits, offsets);
+    EXPECT_EQ(fast.sizes(), (std::vector<int64_t>{6, 5, 4}));
+    EXPECT_EQ(fast.scalar_type(), torch::kUInt8);
+    EXPECT_TRUE(torch::equal(fast, decide_classes_reference(logits, offsets)));
+    // The offsets matter: with these, some voxels change class.
+    const auto plain = decide_classes(logits, {});
+    EXPECT_TRUE(torch::equal(plain, logits.argmax(-1).to(torch::kUInt8)));
+    EXPECT_TRUE(torch::equal(plain, decide_classes_reference(logits, {})));
+    EXPECT_GT((plain != fast).sum().item<int64_t>(), 0);
+  }
+}
+
+// Worked by hand: logits (2, 1, 0) pick class 0; an offset of 1.5 on class 0 hands it to class 1, and a further
+// −2 on class 2 hands it to class 2.
+TEST(DecideClasses, OffsetsShiftTheDecisionAsWorkedByHand) {
+  const auto logits = torch::tensor({2.0, 1.0, 0.0}, torch::kFloat32).reshape({1, 3});
+  EXPECT_EQ(decide_classes(logits, {}).item<int>(), 0);
+  EXPECT_EQ(decide_classes(logits, {1.5, 0, 0}).item<int>(), 1);
+  EXPECT_EQ(decide_classes(logits, {1.5, 0, -2}).item<int>(), 2);
+  EXPECT_THROW(decide_classes(logits, {1.0, 2.0}), std::exception);
+}
+
+// The predictor applies the offsets to its decision and keeps the network's logits untouched.
+TEST(OccupancyPredictor, DecisionOffsetsChangeSemanticsNotLogits) {
+  const auto cfg = tiny_experiment(FusionKind::None);
+  torch::manual_seed(0);
+  OccupancyNetwork net(cfg.model, cfg.grid);
+  OccupancyPredictor plain(cfg, net);
+  const auto a = plain.push(frame(0, "s"));
+  std::vector<double> offsets(static_cast<size_t>(cfg.model.num_classes), 0.0);
+  offsets.back() = 1e6;  // the last class can never win
+  OccupancyPredictor shifted(cfg, net);
+  shifted.set_decision_offsets(offsets);
+  const auto b = shifted.push(frame(0, "s"));
+  EXPECT_TRUE(torch::equal(a.logits, b.logits));
+  EXPECT_TRUE(torch::equal(b.semantics, decide_classes(a.logits, offsets)));
+  EXPECT_EQ((b.semantics == cfg.model.num_classes - 1).sum().item<int64_t>(), 0);
+  EXPECT_THROW(shifted.set_decision_offsets({1.0}), Error);
 }
 
 }  // namespace

@@ -9,6 +9,7 @@ fail with one line naming the file. Standard library only.
 """
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -98,6 +99,36 @@ class Pipeline(unittest.TestCase):
         names = os.listdir(pics)
         for prefix in ["bev_", "voxels_", "cameras_", "training_curves"]:
             self.assertTrue(any(n.startswith(prefix) and n.endswith(".png") for n in names), prefix)
+
+    def test_3b_decision_sweep_and_logit_adjustment(self):
+        ckpt = os.path.join(self.work, "model.safetensors")
+
+        def report(out, *extra):
+            run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", ckpt, "--out", out, *extra)
+            with open(os.path.join(out, "report.json")) as f:
+                return json.load(f)
+        plain = report(os.path.join(self.tmp, "dec_plain"), "--decision-sweep", "0,1")
+        self.assertEqual(plain["decision"]["logit_adjustment"], 0)
+        self.assertEqual(plain["decision"]["offsets"], [])
+        sweep = {row["logit_adjustment"]: row for row in plain["decision_sweep"]}
+        self.assertEqual(sorted(sweep), [0, 1])
+        # tau = 0 in the sweep is the plain decision; the config's tau = 1 is the sweep's tau = 1.
+        self.assertEqual(sweep[0]["confusion_matrix"], plain["confusion_matrix"])
+        adjusted = report(os.path.join(self.tmp, "dec_one"), "--set", "eval.logit_adjustment=1")
+        self.assertEqual(adjusted["confusion_matrix"], sweep[1]["confusion_matrix"])
+        self.assertNotEqual(adjusted["confusion_matrix"], plain["confusion_matrix"])
+        weights = adjusted["decision"]["class_weights"]  # fitted to the train split (class_weight_power)
+        self.assertEqual(len(weights), 16)
+        self.assertEqual(weights[15], 1.0)
+        for w, o in zip(weights, adjusted["decision"]["offsets"]):
+            self.assertAlmostEqual(o, math.log(w), places=12)
+        with open(os.path.join(self.tmp, "dec_one", "report.md")) as f:
+            self.assertIn("eval.logit_adjustment", f.read())
+        p = run("eval", "--data", self.data, "--pred-dir", os.path.join(self.tmp, "eval", "predictions"),
+                "--out", os.path.join(self.tmp, "dec_bad"), "--decision-sweep", "1", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
+        self.assertIn("--decision-sweep", p.stderr)
 
     def test_4_bad_inputs_fail_with_one_line_naming_the_file(self):
         missing = os.path.join(self.tmp, "nope.safetensors")

@@ -1,7 +1,10 @@
 #include "cvtocc/config/experiment_config.h"
 
+#include <cmath>
+
 #include "cvtocc/core/config_yaml.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/dataset_stats.h"
 
 namespace cvtocc {
 
@@ -23,6 +26,50 @@ ExperimentConfig load_experiment_config(const std::filesystem::path& file,
     with_context(file.string(), [&] { validate_model_config(cfg.model, cfg.grid); });
   }
   return cfg;
+}
+
+ExperimentConfig parse_experiment_config(const std::string& yaml_text, const std::string& origin) {
+  const ConfigDocument doc = ConfigDocument::parse(yaml_text, origin);
+  ExperimentConfig cfg;
+  fill_config(doc, cfg);
+  with_context(origin, [&] { validate_model_config(cfg.model, cfg.grid); });
+  return cfg;
+}
+
+std::vector<double> resolved_class_weights(const ExperimentConfig& cfg, const Manifest& manifest,
+                                           std::vector<int64_t>* class_counts) {
+  if (cfg.loss.kind != OccupancyLossKind::CeOhem) return {};  // the plain cross entropy weighs no class
+  if (cfg.loss.class_weight_power <= 0) return cfg.loss.class_weights;
+  if (manifest.num_frames(cfg.train.split) == 0) {
+    throw input_error((manifest.root / "manifest.json").string(), ": loss.class_weight_power fits the class weights ",
+                      "to split '", cfg.train.split, "', which has no frames here");
+  }
+  const auto stats = compute_dataset_stats(manifest, cfg.train.split, cfg.data.masks, true);
+  if (class_counts) *class_counts = stats.class_counts;
+  return power_class_weights(stats.class_counts, cfg.loss.class_weight_power);
+}
+
+std::vector<double> logit_adjustment_offsets(const std::vector<double>& class_weights, double tau,
+                                             int64_t num_classes, const std::string& where) {
+  if (tau == 0 || class_weights.empty()) return {};
+  if (static_cast<int64_t>(class_weights.size()) != num_classes) {
+    throw input_error(where, ": eval.logit_adjustment needs one class weight per class; the loss has ",
+                      class_weights.size(), " for ", num_classes, " classes");
+  }
+  std::vector<double> offsets;
+  for (double w : class_weights) {
+    if (!(w > 0) || !std::isfinite(w)) {
+      throw input_error(where, ": eval.logit_adjustment needs positive finite class weights, the loss has ", w);
+    }
+    offsets.push_back(tau * std::log(w));
+  }
+  return offsets;
+}
+
+std::vector<double> decision_offsets(const ExperimentConfig& cfg, const Manifest& manifest) {
+  if (cfg.eval.logit_adjustment == 0) return {};
+  return logit_adjustment_offsets(resolved_class_weights(cfg, manifest), cfg.eval.logit_adjustment,
+                                  cfg.model.num_classes, (manifest.root / "manifest.json").string());
 }
 
 void validate_against_dataset(const ExperimentConfig& cfg, const Manifest& manifest) {

@@ -1,5 +1,7 @@
 #include "cvtocc/config/run_config.h"
 
+#include <cmath>
+
 namespace cvtocc {
 
 void OptimizerConfig::visit(ConfigVisitor& v) {
@@ -66,6 +68,11 @@ void EvalConfig::visit(ConfigVisitor& v) {
   field(v, "fast_speed_threshold", fast_speed_threshold,
         "speed split 'threshold': scenes faster than this many metres per frame are 'fast' (spec 5.3)");
   field(v, "range_split", range_split, "range split: near/far boundary as a fraction of the grid's max |x|");
+  field(v, "logit_adjustment", logit_adjustment,
+        "decision of eval and infer: argmax of logit_c - tau * log(w_c), w the loss's class weights; 0 = plain "
+        "argmax (official), 1 = undo the class weighting of the loss");
+  v.check(std::isfinite(logit_adjustment) && logit_adjustment >= 0 && logit_adjustment <= 10, "logit_adjustment",
+          "must be in [0, 10]");
   v.check(fast_speed_threshold >= 0, "fast_speed_threshold", "must be non-negative");
   v.check(range_split > 0 && range_split < 1, "range_split", "must be in (0, 1)");
 }

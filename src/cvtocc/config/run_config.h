@@ -61,6 +61,10 @@ struct EvalConfig {
   SpeedSplit speed_split = SpeedSplit::Threshold;  ///< the rule that makes a scene "fast"
   double fast_speed_threshold = 1.0;      ///< m per frame (net start-to-end displacement / frames); > is "fast"
   double range_split = 0.5;               ///< near/far boundary as a fraction of the grid's max |x| (Occ3D: 20 of 40 m)
+  /// The decision of eval and infer: argmax over c of logit_c − τ · log w_c, w the loss's class weights (fitted
+  /// ones as the trainer fits them). 0: the plain argmax (the official code); 1: the argmax of the posterior
+  /// that the class weighting of the loss skews (logit adjustment, Menon et al., ICLR 2021).
+  double logit_adjustment = 0.0;
   void visit(ConfigVisitor& v);
 };
 

@@ -1,5 +1,7 @@
 #include "cvtocc/eval/evaluate.h"
 
+#include <cmath>
+
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
@@ -25,6 +27,26 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
     from.method = opts.method.empty() ? "model" : opts.method;
     from.checkpoint = opts.weights.string();
     OccupancyPredictor predictor(cfg, opts.weights);
+    // The decision (eval.logit_adjustment) and the sweep's decisions, each scored by its own evaluator.
+    for (double tau : opts.decision_sweep) {
+      if (!std::isfinite(tau) || tau < 0 || tau > 10) {
+        throw usage_error("eval --decision-sweep: ", tau, " is not a logit adjustment in [0, 10]");
+      }
+    }
+    std::vector<double> weights;
+    if (cfg.eval.logit_adjustment != 0 || !opts.decision_sweep.empty()) weights = resolved_class_weights(cfg, *manifest);
+    const std::string where = (manifest->root / "manifest.json").string();
+    const auto offsets = logit_adjustment_offsets(weights, cfg.eval.logit_adjustment, cfg.model.num_classes, where);
+    predictor.set_decision_offsets(offsets);
+    if (!opts.decision_sweep.empty() && weights.empty()) {
+      throw usage_error("eval --decision-sweep: the config's loss weighs no class, so every τ gives the plain argmax");
+    }
+    std::vector<std::vector<double>> sweep_offsets;
+    std::vector<OccupancyEvaluator> sweep;
+    for (double tau : opts.decision_sweep) {
+      sweep_offsets.push_back(logit_adjustment_offsets(weights, tau, cfg.model.num_classes, where));
+      sweep.emplace_back(*manifest, cfg.eval, cfg.data.masks);
+    }
     const auto pred_out = opts.out / "predictions";
     int64_t unlabelled = 0;
     const auto stats = stream_split(
@@ -38,9 +60,27 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
             return;
           }
           evaluator.add(s.scenes.back(), s.semantics, s.valid, out.semantics);
+          for (size_t i = 0; i < sweep.size(); ++i) {
+            sweep[i].add(s.scenes.back(), s.semantics, s.valid, decide_classes(out.logits, sweep_offsets[i]));
+          }
         },
         opts.progress_bar);
     extra["unlabelled_frames"] = unlabelled;
+    extra["decision"] = {{"logit_adjustment", cfg.eval.logit_adjustment}, {"offsets", offsets}};
+    if (!weights.empty()) extra["decision"]["class_weights"] = weights;
+    if (!sweep.empty()) {
+      nlohmann::json rows = nlohmann::json::array();
+      for (size_t i = 0; i < sweep.size(); ++i) {
+        const auto r = sweep[i].report(from);
+        rows.push_back({{"logit_adjustment", opts.decision_sweep[i]},
+                        {"miou", r.at("miou")},
+                        {"miou_nonfree", r.at("miou_nonfree")},
+                        {"occupied_iou", r.at("splits").at("binary").at("occupied_iou")},
+                        {"free_iou", r.at("splits").at("binary").at("free_iou")},
+                        {"confusion_matrix", r.at("confusion_matrix")}});
+      }
+      extra["decision_sweep"] = rows;
+    }
     extra["streaming"] = {{"seconds_per_frame", {{"mean", stats.mean_seconds},
                                                  {"median", stats.median_seconds},
                                                  {"max", stats.max_seconds}}},

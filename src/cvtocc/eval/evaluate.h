@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -19,6 +20,10 @@ struct EvalOptions {
   std::string config_file;         ///< recorded in the report
   std::string method;              ///< a name for the report ("" = "model" / "prediction files")
   bool save_predictions = false;   ///< model mode: also write out/predictions/<scene>/<frame>.npz
+  /// Model mode, a diagnostic: also score the decision at each of these eval.logit_adjustment values τ (the
+  /// report's "decision_sweep": mIoU, binary IoUs and the confusion matrix per τ), in the same streaming pass.
+  /// Reading τ off val is tuning on the test split: the sweep shows what the decision costs, it picks nothing.
+  std::vector<double> decision_sweep;
   bool progress_bar = true;
 };
 

@@ -151,6 +151,10 @@ std::string report_markdown(const nlohmann::json& r) {
   md << "- dataset: `" << r["dataset"]["path"].get<std::string>() << "` (" << r["dataset"]["name"].get<std::string>()
      << ", split " << r["dataset"]["split"].get<std::string>() << ", " << r["frames"].get<int64_t>() << " frames)\n";
   md << "- mask policy: " << r["mask_policy"].get<std::string>() << "\n";
+  if (r.contains("decision") && r["decision"].value("logit_adjustment", 0.0) != 0.0) {
+    md << "- decision: argmax of logit - " << r["decision"]["logit_adjustment"].get<double>()
+       << " * log(class weight) (eval.logit_adjustment)\n";
+  }
   md << "- mIoU: " << r["headline_definition"].get<std::string>() << "\n";
   md << "- cvtocc " << r["cvtocc_version"].get<std::string>() << " (" << r["cvtocc_commit"].get<std::string>() << ")\n\n";
   md << "IoU in %.\n\n| mIoU |";
@@ -175,6 +179,14 @@ std::string report_markdown(const nlohmann::json& r) {
      << " slow). Binary: classes merged into occupied / free. Range: |x| of the voxel centre.\n\n";
   md << "| class | IoU |\n|---|---|\n";
   for (const auto& c : r["classes"]) md << "| " << c.get<std::string>() << " | " << pct(r["per_class_iou"][c.get<std::string>()]) << " |\n";
+  if (r.contains("decision_sweep")) {
+    md << "\nDecision sweep (a diagnostic on this split, not a choice of τ): argmax of logit - τ * log(class "
+          "weight).\n\n| τ | mIoU | Non-Free | Free |\n|---|---|---|---|\n";
+    for (const auto& row : r["decision_sweep"]) {
+      md << "| " << row["logit_adjustment"].get<double>() << " | " << pct(row["miou"]) << " | "
+         << pct(row["occupied_iou"]) << " | " << pct(row["free_iou"]) << " |\n";
+    }
+  }
   return md.str();
 }
 

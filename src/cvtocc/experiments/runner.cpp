@@ -110,6 +110,36 @@ std::vector<std::string> common_args(const RunnerOptions& opts, uint64_t seed) {
           "--log-level", "warn"};
 }
 
+std::string run_fingerprint(const std::string& canonical, uint64_t seed, const std::string& world_key) {
+  return fingerprint_of(canonical + "\nrun.seed: " + std::to_string(seed) + "\nrun.world: " + world_key + "\n");
+}
+
+// The canonical text of a documented config as the runner writes it: each line less its "  # doc" comment.
+std::string without_docs(const std::string& documented) {
+  std::istringstream in(documented);
+  std::string out;
+  for (std::string line; std::getline(in, line);) {
+    const auto hash = line.find("  # ");
+    out += (hash == std::string::npos ? line : line.substr(0, hash)) + "\n";
+  }
+  return out;
+}
+
+// A record or run folder whose fingerprint differs may still be of the same run: one made before the config
+// gained a key. It is when its stored documented config is exactly what its fingerprint was computed from
+// (with this run's seed and world), and that config, read by this code (a key it lacks takes its default,
+// which by the rule for new options keeps the old behaviour), gives the cell's canonical config.
+bool same_run_under_current_schema(const std::string& documented, const std::string& stored_fingerprint,
+                                   const std::string& canonical, uint64_t seed, const std::string& world_key,
+                                   const std::string& origin) {
+  if (run_fingerprint(without_docs(documented), seed, world_key) != stored_fingerprint) return false;
+  try {
+    return experiment_config_yaml(parse_experiment_config(documented, origin), false) == canonical;
+  } catch (const std::exception&) {
+    return false;  // a key this code no longer has, or a value it refuses: another config
+  }
+}
+
 }  // namespace
 
 std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opts) {
@@ -146,17 +176,29 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
       PlannedRun r;
       r.cell = name;
       r.seed = seed;
-      r.fingerprint = fingerprint_of(canonical + "\nrun.seed: " + std::to_string(seed) + "\nrun.world: " +
-                                     tier.dataset.key() + "\n");
+      r.fingerprint = run_fingerprint(canonical, seed, tier.dataset.key());
       r.config_yaml = documented[i];
       r.run_dir = opts.runs_dir / grid.name / tier.name / name / seed_dir(seed);
       r.record = records / tier.name / name / (seed_dir(seed) + ".json");
       if (fs::exists(r.record)) {
-        r.state = read_run_record(r.record).fingerprint == r.fingerprint ? PlannedRun::State::Done
-                                                                        : PlannedRun::State::Changed;
-      } else if (fs::exists(r.run_dir / "fingerprint") && read_text_file(r.run_dir / "fingerprint") == r.fingerprint &&
+        const RunRecord rec = read_run_record(r.record);
+        const auto& yaml = rec.json.contains("config_yaml") ? rec.json["config_yaml"] : nlohmann::json();
+        const bool same = rec.fingerprint == r.fingerprint ||
+                          (rec.seed == seed && yaml.is_string() &&
+                           same_run_under_current_schema(yaml.get<std::string>(), rec.fingerprint, canonical, seed,
+                                                         tier.dataset.key(), r.record.string()));
+        r.state = same ? PlannedRun::State::Done : PlannedRun::State::Changed;
+        if (same) r.existing_fingerprint = rec.fingerprint;
+      } else if (fs::exists(r.run_dir / "fingerprint") &&
                  fs::exists(r.run_dir / "train" / "checkpoints" / "latest.safetensors")) {
-        r.state = PlannedRun::State::Resumable;
+        const std::string found = read_text_file(r.run_dir / "fingerprint");
+        if (found == r.fingerprint ||
+            (fs::exists(r.run_dir / "config.yaml") &&
+             same_run_under_current_schema(read_text_file(r.run_dir / "config.yaml"), found, canonical, seed,
+                                           tier.dataset.key(), (r.run_dir / "config.yaml").string()))) {
+          r.state = PlannedRun::State::Resumable;
+          r.existing_fingerprint = found;
+        }
       }
       out.push_back(std::move(r));
     }
@@ -214,8 +256,8 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     const CellSpec& cell = grid.cell(r.cell);
     const auto started = utc_now();
     // A run folder left by another fingerprint is stale: start it afresh.
-    if (fs::exists(r.run_dir) && (!fs::exists(r.run_dir / "fingerprint") ||
-                                  read_text_file(r.run_dir / "fingerprint") != r.fingerprint)) {
+    if (fs::exists(r.run_dir) && r.state != PlannedRun::State::Resumable &&
+        (!fs::exists(r.run_dir / "fingerprint") || read_text_file(r.run_dir / "fingerprint") != r.fingerprint)) {
       fs::remove_all(r.run_dir);
     }
     fs::create_directories(r.run_dir);
@@ -344,7 +386,7 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
     if (r.state != PlannedRun::State::Done) continue;
     const fs::path report_path = r.run_dir / "eval" / "report.json";
     if (!fs::exists(report_path) || !fs::exists(r.run_dir / "fingerprint") ||
-        read_text_file(r.run_dir / "fingerprint") != r.fingerprint) {
+        read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
       ++summary.no_run;
       continue;
     }

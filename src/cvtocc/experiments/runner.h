@@ -9,9 +9,12 @@
 //   DATA/<world key>/                     the synthetic world, generated once (cvtocc synth)
 //
 // A run whose record exists with the same fingerprint is skipped; one with a different fingerprint (its config,
-// seed or world changed) is an error unless `rerun_changed`. A run interrupted during training resumes from its
-// latest checkpoint (`cvtocc train --resume`, bit-identical to an uninterrupted run); one interrupted during
-// evaluation evaluates again.
+// seed or world changed) is an error unless `rerun_changed`. A record (or an interrupted run folder) made
+// before the config gained a key is the same run when its stored config is exactly what its fingerprint was
+// computed from and, read by the current code (the key takes its default), gives the cell's config: a new
+// option's default must keep the old behaviour, or the change must alter the cells' configs so that their
+// records are refused. A run interrupted during training resumes from its latest checkpoint (`cvtocc train
+// --resume`, bit-identical to an uninterrupted run); one interrupted during evaluation evaluates again.
 #pragma once
 
 #include <cstdint>
@@ -43,6 +46,9 @@ struct PlannedRun {
   std::string cell;
   uint64_t seed = 0;
   std::string fingerprint;
+  /// Done: the record's (and its run folder's); Resumable: the run folder's. It differs from `fingerprint` for a
+  /// record or folder made before the config gained a key.
+  std::string existing_fingerprint;
   std::string config_yaml;             ///< the resolved config with its documentation
   std::filesystem::path run_dir, record;
   enum class State { Done, Pending, Resumable, Changed } state = State::Pending;

@@ -22,6 +22,51 @@ PredictorFrame predictor_frame(const Sample& sample) {
   return f;
 }
 
+torch::Tensor decide_classes(const torch::Tensor& logits, const std::vector<double>& offsets) {
+  if (offsets.empty()) return logits.argmax(-1).to(torch::kUInt8);
+  TORCH_CHECK(static_cast<int64_t>(offsets.size()) == logits.size(-1), "decide_classes: ", offsets.size(),
+              " offsets for ", logits.size(-1), " classes");
+  const auto off = torch::tensor(offsets, torch::kFloat64).to(logits.options());
+  return (logits - off).argmax(-1).to(torch::kUInt8);
+}
+
+namespace {
+// Voxel by voxel, class by class, in the logits' own precision (the fast path subtracts in that precision too).
+template <class T>
+void decide_rows(const torch::Tensor& flat, const std::vector<double>& offsets, torch::Tensor& out) {
+  const auto a = flat.accessor<T, 2>();
+  auto o = out.accessor<uint8_t, 1>();
+  for (int64_t i = 0; i < flat.size(0); ++i) {
+    int64_t best = 0;
+    T best_score = 0;
+    for (int64_t c = 0; c < flat.size(1); ++c) {
+      const T score = a[i][c] - (offsets.empty() ? T(0) : static_cast<T>(offsets[c]));
+      if (c == 0 || score > best_score) {
+        best = c;
+        best_score = score;
+      }
+    }
+    o[i] = static_cast<uint8_t>(best);
+  }
+}
+}  // namespace
+
+torch::Tensor decide_classes_reference(const torch::Tensor& logits, const std::vector<double>& offsets) {
+  const int64_t C = logits.size(-1);
+  TORCH_CHECK(offsets.empty() || static_cast<int64_t>(offsets.size()) == C, "decide_classes_reference: ",
+              offsets.size(), " offsets for ", C, " classes");
+  const auto flat = logits.reshape({-1, C}).contiguous();
+  auto out = torch::empty({flat.size(0)}, torch::kUInt8);
+  if (flat.scalar_type() == torch::kFloat64) {
+    decide_rows<double>(flat, offsets, out);
+  } else {
+    decide_rows<float>(flat.to(torch::kFloat32), offsets, out);
+  }
+  auto shape = logits.sizes().vec();
+  shape.pop_back();
+  return out.reshape(shape);
+}
+
 namespace {
 BevHistoryOptions history_options(const ExperimentConfig& cfg) {
   BevHistoryOptions o;
@@ -45,6 +90,14 @@ OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNet
   net_->eval();
 }
 
+void OccupancyPredictor::set_decision_offsets(std::vector<double> offsets) {
+  if (!offsets.empty() && static_cast<int64_t>(offsets.size()) != cfg_.model.num_classes) {
+    throw usage_error("OccupancyPredictor: ", offsets.size(), " decision offsets for ", cfg_.model.num_classes,
+                      " classes");
+  }
+  offsets_ = std::move(offsets);
+}
+
 PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   const auto start = std::chrono::steady_clock::now();
   torch::NoGradGuard no_grad;
@@ -58,7 +111,7 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   history_.push(out.bev, ego2global);
   PredictorOutput r;
   r.logits = out.logits;
-  r.semantics = out.logits.argmax(-1).to(torch::kUInt8);
+  r.semantics = decide_classes(out.logits, offsets_);
   r.history_frames = sel.size();
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return r;

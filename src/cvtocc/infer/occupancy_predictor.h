@@ -11,6 +11,7 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <torch/types.h>
 
@@ -31,11 +32,18 @@ struct PredictorFrame {
 };
 
 struct PredictorOutput {
-  torch::Tensor semantics;     ///< uint8 [X, Y, Z], argmax of the logits
+  torch::Tensor semantics;     ///< uint8 [X, Y, Z], the decision: argmax of the logits minus the offsets
   torch::Tensor logits;        ///< float32 [X, Y, Z, C]
   int64_t history_frames = 0;  ///< BEVs the fusion saw (a zero BEV counts)
   double seconds = 0.0;        ///< wall time of push()
 };
+
+/// The decision: argmax over the last dimension of logits − offsets (one offset per class; empty: the plain
+/// argmax), as uint8. Fast path: one fused subtract and argmax.
+torch::Tensor decide_classes(const torch::Tensor& logits, const std::vector<double>& offsets);
+/// The same decision voxel by voxel, class by class, in the logits' precision (float64 stays float64, others are
+/// taken as float32), the first class winning a tie: the reference the tests compare against.
+torch::Tensor decide_classes_reference(const torch::Tensor& logits, const std::vector<double>& offsets);
 
 /// The current frame of a test-mode sample (T = 1).
 PredictorFrame predictor_frame(const Sample& sample);
@@ -48,6 +56,9 @@ class OccupancyPredictor {
   OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net);
 
   void reset() { history_.reset(); }
+  /// Per-class offsets subtracted from the logits before the argmax (decision_offsets() of the config; empty:
+  /// the plain argmax). The logits of the output stay as the network gives them.
+  void set_decision_offsets(std::vector<double> offsets);
   PredictorOutput push(const PredictorFrame& frame);
 
   const BevHistory& history() const { return history_; }
@@ -57,6 +68,7 @@ class OccupancyPredictor {
   ExperimentConfig cfg_;
   OccupancyNetwork net_;
   BevHistory history_;
+  std::vector<double> offsets_;
 };
 
 }  // namespace cvtocc

@@ -64,6 +64,8 @@ StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<cons
 StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts) {
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   OccupancyPredictor predictor(cfg, opts.weights);
+  const auto offsets = decision_offsets(cfg, *manifest);
+  predictor.set_decision_offsets(offsets);
   std::filesystem::create_directories(opts.out);
   std::string latency;
   const auto stats = stream_split(cfg, manifest, opts.split, opts.scene, predictor,
@@ -90,7 +92,8 @@ StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts)
                                   {"weights", opts.weights.string()},
                                   {"dataset", opts.data.string()},
                                   {"split", opts.split},
-                                  {"scene", opts.scene}};
+                                  {"scene", opts.scene},
+                                  {"decision", {{"logit_adjustment", cfg.eval.logit_adjustment}, {"offsets", offsets}}}};
   write_text_atomically(opts.out / "summary.json", summary.dump(2) + "\n");
   return stats;
 }

@@ -16,7 +16,6 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/core/runtime.h"
-#include "cvtocc/data/dataset_stats.h"
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/models/bev_history.h"
@@ -89,9 +88,9 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   // Class weights fitted to the train split (loss.class_weight_power), the same at every (re)start.
   OccupancyLossConfig loss_cfg = cfg.loss;
   if (loss_cfg.class_weight_power > 0) {
-    const auto stats = compute_dataset_stats(*manifest, cfg.train.split, cfg.data.masks, true);
-    loss_cfg.class_weights = power_class_weights(stats.class_counts, loss_cfg.class_weight_power);
-    nlohmann::json w = {{"power", loss_cfg.class_weight_power}, {"class_counts", stats.class_counts},
+    std::vector<int64_t> class_counts;
+    loss_cfg.class_weights = resolved_class_weights(cfg, *manifest, &class_counts);
+    nlohmann::json w = {{"power", loss_cfg.class_weight_power}, {"class_counts", class_counts},
                         {"class_weights", loss_cfg.class_weights}, {"classes", manifest->classes}};
     fs::create_directories(opts.work_dir);
     write_text_atomically(opts.work_dir / "class_weights.json", w.dump(2) + "\n");
