@@ -22,6 +22,26 @@ void write(const fs::path& p, const std::string& text) {
   fs::create_directories(p.parent_path());
   std::ofstream(p) << text;
 }
+
+// A grid file dir/g.yaml of one summary table over `cells` ("name: {config: ...}" lines), and options that
+// plan its tier `full` into dir/runs and dir/records.
+GridSpec planning_grid(const fs::path& dir, const std::string& seeds, const std::vector<std::string>& cells) {
+  std::string text = "name: g\ntiers: {full: {seeds: " + seeds + "}}\ncells:\n", names;
+  for (const auto& c : cells) {
+    text += "  " + c + "\n";
+    names += (names.empty() ? "" : ", ") + c.substr(0, c.find(':'));
+  }
+  write(dir / "g.yaml", text + "tables: {t: {kind: summary, cells: [" + names + "]}}\n");
+  return load_grid_spec(dir / "g.yaml");
+}
+
+RunnerOptions planning_options(const fs::path& dir) {
+  RunnerOptions o;
+  o.tier = "full";
+  o.runs_dir = dir / "runs";
+  o.records_dir = dir / "records";
+  return o;
+}
 }  // namespace
 
 // The runner through the binary on a micro grid: 2 methods × 1 seed × 4 steps on a 3-scene world.
@@ -167,17 +187,9 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
 TEST(Runner, PlansEveryCellsSeedBeforeTheNextSeed) {
   const auto dir = test::temp_dir();
   const std::string configs = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";
-  write(dir / "g.yaml", "name: g\n"
-                        "tiers: {full: {seeds: [0, 1]}}\n"
-                        "cells:\n"
-                        "  a: {config: " + configs + "bevformer_wotsa.yaml}\n"
-                        "  b: {config: " + configs + "warp_concat.yaml}\n"
-                        "tables: {t: {kind: summary, cells: [a, b]}}\n");
-  RunnerOptions o;
-  o.tier = "full";
-  o.runs_dir = dir / "runs";
-  o.records_dir = dir / "records";
-  const auto plan = plan_runs(load_grid_spec(dir / "g.yaml"), o);
+  const auto grid = planning_grid(dir, "[0, 1]", {"a: {config: " + configs + "bevformer_wotsa.yaml}",
+                                                   "b: {config: " + configs + "warp_concat.yaml}"});
+  const auto plan = plan_runs(grid, planning_options(dir));
   ASSERT_EQ(plan.size(), 4u);
   const std::vector<std::pair<std::string, uint64_t>> order = {{"a", 0}, {"b", 0}, {"a", 1}, {"b", 1}};
   for (size_t i = 0; i < 4; ++i) {
@@ -195,16 +207,8 @@ TEST(Runner, PlansEveryCellsSeedBeforeTheNextSeed) {
 TEST(Runner, RecordsFromBeforeANewConfigKeyStayDone) {
   const auto dir = test::temp_dir();
   const std::string config = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/bevformer_wotsa.yaml";
-  write(dir / "g.yaml", "name: g\n"
-                        "tiers: {full: {seeds: [0]}}\n"
-                        "cells:\n"
-                        "  a: {config: " + config + "}\n"
-                        "tables: {t: {kind: summary, cells: [a]}}\n");
-  const auto grid = load_grid_spec(dir / "g.yaml");
-  RunnerOptions o;
-  o.tier = "full";
-  o.runs_dir = dir / "runs";
-  o.records_dir = dir / "records";
+  const auto grid = planning_grid(dir, "[0]", {"a: {config: " + config + "}"});
+  const RunnerOptions o = planning_options(dir);
   const auto planned = plan_runs(grid, o);
   ASSERT_EQ(planned.size(), 1u);
   const PlannedRun& p = planned[0];
