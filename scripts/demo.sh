@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The README's main job on the bundled synthetic default: generate the tiny synthetic dataset, train tiny
-# CVT-Occ for its fixed budget (configs/tiny: 2 epochs, 320 steps), evaluate it on the val scenes beside the
+# CVT-Occ for its fixed budget (configs/tiny: 6 epochs, 960 steps), evaluate it on the val scenes beside the
 # class-prior baseline, render pictures, and print both reports.
 #   scripts/demo.sh [BUILD_DIR] [DEMO_DIR]
 set -euo pipefail
