@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The README's main job on the bundled synthetic default: generate the tiny synthetic dataset, train tiny
-# CVT-Occ for its fixed budget (configs/tiny: 6 epochs, 960 steps), evaluate it on the val scenes beside the
-# class-prior baseline, render pictures, and print both reports.
+# The README's main job on the bundled synthetic default: generate the tiny synthetic dataset (32 scenes, 8 of
+# them val), train tiny CVT-Occ for its fixed budget (configs/tiny: 6 epochs of 160 steps), evaluate it on the
+# val scenes beside the class-prior baseline, render pictures, and print both reports.
 #   scripts/demo.sh [BUILD_DIR] [DEMO_DIR]
 set -euo pipefail
 BUILD_DIR=${1:-build}

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# One recipe probe of docs/results.md §1: train CONFIG on the demo data (work_dirs/demo/data, `make demo` or
-# `cvtocc synth --preset tiny`) with the given --set overrides, evaluate it, print one line of metrics.
+# One recipe probe of docs/results.md §1: train CONFIG on the demo data (DATA, default work_dirs/demo/data from
+# `make demo` or `cvtocc synth --preset tiny`; the probes of §1 ran on the first demo data, which
+# `cvtocc synth --preset tiny --scenes 6` writes) with the given --set overrides, evaluate it, print one line.
 #   scripts/recipe_probe.sh CONFIG NAME [--set key=value ...]     (SEED=0 by default; BUILD_DIR=build)
 set -euo pipefail
 B=${BUILD_DIR:-build}/cvtocc

@@ -25,10 +25,11 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
                   "(6-camera 360° rig)")
       ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
   cmd->add_option("--out,-o", opts->out, "dataset folder to write")->required();
-  cmd->add_option("--scenes", opts->scenes, "number of scenes; default: the preset's (tiny 6, experiment 32, waymo 4)");
+  cmd->add_option("--scenes", opts->scenes, "number of scenes; default: the preset's (tiny 32, experiment 32, waymo 4)");
   cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default: the preset's (40; experiment 80)");
   cmd->add_option("--val-scenes", opts->val_scenes,
-                  "the last N scenes are val; default: the preset's (experiment 8, others a third of the scenes)")
+                  "the last N scenes are val; default: the preset's with its own scene count (tiny 8, experiment 8, others a "
+                  "third), a third of the scenes with any other --scenes")
       ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--preview", opts->preview, "also write preview/<scene>_<frame>.png for every frame; default: off");
   cmd->add_flag("--force", opts->force, "replace an existing non-empty output folder; default: refuse");
@@ -38,7 +39,9 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
     o.out = opts->out;
     o.scenes = opts->scenes > 0 ? opts->scenes : o.preset.scenes;
     o.frames = opts->frames > 0 ? opts->frames : o.preset.frames;
-    o.val_scenes = opts->val_scenes > 0 ? opts->val_scenes : o.preset.val_scenes;
+    // The preset's val count belongs to its scene count; with another --scenes a third of them are val.
+    const bool preset_scenes = o.scenes == o.preset.scenes;
+    o.val_scenes = opts->val_scenes > 0 ? opts->val_scenes : preset_scenes ? o.preset.val_scenes : 0;
     o.seed = globals.seed;
     o.preview = opts->preview;
     o.overwrite = opts->force;

@@ -35,7 +35,8 @@ model:
     pillar_h: 2
     predicter_hidden: 32
   positional_height_rows: 8
-# The small-scale recipe (docs/results.md §1): 6 epochs over the tiny preset's 160 train frames (960 steps), a
+# The small-scale recipe (docs/results.md §1): 6 epochs of 160 steps (960), each epoch the first 160 frames of a
+# fresh shuffle of the tiny preset's 960 train frames (the first demos trained 6 full epochs of 160 frames), a
 # higher LR with a short warmup, the cosine stepped per iteration (the paper steps it per epoch over 8 epochs),
 # and CE-OHEM class weights fitted to the train split's class frequencies with a soft exponent, (n_free / n_c)^0.15
 # (with the official Waymo weights, 3.5-22 against free's 1, the from-scratch model called most free space occupied).
@@ -43,6 +44,7 @@ loss:
   class_weight_power: 0.15
 train:
   epochs: 6
+  epoch_length: 160
   optimizer:
     lr: 2.0e-3
   schedule:

@@ -128,6 +128,28 @@ TEST(Cli, SynthWritesADatasetThatInspectDataAccepts) {
   EXPECT_NE(r.err.find("1 problem(s) found by --check"), std::string::npos) << r.err;
 }
 
+TEST(Cli, SynthValScenesDefaultToThePresetsOwnWithItsSceneCountAndAThirdOtherwise) {
+  const auto dir = cvtocc::test::temp_dir();
+  // The tiny preset (the demo's data): 32 scenes, the last 8 val.
+  Result r = run("synth --preset tiny --frames 1 --out " + (dir / "preset").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("32 scenes x 1 frames"), std::string::npos) << r.out;
+  r = run("inspect-data --data " + (dir / "preset").string());
+  EXPECT_NE(r.out.find("split train: 24 scenes, 24 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("split val: 8 scenes, 8 frames"), std::string::npos) << r.out;
+  // Another scene count: a third are val (the preset's 8 would not fit in 6).
+  r = run("synth --preset tiny --scenes 6 --frames 1 --out " + (dir / "six").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("inspect-data --data " + (dir / "six").string());
+  EXPECT_NE(r.out.find("split train: 4 scenes, 4 frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("split val: 2 scenes, 2 frames"), std::string::npos) << r.out;
+  // --val-scenes wins over both.
+  r = run("synth --preset tiny --scenes 6 --val-scenes 3 --frames 1 --out " + (dir / "three").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("inspect-data --data " + (dir / "three").string());
+  EXPECT_NE(r.out.find("split val: 3 scenes, 3 frames"), std::string::npos) << r.out;
+}
+
 TEST(Cli, BenchSynthReportsFramesPerSecond) {
   const auto dir = cvtocc::test::temp_dir();
   const Result r = run("bench synth --preset tiny --frames 2 --json " + (dir / "b.json").string());

@@ -27,13 +27,17 @@ SynthPreset synth_preset(const std::string& name) {
     p.image_height = 96;
     p.render_factor = 1;
     p.grid.voxel_size = {1.6, 1.6, 0.8};
-    p.scenes = 6;
+    // 24 train and 8 val scenes of 4 s (docs/results.md §1): with the 4 train scenes of the first demos the model
+    // learnt its training scenes and over-predicted occupied space on unseen ones, and 2 val scenes were too few
+    // to measure it (the scores moved by 3 points of Non-Free IoU between two pairs of val scenes).
+    p.scenes = 32;
+    p.val_scenes = 8;
     p.frames = 40;
     p.camera_stride = 2;
     p.lidar.beams = 32;
     p.lidar.azimuths = 512;
   } else if (name == "experiment") {
-    // The tiny rig and grid (the compute budget of docs/results.md), more and longer scenes: 24 train and 8 val
+    // The tiny rig and grid (the compute budget of docs/results.md), longer scenes: 24 train and 8 val
     // scenes (the profile cycle puts 4 fast and 4 slow ones in val) of 8 s each, so that the paper's 3 s history
     // span fits with room to spare, and denser parked rows for occlusion and parallax.
     p = synth_preset("tiny");

@@ -18,16 +18,17 @@ struct SynthPreset {
   int64_t image_width = 160, image_height = 96;  ///< file size of the tallest cameras
   int render_factor = 1;   ///< images are rendered at 1/factor of the file size and upsampled (bilinear)
   GridConfig grid;
-  int scenes = 6, frames = 40;  ///< defaults of --scenes and --frames
-  int val_scenes = 0;           ///< default of --val-scenes: the last scenes are val (0 = a third of the scenes)
+  int scenes = 32, frames = 40;  ///< defaults of --scenes and --frames
+  int val_scenes = 0;           ///< default of --val-scenes with the preset's scene count (0 = a third of the scenes)
   double parked_probability = 0.5;  ///< chance of a parked vehicle at each curb slot (denser rows: more occlusion)
   int camera_stride = 2;        ///< camera-visibility rays: one per stride x stride rendered pixels
   LidarModel lidar;
 };
 
-/// "tiny" (the demo's data: 5 cameras at 96x160 / 66x160, 50 x 50 x 8 voxels of 1.6 x 1.6 x 0.8 m),
+/// "tiny" (the demo's data: 5 cameras at 96x160 / 66x160, 50 x 50 x 8 voxels of 1.6 x 1.6 x 0.8 m, 32 scenes of
+/// 40 frames, 8 of them val),
 /// "experiment" (the world of docs/results.md: the tiny rig and grid, 32 scenes of 80 frames, 8 of them val
-/// (4 fast, 4 slow), denser parked rows),
+/// (4 fast, 4 slow; the median speed split), denser parked rows),
 /// "waymo" (paper scale: 1280x1920 / 886x1920 files rendered at 640x960, 200 x 200 x 16 at 0.4 m),
 /// "nuscenes" (6 cameras at 900x1600 rendered at 450x800, 200 x 200 x 16). Throws a usage Error otherwise.
 SynthPreset synth_preset(const std::string& name);
