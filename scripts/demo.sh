@@ -11,7 +11,7 @@ CONFIG=configs/tiny/cvtocc.yaml
 start=$(date +%s)
 
 "$CVTOCC" synth --preset tiny --out "$DEMO_DIR/data" --force
-"$CVTOCC" train --config "$CONFIG" --data "$DEMO_DIR/data" --work-dir "$DEMO_DIR/train" --log-level warn
+"$CVTOCC" train --config "$CONFIG" --data "$DEMO_DIR/data" --work-dir "$DEMO_DIR/train" --force --log-level warn
 "$CVTOCC" eval --config "$CONFIG" --data "$DEMO_DIR/data" --ckpt "$DEMO_DIR/train/model.safetensors" \
   --out "$DEMO_DIR/eval/cvtocc" --method "tiny CVT-Occ" --save-predictions --log-level warn > /dev/null
 "$CVTOCC" baseline --config "$CONFIG" --data "$DEMO_DIR/data" --out "$DEMO_DIR/class_prior" --fit-split train --split val

@@ -23,6 +23,10 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
                   "output folder: config.yaml, train.jsonl, checkpoints/, model.safetensors")->required();
   cmd->add_flag("--resume", opts->train.resume,
                 "continue from WORK_DIR/checkpoints/latest.safetensors; default: start afresh");
+  cmd->add_flag("--force", opts->train.overwrite,
+                "start afresh in a WORK_DIR that holds an earlier run, replacing its weights, checkpoints and log; "
+                "default: refuse")
+      ->excludes(cmd->get_option("--resume"));
   cmd->add_option("--abort-after-step", opts->train.abort_after_step,
                   "testing: kill the process right after this step, as a crash would; default: 0 (never)");
   cmd->callback([opts, &globals]() {

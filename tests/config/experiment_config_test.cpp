@@ -1,11 +1,15 @@
 #include "cvtocc/config/experiment_config.h"
 
+#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
+#include <map>
 
 #include <gtest/gtest.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/models/occupancy_network.h"
 #include "../test_util.h"
 
 namespace cvtocc {
@@ -71,6 +75,57 @@ TEST(ExperimentConfig, LogitAdjustmentOffsets) {
     msg = test::error_message([&] { load_experiment_config("", {bad}); });
     EXPECT_NE(msg.find("logit_adjustment"), std::string::npos) << bad << ": " << msg;
   }
+}
+
+// Loss options out of their range are refused where they are read, naming the key (they used to train on).
+TEST(ExperimentConfig, LossOptionsOutOfRangeAreRefused) {
+  const std::pair<const char*, const char*> cases[] = {
+      {"loss.top_weight=-1", "--set: loss.top_weight: must be non-negative"},
+      {"loss.focal_gamma=-2", "--set: loss.focal_gamma: must be non-negative"},
+      {"loss.focal_alpha=1.5", "--set: loss.focal_alpha: must be in [0, 1]"},
+      {"loss.class_weights=[1, -0.5, 1]", "--set: loss.class_weights: must be non-negative"},
+      {"loss.refine_weight=.inf", "--set: loss.refine_weight: expected a finite number, got '.inf'"},
+      {"train.optimizer.lr=.nan", "--set: train.optimizer.lr: expected a finite number, got '.nan'"},
+  };
+  for (const auto& [set, expect] : cases) {
+    EXPECT_EQ(test::error_message([&] { load_experiment_config("", {set}); }), expect) << set;
+  }
+  EXPECT_NO_THROW(load_experiment_config("", {"loss.top_weight=0", "loss.focal_alpha=1", "loss.class_weights=[]"}));
+}
+
+// Every config the repository ships loads, validates, survives the round trip through its resolved text, and
+// builds its network; the paper configs' fusion modules have the official parameter counts (spec §6).
+TEST(ExperimentConfig, EveryShippedConfigLoadsAndBuildsItsNetwork) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> files;
+  for (const auto& e : fs::recursive_directory_iterator(fs::path(CVTOCC_SOURCE_DIR) / "configs")) {
+    if (e.path().extension() == ".yaml") files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end());
+  ASSERT_GE(files.size(), 16u);
+  // Parameters under the fusion module's prefix, by config (the official CostVolume and ConcatConv).
+  const std::map<std::string, std::pair<std::string, int64_t>> official = {
+      {"cvtocc_waymo.yaml", {"pts_bbox_head.transformer.costvolume.resnet.", 2545636}},
+      {"warp_concat_waymo.yaml", {"pts_bbox_head.transformer.concatconv.resnet.", 10880}},
+  };
+  int checked = 0;
+  for (const auto& f : files) {
+    SCOPED_TRACE(f.string());
+    ExperimentConfig cfg;
+    ASSERT_NO_THROW(cfg = load_experiment_config(f));
+    const std::string yaml = experiment_config_yaml(cfg);
+    EXPECT_EQ(experiment_config_yaml(parse_experiment_config(yaml, f.string())), yaml);
+    const OccupancyNetwork net(cfg.model, cfg.grid);
+    const auto it = official.find(f.filename().string());
+    if (it == official.end()) continue;
+    int64_t n = 0;
+    for (const auto& p : net->named_parameters()) {
+      if (p.key().rfind(it->second.first, 0) == 0) n += p.value().numel();
+    }
+    EXPECT_EQ(n, it->second.second);
+    ++checked;
+  }
+  EXPECT_EQ(checked, 2);
 }
 
 }  // namespace

@@ -1,6 +1,11 @@
 #include "cvtocc/core/atomic_file.h"
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <fstream>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -40,6 +45,88 @@ TEST(AtomicFile, FailedWriterLeavesTheOldFileAndNoTemporary) {
                Error);
   EXPECT_EQ(read_text_file(target), "old");
   EXPECT_EQ(count_files(dir), 1u);
+}
+
+// The pid of a process that has exited and been reaped: no process runs under it (until the pid is reused).
+pid_t dead_pid() {
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  return child;
+}
+
+// A kill during a write leaves a temporary; the next write of the same file removes it, and leaves the
+// temporaries of live writers, other files' and other names alone.
+TEST(AtomicFile, TheNextWriteRemovesTheTemporariesOfKilledWriters) {
+  const auto dir = test::temp_dir();
+  const std::string dead = std::to_string(dead_pid()), live = std::to_string(::getpid());
+  const std::vector<std::string> names = {".latest.safetensors.tmp." + dead + ".3",
+                                          ".latest.safetensors.tmp." + live + ".999", ".other.json.tmp." + dead + ".0",
+                                          ".latest.safetensors.tmp.x1", "notes.txt"};
+  for (const auto& name : names) {
+    std::ofstream(dir / name) << "half";
+  }
+  write_text_atomically(dir / "latest.safetensors", "new");
+  EXPECT_EQ(read_text_file(dir / "latest.safetensors"), "new");
+  EXPECT_FALSE(fs::exists(dir / (".latest.safetensors.tmp." + dead + ".3")));
+  EXPECT_TRUE(fs::exists(dir / (".latest.safetensors.tmp." + live + ".999")));
+  EXPECT_TRUE(fs::exists(dir / (".other.json.tmp." + dead + ".0")));
+  EXPECT_TRUE(fs::exists(dir / ".latest.safetensors.tmp.x1"));
+  EXPECT_TRUE(fs::exists(dir / "notes.txt"));
+  // Folders too (a killed synth's partial dataset), by an explicit call.
+  fs::create_directories(dir / (".data.partial-" + dead) / "images");
+  fs::create_directories(dir / (".data.partial-" + live));
+  remove_stale_temporaries(dir, ".data.partial-");
+  EXPECT_FALSE(fs::exists(dir / (".data.partial-" + dead)));
+  EXPECT_TRUE(fs::exists(dir / (".data.partial-" + live)));
+}
+
+TEST(StagedFolder, CommitMovesEveryFileIntoPlaceAndKeepsOthers) {
+  const auto dir = test::temp_dir();
+  const fs::path out = dir / "pred";
+  fs::create_directories(out / "a");
+  std::ofstream(out / "a" / "000.npz") << "old";
+  std::ofstream(out / "keep.txt") << "keep";
+  {
+    StagedFolder staged(out);
+    EXPECT_EQ(staged.path().parent_path(), dir);
+    EXPECT_EQ(staged.path().filename().string().rfind(".pred.partial-", 0), 0u) << staged.path();
+    fs::create_directories(staged.path() / "a");
+    fs::create_directories(staged.path() / "b");
+    write_text_atomically(staged.path() / "a" / "000.npz", "new");
+    write_text_atomically(staged.path() / "b" / "001.npz", "b1");
+    // Nothing is visible before the commit.
+    EXPECT_EQ(read_text_file(out / "a" / "000.npz"), "old");
+    EXPECT_FALSE(fs::exists(out / "b"));
+    staged.commit();
+    EXPECT_FALSE(fs::exists(staged.path()));
+  }
+  EXPECT_EQ(read_text_file(out / "a" / "000.npz"), "new");
+  EXPECT_EQ(read_text_file(out / "b" / "001.npz"), "b1");
+  EXPECT_EQ(read_text_file(out / "keep.txt"), "keep");
+  EXPECT_EQ(count_files(dir), 1u);  // no partial folder left beside it
+}
+
+TEST(StagedFolder, AFailureBeforeTheCommitLeavesNothingAndAKilledOneIsCleanedUp) {
+  const auto dir = test::temp_dir();
+  const fs::path out = dir / "pred";
+  try {
+    StagedFolder staged(out);
+    write_text_atomically(staged.path() / "s" / "000.npz", "half");
+    throw input_error("frame 1: broken image");
+  } catch (const Error&) {
+  }
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_EQ(count_files(dir), 0u);
+  // A killed writer's partial folder goes when the next writer of the same destination starts.
+  const std::string dead = std::to_string(dead_pid());
+  fs::create_directories(dir / (".pred.partial-" + dead) / "s");
+  std::ofstream(dir / (".pred.partial-" + dead) / "s" / "000.npz") << "half";
+  StagedFolder next(out);
+  EXPECT_FALSE(fs::exists(dir / (".pred.partial-" + dead)));
+  next.commit();
+  EXPECT_TRUE(fs::is_directory(out));
 }
 
 TEST(AtomicFile, ReadingAMissingFileNamesIt) {

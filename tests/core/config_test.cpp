@@ -173,10 +173,48 @@ TEST(Config, WrongTypesAreRejected) {
       {"inner:\n  voxel: [1, 2]\n", "test.yaml: inner.voxel: expected a list of 3 numbers, got 2"},
       {"inner:\n  channels: 0\n", "test.yaml: inner.channels: must be positive"},
       {"count: 99999999999\n", "test.yaml: count: value 99999999999 does not fit a 32-bit integer"},
+      // Non-finite numbers: YAML's spellings, strtod's and an overflow.
+      {"rate: .inf\n", "test.yaml: rate: expected a finite number, got '.inf'"},
+      {"rate: -.inf\n", "test.yaml: rate: expected a finite number, got '-.inf'"},
+      {"rate: .nan\n", "test.yaml: rate: expected a finite number, got '.nan'"},
+      {"rate: nan\n", "test.yaml: rate: expected a finite number, got 'nan'"},
+      {"rate: 1e999\n", "test.yaml: rate: expected a finite number, got '1e999'"},
+      {"inner:\n  scales: [0.8, .nan, .inf]\n", "test.yaml: inner.scales: item 1: expected a finite number, got '.nan'"},
+      {"inner:\n  voxel: [1, 2, -inf]\n", "test.yaml: inner.voxel: item 2: expected a finite number, got '-inf'"},
   };
   for (const auto& c : cases) {
     const std::string msg = test::error_message([&] { from_text(c.yaml); });
     EXPECT_EQ(msg, c.expect) << c.yaml;
+  }
+}
+
+TEST(Config, DuplicateKeysAndSelfContainingAliasesAreRejected) {
+  struct Case {
+    const char* yaml;
+    const char* expect;
+  };
+  const Case cases[] = {
+      {"rate: 1\nrate: 2\n", "test.yaml: duplicate key 'rate' at line 2"},
+      {"name: a\ninner:\n  channels: 1\n  channels: 2\n", "test.yaml: duplicate key 'inner.channels' at line 4"},
+      {"inner: {channels: 1, scales: [1], channels: 1}\n", "test.yaml: duplicate key 'inner.channels' at line 1"},
+      {"offsets: &a [1, *a]\n", "test.yaml: offsets[1] contains itself (a YAML alias to its own anchor) at line 1"},
+      {"inner: &i {channels: *i}\n", "test.yaml: inner.channels contains itself (a YAML alias to its own anchor) at line 1"},
+      {"? [a]\n: 1\n", "test.yaml: the top level: expected scalar keys, got a list at line 1"},
+  };
+  for (const auto& c : cases) {
+    const std::string msg = test::error_message([&] { from_text(c.yaml); });
+    EXPECT_EQ(msg, c.expect) << c.yaml;
+  }
+  // An alias that does not contain itself is an ordinary value.
+  const auto cfg = from_text("offsets: &o [4, 5]\ninner:\n  scales: *o\n");
+  EXPECT_EQ(cfg.inner.scales, (std::vector<double>{4, 5}));
+  // The same checks for --set values, as usage errors.
+  try {
+    from_text("", {"inner={channels: 1, channels: 2}"});
+    ADD_FAILURE() << "a duplicate key in --set was accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::Usage);
+    EXPECT_EQ(std::string(e.what()), "--set inner={channels: 1, channels: 2}: duplicate key 'inner.channels' at line 1");
   }
 }
 

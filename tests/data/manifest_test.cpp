@@ -53,6 +53,18 @@ TEST(Manifest, ValidationErrorsNameThePlace) {
   check([](auto& j) { j["label_format"] = "kitti"; }, "expected occ3d-waymo or occ3d-nuscenes, got 'kitti'");
   check([](auto& j) { j["scenes"][0]["frames"][0]["cameras"][0]["image_size"] = {0, 10}; },
         "camera FRONT: image_size: expected positive [width, height]");
+  check([](auto& j) { j["free_label"] = 0; }, "m.json: free_label: must be the last class (15 of 16 names), got 0");
+  check([](auto& j) { j["free_label"] = 16; }, "m.json: free_label: must index into classes (16 names)");
+  {
+    // JSON has no infinity; an overflowing literal is refused by the parser, naming the file.
+    auto j = base;
+    j["grid"]["voxel_size"][0] = 123456.5;
+    std::string text = j.dump();
+    text.replace(text.find("123456.5"), 8, "1e999");
+    const std::string msg = test::error_message([&] { parse_manifest(text, "m.json", dir); });
+    EXPECT_NE(msg.find("m.json: not valid JSON"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("number overflow parsing '1e999'"), std::string::npos) << msg;
+  }
   EXPECT_NE(test::error_message([&] { parse_manifest("{", "m.json", dir); }).find("m.json: not valid JSON"),
             std::string::npos);
   EXPECT_NE(test::error_message([&] { load_manifest(dir / "nowhere"); }).find("no such dataset folder or manifest file"),

@@ -391,6 +391,7 @@ TEST(StateDict, StrictLoadingRoundTripsAndListsEveryProblem) {
   bad.emplace_back("img_backbone.extra.weight", torch::zeros(1));  // unknown
   for (auto& [k, v] : bad) {
     if (k == "pts_bbox_head.transformer.level_embeds") v = torch::zeros({3, 64});  // mis-shaped
+    if (k == "pts_bbox_head.transformer.cams_embeds") v = v.to(torch::kFloat64);    // mis-typed
   }
   try {
     load_state_dict_strict(*b, bad, "weights.safetensors");
@@ -401,6 +402,13 @@ TEST(StateDict, StrictLoadingRoundTripsAndListsEveryProblem) {
     EXPECT_NE(m.find("1 unknown: img_backbone.extra.weight"), std::string::npos) << m;
     EXPECT_NE(m.find("1 missing: " + sd.front().first), std::string::npos) << m;
     EXPECT_NE(m.find("pts_bbox_head.transformer.level_embeds (file [3, 64], model [4, 64])"), std::string::npos) << m;
+    EXPECT_NE(m.find("1 mis-typed: pts_bbox_head.transformer.cams_embeds (file Double, model Float)"), std::string::npos)
+        << m;
+  }
+  // Nothing was copied: the failed load left the model as it was.
+  for (const auto& [k, v] : state_dict(*b)) {
+    const auto it = std::find_if(sd.begin(), sd.end(), [&](const auto& e) { return e.first == k; });
+    EXPECT_TRUE(torch::equal(it->second, v)) << k;
   }
 }
 

@@ -156,6 +156,61 @@ class Pipeline(unittest.TestCase):
         self.assertNotEqual(p.returncode, 0)
         self.assertIn("latest.safetensors", p.stderr)
 
+    def test_5_work_folders_are_not_replaced_or_touched_by_a_failed_start(self):
+        # A copy of the finished run of test_1, so that the other tests keep theirs.
+        work = os.path.join(self.tmp, "earlier")
+        shutil.copytree(self.work, work)
+        def snapshot():
+            out = {}
+            for dp, _, fs in os.walk(work):
+                for f in fs:
+                    with open(os.path.join(dp, f), "rb") as fh:
+                        out[os.path.relpath(os.path.join(dp, f), work)] = fh.read()
+            return out
+        before = snapshot()
+        # A fresh run into it is refused without --force, with one line naming the folder.
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, ok=False)
+        self.assertEqual(p.returncode, 1)
+        self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
+        self.assertIn(work + ": holds an earlier training run", p.stderr)
+        self.assertIn("--resume", p.stderr)
+        self.assertEqual(snapshot(), before)
+        # A resume whose checkpoint does not fit the config fails before config.yaml or the log are rewritten.
+        p = run("train", "--config", WOTSA, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume", ok=False)
+        self.assertEqual(p.returncode, 1)
+        self.assertIn("latest.safetensors", p.stderr)
+        self.assertEqual(snapshot(), before)
+        # --force and --resume exclude each other; --force starts afresh and leaves no earlier checkpoint behind.
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, "--force", "--resume", ok=False)
+        self.assertEqual(p.returncode, 2)
+        run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, "--force",
+            "--set", "train.max_iters=2", "--set", "train.checkpoint_interval=0")
+        self.assertEqual(sorted(losses(work)), [1, 2])
+        self.assertEqual(sorted(os.listdir(os.path.join(work, "checkpoints"))), ["latest.safetensors"])
+
+    def test_6_a_stream_that_fails_halfway_leaves_no_prediction_files(self):
+        # A copy of the dataset whose val scene has a broken image in its last frame.
+        data = os.path.join(self.tmp, "broken_data")
+        shutil.copytree(self.data, data)
+        with open(os.path.join(data, "manifest.json")) as f:
+            manifest = json.load(f)
+        scene = [s for s in manifest["scenes"] if s["split"] == "val"][0]
+        image = os.path.join(data, scene["frames"][-1]["cameras"][0]["image"])
+        with open(image, "wb") as f:
+            f.write(b"\x89PNG broken")
+        ckpt = os.path.join(self.work, "model.safetensors")
+        for args, out in ((["infer", "--scene", scene["name"]], "infer_broken"),
+                          (["eval", "--save-predictions"], "eval_broken")):
+            out = os.path.join(self.tmp, out)
+            p = run(args[0], "--config", CONFIG, "--data", data, "--ckpt", ckpt, "--out", out, *args[1:], ok=False)
+            self.assertEqual(p.returncode, 1, p.stderr)
+            lines = [l for l in p.stderr.strip().splitlines() if not l.startswith("stream [")]  # the progress bar
+            self.assertEqual(len(lines), 1, p.stderr)
+            self.assertIn(image + ": not a readable image", lines[0])
+            written = [f for dp, _, fs in os.walk(out) for f in fs] if os.path.exists(out) else []
+            self.assertEqual(written, [], f"{args[0]} left {written}")
+            self.assertEqual([n for n in os.listdir(self.tmp) if ".partial-" in n], [])
+
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()

@@ -1,5 +1,6 @@
 #include "cvtocc/core/atomic_file.h"
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -13,14 +14,31 @@
 namespace cvtocc {
 namespace fs = std::filesystem;
 
+void remove_stale_temporaries(const fs::path& dir, const std::string& prefix) {
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() <= prefix.size() || name.compare(0, prefix.size(), prefix) != 0) continue;
+    std::size_t i = prefix.size();
+    long long pid = 0;
+    while (i < name.size() && name[i] >= '0' && name[i] <= '9' && pid < (1LL << 40)) pid = pid * 10 + (name[i++] - '0');
+    if (i == prefix.size() || (i < name.size() && name[i] != '.') || pid <= 0 || pid > (1LL << 31)) continue;
+    const bool alive = ::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM;
+    if (alive) continue;
+    std::error_code ignored;
+    fs::remove_all(it->path(), ignored);
+  }
+}
+
 void write_atomically(const fs::path& path, const std::function<void(const fs::path& tmp)>& write) {
   static std::atomic<unsigned> counter{0};
   const fs::path parent = path.has_parent_path() ? path.parent_path() : fs::path(".");
   std::error_code ec;
   fs::create_directories(parent, ec);
   if (ec) throw input_error(parent.string(), ": cannot create folder: ", ec.message());
-  const fs::path tmp = parent / ("." + path.filename().string() + ".tmp." + std::to_string(::getpid()) + "." +
-                                 std::to_string(counter++));
+  const std::string tmp_prefix = "." + path.filename().string() + ".tmp.";
+  remove_stale_temporaries(parent, tmp_prefix);
+  const fs::path tmp = parent / (tmp_prefix + std::to_string(::getpid()) + "." + std::to_string(counter++));
   try {
     write(tmp);
   } catch (...) {
@@ -34,6 +52,53 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
     fs::remove(tmp, ignored);
     throw input_error(path.string(), ": cannot write: ", ec.message());
   }
+}
+
+StagedFolder::StagedFolder(fs::path final) : final_(std::move(final)) {
+  while (final_.has_parent_path() && final_.filename().empty()) final_ = final_.parent_path();  // "out/" -> "out"
+  const fs::path parent = final_.has_parent_path() ? final_.parent_path() : fs::path(".");
+  std::error_code ec;
+  fs::create_directories(parent, ec);
+  if (ec) throw input_error(parent.string(), ": cannot create folder: ", ec.message());
+  const std::string prefix = "." + final_.filename().string() + ".partial-";
+  remove_stale_temporaries(parent, prefix);
+  staging_ = parent / (prefix + std::to_string(::getpid()));
+  fs::remove_all(staging_, ec);
+  fs::create_directories(staging_, ec);
+  if (ec) throw input_error(staging_.string(), ": cannot create folder: ", ec.message());
+}
+
+StagedFolder::~StagedFolder() {
+  if (committed_) return;
+  std::error_code ignored;
+  fs::remove_all(staging_, ignored);
+}
+
+namespace {
+// Moves every file under `from` to the same relative place under `to`, creating folders.
+void move_tree(const fs::path& from, const fs::path& to) {
+  fs::create_directories(to);
+  for (const auto& e : fs::directory_iterator(from)) {
+    const fs::path dest = to / e.path().filename();
+    if (e.is_directory() && !fs::is_symlink(e.path())) {
+      move_tree(e.path(), dest);
+    } else {
+      fs::rename(e.path(), dest);
+    }
+  }
+}
+}  // namespace
+
+void StagedFolder::commit() {
+  CVTOCC_INTERNAL_CHECK(!committed_, "StagedFolder::commit called twice");
+  try {
+    move_tree(staging_, final_);
+  } catch (const fs::filesystem_error& e) {
+    throw input_error(final_.string(), ": cannot move the finished outputs into place: ", e.code().message());
+  }
+  committed_ = true;
+  std::error_code ignored;
+  fs::remove_all(staging_, ignored);
 }
 
 void write_text_atomically(const fs::path& path, std::string_view text) {

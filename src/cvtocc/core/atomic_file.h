@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <functional>
+#include <string>
 #include <string_view>
 
 namespace cvtocc {
@@ -13,6 +14,32 @@ namespace cvtocc {
 /// destination is left as it was, and the exception propagates. Creates the parent folder if needed.
 void write_atomically(const std::filesystem::path& path,
                       const std::function<void(const std::filesystem::path& tmp)>& write);
+
+/// Removes what killed writers left in `dir`: the entries named `prefix` + a process id (+ anything after a
+/// '.') whose process no longer runs on this machine. Temporaries of live processes, this one included, are
+/// kept. write_atomically calls it for its destination's temporaries, so a checkpoint write cut short by a kill
+/// is cleaned up by the next write of the same file.
+void remove_stale_temporaries(const std::filesystem::path& dir, const std::string& prefix);
+
+/// A folder of outputs written file by file and published only when all of it is written: the files go to a
+/// hidden sibling, `.<name>.partial-<pid>` (path()), and commit() moves them into `final` (creating it; files
+/// already there under other names are kept, same names are replaced). Without commit() (an exception) the
+/// destructor removes the partial folder and `final` is left as it was; a killed process's partial folder is
+/// removed by the next StagedFolder of the same destination.
+class StagedFolder {
+ public:
+  explicit StagedFolder(std::filesystem::path final);
+  ~StagedFolder();
+  StagedFolder(const StagedFolder&) = delete;
+  StagedFolder& operator=(const StagedFolder&) = delete;
+  /// Where to write the files.
+  const std::filesystem::path& path() const { return staging_; }
+  void commit();
+
+ private:
+  std::filesystem::path final_, staging_;
+  bool committed_ = false;
+};
 
 /// write_atomically for a string (a report, a config, a manifest).
 void write_text_atomically(const std::filesystem::path& path, std::string_view text);

@@ -93,6 +93,41 @@ void merge(YAML::Node dst, const YAML::Node& src, const std::string& prefix, Pro
   }
 }
 
+/// Rejects what YAML allows but a config cannot mean: a key given twice in one mapping (yaml-cpp would keep one
+/// of them without a word), a non-scalar key, and a node that contains itself through an alias to its own
+/// anchor (`a: &x [*x]`, which no merge or reader could walk to its end).
+void check_tree(const YAML::Node& node, const std::string& path, const std::string& origin,
+                std::vector<YAML::Node>& enclosing) {
+  if (!node.IsMap() && !node.IsSequence()) return;
+  for (const auto& e : enclosing) {
+    if (e.is(node)) {
+      throw input_error(origin, ": ", path.empty() ? "the top level" : path,
+                        " contains itself (a YAML alias to its own anchor) at line ", node.Mark().line + 1);
+    }
+  }
+  enclosing.push_back(node);
+  if (node.IsMap()) {
+    std::set<std::string> seen;
+    for (const auto& kv : node) {
+      if (!kv.first.IsScalar()) {
+        throw input_error(origin, ": ", path.empty() ? "the top level" : path, ": expected scalar keys, got a ",
+                          kv.first.IsMap() ? "mapping" : "list", " at line ", kv.first.Mark().line + 1);
+      }
+      const std::string key = kv.first.Scalar();
+      const std::string child = join_key(path, key);
+      if (!seen.insert(key).second) {
+        throw input_error(origin, ": duplicate key '", child, "' at line ", kv.first.Mark().line + 1);
+      }
+      check_tree(kv.second, child, origin, enclosing);
+    }
+  } else {
+    for (std::size_t i = 0; i < node.size(); ++i) {
+      check_tree(node[i], path + "[" + std::to_string(i) + "]", origin, enclosing);
+    }
+  }
+  enclosing.pop_back();
+}
+
 YAML::Node parse_yaml(const std::string& text, const std::string& origin) {
   YAML::Node node;
   try {
@@ -103,6 +138,8 @@ YAML::Node parse_yaml(const std::string& text, const std::string& origin) {
   }
   if (!node || node.IsNull()) return YAML::Node(YAML::NodeType::Map);
   if (!node.IsMap()) throw input_error(origin, ": expected a mapping of keys at the top level");
+  std::vector<YAML::Node> enclosing;
+  check_tree(node, "", origin, enclosing);
   return node;
 }
 
@@ -217,8 +254,16 @@ class Reader : public ConfigVisitor {
   void value(const char* key, int64_t& v, const char* doc) override {
     scalar(key, "an integer", [&](const std::string& s) { return parse_int(s, v); });
   }
+  // Every number of a config is finite: no option means anything at .inf or .nan, and a learning rate, a loss
+  // weight or a scale of either would run to the end and report wrong numbers.
   void value(const char* key, double& v, const char* doc) override {
-    scalar(key, "a number", [&](const std::string& s) { return parse_double(s, v); });
+    std::string nonfinite;
+    scalar(key, "a number", [&](const std::string& s) {
+      if (!parse_double(s, v)) return false;
+      if (!std::isfinite(v)) nonfinite = s;
+      return true;
+    });
+    if (!nonfinite.empty()) fail(key, "expected a finite number, got '" + nonfinite + "'");
   }
   void value(const char* key, std::string& v, const char* doc) override {
     scalar(key, "a string", [&](const std::string& s) { return v = s, true; });
@@ -227,7 +272,17 @@ class Reader : public ConfigVisitor {
     list(key, "integers", v, [](const std::string& s, int64_t& x) { return parse_int(s, x); });
   }
   void value(const char* key, std::vector<double>& v, const char* doc) override {
-    list(key, "numbers", v, [](const std::string& s, double& x) { return parse_double(s, x); });
+    std::string nonfinite;
+    std::size_t item = 0;
+    list(key, "numbers", v, [&](const std::string& s, double& x) {
+      if (!parse_double(s, x)) return false;
+      if (!std::isfinite(x) && nonfinite.empty()) nonfinite = s;
+      if (nonfinite.empty()) ++item;
+      return true;
+    });
+    if (!nonfinite.empty()) {
+      fail(key, "item " + std::to_string(item) + ": expected a finite number, got '" + nonfinite + "'");
+    }
   }
   void value(const char* key, std::vector<std::string>& v, const char* doc) override {
     list(key, "strings", v, [](const std::string& s, std::string& x) { return x = s, true; });
@@ -448,6 +503,12 @@ void ConfigDocument::set(const std::string& assignment) {
     value = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw usage_error("--set ", assignment, ": invalid YAML value: ", e.msg);
+  }
+  try {
+    std::vector<YAML::Node> enclosing;
+    check_tree(value, path, "--set " + assignment, enclosing);
+  } catch (const Error& e) {
+    throw usage_error(e.message());
   }
   std::vector<std::string> parts;
   for (std::size_t start = 0;;) {

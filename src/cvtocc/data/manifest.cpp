@@ -168,6 +168,11 @@ Manifest parse_manifest(const std::string& text, const std::string& what, const 
   if (m.classes.size() < 2 || m.free_label < 0 || m.free_label >= static_cast<int64_t>(m.classes.size())) {
     top.fail("free_label", "must index into classes (" + std::to_string(m.classes.size()) + " names)");
   }
+  // Occ3D puts free last, and so do cvtocc's losses, metrics and prediction files.
+  if (m.free_label != static_cast<int64_t>(m.classes.size()) - 1) {
+    top.fail("free_label", "must be the last class (" + std::to_string(m.classes.size() - 1) + " of " +
+                               std::to_string(m.classes.size()) + " names), got " + std::to_string(m.free_label));
+  }
   m.cameras = top.strings("cameras");
   if (m.cameras.empty()) top.fail("cameras", "expected at least one camera");
   const auto& scenes = top.at("scenes");

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/infer/prediction_files.h"
@@ -39,13 +40,15 @@ int64_t write_class_prior_predictions(const Manifest& manifest, const std::strin
                " levels, got ", prior.size());
   const auto levels = torch::tensor(prior, torch::kLong).to(torch::kUInt8);
   const auto volume = levels.view({1, 1, -1}).expand({grid.size_x(), grid.size_y(), grid.size_z()}).contiguous();
+  StagedFolder staged(pred_dir);  // all or nothing
   int64_t n = 0;
   for (const Scene* s : manifest.scenes_of(split)) {
     for (const Frame& f : s->frames) {
-      write_prediction(prediction_path(pred_dir, s->name, f.index), volume);
+      write_prediction(prediction_path(staged.path(), s->name, f.index), volume);
       ++n;
     }
   }
+  staged.commit();
   return n;
 }
 

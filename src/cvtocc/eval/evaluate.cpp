@@ -1,9 +1,11 @@
 #include "cvtocc/eval/evaluate.h"
 
 #include <cmath>
+#include <optional>
 
 #include <torch/torch.h>
 
+#include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/eval/occupancy_evaluator.h"
@@ -48,12 +50,14 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
       sweep.emplace_back(*manifest, cfg.eval, cfg.data.masks);
     }
     const auto pred_out = opts.out / "predictions";
+    std::optional<StagedFolder> staged;  // all or nothing: moved into pred_out once every frame is written
+    if (opts.save_predictions) staged.emplace(pred_out);
     int64_t unlabelled = 0;
     const auto stats = stream_split(
         cfg, manifest, cfg.eval.split, "", predictor,
         [&](const Sample& s, const PredictorOutput& out) {
           if (opts.save_predictions) {
-            write_prediction(prediction_path(pred_out, s.scenes.back(), s.frame_indices.back()), out.semantics);
+            write_prediction(prediction_path(staged->path(), s.scenes.back(), s.frame_indices.back()), out.semantics);
           }
           if (!s.semantics.defined()) {
             ++unlabelled;
@@ -65,6 +69,7 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
           }
         },
         opts.progress_bar);
+    if (staged) staged->commit();
     extra["unlabelled_frames"] = unlabelled;
     extra["decision"] = {{"logit_adjustment", cfg.eval.logit_adjustment}, {"offsets", offsets}};
     if (!weights.empty()) extra["decision"]["class_weights"] = weights;

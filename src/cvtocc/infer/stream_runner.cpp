@@ -66,13 +66,14 @@ StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts)
   OccupancyPredictor predictor(cfg, opts.weights);
   const auto offsets = decision_offsets(cfg, *manifest);
   predictor.set_decision_offsets(offsets);
-  std::filesystem::create_directories(opts.out);
+  // All or nothing: the files go to a partial folder that is moved into opts.out once the stream has finished.
+  StagedFolder staged(opts.out);
   std::string latency;
   const auto stats = stream_split(cfg, manifest, opts.split, opts.scene, predictor,
                                   [&](const Sample& s, const PredictorOutput& out) {
                                     const auto& scene = s.scenes.back();
                                     const int64_t frame = s.frame_indices.back();
-                                    write_prediction(prediction_path(opts.out, scene, frame), out.semantics);
+                                    write_prediction(prediction_path(staged.path(), scene, frame), out.semantics);
                                     latency += nlohmann::json{{"scene", scene},
                                                               {"frame", frame},
                                                               {"seconds", out.seconds},
@@ -81,7 +82,7 @@ StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts)
                                                    .dump() +
                                                "\n";
                                   });
-  write_text_atomically(opts.out / "latency.jsonl", latency);
+  write_text_atomically(staged.path() / "latency.jsonl", latency);
   const nlohmann::json summary = {{"frames", stats.frames},
                                   {"seconds_per_frame", {{"mean", stats.mean_seconds},
                                                          {"median", stats.median_seconds},
@@ -94,7 +95,8 @@ StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts)
                                   {"split", opts.split},
                                   {"scene", opts.scene},
                                   {"decision", {{"logit_adjustment", cfg.eval.logit_adjustment}, {"offsets", offsets}}}};
-  write_text_atomically(opts.out / "summary.json", summary.dump(2) + "\n");
+  write_text_atomically(staged.path() / "summary.json", summary.dump(2) + "\n");
+  staged.commit();
   return stats;
 }
 

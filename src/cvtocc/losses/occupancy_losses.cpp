@@ -31,7 +31,12 @@ void OccupancyLossConfig::visit(ConfigVisitor& v) {
   field(v, "focal_gamma", focal_gamma, "refine focal loss gamma");
   field(v, "focal_alpha", focal_alpha, "refine focal loss alpha");
   v.check(top_ratio > 0 && top_ratio <= 1, "top_ratio", "must be in (0, 1]");
+  v.check(top_weight >= 0, "top_weight", "must be non-negative");
   v.check(refine_weight >= 0, "refine_weight", "must be non-negative");
+  v.check(focal_gamma >= 0, "focal_gamma", "must be non-negative");
+  v.check(focal_alpha >= 0 && focal_alpha <= 1, "focal_alpha", "must be in [0, 1]");
+  v.check(std::all_of(class_weights.begin(), class_weights.end(), [](double w) { return w >= 0; }), "class_weights",
+          "must be non-negative");
   v.check(class_weight_power >= 0 && class_weight_power <= 2, "class_weight_power", "must be in [0, 2]");
 }
 

@@ -39,7 +39,7 @@ void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors,
     targets.emplace(k.substr(scope.prefix.size()), v);
   }
   std::map<std::string, const torch::Tensor*> given;
-  std::vector<std::string> unknown, missing, misshaped;
+  std::vector<std::string> unknown, missing, misshaped, mistyped;
   for (const auto& [k, v] : tensors) {
     if (!targets.count(k)) {
       unknown.push_back(k);
@@ -53,18 +53,22 @@ void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors,
       missing.push_back(k);
     } else if (it->second->sizes() != t.sizes()) {
       misshaped.push_back(k + " (file " + shape_of(*it->second) + ", model " + shape_of(t) + ")");
+    } else if (it->second->scalar_type() != t.scalar_type()) {
+      mistyped.push_back(k + " (file " + std::string(c10::toString(it->second->scalar_type())) + ", model " +
+                         c10::toString(t.scalar_type()) + ")");
     }
   }
-  if (!unknown.empty() || !missing.empty() || !misshaped.empty()) {
+  if (!unknown.empty() || !missing.empty() || !misshaped.empty() || !mistyped.empty()) {
     std::ostringstream msg;
     msg << "weights do not match " << scope.what;
     list(msg, "unknown", unknown);
     list(msg, "missing", missing);
     list(msg, "mis-shaped", misshaped);
+    list(msg, "mis-typed", mistyped);
     throw input_error(source, ": ", msg.str());
   }
   torch::NoGradGuard no_grad;
-  for (auto& [k, t] : targets) t.copy_(given.at(k)->to(t.device(), t.scalar_type()));
+  for (auto& [k, t] : targets) t.copy_(given.at(k)->to(t.device()));
 }
 
 }  // namespace cvtocc

@@ -26,9 +26,10 @@ struct StrictLoadScope {
   std::string what = "the model";
 };
 
-/// Copies `tensors` into the scope's parameters and buffers (converting dtype and device). Every tensor of
-/// the file must match one in the scope and vice versa, with equal shapes; otherwise throws an input Error
-/// naming `source` and listing every unknown, missing and mis-shaped name (at most 10 of each, with counts).
+/// Copies `tensors` into the scope's parameters and buffers (moving them to the module's device). Every tensor
+/// of the file must match one in the scope and vice versa, with equal shapes and dtypes (a float16 or float64
+/// file is not cast into a float32 model without a word); otherwise throws an input Error naming `source` and
+/// listing every unknown, missing, mis-shaped and mis-typed name (at most 10 of each, with counts).
 void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors, const std::string& source,
                             const StrictLoadScope& scope = {});
 

@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/data/occ_labels.h"
@@ -156,6 +157,8 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
   }
   const fs::path parent = opts.out.has_parent_path() ? opts.out.parent_path() : fs::path(".");
   fs::create_directories(parent);
+  // The partial folders of killed runs are removed; a live run's (another process writing the same folder) is kept.
+  remove_stale_temporaries(parent, "." + opts.out.filename().string() + ".partial-");
   const fs::path tmp = parent / ("." + opts.out.filename().string() + ".partial-" + std::to_string(::getpid()));
   fs::remove_all(tmp, ec);
   SynthStats stats;

@@ -1,5 +1,7 @@
 #include "cvtocc/train/trainer.h"
 
+#include <algorithm>
+
 #include <csignal>
 #include <cstdio>
 #include <fstream>
@@ -62,15 +64,35 @@ void truncate_log(const fs::path& log, int64_t step) {
   write_text_atomically(log, kept);
 }
 
+// The outputs of an earlier run in work_dir that a fresh run would replace (empty: none).
+std::vector<fs::path> earlier_run_outputs(const fs::path& work_dir) {
+  std::vector<fs::path> out;
+  std::error_code ec;
+  if (fs::exists(work_dir / "model.safetensors", ec)) out.push_back(work_dir / "model.safetensors");
+  if (fs::is_directory(work_dir / "checkpoints", ec)) {
+    for (const auto& e : fs::directory_iterator(work_dir / "checkpoints", ec)) {
+      if (e.path().extension() == ".safetensors") out.push_back(e.path());
+    }
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
 }  // namespace
 
 TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
+  // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
+  // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
   const fs::path latest = latest_checkpoint_path(opts.work_dir);
   const fs::path log_path = train_log_path(opts.work_dir);
   std::optional<Checkpoint> resumed;
   if (opts.resume) {
     if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
     resumed = load_checkpoint(latest);
+  } else if (const auto earlier = earlier_run_outputs(opts.work_dir); !earlier.empty() && !opts.overwrite) {
+    throw input_error(opts.work_dir.string(), ": holds an earlier training run (", earlier.front().filename().string(),
+                      earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : std::string(),
+                      "): pass --resume to continue it or --force to replace it");
   }
   // The seed fixes the model initialisation, the data order and the queue draws; a resumed run keeps its own.
   uint64_t seed = opts.seed;
@@ -87,13 +109,12 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   }
   // Class weights fitted to the train split (loss.class_weight_power), the same at every (re)start.
   OccupancyLossConfig loss_cfg = cfg.loss;
+  std::optional<nlohmann::json> class_weights_json;  // written with the run's other outputs, below
   if (loss_cfg.class_weight_power > 0) {
     std::vector<int64_t> class_counts;
     loss_cfg.class_weights = resolved_class_weights(cfg, *manifest, &class_counts);
-    nlohmann::json w = {{"power", loss_cfg.class_weight_power}, {"class_counts", class_counts},
-                        {"class_weights", loss_cfg.class_weights}, {"classes", manifest->classes}};
-    fs::create_directories(opts.work_dir);
-    write_text_atomically(opts.work_dir / "class_weights.json", w.dump(2) + "\n");
+    class_weights_json = nlohmann::json{{"power", loss_cfg.class_weight_power}, {"class_counts", class_counts},
+                                        {"class_weights", loss_cfg.class_weights}, {"classes", manifest->classes}};
     spdlog::info("class weights fitted to split '{}' (power {}): {}", cfg.train.split, loss_cfg.class_weight_power,
                  fmt::format("{:.3f}", fmt::join(loss_cfg.class_weights, ", ")));
   }
@@ -102,9 +123,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   int64_t total_steps = cfg.train.epochs * iters_per_epoch;
   if (cfg.train.max_iters > 0) total_steps = std::min(total_steps, cfg.train.max_iters);
 
-  fs::create_directories(opts.work_dir / "checkpoints");
   const std::string config_yaml = experiment_config_yaml(cfg);
-  write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
 
   torch::manual_seed(seed);
   OccupancyNetwork net(cfg.model, cfg.grid);
@@ -123,12 +142,22 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
     optimizer.load_state(ckpt.optimizer, latest.string());
     if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
     progress = ckpt.progress;
-    truncate_log(log_path, progress.step);
     resumed.reset();  // free the checkpoint's copy of the weights
+  }
+
+  // Every input is good: the run's outputs may now be written.
+  if (!opts.resume) {
+    // A fresh run starts from an empty slate: no earlier weights, checkpoints or log (--force; refused above).
+    for (const auto& f : earlier_run_outputs(opts.work_dir)) fs::remove(f);
+    if (fs::exists(log_path)) fs::remove(log_path);
+  }
+  fs::create_directories(opts.work_dir / "checkpoints");
+  if (class_weights_json) write_text_atomically(opts.work_dir / "class_weights.json", class_weights_json->dump(2) + "\n");
+  write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
+  if (opts.resume) {
+    truncate_log(log_path, progress.step);
     spdlog::info("resumed {} at step {} (epoch {}, position {})", latest.string(), progress.step, progress.epoch + 1,
                  progress.epoch_position);
-  } else if (fs::exists(log_path)) {
-    fs::remove(log_path);  // a fresh run starts a fresh log
   }
 
   const auto save = [&](const fs::path& path) {

@@ -22,6 +22,7 @@ struct TrainOptions {
   std::filesystem::path data;       ///< dataset folder
   std::filesystem::path work_dir;   ///< outputs (created)
   bool resume = false;              ///< continue from work_dir/checkpoints/latest.safetensors
+  bool overwrite = false;           ///< a fresh run may replace an earlier run's weights and log in work_dir
   uint64_t seed = 0;                ///< model initialisation, data order and queue draws
   int64_t abort_after_step = 0;     ///< testing: kill the process (SIGKILL) right after this step, as a crash would
   bool progress_bar = true;
