@@ -22,8 +22,10 @@ CONFIG = os.path.join(ROOT, "configs", "tiny", "cvtocc.yaml")
 WOTSA = os.path.join(ROOT, "configs", "tiny", "bevformer_wotsa.yaml")
 BIN = None
 STEPS = 24
+# Epochs of 10 steps, so that the killed run of test_2 (after step 19, last checkpoint at step 16, mid-epoch 2)
+# resumes across the epoch boundary at step 20 into a freshly shuffled epoch 3.
 TRAIN_SET = ["--set", f"train.max_iters={STEPS}", "--set", "train.checkpoint_interval=8",
-             "--set", "train.schedule.warmup_iters=4"]
+             "--set", "train.schedule.warmup_iters=4", "--set", "train.epoch_length=10"]
 
 
 def run(*args, ok=True):
@@ -70,6 +72,10 @@ class Pipeline(unittest.TestCase):
         self.assertEqual(sorted(resumed), list(range(1, STEPS + 1)))
         for s in range(1, STEPS + 1):
             self.assertEqual(resumed[s], straight[s], f"step {s}")
+        # The resumed part crossed an epoch boundary: steps 17-20 in epoch 2, 21-24 in epoch 3.
+        with open(os.path.join(work, "train.jsonl")) as f:
+            epoch_of = {j["step"]: j["epoch"] for j in map(json.loads, f)}
+        self.assertEqual([epoch_of[s] for s in (17, 20, 21, 24)], [2, 2, 3, 3])
 
     def test_3_eval_infer_render(self):
         out = os.path.join(self.tmp, "eval")
