@@ -12,8 +12,8 @@ packages=(
   libopencv-dev
   # configs, CLI, manifests/reports, logs
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
-  # npz (zip) members
-  zlib1g-dev
+  # npz (zip) members; PNG images decoded with our own error handler (one line, not libpng's stderr)
+  zlib1g-dev libpng-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # tools/ converters and their tests

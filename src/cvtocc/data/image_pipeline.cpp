@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/png_reader.h"
 
 namespace cvtocc {
 
@@ -22,6 +23,7 @@ void ImagePipelineConfig::visit(ConfigVisitor& v) {
 
 cv::Mat read_bgr_image(const std::filesystem::path& path) {
   if (!std::filesystem::exists(path)) throw input_error(path.string(), ": image file not found");
+  if (has_png_signature(path)) return read_png_bgr(path);  // libpng's messages in our one line, not on stderr
   cv::Mat img = cv::imread(path.string(), cv::IMREAD_COLOR);
   if (img.empty()) throw input_error(path.string(), ": not a readable image");
   return img;

@@ -1,0 +1,95 @@
+#include "cvtocc/data/png_reader.h"
+
+#include <png.h>
+
+#include <cerrno>
+#include <csetjmp>
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "cvtocc/core/error.h"
+
+namespace cvtocc {
+
+namespace {
+
+// libpng reports errors by calling error_fn, which must not return: it longjmps back to read_png_bgr.
+struct PngDiagnostics {
+  std::jmp_buf jump;
+  char message[256] = {0};
+};
+
+void on_png_error(png_structp png, png_const_charp msg) {
+  auto* d = static_cast<PngDiagnostics*>(png_get_error_ptr(png));
+  std::snprintf(d->message, sizeof d->message, "%s", msg ? msg : "unknown error");
+  std::longjmp(d->jump, 1);
+}
+
+void on_png_warning(png_structp, png_const_charp) {}  // benign chunk warnings: neither printed nor fatal
+
+struct FileCloser {
+  std::FILE* f;
+  ~FileCloser() {
+    if (f) std::fclose(f);
+  }
+};
+
+}  // namespace
+
+bool has_png_signature(const std::filesystem::path& path) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return false;
+  FileCloser closer{f};
+  unsigned char sig[8];
+  return std::fread(sig, 1, 8, f) == 8 && png_sig_cmp(sig, 0, 8) == 0;
+}
+
+cv::Mat read_png_bgr(const std::filesystem::path& path) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) throw input_error(path.string(), ": cannot open: ", std::strerror(errno));
+  FileCloser closer{f};
+  // Everything the longjmp crosses back into lives before setjmp and has no state that the jump could tear.
+  PngDiagnostics diag;
+  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &diag, on_png_error, on_png_warning);
+  if (!png) throw input_error(path.string(), ": cannot decode: libpng could not start");
+  png_infop info = png_create_info_struct(png);
+  if (!info) {
+    png_destroy_read_struct(&png, nullptr, nullptr);
+    throw input_error(path.string(), ": cannot decode: libpng could not start");
+  }
+  cv::Mat out;
+  std::vector<png_bytep> rows;
+  if (setjmp(diag.jump)) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    throw input_error(path.string(), ": not a readable PNG image (libpng: ", diag.message, ")");
+  }
+  png_init_io(png, f);
+  png_read_info(png, info);
+  png_uint_32 width = 0, height = 0;
+  int depth = 0, color = 0;
+  png_get_IHDR(png, info, &width, &height, &depth, &color, nullptr, nullptr, nullptr);
+  // The transformations of OpenCV's PNG decoder for IMREAD_COLOR.
+  if (depth == 16) png_set_strip_16(png);
+  if (color == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(png);
+  if ((color & PNG_COLOR_MASK_COLOR) == 0 && depth < 8) png_set_expand_gray_1_2_4_to_8(png);
+  if (png_get_valid(png, info, PNG_INFO_tRNS)) png_set_tRNS_to_alpha(png);
+  png_set_strip_alpha(png);
+  if ((color & PNG_COLOR_MASK_COLOR) == 0) png_set_gray_to_rgb(png);
+  png_set_bgr(png);
+  png_set_interlace_handling(png);
+  png_read_update_info(png, info);
+  if (png_get_rowbytes(png, info) != static_cast<png_size_t>(width) * 3) {
+    png_error(png, "unexpected row layout after the colour transformations");
+  }
+  out.create(static_cast<int>(height), static_cast<int>(width), CV_8UC3);
+  rows.resize(height);
+  for (png_uint_32 y = 0; y < height; ++y) rows[y] = out.ptr<png_byte>(static_cast<int>(y));
+  png_read_image(png, rows.data());
+  png_read_end(png, nullptr);
+  png_destroy_read_struct(&png, &info, nullptr);
+  return out;
+}
+
+}  // namespace cvtocc
