@@ -77,8 +77,11 @@ TEST(OccupancyLosses, OnlyValidVoxelsCount) {
   auto l = logits.clone().requires_grad_();
   const auto none = occupancy_losses(cfg, l, labels, valid, torch::Tensor());
   EXPECT_EQ(none.at("loss_refine").item<double>(), 0.0);
-  (none.at("loss_occ") + none.at("loss_refine")).backward();
-  EXPECT_TRUE(l.grad().defined());
+  const auto zero = none.at("loss_refine");
+  ASSERT_TRUE(zero.requires_grad());  // a constant zero would have no graph
+  zero.backward();
+  ASSERT_TRUE(l.grad().defined());
+  EXPECT_EQ(l.grad().abs().sum().item<double>(), 0.0);
   // nuScenes: plain mean CE over the valid voxels.
   cfg.kind = OccupancyLossKind::CrossEntropy;
   const auto ce = occupancy_losses(cfg, logits, labels, valid, refine).at("loss_occ");

@@ -73,5 +73,29 @@ TEST(CostVolume, OfficialDefaultsAndGradientToTheCurrentBev) {
   EXPECT_GT(bev.grad()[2].abs().sum().item<float>(), 0.0f);  // the current BEV carries gradient
 }
 
+// The fusion uses its history where the history sees the voxel and only there: a history frame 1 km away
+// (every sample outside its grid) gets exactly zero gradient and can be replaced without changing the output;
+// the same frame at the current pose gets gradient and changes the output.
+TEST(CostVolume, UsesTheHistoryWhereItSeesTheVoxelAndNowhereElse) {
+  torch::manual_seed(6);
+  CostVolumeFusion fusion(small_options());
+  fusion->eval();
+  const auto identity = torch::eye(4, torch::kFloat64);
+  const auto far = torch::stack({RigidTransform::translation({1000.0, 0, 0}).to_tensor(), identity, identity});
+  auto bev = torch::randn({3, 63, 10}).requires_grad_();
+  const auto out = fusion->forward(bev, far);
+  (out.bev.sum() + out.refine_logits.sum()).backward();
+  EXPECT_EQ(bev.grad()[0].abs().sum().item<float>(), 0.0f);
+  EXPECT_GT(bev.grad()[1].abs().sum().item<float>(), 0.0f);
+  torch::NoGradGuard no_grad;
+  auto other = bev.detach().clone();
+  other[0].normal_();
+  EXPECT_TRUE(torch::equal(fusion->forward(other, far).bev, out.bev.detach()));
+  const auto near = torch::stack({identity, identity, identity});
+  const auto a = fusion->forward(other, near), b = fusion->forward(bev.detach(), near);
+  EXPECT_FALSE(torch::equal(a.bev, b.bev));
+  EXPECT_GT((a.refine_logits - b.refine_logits).abs().max().item<float>(), 1e-4f);
+}
+
 }  // namespace
 }  // namespace cvtocc

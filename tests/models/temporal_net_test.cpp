@@ -63,7 +63,16 @@ TEST(TemporalNet, ForwardShapesAndTrainEvalBatchNorm) {
   EXPECT_FALSE(torch::allclose(y, z));  // running statistics now
 }
 
-TEST(ConcatFusionBlock, OfficialParameterCountAndNonNegativeOutput) {
+// conv (no bias) then BatchNorm with the module's own statistics (eval mode), written out by hand.
+torch::Tensor conv_bn_by_hand(ConvModule3d& m, const torch::Tensor& x, int64_t pad) {
+  const auto y = torch::conv3d(x, m->conv->weight, {}, 1, pad);
+  const auto view = [](const torch::Tensor& t) { return t.view({1, -1, 1, 1, 1}); };
+  return (y - view(m->bn->running_mean)) / view(torch::sqrt(m->bn->running_var + m->bn->options.eps())) *
+             view(m->bn->weight) +
+         view(m->bn->bias);
+}
+
+TEST(ConcatFusionBlock, OfficialParameterCountAndTheResidualBottleneckByHand) {
   ConcatFusionBlock block(112, 16);
   EXPECT_EQ(parameter_count(*block), 10880);  // spec §3.9
   const auto s = shapes(*block);
@@ -71,9 +80,27 @@ TEST(ConcatFusionBlock, OfficialParameterCountAndNonNegativeOutput) {
   EXPECT_EQ(s.at("conv2.conv.weight"), (std::vector<int64_t>{16, 16, 3, 3, 3}));
   EXPECT_EQ(s.at("conv3.conv.weight"), (std::vector<int64_t>{16, 16, 1, 1, 1}));
   EXPECT_EQ(s.at("downsample.conv.weight"), (std::vector<int64_t>{16, 112, 1, 1, 1}));
-  const auto out = block->forward(torch::randn({1, 112, 2, 3, 4}));
+  // ReLU(conv3(ReLU(conv2(ReLU(conv1 x)))) + downsample x), with statistics and affine terms made non-trivial.
+  torch::manual_seed(8);
+  torch::NoGradGuard no_grad;
+  for (auto& b : block->named_buffers()) {
+    if (b.key().find("running_mean") != std::string::npos) b.value().normal_(0, 0.1);
+    if (b.key().find("running_var") != std::string::npos) b.value().uniform_(0.5, 2.0);
+  }
+  for (auto& p : block->named_parameters()) {
+    if (p.key().find("bn.weight") != std::string::npos) p.value().uniform_(0.5, 1.5);
+    if (p.key().find("bn.bias") != std::string::npos) p.value().normal_(0.0, 0.3);
+  }
+  block->eval();
+  const auto x = torch::randn({1, 112, 2, 3, 4});
+  const auto out = block->forward(x);
   EXPECT_EQ(out.sizes(), (std::vector<int64_t>{1, 16, 2, 3, 4}));
-  EXPECT_GE(out.min().item<float>(), 0.0f);
+  const auto a1 = torch::relu(conv_bn_by_hand(block->conv1, x, 0));
+  const auto a2 = torch::relu(conv_bn_by_hand(block->conv2, a1, 1));
+  const auto expected = torch::relu(conv_bn_by_hand(block->conv3, a2, 0) + conv_bn_by_hand(block->downsample, x, 0));
+  EXPECT_TRUE(torch::allclose(out, expected, 1e-5, 1e-5)) << (out - expected).abs().max();
+  EXPECT_GT((expected == 0).sum().item<int64_t>(), 0);  // the final ReLU is exercised
+  EXPECT_GT((expected > 0).sum().item<int64_t>(), 0);
 }
 
 }  // namespace

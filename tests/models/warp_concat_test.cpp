@@ -30,8 +30,32 @@ TEST(WarpConcat, ShapesNamesAndReplacement) {
   const auto out = fusion->forward(bev, poses);
   EXPECT_EQ(out.bev.sizes(), (std::vector<int64_t>{63, 10}));
   EXPECT_FALSE(out.refine_logits.defined());
-  EXPECT_GE(out.bev.min().item<float>(), 0.0f);  // the block's final ReLU replaces the current BEV
   EXPECT_TRUE(torch::equal(fusion->forward(bev.narrow(0, 1, 1), poses.narrow(0, 1, 1)).bev, bev[1]));
+}
+
+// The warp moves the history by the ego motion before the concatenation: with the history pose 1 m (one cell)
+// ahead, fusing the history equals fusing, at identical poses, the history shifted by one x column by hand.
+// History cells the warp never reaches do not matter; the ones it reaches do.
+TEST(WarpConcat, FusesTheHistoryShiftedByTheEgoMotion) {
+  torch::manual_seed(4);
+  WarpConcatFusion fusion(small_options());
+  fusion->eval();
+  torch::NoGradGuard no_grad;
+  const auto bev = torch::randn({2, 63, 10});  // 7 y rows x 9 x columns, 2 channels x 5 heights
+  const auto identity = torch::eye(4, torch::kFloat64);
+  const auto moved = torch::stack({RigidTransform::translation({1.0, 0, 0}).to_tensor(), identity});
+  const auto fused = fusion->forward(bev, moved).bev;
+  // Current column w sees history column w - 1 (x - 1 m in the history frame); column 0 sees nothing.
+  auto shifted = torch::zeros({7, 9, 10});
+  shifted.narrow(1, 1, 8).copy_(bev[0].view({7, 9, 10}).narrow(1, 0, 8));
+  const auto by_hand = fusion->forward(torch::stack({shifted.view({63, 10}), bev[1]}), torch::stack({identity, identity})).bev;
+  EXPECT_TRUE(torch::allclose(fused, by_hand, 1e-5, 1e-5)) << (fused - by_hand).abs().max();
+  // History column 8 is never reached; column 0 is.
+  auto last = bev.clone(), first = bev.clone();
+  last[0].view({7, 9, 10}).select(1, 8).add_(5.0);
+  first[0].view({7, 9, 10}).select(1, 0).add_(5.0);
+  EXPECT_TRUE(torch::allclose(fusion->forward(last, moved).bev, fused, 1e-6, 1e-6));
+  EXPECT_FALSE(torch::allclose(fusion->forward(first, moved).bev, fused, 1e-3, 1e-3));
 }
 
 TEST(WarpConcat, OfficialOrMaskVersusStrictMask) {

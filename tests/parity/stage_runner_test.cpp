@@ -1,5 +1,6 @@
 #include "cvtocc/parity/stage_runner.h"
 
+#include <cmath>
 #include <map>
 
 #include <gtest/gtest.h>
@@ -79,14 +80,25 @@ TEST(StageRunner, GradientsOfInputsAndParameters) {
   EXPECT_NEAR(out.at("grad.param.predicter.2.bias")[0].item<double>(), 50 * 50 * 8, 1e-3);
 }
 
+// The loss stage on a hand-made case whose values follow from the official loss by hand: three voxels, uniform
+// logits, a ROAD (13) voxel, a free (15) voxel and an invalid one whose extreme refine logits must not count.
 TEST(StageRunner, LossStage) {
-  const auto logits = torch::randn({50, 50, 8, 16});
-  const auto labels = torch::randint(0, 16, {50, 50, 8}, torch::kInt64);
-  const auto valid = torch::rand({50, 50, 8}) > 0.5;
+  const auto logits = torch::zeros({3, 1, 1, 16});
+  const auto labels = torch::tensor({13, 15, 0}, torch::kInt64).view({3, 1, 1});
+  const auto valid = torch::tensor({1, 1, 0}, torch::kInt64).view({3, 1, 1});
+  const auto refine = torch::tensor({0.0, 0.0, 2.0, -2.0, -50.0, 50.0}).view({3, 1, 1, 2});
   const auto out = as_map(run(tiny("cvtocc"), "loss", {{"logits", logits}, {"labels", labels}, {"valid", valid},
-                                                       {"refine_logits", torch::randn({50, 50, 8, 2})}}));
-  EXPECT_TRUE(out.count("loss_occ"));
-  EXPECT_GT(out.at("loss_refine").item<double>(), 0.0);
+                                                       {"refine_logits", refine}}));
+  // CE-OHEM with the official Waymo weights (w_ROAD = 3.4607400626606317, w_free = 1; the stage does not refit
+  // them): each valid voxel's CE is ln 16, so the weighted losses are [w_ROAD ln 16, ln 16]; their mean plus
+  // top_weight 4 times the mean of the k = max(floor(0.2 · 2), 1) = 1 hardest.
+  const double ce = std::log(16.0), w_road = 3.4607400626606317;
+  EXPECT_NEAR(out.at("loss_occ").item<double>(), (w_road * ce + ce) / 2 + 4 * w_road * ce, 1e-4);  // 44.5647
+  // The refine focal loss (γ 2, α 0.25) times λ = 500, a mean over the 2 valid voxels × 2 channels: the ROAD
+  // voxel is occupied (target [0, 1]) at logits (0, 0); the free one (target [1, 0]) at logits (2, −2).
+  const double ln2 = std::log(2.0), s = 1 / (1 + std::exp(2.0)), bce = std::log(1 + std::exp(-2.0));
+  const double focal = 0.75 * 0.25 * ln2 + 0.25 * 0.25 * ln2 + 0.25 * s * s * bce + 0.75 * s * s * bce;
+  EXPECT_NEAR(out.at("loss_refine").item<double>(), 500 * focal / 4, 1e-4);  // 21.8863
 }
 
 TEST(StageRunner, BadInputsAndWeightsAreNamed) {
