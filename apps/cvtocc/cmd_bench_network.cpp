@@ -218,28 +218,17 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     std::map<std::string, double> best{{"backbone+neck", 1e300}, {"encoder", 1e300}, {"temporal_fusion", 1e300},
                                        {"decoder", 1e300}, {"total", 1e300}};
     int64_t peak = 0;
+    // The network's own forward pass, timed per stage inside it (the path training and streaming run: the
+    // aligned TSA input, the camera-centre line of sight and the copies control included).
+    net->set_stage_timing(true);
     for (int it = 0; it <= mo->iters; ++it) {  // iteration 0 warms up
       const auto t0 = Clock::now();
-      auto t = t0;
-      auto lap = [&](const char* name) {
-        const double s = seconds_since(t);
-        if (it > 0) best[name] = std::min(best[name], s);
-        t = Clock::now();
-      };
-      const auto feats = net->image_features(images);
-      lap("backbone+neck");
-      torch::Tensor prev;
-      if (hist > 0 && cfg.model.fusion.kind == FusionKind::TemporalSelfAttention) prev = history[hist - 1];
-      const auto bev = net->encode(feats, ego2img, H, W, prev);
-      lap("encoder");
-      torch::Tensor fused = bev;
-      if (hist > 0 && cfg.model.fusion.kind != FusionKind::TemporalSelfAttention) {
-        fused = net->fuse(torch::cat({history, bev.unsqueeze(0)}), poses).bev;
+      const auto out = net->forward(images, ego2img, H, W, history, poses);
+      const double total = seconds_since(t0);
+      if (it > 0) {
+        for (const auto& [name, s] : out.stage_seconds) best[name] = std::min(best[name], s);
+        best["total"] = std::min(best["total"], total);
       }
-      lap("temporal_fusion");
-      const auto logits = net->decode(fused);
-      lap("decoder");
-      if (it > 0) best["total"] = std::min(best["total"], seconds_since(t0));
       peak = std::max(peak, peak_rss_bytes() - base);
     }
     const BuildInfo info = build_info();

@@ -150,6 +150,23 @@ TEST(Cli, SynthValScenesDefaultToThePresetsOwnWithItsSceneCountAndAThirdOtherwis
   EXPECT_NE(r.out.find("split val: 3 scenes, 3 frames"), std::string::npos) << r.out;
 }
 
+TEST(Cli, BenchModelTimesEveryStageOfTheForwardPass) {
+  const auto dir = cvtocc::test::temp_dir();
+  const Result r = run("bench model --config " + std::string(CVTOCC_SOURCE_DIR) +
+                       "/configs/tiny/bevformer.yaml --iters 1 --json " + (dir / "m.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("fusion temporal_self_attention"), std::string::npos) << r.out;
+  // Every stage measured (not the 1e300 that stands for "not seen").
+  for (const char* name : {"backbone+neck", "encoder", "temporal_fusion", "decoder", "total"}) {
+    const auto at = r.out.find(std::string("  ") + name + " ");
+    ASSERT_NE(at, std::string::npos) << name << "\n" << r.out;
+    const double s = std::stod(r.out.substr(at + 2 + std::string(name).size()));
+    EXPECT_GE(s, 0.0) << name;
+    EXPECT_LT(s, 1e6) << name;
+  }
+  EXPECT_NE(slurp(dir / "m.json").find("\"temporal_fusion\""), std::string::npos);
+}
+
 TEST(Cli, BenchSynthReportsFramesPerSecond) {
   const auto dir = cvtocc::test::temp_dir();
   const Result r = run("bench synth --preset tiny --frames 2 --json " + (dir / "b.json").string());

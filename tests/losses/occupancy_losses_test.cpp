@@ -1,5 +1,7 @@
 #include "cvtocc/losses/occupancy_losses.h"
 
+#include <cmath>
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -42,15 +44,18 @@ TEST(RefineFocal, LiteralValueAndGradient) {
   const auto loss = refine_focal_loss(logits, occupied);
   EXPECT_NEAR(loss.item<double>(), 0.016943457880363198, 1e-12);
   loss.backward();
-  const double eps = 1e-6;
-  for (int c = 0; c < 2; ++c) {
-    auto p = logits.detach().clone(), m = p.clone();
-    p[0][c] += eps;
-    m[0][c] -= eps;
-    const double numeric =
-        (refine_focal_loss(p, occupied).item<double>() - refine_focal_loss(m, occupied).item<double>()) / (2 * eps);
-    EXPECT_NEAR(logits.grad()[0][c].item<double>(), numeric, 1e-8);
-  }
+  // The closed-form derivatives (p = σ(x), γ = 2, α = 0.25, halved by the mean over the 2 channels):
+  // target 1: α (1 − p)^γ (γ p ln p − (1 − p)); target 0: (1 − α) p^γ (p − γ (1 − p) ln(1 − p)).
+  const auto sig = [](double x) { return 1 / (1 + std::exp(-x)); };
+  const double p0 = sig(0.5), p1 = sig(-1.0);
+  const double d0 = 0.25 * std::pow(1 - p0, 2) * (2 * p0 * std::log(p0) - (1 - p0)) / 2;
+  const double d1 = 0.75 * std::pow(p1, 2) * (p1 - 2 * (1 - p1) * std::log(1 - p1)) / 2;
+  EXPECT_NEAR(logits.grad()[0][0].item<double>(), d0, 1e-12);  // -0.0172421246688643
+  EXPECT_NEAR(logits.grad()[0][1].item<double>(), d1, 1e-12);  // 0.01971792374158523
+  // An occupied voxel (target [0, 1]) at the same logits: the roles of the channels and of α swap.
+  const auto occ = refine_focal_loss(logits.detach(), torch::tensor({true}));
+  EXPECT_NEAR(occ.item<double>(),
+              (-0.75 * p0 * p0 * std::log(1 - p0) - 0.25 * std::pow(1 - p1, 2) * std::log(p1)) / 2, 1e-12);  // 0.2292629
 }
 
 TEST(OccupancyLosses, OnlyValidVoxelsCount) {

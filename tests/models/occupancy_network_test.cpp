@@ -49,10 +49,52 @@ TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
     auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
     poses[0][0][3] = -2.0;
     poses[1][0][3] = -1.0;
-    const auto out = net->forward(torch::rand({5, 3, 96, 160}) * 255, testing::waymo_rig_ego2img(160, 96), 96, 160, history, poses);
-    EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << enum_name(kind, fusion_kind_names());
+    const auto images = torch::rand({5, 3, 96, 160}) * 255;
+    const auto ego2img = testing::waymo_rig_ego2img(160, 96);
+    const auto out = net->forward(images, ego2img, 96, 160, history, poses);
+    const std::string name = enum_name(kind, fusion_kind_names());
+    EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << name;
     EXPECT_EQ(out.refine_logits.defined(), kind == FusionKind::CostVolume);
     if (kind == FusionKind::CostVolume) { EXPECT_EQ(out.refine_logits.sizes(), (std::vector<int64_t>{50, 50, 8, 2})); }
+    // The prediction depends on the history...
+    const auto other = torch::randn({2, 2500, 64});
+    EXPECT_FALSE(torch::equal(net->forward(images, ego2img, 96, 160, other, poses).logits, out.logits)) << name;
+    // ... and, for the aligned fusions, only where the history sees the current grid: posed 1 km away, any
+    // history gives the same prediction (TSA's previous BEV is unaligned, as the official code has it).
+    if (kind != FusionKind::TemporalSelfAttention) {
+      auto far = poses.clone();
+      far[0][0][3] = 1000.0;
+      far[1][0][3] = 1000.0;
+      EXPECT_TRUE(torch::equal(net->forward(images, ego2img, 96, 160, other, far).logits,
+                               net->forward(images, ego2img, 96, 160, history, far).logits))
+          << name;
+    }
+  }
+}
+
+// Stage timing (what `bench model` reports) is the forward pass itself: the same outputs, four stages in order.
+TEST(OccupancyNetwork, StageTimingTimesTheForwardPassWithoutChangingIt) {
+  torch::manual_seed(3);
+  OccupancyNetwork net(tiny_model(FusionKind::CostVolume), tiny_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto images = torch::rand({5, 3, 96, 160}) * 255;
+  const auto ego2img = testing::waymo_rig_ego2img(160, 96);
+  const auto history = torch::randn({2, 2500, 64});
+  auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
+  poses[0][0][3] = -2.0;
+  poses[1][0][3] = -1.0;
+  const auto plain = net->forward(images, ego2img, 96, 160, history, poses);
+  EXPECT_TRUE(plain.stage_seconds.empty());
+  net->set_stage_timing(true);
+  const auto timed = net->forward(images, ego2img, 96, 160, history, poses);
+  EXPECT_TRUE(torch::equal(timed.logits, plain.logits));
+  EXPECT_TRUE(torch::equal(timed.refine_logits, plain.refine_logits));
+  ASSERT_EQ(timed.stage_seconds.size(), 4u);
+  const char* names[] = {"backbone+neck", "encoder", "temporal_fusion", "decoder"};
+  for (size_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(timed.stage_seconds[i].first, names[i]);
+    EXPECT_GE(timed.stage_seconds[i].second, 0.0);
   }
 }
 

@@ -114,8 +114,10 @@ TEST(CostVolumeSampling, StrictRangeMask) {
   const auto out = cost_volume_sample(vol, id, {1.2}, grid, 1);
   EXPECT_EQ(out[0].select(2, 0).abs().sum().item<double>(), 0.0);
   EXPECT_EQ(out[0].select(2, 8).abs().sum().item<double>(), 0.0);
-  // The centre column stays (x = 0 -> 0).
-  EXPECT_GT(out[0].select(2, 4).select(0, 2).sum().item<double>(), 0.0);
+  // The centre column (x = 0) at height level 2: the y centres ±3 go to ±3.6, outside [-3.5, 3.5]; the others
+  // stay inside, where the ones volume interpolates to exactly one.
+  const auto row = out[0].select(2, 4).select(0, 2);
+  EXPECT_TRUE(torch::allclose(row, torch::tensor({0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0}, torch::kFloat64), 0, 1e-12)) << row;
   // Exactly on the boundary is out too: scale 1.125 maps x = 4 to 4.5.
   const auto edge = cost_volume_sample(vol, id, {1.125}, grid, 1);
   EXPECT_EQ(edge[0].select(2, 8).abs().sum().item<double>(), 0.0);

@@ -67,6 +67,19 @@ TEST(StageRunner, TemporalFusionForEveryKind) {
     if (name == "bevformer") {
       EXPECT_TRUE(torch::equal(out.at("prev_bev"), bev[1]));  // unaligned, as official
     }
+    if (name == "cvtocc" || name == "warp_concat") {
+      // The fused BEV follows the history where the history sees the grid, and only there.
+      auto other = bev.clone();
+      other.narrow(0, 0, 2).normal_();
+      const auto changed = as_map(run(tiny(name), "temporal_fusion", {{"bev", other}, {"ego2global", poses}}));
+      EXPECT_FALSE(torch::allclose(changed.at("bev_fused"), out.at("bev_fused"), 1e-4, 1e-4)) << name;
+      auto far = poses.clone();
+      far[0][0][3] = 1000.0;
+      far[1][0][3] = 1000.0;
+      const auto a = as_map(run(tiny(name), "temporal_fusion", {{"bev", bev}, {"ego2global", far}}));
+      const auto b = as_map(run(tiny(name), "temporal_fusion", {{"bev", other}, {"ego2global", far}}));
+      EXPECT_TRUE(torch::equal(a.at("bev_fused"), b.at("bev_fused"))) << name;
+    }
   }
 }
 

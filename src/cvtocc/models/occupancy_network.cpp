@@ -1,5 +1,7 @@
 #include "cvtocc/models/occupancy_network.h"
 
+#include <chrono>
+
 #include <torch/nn/functional/vision.h>
 #include <torch/nn/init.h>
 #include <torch/nn/modules/activation.h>
@@ -247,10 +249,34 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
   return out[0].permute({1, 2, 0}).reshape({H * W, E});
 }
 
+namespace {
+// Adds the seconds since the last lap to `out` under `name` when timing is on.
+class StageClock {
+ public:
+  explicit StageClock(bool on) : on_(on), last_(on ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point()) {}
+  void lap(NetworkOutput& out, const char* name) {
+    if (!on_) return;
+    const auto now = std::chrono::steady_clock::now();
+    out.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - last_).count());
+    last_ = now;
+  }
+
+ private:
+  bool on_;
+  std::chrono::steady_clock::time_point last_;
+};
+}  // namespace
+
 NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
                                             int64_t image_w, const torch::Tensor& history_bevs,
                                             const torch::Tensor& ego2global) {
-  return forward_features(image_features(images), ego2img, image_h, image_w, history_bevs, ego2global);
+  StageClock clock(stage_timing_);
+  const auto features = image_features(images);
+  NetworkOutput backbone;
+  clock.lap(backbone, "backbone+neck");
+  NetworkOutput out = forward_features(features, ego2img, image_h, image_w, history_bevs, ego2global);
+  out.stage_seconds.insert(out.stage_seconds.begin(), backbone.stage_seconds.begin(), backbone.stage_seconds.end());
+  return out;
 }
 
 NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Tensor>& features,
@@ -264,12 +290,14 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
                 ego2global.defined() ? ego2global.size(0) : 0);
   }
   NetworkOutput out;
+  StageClock clock(stage_timing_);
   torch::Tensor prev;
   if (has_history && cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
     const int64_t T = ego2global.size(0);
     prev = previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);
   }
   out.bev = encode(features, ego2img, image_h, image_w, prev);
+  clock.lap(out, "encoder");
   if (has_history && (cfg_.fusion.kind == FusionKind::CostVolume || cfg_.fusion.kind == FusionKind::WarpConcat)) {
     torch::Tensor origins;
     if (cfg_.fusion.kind == FusionKind::CostVolume && cfg_.fusion.line_of_sight == LineOfSight::CameraCentre) {
@@ -290,7 +318,9 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
   } else {
     out.fused_bev = out.bev;
   }
+  clock.lap(out, "temporal_fusion");
   out.logits = decode(out.fused_bev);
+  clock.lap(out, "decoder");
   return out;
 }
 

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <torch/nn/module.h>
@@ -106,6 +107,9 @@ struct NetworkOutput {
   torch::Tensor fused_bev;      ///< (Q, E) after fusion
   torch::Tensor logits;         ///< (X, Y, Z, classes)
   torch::Tensor refine_logits;  ///< (X, Y, Z, 2) cost volume with history, else undefined
+  /// Wall seconds per stage ("backbone+neck", "encoder", "temporal_fusion", "decoder") when stage timing is on
+  /// (set_stage_timing; what `cvtocc bench model` reports); empty otherwise. On CPU the stages run synchronously.
+  std::vector<std::pair<std::string, double>> stage_seconds;
 };
 
 class OccupancyNetworkImpl : public torch::nn::Module {
@@ -145,6 +149,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// Multiply-accumulates per stage for images of H x W (backbone and neck summed over cameras).
   std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const;
 
+  /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
+  void set_stage_timing(bool on) { stage_timing_ = on; }
+
   const ModelConfig& config() const { return cfg_; }
   const VoxelGrid& grid() const { return grid_; }
   int64_t num_queries() const { return grid_.num_bev_cells(); }
@@ -159,6 +166,7 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   torch::Tensor anchors_;  ///< (A, Q, 3) float32 pillar reference points
   torch::Tensor ref_2d_;   ///< (Q, 2) float32
   torch::Tensor bev_cells_;  ///< (Q, 4) float64 homogeneous BEV cell centres at z = 0 (aligned TSA)
+  bool stage_timing_ = false;
 };
 TORCH_MODULE(OccupancyNetwork);
 
