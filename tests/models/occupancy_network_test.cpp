@@ -1,6 +1,7 @@
 #include "cvtocc/models/occupancy_network.h"
 
 #include <map>
+#include <tuple>
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -39,18 +40,22 @@ TEST(OccupancyNetwork, TinyShapesThroughEveryStage) {
   EXPECT_FALSE(out.refine_logits.defined());
 }
 
+// Five random tiny images, the synthetic rig, two random history BEVs and the ego driving 1 m per frame along x.
+std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> tiny_inputs_with_history() {
+  const auto history = torch::randn({2, 2500, 64});
+  auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
+  poses[0][0][3] = -2.0;
+  poses[1][0][3] = -1.0;
+  return {torch::rand({5, 3, 96, 160}) * 255, testing::waymo_rig_ego2img(160, 96), history, poses};
+}
+
 TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
   for (auto kind : {FusionKind::CostVolume, FusionKind::WarpConcat, FusionKind::TemporalSelfAttention}) {
     torch::manual_seed(1);
     OccupancyNetwork net(tiny_model(kind), tiny_grid());
     net->eval();
     torch::NoGradGuard no_grad;
-    const auto history = torch::randn({2, 2500, 64});
-    auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
-    poses[0][0][3] = -2.0;
-    poses[1][0][3] = -1.0;
-    const auto images = torch::rand({5, 3, 96, 160}) * 255;
-    const auto ego2img = testing::waymo_rig_ego2img(160, 96);
+    const auto [images, ego2img, history, poses] = tiny_inputs_with_history();
     const auto out = net->forward(images, ego2img, 96, 160, history, poses);
     const std::string name = enum_name(kind, fusion_kind_names());
     EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{50, 50, 8, 16})) << name;
@@ -78,12 +83,7 @@ TEST(OccupancyNetwork, StageTimingTimesTheForwardPassWithoutChangingIt) {
   OccupancyNetwork net(tiny_model(FusionKind::CostVolume), tiny_grid());
   net->eval();
   torch::NoGradGuard no_grad;
-  const auto images = torch::rand({5, 3, 96, 160}) * 255;
-  const auto ego2img = testing::waymo_rig_ego2img(160, 96);
-  const auto history = torch::randn({2, 2500, 64});
-  auto poses = torch::eye(4, torch::kFloat64).repeat({3, 1, 1});
-  poses[0][0][3] = -2.0;
-  poses[1][0][3] = -1.0;
+  const auto [images, ego2img, history, poses] = tiny_inputs_with_history();
   const auto plain = net->forward(images, ego2img, 96, 160, history, poses);
   EXPECT_TRUE(plain.stage_seconds.empty());
   net->set_stage_timing(true);

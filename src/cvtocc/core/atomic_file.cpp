@@ -30,14 +30,24 @@ void remove_stale_temporaries(const fs::path& dir, const std::string& prefix) {
   }
 }
 
-void write_atomically(const fs::path& path, const std::function<void(const fs::path& tmp)>& write) {
-  static std::atomic<unsigned> counter{0};
+namespace {
+// The folder that holds `path` (created if needed) after the temporaries of killed writers named
+// `.<filename><kind><pid>...` are removed from it.
+fs::path prepared_parent(const fs::path& path, const std::string& kind) {
   const fs::path parent = path.has_parent_path() ? path.parent_path() : fs::path(".");
   std::error_code ec;
   fs::create_directories(parent, ec);
   if (ec) throw input_error(parent.string(), ": cannot create folder: ", ec.message());
+  remove_stale_temporaries(parent, "." + path.filename().string() + kind);
+  return parent;
+}
+}  // namespace
+
+void write_atomically(const fs::path& path, const std::function<void(const fs::path& tmp)>& write) {
+  static std::atomic<unsigned> counter{0};
   const std::string tmp_prefix = "." + path.filename().string() + ".tmp.";
-  remove_stale_temporaries(parent, tmp_prefix);
+  const fs::path parent = prepared_parent(path, ".tmp.");
+  std::error_code ec;
   const fs::path tmp = parent / (tmp_prefix + std::to_string(::getpid()) + "." + std::to_string(counter++));
   try {
     write(tmp);
@@ -56,13 +66,9 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
 
 StagedFolder::StagedFolder(fs::path final) : final_(std::move(final)) {
   while (final_.has_parent_path() && final_.filename().empty()) final_ = final_.parent_path();  // "out/" -> "out"
-  const fs::path parent = final_.has_parent_path() ? final_.parent_path() : fs::path(".");
+  const fs::path parent = prepared_parent(final_, ".partial-");
+  staging_ = parent / ("." + final_.filename().string() + ".partial-" + std::to_string(::getpid()));
   std::error_code ec;
-  fs::create_directories(parent, ec);
-  if (ec) throw input_error(parent.string(), ": cannot create folder: ", ec.message());
-  const std::string prefix = "." + final_.filename().string() + ".partial-";
-  remove_stale_temporaries(parent, prefix);
-  staging_ = parent / (prefix + std::to_string(::getpid()));
   fs::remove_all(staging_, ec);
   fs::create_directories(staging_, ec);
   if (ec) throw input_error(staging_.string(), ": cannot create folder: ", ec.message());
