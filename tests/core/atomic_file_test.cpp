@@ -90,8 +90,8 @@ TEST(StagedFolder, CommitMovesEveryFileIntoPlaceAndKeepsOthers) {
   std::ofstream(out / "keep.txt") << "keep";
   {
     StagedFolder staged(out);
-    EXPECT_EQ(staged.path().parent_path(), dir);
-    EXPECT_EQ(staged.path().filename().string().rfind(".pred.partial-", 0), 0u) << staged.path();
+    EXPECT_EQ(staged.path().parent_path(), out);  // inside the destination: the same file system
+    EXPECT_EQ(staged.path().filename().string().rfind(".cvtocc-partial-", 0), 0u) << staged.path();
     fs::create_directories(staged.path() / "a");
     fs::create_directories(staged.path() / "b");
     write_text_atomically(staged.path() / "a" / "000.npz", "new");
@@ -105,7 +105,15 @@ TEST(StagedFolder, CommitMovesEveryFileIntoPlaceAndKeepsOthers) {
   EXPECT_EQ(read_text_file(out / "a" / "000.npz"), "new");
   EXPECT_EQ(read_text_file(out / "b" / "001.npz"), "b1");
   EXPECT_EQ(read_text_file(out / "keep.txt"), "keep");
-  EXPECT_EQ(count_files(dir), 1u);  // no partial folder left beside it
+  EXPECT_EQ(count_files(out), 3u);  // a, b, keep.txt: no partial folder left
+  // A trailing slash names the same folder.
+  {
+    StagedFolder staged(dir / "pred" / "");
+    write_text_atomically(staged.path() / "c.txt", "c");
+    staged.commit();
+  }
+  EXPECT_EQ(read_text_file(out / "c.txt"), "c");
+  EXPECT_EQ(count_files(out), 4u);
 }
 
 TEST(StagedFolder, AFailureBeforeTheCommitLeavesNothingAndAKilledOneIsCleanedUp) {
@@ -117,16 +125,16 @@ TEST(StagedFolder, AFailureBeforeTheCommitLeavesNothingAndAKilledOneIsCleanedUp)
     throw input_error("frame 1: broken image");
   } catch (const Error&) {
   }
-  EXPECT_FALSE(fs::exists(out));
-  EXPECT_EQ(count_files(dir), 0u);
+  EXPECT_TRUE(fs::is_directory(out));
+  EXPECT_EQ(count_files(out), 0u);  // created, and empty: nothing half-written
   // A killed writer's partial folder goes when the next writer of the same destination starts.
   const std::string dead = std::to_string(dead_pid());
-  fs::create_directories(dir / (".pred.partial-" + dead) / "s");
-  std::ofstream(dir / (".pred.partial-" + dead) / "s" / "000.npz") << "half";
+  fs::create_directories(out / (".cvtocc-partial-" + dead) / "s");
+  std::ofstream(out / (".cvtocc-partial-" + dead) / "s" / "000.npz") << "half";
   StagedFolder next(out);
-  EXPECT_FALSE(fs::exists(dir / (".pred.partial-" + dead)));
+  EXPECT_FALSE(fs::exists(out / (".cvtocc-partial-" + dead)));
   next.commit();
-  EXPECT_TRUE(fs::is_directory(out));
+  EXPECT_EQ(count_files(out), 0u);
 }
 
 TEST(AtomicFile, ReadingAMissingFileNamesIt) {

@@ -68,6 +68,17 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   std::vector<std::string> lines;
   o.log = [&](const std::string& l) { lines.push_back(l); };
 
+  // The second run's folder as a kill between an epoch checkpoint and latest.safetensors could leave it (weights,
+  // nothing to resume): the runner must start it afresh (`train --force`), not be refused by it forever.
+  {
+    const auto pre = plan_runs(g, o);
+    ASSERT_EQ(pre[1].cell, "warp");
+    fs::create_directories(pre[1].run_dir / "train" / "checkpoints");
+    write(pre[1].run_dir / "fingerprint", pre[1].fingerprint);
+    write(pre[1].run_dir / "train" / "model.safetensors", "stale");
+    write(pre[1].run_dir / "train" / "checkpoints" / "epoch_001.safetensors", "stale");
+  }
+
   // First sitting: the first training is killed after step 2, as a crash would.
   o.abort_after_step = 2;
   const auto msg = test::error_message([&] { run_grid(g, o); });

@@ -215,7 +215,8 @@ class Pipeline(unittest.TestCase):
             self.assertIn(image + ": not a readable image", lines[0])
             written = [f for dp, _, fs in os.walk(out) for f in fs] if os.path.exists(out) else []
             self.assertEqual(written, [], f"{args[0]} left {written}")
-            self.assertEqual([n for n in os.listdir(self.tmp) if ".partial-" in n], [])
+            partial = [dp for dp, _, _ in os.walk(self.tmp) if "partial-" in os.path.basename(dp)]
+            self.assertEqual(partial, [])
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <fstream>
 #include <sstream>
+#include <vector>
 
 #include "cvtocc/core/error.h"
 
@@ -22,7 +23,7 @@ void remove_stale_temporaries(const fs::path& dir, const std::string& prefix) {
     std::size_t i = prefix.size();
     long long pid = 0;
     while (i < name.size() && name[i] >= '0' && name[i] <= '9' && pid < (1LL << 40)) pid = pid * 10 + (name[i++] - '0');
-    if (i == prefix.size() || (i < name.size() && name[i] != '.') || pid <= 0 || pid > (1LL << 31)) continue;
+    if (i == prefix.size() || (i < name.size() && name[i] != '.') || pid <= 0 || pid >= (1LL << 31)) continue;
     const bool alive = ::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM;
     if (alive) continue;
     std::error_code ignored;
@@ -64,11 +65,17 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
   }
 }
 
+namespace {
+constexpr const char* kPartialPrefix = ".cvtocc-partial-";
+}  // namespace
+
 StagedFolder::StagedFolder(fs::path final) : final_(std::move(final)) {
-  while (final_.has_parent_path() && final_.filename().empty()) final_ = final_.parent_path();  // "out/" -> "out"
-  const fs::path parent = prepared_parent(final_, ".partial-");
-  staging_ = parent / ("." + final_.filename().string() + ".partial-" + std::to_string(::getpid()));
+  // Staged inside the destination: the same file system (commit only renames) and no need to write its parent.
   std::error_code ec;
+  fs::create_directories(final_, ec);
+  if (ec) throw input_error(final_.string(), ": cannot create folder: ", ec.message());
+  remove_stale_temporaries(final_, kPartialPrefix);
+  staging_ = final_ / (kPartialPrefix + std::to_string(::getpid()));
   fs::remove_all(staging_, ec);
   fs::create_directories(staging_, ec);
   if (ec) throw input_error(staging_.string(), ": cannot create folder: ", ec.message());
@@ -81,12 +88,14 @@ StagedFolder::~StagedFolder() {
 }
 
 namespace {
-// Moves every file under `from` to the same relative place under `to`, creating folders.
+// Moves every file under `from` to the same relative place under `to`, creating folders. Each folder is listed
+// before anything is renamed out of it (renaming while iterating is unspecified).
 void move_tree(const fs::path& from, const fs::path& to) {
   fs::create_directories(to);
-  for (const auto& e : fs::directory_iterator(from)) {
+  const std::vector<fs::directory_entry> entries{fs::directory_iterator(from), fs::directory_iterator()};
+  for (const auto& e : entries) {
     const fs::path dest = to / e.path().filename();
-    if (e.is_directory() && !fs::is_symlink(e.path())) {
+    if (e.is_directory() && !e.is_symlink()) {
       move_tree(e.path(), dest);
     } else {
       fs::rename(e.path(), dest);
@@ -99,6 +108,11 @@ void StagedFolder::commit() {
   CVTOCC_INTERNAL_CHECK(!committed_, "StagedFolder::commit called twice");
   try {
     move_tree(staging_, final_);
+    for (const auto& e : fs::recursive_directory_iterator(staging_)) {
+      if (!e.is_directory()) {
+        throw input_error(final_.string(), ": could not move ", e.path().string(), " into place");
+      }
+    }
   } catch (const fs::filesystem_error& e) {
     throw input_error(final_.string(), ": cannot move the finished outputs into place: ", e.code().message());
   }

@@ -22,10 +22,10 @@ void write_atomically(const std::filesystem::path& path,
 void remove_stale_temporaries(const std::filesystem::path& dir, const std::string& prefix);
 
 /// A folder of outputs written file by file and published only when all of it is written: the files go to a
-/// hidden sibling, `.<name>.partial-<pid>` (path()), and commit() moves them into `final` (creating it; files
+/// hidden folder inside it, `final/.cvtocc-partial-<pid>` (path()), and commit() moves them into `final` (files
 /// already there under other names are kept, same names are replaced). Without commit() (an exception) the
-/// destructor removes the partial folder and `final` is left as it was; a killed process's partial folder is
-/// removed by the next StagedFolder of the same destination.
+/// destructor removes the partial folder and `final` holds what it held before (it is created if it did not
+/// exist); a killed process's partial folder is removed by the next StagedFolder of the same destination.
 class StagedFolder {
  public:
   explicit StagedFolder(std::filesystem::path final);

@@ -15,7 +15,8 @@ namespace cvtocc {
 
 namespace {
 
-// libpng reports errors by calling error_fn, which must not return: it longjmps back to read_png_bgr.
+// libpng reports errors by calling error_fn, which must not return: it longjmps back into the phase that is
+// running (read_header or read_pixels).
 struct PngDiagnostics {
   std::jmp_buf jump;
   char message[256] = {0};
@@ -46,30 +47,17 @@ bool has_png_signature(const std::filesystem::path& path) {
   return std::fread(sig, 1, 8, f) == 8 && png_sig_cmp(sig, 0, 8) == 0;
 }
 
-cv::Mat read_png_bgr(const std::filesystem::path& path) {
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) throw input_error(path.string(), ": cannot open: ", std::strerror(errno));
-  FileCloser closer{f};
-  // Everything the longjmp crosses back into lives before setjmp and has no state that the jump could tear.
-  PngDiagnostics diag;
-  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &diag, on_png_error, on_png_warning);
-  if (!png) throw input_error(path.string(), ": cannot decode: libpng could not start");
-  png_infop info = png_create_info_struct(png);
-  if (!info) {
-    png_destroy_read_struct(&png, nullptr, nullptr);
-    throw input_error(path.string(), ": cannot decode: libpng could not start");
-  }
-  cv::Mat out;
-  std::vector<png_bytep> rows;
-  if (setjmp(diag.jump)) {
-    png_destroy_read_struct(&png, &info, nullptr);
-    throw input_error(path.string(), ": not a readable PNG image (libpng: ", diag.message, ")");
-  }
+namespace {
+
+// The two libpng phases. Each returns false with diag->message set when libpng reports an error; neither has a
+// C++ object in its frame, so the longjmp back into it skips no destructor and reads no clobbered local.
+bool read_header(png_structp png, png_infop info, std::FILE* f, PngDiagnostics* diag, png_uint_32* width,
+                 png_uint_32* height) {
+  if (setjmp(diag->jump)) return false;
   png_init_io(png, f);
   png_read_info(png, info);
-  png_uint_32 width = 0, height = 0;
   int depth = 0, color = 0;
-  png_get_IHDR(png, info, &width, &height, &depth, &color, nullptr, nullptr, nullptr);
+  png_get_IHDR(png, info, width, height, &depth, &color, nullptr, nullptr, nullptr);
   // The transformations of OpenCV's PNG decoder for IMREAD_COLOR.
   if (depth == 16) png_set_strip_16(png);
   if (color == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(png);
@@ -80,15 +68,48 @@ cv::Mat read_png_bgr(const std::filesystem::path& path) {
   png_set_bgr(png);
   png_set_interlace_handling(png);
   png_read_update_info(png, info);
-  if (png_get_rowbytes(png, info) != static_cast<png_size_t>(width) * 3) {
+  if (png_get_rowbytes(png, info) != static_cast<png_size_t>(*width) * 3) {
     png_error(png, "unexpected row layout after the colour transformations");
   }
-  out.create(static_cast<int>(height), static_cast<int>(width), CV_8UC3);
-  rows.resize(height);
-  for (png_uint_32 y = 0; y < height; ++y) rows[y] = out.ptr<png_byte>(static_cast<int>(y));
-  png_read_image(png, rows.data());
+  return true;
+}
+
+bool read_pixels(png_structp png, png_bytep* rows, PngDiagnostics* diag) {
+  if (setjmp(diag->jump)) return false;
+  png_read_image(png, rows);
   png_read_end(png, nullptr);
-  png_destroy_read_struct(&png, &info, nullptr);
+  return true;
+}
+
+// Destroys the read and info structs on every path out of read_png_bgr.
+struct PngReadGuard {
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  ~PngReadGuard() {
+    if (png) png_destroy_read_struct(&png, info ? &info : nullptr, nullptr);
+  }
+};
+
+}  // namespace
+
+cv::Mat read_png_bgr(const std::filesystem::path& path) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) throw input_error(path.string(), ": cannot open: ", std::strerror(errno));
+  FileCloser closer{f};
+  PngDiagnostics diag;
+  PngReadGuard guard;
+  guard.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &diag, on_png_error, on_png_warning);
+  if (guard.png) guard.info = png_create_info_struct(guard.png);
+  if (!guard.png || !guard.info) throw input_error(path.string(), ": cannot decode: libpng could not start");
+  const auto fail = [&] {
+    return input_error(path.string(), ": not a readable PNG image (libpng: ", diag.message, ")");
+  };
+  png_uint_32 width = 0, height = 0;
+  if (!read_header(guard.png, guard.info, f, &diag, &width, &height)) throw fail();
+  cv::Mat out(static_cast<int>(height), static_cast<int>(width), CV_8UC3);
+  std::vector<png_bytep> rows(height);
+  for (png_uint_32 y = 0; y < height; ++y) rows[y] = out.ptr<png_byte>(static_cast<int>(y));
+  if (!read_pixels(guard.png, rows.data(), &diag)) throw fail();
   return out;
 }
 

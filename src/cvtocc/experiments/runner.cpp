@@ -276,7 +276,9 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       std::vector<std::string> argv = common_args(opts, r.seed);
       argv.insert(argv.end(), {"train", "--config", config.string(), "--data", world.string(), "--work-dir",
                                train_dir.string()});
-      if (resume) argv.push_back("--resume");
+      // The runner owns train_dir: a run that cannot resume (e.g. killed before its first checkpoint reached
+      // latest.safetensors) starts it afresh.
+      argv.push_back(resume ? "--resume" : "--force");
       if (first_training && opts.abort_after_step > 0) {
         argv.insert(argv.end(), {"--abort-after-step", std::to_string(opts.abort_after_step)});
       }

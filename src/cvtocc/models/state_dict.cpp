@@ -65,6 +65,7 @@ void load_state_dict_strict(torch::nn::Module& module, const StateDict& tensors,
     list(msg, "missing", missing);
     list(msg, "mis-shaped", misshaped);
     list(msg, "mis-typed", mistyped);
+    if (!mistyped.empty()) msg << " (convert the file to the model's dtype; nothing is cast silently)";
     throw input_error(source, ": ", msg.str());
   }
   torch::NoGradGuard no_grad;

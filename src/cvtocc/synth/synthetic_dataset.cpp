@@ -152,14 +152,16 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
   CVTOCC_CHECK(opts.frames >= 1, "--frames: expected at least 1, got ", opts.frames);
   const SynthPreset& p = opts.preset;
   std::error_code ec;
-  if (fs::exists(opts.out) && !fs::is_empty(opts.out, ec) && !opts.overwrite) {
-    throw input_error(opts.out.string(), ": exists and is not empty (pass --force to replace it)");
+  fs::path out = opts.out;  // "data/" names the folder "data": its partial sibling goes beside it, not inside
+  while (!out.has_filename() && out.has_relative_path()) out = out.parent_path();
+  if (fs::exists(out) && !fs::is_empty(out, ec) && !opts.overwrite) {
+    throw input_error(out.string(), ": exists and is not empty (pass --force to replace it)");
   }
-  const fs::path parent = opts.out.has_parent_path() ? opts.out.parent_path() : fs::path(".");
+  const fs::path parent = out.has_parent_path() ? out.parent_path() : fs::path(".");
   fs::create_directories(parent);
   // The partial folders of killed runs are removed; a live run's (another process writing the same folder) is kept.
-  remove_stale_temporaries(parent, "." + opts.out.filename().string() + ".partial-");
-  const fs::path tmp = parent / ("." + opts.out.filename().string() + ".partial-" + std::to_string(::getpid()));
+  remove_stale_temporaries(parent, "." + out.filename().string() + ".partial-");
+  const fs::path tmp = parent / ("." + out.filename().string() + ".partial-" + std::to_string(::getpid()));
   fs::remove_all(tmp, ec);
   SynthStats stats;
   try {
@@ -250,8 +252,8 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
       m.scenes.push_back(std::move(ms));
     }
     save_manifest(m, tmp);
-    if (fs::exists(opts.out)) fs::remove_all(opts.out);
-    fs::rename(tmp, opts.out);
+    if (fs::exists(out)) fs::remove_all(out);
+    fs::rename(tmp, out);
   } catch (...) {
     fs::remove_all(tmp, ec);
     throw;

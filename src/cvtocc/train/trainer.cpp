@@ -150,6 +150,9 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
     // A fresh run starts from an empty slate: no earlier weights, checkpoints or log (--force; refused above).
     for (const auto& f : earlier_run_outputs(opts.work_dir)) fs::remove(f);
     if (fs::exists(log_path)) fs::remove(log_path);
+    if (!class_weights_json && fs::exists(opts.work_dir / "class_weights.json")) {
+      fs::remove(opts.work_dir / "class_weights.json");  // an earlier run's, which this run does not use
+    }
   }
   fs::create_directories(opts.work_dir / "checkpoints");
   if (class_weights_json) write_text_atomically(opts.work_dir / "class_weights.json", class_weights_json->dump(2) + "\n");
@@ -272,10 +275,11 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
         ++progress.epoch;
         progress.epoch_position = 0;
         const auto epoch_path = opts.work_dir / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress.epoch);
-        save(epoch_path);
-        // latest is the same checkpoint: copy the file instead of serialising the state twice.
-        write_atomically(latest, [&](const fs::path& tmp) {
-          fs::copy_file(epoch_path, tmp, fs::copy_options::overwrite_existing);
+        // latest first (what --resume reads), then the epoch's copy of the same file: a kill between the two
+        // leaves a resumable folder.
+        save(latest);
+        write_atomically(epoch_path, [&](const fs::path& tmp) {
+          fs::copy_file(latest, tmp, fs::copy_options::overwrite_existing);
         });
       } else if (done || (cfg.train.checkpoint_interval > 0 && progress.step % cfg.train.checkpoint_interval == 0)) {
         save(latest);
