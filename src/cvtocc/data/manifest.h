@@ -3,6 +3,8 @@
 // time order; a scene's frames are the temporal neighbours (the manifest is the "pose file" of spec §1.2).
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -76,5 +78,7 @@ Manifest parse_manifest(const std::string& text, const std::string& what, const 
 /// The Occ3D class lists in training label space (free last).
 const std::vector<std::string>& occ3d_waymo_classes();
 const std::vector<std::string>& occ3d_nuscenes_classes();
+/// The Occ3D-Waymo class colours (BGR), one per class of occ3d_waymo_classes(): previews and renders.
+const std::vector<std::array<uint8_t, 3>>& waymo_class_colors_bgr();
 
 }  // namespace cvtocc

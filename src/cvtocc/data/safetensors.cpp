@@ -140,4 +140,15 @@ void save_safetensors(const std::filesystem::path& path, const NamedTensors& ten
   write_text_atomically(path, serialize_safetensors(tensors, metadata));
 }
 
+NamedTensors load_model_weights(const std::filesystem::path& path) {
+  if (!std::filesystem::exists(path)) throw input_error(path.string(), ": no such weights or checkpoint file");
+  const auto file = load_safetensors(path);
+  NamedTensors out;
+  for (const auto& [name, t] : file.tensors) {
+    if (name.find('/') == std::string::npos) out.emplace_back(name, t);
+  }
+  if (out.empty()) throw input_error(path.string(), ": holds no model tensors");
+  return out;
+}
+
 }  // namespace cvtocc

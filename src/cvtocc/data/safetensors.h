@@ -21,6 +21,11 @@ struct SafetensorsFile {
 SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& what);
 SafetensorsFile load_safetensors(const std::filesystem::path& path);
 
+/// The model tensors of a cvtocc checkpoint or of a plain weights file: every tensor whose name has no '/'
+/// (a checkpoint's optimizer and RNG state live under "optim/..." and "rng/..."). Throws an input Error naming
+/// the file if it is missing, unreadable or holds no model tensor.
+NamedTensors load_model_weights(const std::filesystem::path& path);
+
 /// Supported dtypes: F64, F32, F16, BF16, I64, I32, I16, I8, U8, BOOL. Tensors are stored in the given order.
 std::string serialize_safetensors(const NamedTensors& tensors, const std::map<std::string, std::string>& metadata = {});
 /// Written atomically.

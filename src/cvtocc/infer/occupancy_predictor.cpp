@@ -5,8 +5,8 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/safetensors.h"
 #include "cvtocc/models/state_dict.h"
-#include "cvtocc/train/checkpoint.h"
 
 namespace cvtocc {
 

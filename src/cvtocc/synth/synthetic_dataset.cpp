@@ -68,14 +68,6 @@ SynthPreset synth_preset(const std::string& name) {
   return p;
 }
 
-const std::vector<std::array<uint8_t, 3>>& waymo_class_colors_bgr() {
-  static const std::vector<std::array<uint8_t, 3>> colors = {
-      {0, 0, 0},       {230, 120, 0},  {60, 20, 220},   {0, 220, 220},  {142, 0, 255},  {30, 170, 250},
-      {153, 153, 153}, {0, 100, 255},  {230, 0, 255},   {90, 0, 200},   {70, 70, 70},   {35, 142, 107},
-      {0, 75, 110},    {128, 64, 128}, {232, 35, 244},  {255, 255, 255}};
-  return colors;
-}
-
 namespace {
 
 cv::Mat preview_image(const std::vector<cv::Mat>& images, const SnapshotLabels& labels) {

@@ -55,7 +55,5 @@ struct SynthStats {
 SynthStats generate_synthetic_dataset(const SynthOptions& opts,
                                       const std::function<void(int64_t, int64_t)>& progress = {});
 
-/// The Occ3D-Waymo class colours (BGR) used by previews and renders.
-const std::vector<std::array<uint8_t, 3>>& waymo_class_colors_bgr();
 
 }  // namespace cvtocc::synth

@@ -68,17 +68,6 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
   return c;
 }
 
-StateDict load_model_weights(const std::filesystem::path& path) {
-  if (!std::filesystem::exists(path)) throw input_error(path.string(), ": no such weights or checkpoint file");
-  const auto file = load_safetensors(path);
-  StateDict out;
-  for (const auto& [name, t] : file.tensors) {
-    if (name.find('/') == std::string::npos) out.emplace_back(name, t);
-  }
-  if (out.empty()) throw input_error(path.string(), ": holds no model tensors");
-  return out;
-}
-
 std::string checkpoint_config_yaml(const std::filesystem::path& path) {
   const auto file = load_safetensors(path);
   const auto it = file.metadata.find("config");

@@ -11,6 +11,7 @@
 #include <torch/types.h>
 
 #include "cvtocc/data/npy.h"
+#include "cvtocc/data/safetensors.h"  // load_model_weights: the model tensors of a checkpoint
 #include "cvtocc/models/state_dict.h"
 
 namespace cvtocc {
@@ -38,9 +39,6 @@ struct Checkpoint {
 void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt);
 /// Throws an input Error naming the file if it is not a readable cvtocc checkpoint.
 Checkpoint load_checkpoint(const std::filesystem::path& path);
-
-/// The model tensors of a checkpoint or of a plain weights file (names without '/').
-StateDict load_model_weights(const std::filesystem::path& path);
 
 /// The resolved config stored in a checkpoint ("" for a plain weights file).
 std::string checkpoint_config_yaml(const std::filesystem::path& path);

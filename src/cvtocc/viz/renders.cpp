@@ -12,7 +12,6 @@
 
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
-#include "cvtocc/synth/synthetic_dataset.h"
 
 namespace cvtocc {
 
@@ -30,7 +29,7 @@ std::pair<torch::Tensor, torch::Tensor> labels_and_mask(const torch::Tensor& sem
 }  // namespace
 
 std::vector<std::array<uint8_t, 3>> class_palette(LabelFormat format, int64_t num_classes) {
-  if (format == LabelFormat::Occ3dWaymo && num_classes == 16) return synth::waymo_class_colors_bgr();
+  if (format == LabelFormat::Occ3dWaymo && num_classes == 16) return waymo_class_colors_bgr();
   if (format == LabelFormat::Occ3dNuscenes && num_classes == 18) {
     // The Occ3D-nuScenes visualisation colours (RGB in their tools), as BGR.
     return {{0, 0, 0},       {153, 153, 255}, {0, 192, 255},  {255, 255, 0},  {240, 150, 30},  {255, 255, 0},
