@@ -7,6 +7,10 @@ the standard library only; the safetensors file is written by hand (8-byte littl
 header, raw little-endian data), atomically.
 
     python3 tools/pth_to_safetensors.py ckpt.pth weights.safetensors [--strip-prefix module.] [--drop can_bus_mlp.]
+                                        [--float32]
+
+Tensors keep their dtype unless --float32 casts the floating ones (float16, bfloat16, float64) to float32:
+cvtocc refuses weights whose dtype differs from the model's rather than casting them silently.
 """
 import argparse
 import json
@@ -80,6 +84,9 @@ def main(argv=None):
     ap.add_argument("out", help="the .safetensors file to write")
     ap.add_argument("--strip-prefix", default="", help="remove this prefix from every key (e.g. 'module.'); default: none")
     ap.add_argument("--drop", action="append", default=[], help="drop keys starting with this (repeatable); default: none")
+    ap.add_argument("--float32", action="store_true",
+                    help="cast floating tensors (float16, bfloat16, float64) to float32, the dtype of cvtocc's models; "
+                         "default: keep every dtype")
     args = ap.parse_args(argv)
     state = load_state_dict(args.checkpoint)
     tensors = []
@@ -90,6 +97,8 @@ def main(argv=None):
             key = key[len(args.strip_prefix):]
         if any(key.startswith(d) for d in args.drop):
             continue
+        if args.float32 and value.is_floating_point():
+            value = value.to(torch.float32)
         tensors.append((key, value))
     if not tensors:
         fail(f"{args.checkpoint}: no tensors in the state dict")

@@ -87,6 +87,22 @@ def main():
         for k in outs[0]:
             assert torch.equal(outs[0][k], outs[1][k]), f"{k}: the loaded weights do not determine the output"
 
+        # A float16 checkpoint: refused as it is (no silent cast), loaded after --float32.
+        half = {k: (v.half() if v.is_floating_point() else v) for k, v in state.items()}
+        half_ckpt = os.path.join(tmp, "half.pth")
+        torch.save({"state_dict": half}, half_ckpt)
+        half_weights = os.path.join(tmp, "half.safetensors")
+        run([sys.executable, os.path.join(ROOT, "tools", "pth_to_safetensors.py"), half_ckpt, half_weights,
+             "--strip-prefix", "module."])
+        p = run([args.cvtocc, "run-module", "--config", CONFIG, "--module", "model", "--inputs", inputs,
+                 "--weights", half_weights, "--out", os.path.join(tmp, "half_out.safetensors")], expect_ok=False)
+        assert p.returncode == 1, (p.returncode, p.stderr)
+        assert "mis-typed" in p.stderr and "(file Half, model Float)" in p.stderr, p.stderr
+        run([sys.executable, os.path.join(ROOT, "tools", "pth_to_safetensors.py"), half_ckpt, half_weights,
+             "--strip-prefix", "module.", "--float32"])
+        run([args.cvtocc, "run-module", "--config", CONFIG, "--module", "model", "--inputs", inputs,
+             "--weights", half_weights, "--out", os.path.join(tmp, "half_out.safetensors")])
+
         # An unknown key and a missing one are both named.
         del state["module.img_neck.fpn_convs.0.conv.bias"]
         state["module.img_backbone.layer9.weight"] = torch.zeros(3)
