@@ -246,7 +246,7 @@ TEST(ResNet, MacsOfResNet50MatchTheKnownFigure) {
   // ResNet-50 at 224 x 224: 4.09 GMACs with the classifier (2.05 M of them), the usual published figure.
   BackboneConfig cfg;
   cfg.depth = 50;
-  cfg.style = "pytorch";
+  cfg.style = ResNetStyle::Pytorch;
   cfg.out_indices = {0, 1, 2, 3};
   cfg.dcn_stages = {0, 0, 0, 0};
   ResNet net(cfg);
@@ -381,7 +381,7 @@ TEST(OccupancyNetwork, InitialisationFollowsTheSpec) {
 TEST(OccupancyDecoder, NuscenesMlpIsZMajor) {
   torch::manual_seed(6);
   DecoderConfig cfg;
-  cfg.kind = "mlp";
+  cfg.kind = DecoderKind::Mlp;
   cfg.mlp_hidden = 12;
   cfg.mlp_out = 8 * 3;  // Z = 8, F = 3
   OccupancyDecoder dec(16, 8, 18, cfg);

@@ -20,7 +20,7 @@ inline GridConfig tiny_grid() {
 inline ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
   ModelConfig m;
   m.backbone.depth = 18;
-  m.backbone.style = "pytorch";
+  m.backbone.style = ResNetStyle::Pytorch;
   m.backbone.frozen_stages = -1;
   m.backbone.dcn_stages = {0, 0, 0, 1};
   m.backbone.norm_eval = false;

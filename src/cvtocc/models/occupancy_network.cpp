@@ -60,8 +60,9 @@ void ModelConfig::visit(ConfigVisitor& v) {
   field(v, "decoder", decoder, "occupancy decoder and predicter");
   field(v, "num_cameras", num_cameras, "cameras per frame (Waymo 5, nuScenes 6)");
   field(v, "num_classes", num_classes, "classes incl. free (Waymo 16, nuScenes 18)");
-  v.choice("positional_encoding", positional_encoding, {"learned3d", "learned2d"},
-           "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");
+  enum_field(v, "positional_encoding", positional_encoding,
+             {{"learned3d", PositionalEncodingKind::Learned3d}, {"learned2d", PositionalEncodingKind::Learned2d}},
+             "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");
   field(v, "positional_height_rows", positional_height_rows, "learned3d: rows of the height embedding (official 9999)");
   field(v, "input_size", input_size, "padded image size [H, W] the config is built for (Waymo 640 x 960, nuScenes 928 x 1600); inspect-model and bench use it");
   v.check(input_size.size() == 2 && input_size[0] > 0 && input_size[1] > 0, "input_size", "must be [H, W], positive");
@@ -89,11 +90,11 @@ void validate_model_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
     throw usage_error("model.encoder.embed_dims (", E, ") must be divisible by the grid's ", Z, " height voxels for ",
                       enum_name(cfg.fusion.kind, fusion_kind_names()), " fusion");
   }
-  if (cfg.decoder.kind == "conv" && (E * cfg.decoder.pillar_h) % Z != 0) {
+  if (cfg.decoder.kind == DecoderKind::Conv && (E * cfg.decoder.pillar_h) % Z != 0) {
     throw usage_error("model.decoder.pillar_h: embed_dims x pillar_h (", E * cfg.decoder.pillar_h,
                       ") must be divisible by the grid's ", Z, " height voxels");
   }
-  if (cfg.decoder.kind == "mlp" && cfg.decoder.mlp_out % Z != 0) {
+  if (cfg.decoder.kind == DecoderKind::Mlp && cfg.decoder.mlp_out % Z != 0) {
     throw usage_error("model.decoder.mlp_out (", cfg.decoder.mlp_out, ") must be divisible by the grid's ", Z,
                       " height voxels");
   }
@@ -144,7 +145,7 @@ OccupancyHeadImpl::OccupancyHeadImpl(const ModelConfig& cfg, const GridConfig& g
   positional_encoding = register_module(
       "positional_encoding",
       LearnedPositionalEncoding(E, grid.size_y(), grid.size_x(),
-                                cfg.positional_encoding == "learned3d" ? cfg.positional_height_rows : 0));
+                                cfg.positional_encoding == PositionalEncodingKind::Learned3d ? cfg.positional_height_rows : 0));
   transformer = register_module("transformer", OccupancyTransformer(cfg, grid_cfg));
 }
 

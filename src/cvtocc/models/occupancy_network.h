@@ -30,6 +30,12 @@
 
 namespace cvtocc {
 
+/// The BEV positional encoding.
+enum class PositionalEncodingKind {
+  Learned3d,  ///< Waymo: row, column and height embeddings
+  Learned2d,  ///< nuScenes: row and column embeddings
+};
+
 enum class FusionKind {
   None,                   ///< BEVFormer w/o TSA: the single-frame model
   CostVolume,             ///< CVT-Occ
@@ -72,7 +78,7 @@ struct ModelConfig {
   DecoderConfig decoder;
   int64_t num_cameras = 5;             ///< cams_embeds rows (Waymo 5, nuScenes 6)
   int64_t num_classes = 16;            ///< Waymo 16 (free = 15), nuScenes 18 (free = 17)
-  std::string positional_encoding = "learned3d";  ///< learned3d (Waymo) | learned2d (nuScenes)
+  PositionalEncodingKind positional_encoding = PositionalEncodingKind::Learned3d;  ///< YAML: learned3d | learned2d
   int64_t positional_height_rows = 9999;          ///< learned3d: rows of the height embedding
   /// Padded network input [H, W] the config is built for (inspect-model and bench use it; Waymo 640 x 960).
   std::vector<int64_t> input_size{640, 960};

@@ -9,7 +9,8 @@ namespace cvtocc {
 
 void BackboneConfig::visit(ConfigVisitor& v) {
   field(v, "depth", depth, "ResNet depth: 18, 34 (BasicBlock), 50 or 101 (Bottleneck)");
-  v.choice("style", style, {"caffe", "pytorch"}, "where a block's stride sits: caffe on the first 1x1 conv, pytorch on the 3x3");
+  enum_field(v, "style", style, {{"caffe", ResNetStyle::Caffe}, {"pytorch", ResNetStyle::Pytorch}},
+             "where a block's stride sits: caffe on the first 1x1 conv, pytorch on the 3x3");
   field(v, "frozen_stages", frozen_stages, "-1 trains everything; 0 freezes the stem; k freezes the stem and layer1..k");
   field(v, "out_indices", out_indices, "stages whose outputs feed the neck (0 = layer1)");
   field(v, "dcn_stages", dcn_stages, "per stage, 1 = DCNv2 replaces conv2 of every block");
@@ -106,7 +107,7 @@ int64_t ResNetBlockImpl::macs(int64_t H, int64_t W, int64_t* Ho, int64_t* Wo) co
 
 ResNetImpl::ResNetImpl(const BackboneConfig& cfg) : cfg_(cfg) {
   const bool bottleneck = cfg.depth >= 50;
-  const bool caffe = cfg.style == "caffe";
+  const bool caffe = cfg.style == ResNetStyle::Caffe;
   conv1 = register_module("conv1", torch::nn::Conv2d(torch::nn::Conv2dOptions(3, 64, 7).stride(2).padding(3).bias(false)));
   bn1 = register_module("bn1", batch_norm(64));
   const auto blocks = blocks_of(cfg.depth);

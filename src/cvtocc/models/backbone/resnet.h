@@ -18,9 +18,15 @@
 
 namespace cvtocc {
 
+/// Where a ResNet block's stride sits.
+enum class ResNetStyle {
+  Caffe,    ///< on the first 1x1 conv (the official ResNet-101-DCN)
+  Pytorch,  ///< on the 3x3 conv
+};
+
 struct BackboneConfig {
   int64_t depth = 101;                     ///< 18, 34, 50 or 101
-  std::string style = "caffe";             ///< caffe: stride on the first 1x1 conv; pytorch: on the 3x3
+  ResNetStyle style = ResNetStyle::Caffe;  ///< YAML: caffe | pytorch
   int64_t frozen_stages = 1;               ///< -1 none; 0 the stem; k the stem and layer1..k
   std::vector<int64_t> out_indices{1, 2, 3};  ///< stages returned (0 = layer1)
   std::vector<int64_t> dcn_stages{0, 0, 1, 1};  ///< 1 = DCNv2 replaces conv2 of every block of the stage

@@ -8,7 +8,8 @@
 namespace cvtocc {
 
 void DecoderConfig::visit(ConfigVisitor& v) {
-  v.choice("kind", kind, {"conv", "mlp"}, "conv: Waymo OccConvDecoder (convs, ASPP, per-voxel MLP); mlp: nuScenes per-cell MLP");
+  enum_field(v, "kind", kind, {{"conv", DecoderKind::Conv}, {"mlp", DecoderKind::Mlp}},
+             "conv: Waymo OccConvDecoder (convs, ASPP, per-voxel MLP); mlp: nuScenes per-cell MLP");
   field(v, "conv_num", conv_num, "conv: leading 3x3 ConvModules");
   field(v, "aspp_dilations", aspp_dilations, "conv: ASPP branch dilations (1 = a 1x1 kernel)");
   field(v, "pillar_h", pillar_h, "conv: the last conv widens E to E * pillar_h, split over Z voxels");
@@ -68,7 +69,7 @@ int64_t OccConvDecoderImpl::macs(int64_t H, int64_t W) const {
 
 OccupancyDecoderImpl::OccupancyDecoderImpl(int64_t E, int64_t Z, int64_t num_classes, const DecoderConfig& cfg)
     : cfg_(cfg), Z_(Z) {
-  if (cfg.kind == "conv") {
+  if (cfg.kind == DecoderKind::Conv) {
     TORCH_CHECK((E * cfg.pillar_h) % Z == 0, "OccupancyDecoder: E·pillar_h = ", E * cfg.pillar_h,
                 " is not divisible by the ", Z, " height voxels");
     voxel_channels_ = E * cfg.pillar_h / Z;

@@ -18,8 +18,14 @@
 
 namespace cvtocc {
 
+/// The occupancy decoder of each dataset's network.
+enum class DecoderKind {
+  Conv,  ///< Waymo: OccConvDecoder (convs, ASPP, per-voxel MLP)
+  Mlp,   ///< nuScenes: per-cell MLP
+};
+
 struct DecoderConfig {
-  std::string kind = "conv";            ///< conv (Waymo) | mlp (nuScenes)
+  DecoderKind kind = DecoderKind::Conv;  ///< YAML: conv | mlp
   int64_t conv_num = 3;                 ///< conv: leading 3x3 ConvModules
   std::vector<int64_t> aspp_dilations{1, 3, 6, 9};  ///< conv: ASPP branches (dilation 1 is a 1x1 kernel)
   int64_t pillar_h = 4;                 ///< conv: the last conv widens E to E·pillar_h
