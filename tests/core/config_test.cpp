@@ -155,12 +155,20 @@ TEST(Config, UnknownKeysNameTheFileAndKey) {
   EXPECT_NE(set.find("--set: unknown key 'inner.bogus'"), std::string::npos) << set;
 }
 
+// Each YAML text fails to fill TestConfig with exactly the expected one-line message.
+struct ParseErrorCase {
+  const char* yaml;
+  const char* expect;
+};
+void expect_parse_errors(const std::vector<ParseErrorCase>& cases) {
+  for (const auto& c : cases) {
+    const std::string msg = test::error_message([&] { from_text(c.yaml); });
+    EXPECT_EQ(msg, c.expect) << c.yaml;
+  }
+}
+
 TEST(Config, WrongTypesAreRejected) {
-  struct Case {
-    const char* yaml;
-    const char* expect;
-  };
-  const Case cases[] = {
+  expect_parse_errors({
       {"rate: fast\n", "test.yaml: rate: expected a number, got 'fast'"},
       {"count: 3.5\n", "test.yaml: count: expected an integer, got '3.5'"},
       {"flag: maybe\n", "test.yaml: flag: expected true or false, got 'maybe'"},
@@ -181,30 +189,18 @@ TEST(Config, WrongTypesAreRejected) {
       {"rate: 1e999\n", "test.yaml: rate: expected a finite number, got '1e999'"},
       {"inner:\n  scales: [0.8, .nan, .inf]\n", "test.yaml: inner.scales: item 1: expected a finite number, got '.nan'"},
       {"inner:\n  voxel: [1, 2, -inf]\n", "test.yaml: inner.voxel: item 2: expected a finite number, got '-inf'"},
-  };
-  for (const auto& c : cases) {
-    const std::string msg = test::error_message([&] { from_text(c.yaml); });
-    EXPECT_EQ(msg, c.expect) << c.yaml;
-  }
+  });
 }
 
 TEST(Config, DuplicateKeysAndSelfContainingAliasesAreRejected) {
-  struct Case {
-    const char* yaml;
-    const char* expect;
-  };
-  const Case cases[] = {
+  expect_parse_errors({
       {"rate: 1\nrate: 2\n", "test.yaml: duplicate key 'rate' at line 2"},
       {"name: a\ninner:\n  channels: 1\n  channels: 2\n", "test.yaml: duplicate key 'inner.channels' at line 4"},
       {"inner: {channels: 1, scales: [1], channels: 1}\n", "test.yaml: duplicate key 'inner.channels' at line 1"},
       {"offsets: &a [1, *a]\n", "test.yaml: offsets[1] contains itself (a YAML alias to its own anchor) at line 1"},
       {"inner: &i {channels: *i}\n", "test.yaml: inner.channels contains itself (a YAML alias to its own anchor) at line 1"},
       {"? [a]\n: 1\n", "test.yaml: the top level: expected scalar keys, got a list at line 1"},
-  };
-  for (const auto& c : cases) {
-    const std::string msg = test::error_message([&] { from_text(c.yaml); });
-    EXPECT_EQ(msg, c.expect) << c.yaml;
-  }
+  });
   // An alias that does not contain itself is an ordinary value.
   const auto cfg = from_text("offsets: &o [4, 5]\ninner:\n  scales: *o\n");
   EXPECT_EQ(cfg.inner.scales, (std::vector<double>{4, 5}));

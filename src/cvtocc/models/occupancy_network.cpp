@@ -251,15 +251,19 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
 }
 
 namespace {
-// Adds the seconds since the last lap to `out` under `name` when timing is on.
+// The seconds since the last lap when timing is on (no clock reads when it is off).
 class StageClock {
  public:
   explicit StageClock(bool on) : on_(on), last_(on ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point()) {}
-  void lap(NetworkOutput& out, const char* name) {
-    if (!on_) return;
+  double lap() {
+    if (!on_) return 0.0;
     const auto now = std::chrono::steady_clock::now();
-    out.stage_seconds.emplace_back(name, std::chrono::duration<double>(now - last_).count());
+    const double s = std::chrono::duration<double>(now - last_).count();
     last_ = now;
+    return s;
+  }
+  void lap(NetworkOutput& out, const char* name) {
+    if (on_) out.stage_seconds.emplace_back(name, lap());
   }
 
  private:
@@ -273,10 +277,9 @@ NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const t
                                             const torch::Tensor& ego2global) {
   StageClock clock(stage_timing_);
   const auto features = image_features(images);
-  NetworkOutput backbone;
-  clock.lap(backbone, "backbone+neck");
+  const double backbone_seconds = clock.lap();
   NetworkOutput out = forward_features(features, ego2img, image_h, image_w, history_bevs, ego2global);
-  out.stage_seconds.insert(out.stage_seconds.begin(), backbone.stage_seconds.begin(), backbone.stage_seconds.end());
+  if (stage_timing_) out.stage_seconds.insert(out.stage_seconds.begin(), {"backbone+neck", backbone_seconds});
   return out;
 }
 

@@ -86,10 +86,11 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   const fs::path latest = latest_checkpoint_path(opts.work_dir);
   const fs::path log_path = train_log_path(opts.work_dir);
   std::optional<Checkpoint> resumed;
+  const std::vector<fs::path> earlier = opts.resume ? std::vector<fs::path>() : earlier_run_outputs(opts.work_dir);
   if (opts.resume) {
     if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
     resumed = load_checkpoint(latest);
-  } else if (const auto earlier = earlier_run_outputs(opts.work_dir); !earlier.empty() && !opts.overwrite) {
+  } else if (!earlier.empty() && !opts.overwrite) {
     throw input_error(opts.work_dir.string(), ": holds an earlier training run (", earlier.front().filename().string(),
                       earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : std::string(),
                       "): pass --resume to continue it or --force to replace it");
@@ -148,7 +149,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   // Every input is good: the run's outputs may now be written.
   if (!opts.resume) {
     // A fresh run starts from an empty slate: no earlier weights, checkpoints or log (--force; refused above).
-    for (const auto& f : earlier_run_outputs(opts.work_dir)) fs::remove(f);
+    for (const auto& f : earlier) fs::remove(f);
     if (fs::exists(log_path)) fs::remove(log_path);
     if (!class_weights_json && fs::exists(opts.work_dir / "class_weights.json")) {
       fs::remove(opts.work_dir / "class_weights.json");  // an earlier run's, which this run does not use
