@@ -6,8 +6,9 @@ set -euo pipefail
 packages=(
   # toolchain
   g++ cmake make pkg-config ccache git
-  # LibTorch 1.13 (CPU, oneDNN) and a fast BLAS for its matrix products (the reference BLAS is ~50x slower)
-  libtorch-dev libopenblas0-pthread
+  # LibTorch 1.13 (CPU, oneDNN) and a fast BLAS for its matrix products (the reference BLAS is ~50x slower),
+  # the OpenMP build of OpenBLAS (see select_openmp_blas below)
+  libtorch-dev libopenblas0-openmp
   # image I/O and resizing
   libopencv-dev
   # configs, CLI, manifests/reports, logs
@@ -22,6 +23,29 @@ packages=(
   python3-torch
 )
 
+SUDO=""
+if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
+
+# OpenBLAS built on OpenMP runs its matrix products on LibTorch's own OpenMP threads; the pthread build (which
+# Debian prefers when both are installed) keeps a second pool of threads that spin in sched_yield beside
+# LibTorch's, and on a 2-core machine the two fight for the cores (`cvtocc bench train` of the tiny CVT-Occ
+# step, 2026-12-17: 0.63-0.74 s with the pthread build, 0.57 s with the OpenMP one). Points the libblas.so.3
+# liblapack.so.3 and libopenblas.so.0 alternatives at the OpenMP build when they point elsewhere.
+select_openmp_blas() {
+  local multiarch lib alt target current
+  multiarch=$(gcc -print-multiarch 2>/dev/null || echo x86_64-linux-gnu)
+  for lib in libblas.so.3 liblapack.so.3 libopenblas.so.0; do
+    alt="$lib-$multiarch"
+    target="/usr/lib/$multiarch/openblas-openmp/$lib"
+    [[ -e "$target" ]] || continue
+    current=$(update-alternatives --query "$alt" 2>/dev/null | awk '/^Value:/ {print $2}')
+    if [[ "$current" != "$target" ]]; then
+      echo "install-deps: $alt -> $target"
+      $SUDO update-alternatives --set "$alt" "$target" > /dev/null
+    fi
+  done
+}
+
 missing=()
 for p in "${packages[@]}"; do
   status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)
@@ -30,12 +54,12 @@ done
 
 if ((${#missing[@]} == 0)); then
   echo "install-deps: all ${#packages[@]} packages present"
+  select_openmp_blas
   exit 0
 fi
 
 echo "install-deps: installing ${missing[*]}"
-SUDO=""
-if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+select_openmp_blas

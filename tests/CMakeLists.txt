@@ -17,6 +17,7 @@ endfunction()
 cvtocc_add_test_suite(core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/progress_test.cpp core/atomic_file_test.cpp
           core/runtime_test.cpp core/random_test.cpp core/large_tensor_test.cpp core/subprocess_test.cpp
+          core/op_profile_test.cpp
   DEPENDS cvtocc::core LABELS unit)
 
 cvtocc_add_test_suite(geometry_tests

@@ -6,6 +6,7 @@ add_executable(cvtocc
   cmd_synth.cpp
   cmd_bench.cpp
   cmd_bench_network.cpp
+  cmd_bench_train.cpp
   cmd_inspect_model.cpp
   cmd_run_module.cpp
   cmd_train.cpp

@@ -40,6 +40,8 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals);
 void register_bench_command(CLI::App& app, const GlobalOptions& globals);
 /// bench model and bench cost-volume, added under the bench subcommand.
 void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals);
+/// bench train, added under the bench subcommand.
+void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals);
 void register_inspect_model_command(CLI::App& app, const GlobalOptions& globals);
 void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
 void register_train_command(CLI::App& app, const GlobalOptions& globals);

@@ -167,6 +167,29 @@ TEST(Cli, BenchModelTimesEveryStageOfTheForwardPass) {
   EXPECT_NE(slurp(dir / "m.json").find("\"temporal_fusion\""), std::string::npos);
 }
 
+TEST(Cli, BenchTrainSplitsTheStepAndComparesThePlainPaths) {
+  // A generated dataset of 3 short scenes; one profiled step per mode, the plain paths first.
+  const auto dir = cvtocc::test::temp_dir();
+  const Result r = run("bench train --config " + std::string(CVTOCC_SOURCE_DIR) +
+                       "/configs/tiny/cvtocc.yaml --frames 4 --steps 2 --warmup 0 --compare --profile 5 --json " +
+                       (dir / "t.json").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("fusion cost_volume"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("all, plain paths"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("fast / plain step time"), std::string::npos) << r.out;
+  // The profile names ATen ops and autograd nodes.
+  EXPECT_NE(r.out.find("aten::"), std::string::npos) << r.out;
+  const std::string json = slurp(dir / "t.json");
+  for (const char* key : {"\"plain_paths\"", "\"history\"", "\"backward\"", "\"ops\"", "\"self_seconds\""}) {
+    EXPECT_NE(json.find(key), std::string::npos) << key;
+  }
+  // A dataset whose grid does not match the config is refused with the manifest named.
+  const Result bad = run("bench train --config " + std::string(CVTOCC_SOURCE_DIR) +
+                         "/configs/cvtocc_waymo.yaml --frames 4 --steps 1");
+  EXPECT_NE(bad.code, 0);
+  EXPECT_NE(bad.err.find("manifest"), std::string::npos) << bad.err;
+}
+
 TEST(Cli, BenchSynthReportsFramesPerSecond) {
   const auto dir = cvtocc::test::temp_dir();
   const Result r = run("bench synth --preset tiny --frames 2 --json " + (dir / "b.json").string());

@@ -97,5 +97,80 @@ TEST(CostVolume, UsesTheHistoryWhereItSeesTheVoxelAndNowhereElse) {
   EXPECT_GT((a.refine_logits - b.refine_logits).abs().max().item<float>(), 1e-4f);
 }
 
+// Training's split (history sampled and convolved apart from the current frame) against the one cost volume:
+// the fused BEV, the refine logits and every gradient (current BEV, all parameters) agree, in float64 tightly and
+// in float32 to rounding; with zero-padded slots (T < slots) and with per-voxel line-of-sight origins.
+void expect_split_matches_one_volume(torch::ScalarType dtype, double tol, int64_t T, bool with_origins) {
+  torch::manual_seed(7 + T);
+  CostVolumeFusion fusion(small_options());
+  fusion->to(dtype);
+  fusion->train();
+  const int64_t Q = 63, E = 10;
+  const auto history = torch::randn({T - 1, Q, E}, dtype);
+  const auto current = torch::randn({Q, E}, dtype).requires_grad_();
+  std::vector<torch::Tensor> poses;
+  for (int64_t k = 0; k < T; ++k) {
+    poses.push_back(RigidTransform::from_yaw(0.05 * static_cast<double>(T - 1 - k), {-0.7 * static_cast<double>(T - 1 - k), 0.1, 0}).to_tensor());
+  }
+  const auto ego2global = torch::stack(poses);
+  torch::Tensor origins;
+  if (with_origins) origins = torch::rand({5, 7, 9, 3}, torch::kFloat64) * 2 - 1;
+  const auto bev_weight = torch::randn({Q, E}, dtype), refine_weight = torch::randn({9, 7, 5, 2}, dtype);
+  struct Result {
+    FusionOutput out;
+    torch::Tensor grad_current;
+    std::vector<torch::Tensor> grad_params;
+  };
+  const auto run = [&](bool split) {
+    fusion->set_split_history(split);
+    for (auto& p : fusion->parameters()) p.mutable_grad() = torch::Tensor();
+    if (current.grad().defined()) current.mutable_grad() = torch::Tensor();
+    Result r;
+    r.out = fusion->forward(history, current, ego2global, origins);
+    ((r.out.bev * bev_weight).sum() + (r.out.refine_logits * refine_weight).sum()).backward();
+    r.grad_current = current.grad().clone();
+    for (const auto& p : fusion->parameters()) r.grad_params.push_back(p.grad().clone());
+    return r;
+  };
+  const Result split = run(true), whole = run(false);
+  const auto close = [&](const torch::Tensor& a, const torch::Tensor& b) {
+    return (a - b).abs().max().item<double>() <= tol * std::max(1.0, b.abs().max().item<double>());
+  };
+  EXPECT_TRUE(close(split.out.bev, whole.out.bev));
+  EXPECT_TRUE(close(split.out.refine_logits, whole.out.refine_logits));
+  EXPECT_TRUE(close(split.grad_current, whole.grad_current));
+  ASSERT_EQ(split.grad_params.size(), whole.grad_params.size());
+  for (size_t i = 0; i < split.grad_params.size(); ++i) EXPECT_TRUE(close(split.grad_params[i], whole.grad_params[i])) << i;
+  // The one cost volume is what forward(bev, ...) computes, bit for bit.
+  fusion->set_split_history(false);
+  const auto direct = fusion->forward(torch::cat({history, current.detach().unsqueeze(0)}), ego2global, origins);
+  EXPECT_TRUE(torch::equal(direct.bev, whole.out.bev.detach()));
+}
+
+TEST(CostVolume, TrainingSplitMatchesTheOneCostVolumeFloat64) {
+  for (int64_t T : {2, 3}) {
+    for (bool origins : {false, true}) expect_split_matches_one_volume(torch::kFloat64, 1e-9, T, origins);
+  }
+}
+
+TEST(CostVolume, TrainingSplitMatchesTheOneCostVolumeFloat32) {
+  for (int64_t T : {2, 3}) expect_split_matches_one_volume(torch::kFloat32, 1e-5, T, false);
+}
+
+TEST(CostVolume, SplitOnlyWhereTheHistoryNeedsNoGradient) {
+  // Without gradients (inference) or with a history that needs one, the one cost volume runs: same bits.
+  torch::manual_seed(3);
+  CostVolumeFusion fusion(small_options());
+  fusion->eval();
+  const auto history = torch::randn({2, 63, 10}), current = torch::randn({63, 10});
+  const auto poses = torch::stack({RigidTransform::from_yaw(0.1, {-1, 0, 0}).to_tensor(),
+                                   RigidTransform::from_yaw(0.05, {-0.5, 0, 0}).to_tensor(), torch::eye(4, torch::kFloat64)});
+  torch::NoGradGuard no_grad;
+  const auto a = fusion->forward(history, current, poses, {});
+  const auto b = fusion->forward(torch::cat({history, current.unsqueeze(0)}), poses);
+  EXPECT_TRUE(torch::equal(a.bev, b.bev));
+  EXPECT_TRUE(torch::equal(a.refine_logits, b.refine_logits));
+}
+
 }  // namespace
 }  // namespace cvtocc

@@ -103,5 +103,31 @@ TEST(ConcatFusionBlock, OfficialParameterCountAndTheResidualBottleneckByHand) {
   EXPECT_GT((expected > 0).sum().item<int64_t>(), 0);
 }
 
+TEST(ConvModule3d, ForwardPartsEqualsTheConcatenationAndSkipsUnneededGradients) {
+  // Both convolution paths (depth slices for a small volume, conv3d for a large one), float64.
+  for (const auto& dims : {std::vector<int64_t>{4, 5, 6}, std::vector<int64_t>{8, 130, 130}}) {
+    torch::manual_seed(11);
+    ConvModule3d m(ConvModuleOptions{5, 3, 3, 1, 1, 1, true, true});
+    m->to(torch::kFloat64);
+    m->train();
+    const auto a = torch::randn({1, 2, dims[0], dims[1], dims[2]}, torch::kFloat64);
+    const auto b = torch::randn({1, 3, dims[0], dims[1], dims[2]}, torch::kFloat64).requires_grad_();
+    const auto w = torch::randn({1, 3, dims[0], dims[1], dims[2]}, torch::kFloat64);
+    const auto parts = (m->forward_parts({a, b}) * w).sum();
+    parts.backward();
+    const auto grad_b = b.grad().clone(), grad_w = m->conv->weight.grad().clone();
+    b.mutable_grad() = torch::Tensor();
+    m->conv->weight.mutable_grad() = torch::Tensor();
+    const auto whole = (m->forward(torch::cat({a, b}, 1)) * w).sum();
+    whole.backward();
+    EXPECT_NEAR(parts.item<double>(), whole.item<double>(), 1e-9 * std::abs(whole.item<double>()));
+    EXPECT_TRUE(torch::allclose(grad_b, b.grad(), 1e-9, 1e-9));
+    EXPECT_TRUE(torch::allclose(grad_w, m->conv->weight.grad(), 1e-9, 1e-9));
+    EXPECT_FALSE(a.requires_grad());
+  }
+  ConvModule3d m(ConvModuleOptions{5, 3, 3, 1, 1, 1, true, true});
+  EXPECT_THROW(m->forward_parts({torch::randn({1, 2, 4, 4, 4}), torch::randn({1, 2, 4, 4, 4})}), c10::Error);
+}
+
 }  // namespace
 }  // namespace cvtocc

@@ -15,6 +15,7 @@ cvtocc_add_layer(core
     config_yaml.cpp
     atomic_file.cpp
     large_tensor.cpp
+    op_profile.cpp
     runtime.cpp
     random.cpp
     subprocess.cpp

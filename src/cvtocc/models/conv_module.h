@@ -2,6 +2,8 @@
 // parameter names equal the official state-dict keys. The conv has no bias when a norm follows (bias='auto').
 #pragma once
 
+#include <vector>
+
 #include <torch/nn/module.h>
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
@@ -20,10 +22,17 @@ class ConvModule3dImpl : public torch::nn::Module {
  public:
   explicit ConvModule3dImpl(const ConvModuleOptions& o);
   torch::Tensor forward(const torch::Tensor& x);
+  /// The same on the channel concatenation of `parts`, computed as the sum of each part's convolution with its
+  /// slice of the weight (equal up to float summation order), so that backward computes input gradients only
+  /// for the parts that require them: the cost volume's history slots come from a no-grad pass.
+  torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
   torch::nn::Conv3d conv{nullptr};
   torch::nn::BatchNorm3d bn{nullptr};
 
  private:
+  /// The convolution alone (no norm, no activation) with `weight` and `bias` (undefined: none).
+  torch::Tensor convolve(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) const;
+  torch::Tensor norm_and_activate(torch::Tensor y);
   ConvModuleOptions opts_;
   bool relu_;
 };

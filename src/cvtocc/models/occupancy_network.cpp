@@ -161,6 +161,10 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
   reset_parameters();
 }
 
+void OccupancyNetworkImpl::set_training_fast_paths(bool on) {
+  if (auto& cv = pts_bbox_head->transformer->costvolume) cv->set_split_history(on);
+}
+
 void OccupancyNetworkImpl::reset_parameters() {
   torch::NoGradGuard no_grad;
   auto& t = pts_bbox_head->transformer;
@@ -228,6 +232,13 @@ FusionOutput OccupancyNetworkImpl::fuse(const torch::Tensor& bevs, const torch::
   FusionOutput out;
   out.bev = bevs[bevs.size(0) - 1];
   return out;
+}
+
+FusionOutput OccupancyNetworkImpl::fuse(const torch::Tensor& history, const torch::Tensor& current,
+                                        const torch::Tensor& ego2global, const torch::Tensor& origins) {
+  auto& t = pts_bbox_head->transformer;
+  if (t->costvolume) return t->costvolume->forward(history, current, ego2global, origins);
+  return fuse(torch::cat({history, current.unsqueeze(0)}), ego2global, origins);
 }
 
 torch::Tensor OccupancyNetworkImpl::decode(const torch::Tensor& bev) {
@@ -308,15 +319,15 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
       origins = line_of_sight_origins(ego2img, image_h, image_w);
     }
     const int64_t T = history_bevs.size(0) + 1;
-    auto bevs = torch::cat({history_bevs, out.bev.unsqueeze(0)});  // (T, Q, E) oldest -> current
+    auto history = history_bevs;  // (T − 1, Q, E) oldest first; the current BEV follows
     auto poses = ego2global;
     if (cfg_.fusion.history_source == HistorySource::CurrentCopies) {
       // The control: every slot that holds a history frame holds the current BEV and pose instead, detached as
       // the real history is (it comes from a no-grad pass), so only the content of the slots differs.
-      bevs = torch::cat({out.bev.detach().unsqueeze(0).repeat({T - 1, 1, 1}), out.bev.unsqueeze(0)});
+      history = out.bev.detach().unsqueeze(0).repeat({T - 1, 1, 1});
       poses = ego2global[T - 1].unsqueeze(0).expand({T, 4, 4}).contiguous();
     }
-    auto fused = fuse(bevs, poses, origins);
+    auto fused = fuse(history, out.bev, poses, origins);
     out.fused_bev = fused.bev;
     out.refine_logits = fused.refine_logits;
   } else {

@@ -132,6 +132,10 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// None and TemporalSelfAttention (whose fusion happens inside the encoder).
   /// origins: the cost volume's per-voxel line-of-sight origins (Z, H, W, 3), undefined = the ego origin.
   FusionOutput fuse(const torch::Tensor& bevs, const torch::Tensor& ego2global, const torch::Tensor& origins = {});
+  /// The same with the history (T − 1, Q, E) and the current BEV (Q, E) apart, as forward passes them: the
+  /// cost volume then skips the history's gradient when only the current BEV needs one (training).
+  FusionOutput fuse(const torch::Tensor& history, const torch::Tensor& current, const torch::Tensor& ego2global,
+                    const torch::Tensor& origins);
   /// The per-voxel origins of line_of_sight = camera_centre for the current cameras (Z, H, W, 3) float64.
   torch::Tensor line_of_sight_origins(const torch::Tensor& ego2img, int64_t image_h, int64_t image_w) const;
   /// Decoder + predicter: (Q, E) -> (X, Y, Z, classes).
@@ -157,6 +161,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
 
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
   void set_stage_timing(bool on) { stage_timing_ = on; }
+  /// Training fast paths on (default) or off, for measuring them against the plain path: the cost volume's
+  /// history split (CostVolumeFusion::set_split_history).
+  void set_training_fast_paths(bool on);
 
   const ModelConfig& config() const { return cfg_; }
   const VoxelGrid& grid() const { return grid_; }

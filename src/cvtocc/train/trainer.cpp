@@ -20,10 +20,10 @@
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
-#include "cvtocc/models/bev_history.h"
 #include "cvtocc/train/adamw.h"
 #include "cvtocc/train/checkpoint.h"
 #include "cvtocc/train/lr_schedule.h"
+#include "cvtocc/train/training_step.h"
 
 namespace cvtocc {
 
@@ -200,34 +200,14 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       auto sample = epoch.next();
       const double data_seconds = since(step_start);
       CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
-      const int64_t T = sample->T();
       if (!sample->semantics.defined()) {
         throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(), " of scene '",
                           sample->scenes.back(), "' has no label file");
       }
       const double lr = schedule.lr(progress.step);
-      optimizer.set_lr(lr);
-      net->train();
-      const auto history_start = std::chrono::steady_clock::now();
-      const auto history = training_history(*net, sample->images, sample->ego2img, sample->ego2global,
-                                            sample->prev_bev_exists, sample->image_height, sample->image_width);
-      const double history_seconds = since(history_start);
-      const auto forward_start = std::chrono::steady_clock::now();
-      const auto out = net->forward(sample->images[T - 1], sample->ego2img[T - 1], sample->image_height,
-                                    sample->image_width, history.bevs, history.ego2global);
-      const auto terms = occupancy_losses(loss_cfg, out.logits, sample->semantics.to(torch::kLong), sample->valid,
-                                          out.refine_logits);
-      torch::Tensor total;
-      for (const auto& [name, t] : terms) total = total.defined() ? total + t : t;
-      const double loss_value = total.item<double>();
-      const double forward_seconds = since(forward_start);
-      const auto backward_start = std::chrono::steady_clock::now();
-      optimizer.zero_grad();
-      if (std::isfinite(loss_value)) total.backward();
-      const double backward_seconds = since(backward_start);
-      const auto optimizer_start = std::chrono::steady_clock::now();
-      const StepResult result = guarded_step(optimizer, loss_value, cfg.train.optimizer.grad_clip);
-      const double optimizer_seconds = since(optimizer_start);
+      const StepOutcome step = training_step(*net, optimizer, loss_cfg, *sample, lr, cfg.train.optimizer.grad_clip);
+      const StepResult& result = step.update;
+      const double loss_value = step.loss;
       ++progress.step;
       progress.epoch_position = pos + 1;
       if (!result.applied) {
@@ -245,20 +225,20 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
                              {"loss", loss_value},
                              {"grad_norm", result.grad_norm},
                              {"skipped", !result.applied},
-                             {"history_frames", history.size()},
+                             {"history_frames", step.history_frames},
                              {"scene", sample->scenes.back()},
                              {"frame", sample->frame_indices.back()},
                              {"step_seconds", step_seconds},
                              {"split_seconds",
                               {{"data", data_seconds},
-                               {"history", history_seconds},
-                               {"forward", forward_seconds},
-                               {"backward", backward_seconds},
-                               {"optimizer", optimizer_seconds}}},
+                               {"history", step.seconds.history},
+                               {"forward", step.seconds.forward},
+                               {"backward", step.seconds.backward},
+                               {"optimizer", step.seconds.optimizer}}},
                              {"elapsed_seconds",
                               std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count()},
                              {"peak_rss_mib", static_cast<double>(peak_rss_bytes()) / (1 << 20)}};
-      for (const auto& [name, t] : terms) line[name] = t.item<double>();
+      for (const auto& [name, value] : step.terms) line[name] = value;
       log << line.dump() << "\n" << std::flush;
       summary.last_loss = loss_value;
       bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", loss_value, lr));

@@ -50,9 +50,37 @@ FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& bev, const torch
   }
   const auto volumes = bev_to_volume(bev, opts_.channels, Z, H, W);  // (T, C, Z, H, W)
   const auto cost = ops::cost_volume_sample(volumes, relative_transforms(ego2global), scales_, grid_, opts_.slots, origins);
-  const auto logits = resnet->forward(cost.unsqueeze(0));  // (1, 2, Z, H, W)
+  return gate(volumes[T - 1], resnet->forward(cost.unsqueeze(0)));
+}
+
+FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& history, const torch::Tensor& current,
+                                           const torch::Tensor& ego2global, const torch::Tensor& origins) {
+  const bool split = split_history_ && history.defined() && history.size(0) > 0 && torch::GradMode::is_enabled() &&
+                     current.requires_grad() && !history.requires_grad();
+  if (!split) {
+    return forward(history.defined() && history.size(0) > 0 ? torch::cat({history, current.unsqueeze(0)})
+                                                            : current.unsqueeze(0),
+                   ego2global, origins);
+  }
+  const int64_t T = history.size(0) + 1, Z = grid_.size_z(), H = grid_.size_y(), W = grid_.size_x();
+  TORCH_CHECK(history.dim() == 3 && current.dim() == 2 && ego2global.size(0) == T,
+              "CostVolumeFusion: expected history (T - 1, H·W, E), current (H·W, E) and ego2global (T, 4, 4), got ",
+              history.sizes(), ", ", current.sizes(), " and ", ego2global.sizes());
+  TORCH_CHECK(T <= opts_.slots, "CostVolumeFusion: ", T, " frames exceed the ", opts_.slots, " slots");
+  // Every frame's samples depend on that frame alone, so the two calls give the channels of the one cost
+  // volume: the history's (slots − 1) · S · C first (zero-padded at the front), then the current frame's S · C.
+  const auto rel = relative_transforms(ego2global);
+  const auto past = bev_to_volume(history, opts_.channels, Z, H, W);
+  const auto now = bev_to_volume(current.unsqueeze(0), opts_.channels, Z, H, W);
+  const auto past_cost = ops::cost_volume_sample(past, rel.slice(0, 0, T - 1), scales_, grid_, opts_.slots - 1, origins);
+  const auto now_cost = ops::cost_volume_sample(now, rel.slice(0, T - 1, T), scales_, grid_, 1, origins);
+  return gate(now[0], resnet->forward_parts({past_cost.unsqueeze(0), now_cost.unsqueeze(0)}));
+}
+
+FusionOutput CostVolumeFusionImpl::gate(const torch::Tensor& current_volume, const torch::Tensor& logits) const {
+  FusionOutput out;
   // Gate the current volume by sigmoid of logit 1 (channel 0 only enters the refine loss).
-  const auto fused = volumes[T - 1] * torch::sigmoid(logits[0][1]).unsqueeze(0);
+  const auto fused = current_volume * torch::sigmoid(logits[0][1]).unsqueeze(0);
   out.bev = volume_to_bev(fused.unsqueeze(0))[0];
   out.refine_logits = logits[0].permute({3, 2, 1, 0});  // (2, Z, H, W) -> (W, H, Z, 2)
   return out;

@@ -34,14 +34,26 @@ class CostVolumeFusionImpl : public torch::nn::Module {
   /// origins: optional (Z, H, W, 3) float64 per-voxel line-of-sight origins (the paper's camera centres);
   /// undefined = the ego origin (official).
   FusionOutput forward(const torch::Tensor& bev, const torch::Tensor& ego2global, const torch::Tensor& origins = {});
+  /// The same with the history (T − 1, H·W, E) and the current BEV (H·W, E) apart. When the current BEV needs a
+  /// gradient and the history does not (training: the history comes from a no-grad pass), the history slots and
+  /// the current slot are sampled apart and conv_head convolves them apart (summed), so that backward computes
+  /// no gradient for the history's three quarters of the cost volume; otherwise, and with
+  /// set_split_history(false), the one cost volume of forward(bev, ...). Both equal up to float summation order.
+  FusionOutput forward(const torch::Tensor& history, const torch::Tensor& current, const torch::Tensor& ego2global,
+                       const torch::Tensor& origins);
+  /// Whether forward(history, current, ...) may split (default true; false: always the one cost volume).
+  void set_split_history(bool on) { split_history_ = on; }
   const std::vector<double>& scales() const { return scales_; }
 
   TemporalNet resnet{nullptr};  ///< official key: pts_bbox_head.transformer.costvolume.resnet.*
 
  private:
+  /// The current volume (C, Z, H, W) gated by sigmoid(logit 1) of TemporalNet's (1, 2, Z, H, W) logits.
+  FusionOutput gate(const torch::Tensor& current_volume, const torch::Tensor& logits) const;
   CostVolumeOptions opts_;
   VoxelGrid grid_;
   std::vector<double> scales_;
+  bool split_history_ = true;
 };
 TORCH_MODULE(CostVolumeFusion);
 

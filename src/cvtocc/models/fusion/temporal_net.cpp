@@ -27,8 +27,10 @@ TemporalNetImpl::TemporalNetImpl(int64_t in_channels, const std::vector<int64_t>
   conv_back = register_module("conv_back", ConvModule3d(ConvModuleOptions{plan[3], out_channels, 1, 1, 0, 1, true, false}));
 }
 
-torch::Tensor TemporalNetImpl::forward(const torch::Tensor& x) {
-  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head(x)))));
+torch::Tensor TemporalNetImpl::forward(const torch::Tensor& x) { return forward_parts({x}); }
+
+torch::Tensor TemporalNetImpl::forward_parts(const std::vector<torch::Tensor>& parts) {
+  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head->forward_parts(parts)))));
 }
 
 ConcatFusionBlockImpl::ConcatFusionBlockImpl(int64_t in_channels, int64_t channels) {

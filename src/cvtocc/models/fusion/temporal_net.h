@@ -27,6 +27,8 @@ class TemporalNetImpl : public torch::nn::Module {
   TemporalNetImpl(int64_t in_channels, const std::vector<int64_t>& plan = {16, 128, 64, 32}, int64_t out_channels = 2);
   /// (N, in, Z, H, W) -> (N, out, Z, H, W) raw (batch-normalised) logits
   torch::Tensor forward(const torch::Tensor& x);
+  /// The same on the channel concatenation of `parts` (see ConvModule3d::forward_parts).
+  torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
   ConvModule3d conv_head{nullptr}, conv_back{nullptr};
   torch::nn::Sequential layer1{nullptr}, layer2{nullptr}, layer3{nullptr};
 };

@@ -1,0 +1,224 @@
+// cvtocc bench train: steps per second of the training step and where each step's time goes (data wait, history
+// pass, forward + loss, backward, optimizer), optionally with the per-op profile. The step is the trainer's own
+// (training_step), on a dataset folder or on a small synthetic one made for the run.
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <optional>
+
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include "cli_common.h"
+#include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/op_profile.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/data/sample_loader.h"
+#include "cvtocc/synth/synthetic_dataset.h"
+#include "cvtocc/train/adamw.h"
+#include "cvtocc/train/training_step.h"
+
+namespace cvtocc::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct SplitSums {
+  int64_t steps = 0;
+  double data = 0, history = 0, forward = 0, backward = 0, optimizer = 0, step = 0;
+  void add(double d, const StepSplit& s, double total) {
+    ++steps;
+    data += d;
+    history += s.history;
+    forward += s.forward;
+    backward += s.backward;
+    optimizer += s.optimizer;
+    step += total;
+  }
+  nlohmann::json mean_json() const {
+    const double n = static_cast<double>(std::max<int64_t>(steps, 1));
+    return {{"steps", steps},          {"step", step / n},         {"data", data / n},          {"history", history / n},
+            {"forward", forward / n}, {"backward", backward / n}, {"optimizer", optimizer / n}};
+  }
+};
+
+// A temporary synthetic dataset, removed when the bench ends.
+class ScratchDataset {
+ public:
+  ScratchDataset(const std::string& preset, int scenes, int frames, uint64_t seed) {
+    synth::SynthOptions o;
+    o.preset = synth::synth_preset(preset);
+    o.scenes = scenes;
+    o.frames = frames;
+    o.val_scenes = 1;
+    o.seed = seed;
+    o.out = fs::temp_directory_path() / ("cvtocc-bench-train-" + std::to_string(::getpid()));
+    o.overwrite = true;
+    synth::generate_synthetic_dataset(o);
+    path_ = o.out;
+  }
+  ~ScratchDataset() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+}  // namespace
+
+void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
+  struct Options {
+    ConfigOptions config;
+    std::string data;
+    std::string preset = "tiny";
+    int steps = 12;
+    int warmup = 2;
+    int profile = 0;
+    bool profile_shapes = false;
+    bool compare = false;
+    int frames = 24;
+    std::string json;
+  };
+  auto opts = std::make_shared<Options>();
+  auto* cmd = bench->add_subcommand(
+      "train", "steps/s of the training step and its split (data, history, forward, backward, optimizer)");
+  opts->config.add_to(cmd, true);
+  cmd->add_option("-d,--data", opts->data,
+                  "dataset folder; default: a synthetic one of 3 scenes (2 train) of --frames frames, made for the run");
+  cmd->add_option("--preset", opts->preset, "synthetic preset of the generated dataset; default: tiny")
+      ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
+  cmd->add_option("--steps", opts->steps, "timed steps after the warm-up; default: 12")->check(CLI::PositiveNumber);
+  cmd->add_option("--warmup", opts->warmup, "untimed steps first; default: 2")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--profile", opts->profile,
+                  "also profile the timed steps per op and print the N largest by self time; default: 0 (off)")
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--profile-shapes", opts->profile_shapes, "--profile: tell ops apart by their input shapes too");
+  cmd->add_flag("--compare", opts->compare,
+                "first run the same steps with the training fast paths off (the plain paths they replace), and "
+                "report the ratio; default: fast paths only");
+  cmd->add_option("--frames", opts->frames, "frames per scene of the generated dataset; default: 24")
+      ->check(CLI::Range(4, 1000));
+  cmd->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
+  cmd->callback([opts, &globals]() {
+    const ExperimentConfig cfg = opts->config.resolve();
+    std::unique_ptr<ScratchDataset> scratch;
+    fs::path data = opts->data;
+    if (data.empty()) {
+      scratch = std::make_unique<ScratchDataset>(opts->preset, 3, opts->frames, globals.seed);
+      data = scratch->path();
+    }
+    const auto manifest = std::make_shared<const Manifest>(load_manifest(data));
+    validate_against_dataset(cfg, *manifest);
+    SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, globals.seed);
+    if (loader.size() == 0) throw input_error(data.string(), ": split '", cfg.train.split, "' has no frames");
+    OccupancyLossConfig loss_cfg = cfg.loss;
+    if (loss_cfg.class_weight_power > 0) loss_cfg.class_weights = resolved_class_weights(cfg, *manifest);
+
+    using Clock = std::chrono::steady_clock;
+    const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
+    struct Measured {
+      std::map<int64_t, SplitSums> by_history;  // timed steps by the number of history BEVs they fused
+      SplitSums all;
+      std::vector<OpTime> ops;
+      int64_t peak = 0;
+    };
+    // The same seed, samples and steps for each mode: a fresh network and optimizer, the loader from its start.
+    const auto measure = [&](bool fast_paths) {
+      torch::manual_seed(globals.seed);
+      OccupancyNetwork net(cfg.model, cfg.grid);
+      net->reset_parameters();
+      net->set_training_fast_paths(fast_paths);
+      AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
+      Measured m;
+      OpProfiler profiler;
+      const int total = opts->warmup + opts->steps;
+      int64_t epoch_index = 0;
+      auto epoch = loader.epoch(epoch_index);
+      const int64_t base_rss = current_rss_bytes();
+      reset_peak_rss();
+      for (int i = 0; i < total; ++i) {
+        if (i == opts->warmup && opts->profile > 0) profiler.start(opts->profile_shapes);
+        const auto t0 = Clock::now();
+        auto sample = epoch.next();
+        if (!sample) {
+          epoch = loader.epoch(++epoch_index);
+          sample = epoch.next();
+        }
+        const double data_seconds = since(t0);
+        if (!sample->semantics.defined()) throw input_error(data.string(), ": a training frame has no label file");
+        const StepOutcome step =
+            training_step(*net, optimizer, loss_cfg, *sample, cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip);
+        const double step_seconds = since(t0);
+        if (i >= opts->warmup) {
+          m.by_history[step.history_frames].add(data_seconds, step.seconds, step_seconds);
+          m.all.add(data_seconds, step.seconds, step_seconds);
+        }
+      }
+      if (opts->profile > 0) m.ops = profiler.stop();
+      m.peak = peak_rss_bytes() - base_rss;
+      return m;
+    };
+    std::optional<Measured> plain;
+    if (opts->compare) plain = measure(false);
+    const Measured fast = measure(true);
+    const auto& ops = fast.ops;
+    const auto& by_history = fast.by_history;
+    const auto& all = fast.all;
+    const int64_t peak = fast.peak;
+
+    const BuildInfo info = build_info();
+    std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, fusion %s; "
+                "%d threads\n",
+                opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
+                (long long)cfg.model.input_size[0], (long long)cfg.model.input_size[1],
+                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads);
+    std::printf("  %-22s %6s %8s %8s %8s %8s %8s %8s %8s\n", "history BEVs", "steps", "step s", "steps/s", "data",
+                "history", "forward", "backward", "optim");
+    const auto row = [](const std::string& name, const SplitSums& s) {
+      const double n = static_cast<double>(s.steps);
+      std::printf("  %-22s %6lld %8.3f %8.2f %8.3f %8.3f %8.3f %8.3f %8.3f\n", name.c_str(), (long long)s.steps,
+                  s.step / n, n / s.step, s.data / n, s.history / n, s.forward / n, s.backward / n, s.optimizer / n);
+    };
+    for (const auto& [h, s] : by_history) row(std::to_string(h), s);
+    row("all", all);
+    if (plain) {
+      row("all, plain paths", plain->all);
+      std::printf("  fast / plain step time: %.3f (all steps)\n", all.step / plain->all.step);
+    }
+    std::printf("  peak memory: %.1f MiB above the start of the steps\n", static_cast<double>(peak) / (1 << 20));
+    nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
+                        {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
+                        {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit}};
+    for (const auto& [h, s] : by_history) j["by_history_frames"][std::to_string(h)] = s.mean_json();
+    if (plain) {
+      j["plain_paths"] = plain->all.mean_json();
+      for (const auto& [h, s] : plain->by_history) j["plain_paths_by_history_frames"][std::to_string(h)] = s.mean_json();
+    }
+    if (!ops.empty()) {
+      double self_total = 0;
+      for (const auto& o : ops) self_total += o.self_seconds;
+      const double steps = static_cast<double>(opts->steps);
+      std::printf("  per-op profile of the timed steps (self time per step; total includes nested ops):\n");
+      std::printf("  %-48s %8s %10s %10s %7s\n", "op", "calls", "self ms", "total ms", "self %");
+      for (size_t k = 0; k < ops.size() && static_cast<int>(k) < opts->profile; ++k) {
+        const auto& o = ops[k];
+        std::printf("  %-48s %8.1f %10.2f %10.2f %6.1f%%\n", o.name.c_str(),
+                    static_cast<double>(o.calls) / steps, 1e3 * o.self_seconds / steps, 1e3 * o.total_seconds / steps,
+                    100.0 * o.self_seconds / self_total);
+        j["ops"].push_back({{"name", o.name}, {"calls", o.calls}, {"self_seconds", o.self_seconds},
+                            {"total_seconds", o.total_seconds}});
+      }
+    }
+    if (!opts->json.empty()) write_text_atomically(opts->json, j.dump(1) + "\n");
+  });
+}
+
+}  // namespace cvtocc::cli
