@@ -6,8 +6,11 @@
 
 #include <CLI/CLI.hpp>
 
+#include <nlohmann/json_fwd.hpp>
+
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/op_profile.h"
 
 namespace cvtocc::cli {
 
@@ -29,6 +32,10 @@ struct ConfigOptions {
   /// Loads and resolves the experiment config (input Errors name the file and key).
   ExperimentConfig resolve() const;
 };
+
+/// Prints the `top` ops of a bench's per-op profile (per `runs` timed runs: calls, self and total ms, share of
+/// all self time) and appends them to json["ops"].
+void print_op_profile(const std::vector<OpTime>& ops, int64_t runs, int top, const char* per, nlohmann::json& json);
 
 /// A subcommand registers itself on the app and runs from the callback it sets; `globals` is filled by the
 /// time the callback runs.

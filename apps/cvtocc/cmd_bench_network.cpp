@@ -192,6 +192,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     ConfigOptions config;
     int iters = 1;
     bool history = true;
+    int profile = 0;
+    bool profile_shapes = false;
     std::string json;
   };
   auto mo = std::make_shared<ModelOptions>();
@@ -199,6 +201,10 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   mo->config.add_to(m, true);
   m->add_option("--iters", mo->iters, "timed forward passes after one warm-up; default: 1")->check(CLI::PositiveNumber);
   m->add_flag("!--no-history", mo->history, "run without history BEVs; default: a full history of fusion.slots - 1 frames");
+  m->add_option("--profile", mo->profile,
+                "then profile one more (untimed) pass per op and print the N largest ops by self time; default: 0 (off)")
+      ->check(CLI::NonNegativeNumber);
+  m->add_flag("--profile-shapes", mo->profile_shapes, "--profile: tell ops apart by their input shapes too");
   m->add_option("--json", mo->json, "also write the figures as JSON to this file; default: none");
   m->callback([mo, &globals]() {
     const ExperimentConfig cfg = mo->config.resolve();
@@ -231,6 +237,14 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       }
       peak = std::max(peak, peak_rss_bytes() - base);
     }
+    // The profile comes from one more pass, untimed: recording every op slows the memory-bound ones.
+    std::vector<OpTime> ops;
+    if (mo->profile > 0) {
+      OpProfiler profiler;
+      profiler.start(mo->profile_shapes);
+      (void)net->forward(images, ego2img, H, W, history, poses);
+      ops = profiler.stop();
+    }
     const BuildInfo info = build_info();
     std::printf("bench model --config %s: %lld cameras x %lldx%lld, grid %lldx%lldx%lld, fusion %s, %lld history frames; %d threads\n",
                 mo->config.file.c_str(), (long long)N, (long long)H, (long long)W, (long long)net->grid().size_x(),
@@ -246,6 +260,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     std::printf("  peak memory: %.1f MiB above start (model and inputs %.1f MiB)\n", mib(peak), mib(model_bytes));
     j["peak_bytes"] = peak;
     j["model_and_inputs_bytes"] = model_bytes;
+    if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
     if (!mo->json.empty()) write_text_atomically(mo->json, j.dump(1) + "\n");
   });
 }

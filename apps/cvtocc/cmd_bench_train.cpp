@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -27,6 +28,8 @@ namespace cvtocc::cli {
 namespace {
 
 namespace fs = std::filesystem;
+
+constexpr int kProfiledSteps = 4;
 
 struct SplitSums {
   int64_t steps = 0;
@@ -98,12 +101,12 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
   cmd->add_option("--steps", opts->steps, "timed steps after the warm-up; default: 12")->check(CLI::PositiveNumber);
   cmd->add_option("--warmup", opts->warmup, "untimed steps first; default: 2")->check(CLI::NonNegativeNumber);
   cmd->add_option("--profile", opts->profile,
-                  "also profile the timed steps per op and print the N largest by self time; default: 0 (off)")
+                  "then profile 4 more (untimed) steps per op and print the N largest ops by self time; default: 0 (off)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_flag("--profile-shapes", opts->profile_shapes, "--profile: tell ops apart by their input shapes too");
   cmd->add_flag("--compare", opts->compare,
-                "first run the same steps with the training fast paths off (the plain paths they replace), and "
-                "report the ratio; default: fast paths only");
+                "also train a second network with the fast paths off (the plain paths they replace), the two taking "
+                "turns on every sample, and report the ratio; default: fast paths only");
   cmd->add_option("--frames", opts->frames, "frames per scene of the generated dataset; default: 24")
       ->check(CLI::Range(4, 1000));
   cmd->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
@@ -128,53 +131,83 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       std::map<int64_t, SplitSums> by_history;  // timed steps by the number of history BEVs they fused
       SplitSums all;
       std::vector<OpTime> ops;
-      int64_t peak = 0;
+      std::vector<double> step_seconds;  // each timed step, in order
+      int64_t peak = 0;  // process peak RSS (VmHWM) at the end of the timed steps
     };
-    // The same seed, samples and steps for each mode: a fresh network and optimizer, the loader from its start.
-    const auto measure = [&](bool fast_paths) {
-      torch::manual_seed(globals.seed);
-      OccupancyNetwork net(cfg.model, cfg.grid);
-      net->reset_parameters();
-      net->set_training_fast_paths(fast_paths);
-      AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
+    // Each mode trains its own network and optimizer from the same seed on the same samples. With --compare the
+    // two modes take turns on every sample (plain first on even steps, fast first on odd ones), so that the
+    // machine's drift and the order bias fall on both alike.
+    struct Mode {
+      OccupancyNetwork net{nullptr};
+      std::unique_ptr<AdamW> optimizer;
       Measured m;
-      OpProfiler profiler;
-      const int total = opts->warmup + opts->steps;
-      int64_t epoch_index = 0;
-      auto epoch = loader.epoch(epoch_index);
-      const int64_t base_rss = current_rss_bytes();
-      reset_peak_rss();
-      for (int i = 0; i < total; ++i) {
-        if (i == opts->warmup && opts->profile > 0) profiler.start(opts->profile_shapes);
-        const auto t0 = Clock::now();
-        auto sample = epoch.next();
-        if (!sample) {
-          epoch = loader.epoch(++epoch_index);
-          sample = epoch.next();
-        }
-        const double data_seconds = since(t0);
-        if (!sample->semantics.defined()) throw input_error(data.string(), ": a training frame has no label file");
-        const StepOutcome step =
-            training_step(*net, optimizer, loss_cfg, *sample, cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip);
-        const double step_seconds = since(t0);
-        if (i >= opts->warmup) {
-          m.by_history[step.history_frames].add(data_seconds, step.seconds, step_seconds);
-          m.all.add(data_seconds, step.seconds, step_seconds);
+    };
+    const auto make_mode = [&](bool fast_paths) {
+      auto mode = std::make_unique<Mode>();
+      torch::manual_seed(globals.seed);
+      mode->net = OccupancyNetwork(cfg.model, cfg.grid);
+      mode->net->reset_parameters();
+      mode->net->set_training_fast_paths(fast_paths);
+      mode->optimizer = std::make_unique<AdamW>(parameter_groups(*mode->net, cfg.train.optimizer.backbone_lr_mult),
+                                                cfg.train.optimizer);
+      mode->optimizer->set_fused(fast_paths);
+      return mode;
+    };
+    std::unique_ptr<Mode> plain_mode = opts->compare ? make_mode(false) : nullptr;
+    std::unique_ptr<Mode> fast_mode = make_mode(true);
+    // Warm-up, timed steps, then (with --profile, fast paths only) kProfiledSteps more under the profiler:
+    // recording every op slows the memory-bound ones, so the timed steps run without it.
+    const int profiled = opts->profile > 0 ? kProfiledSteps : 0;
+    const int total = opts->warmup + opts->steps + profiled;
+    OpProfiler profiler;
+    int64_t epoch_index = 0;
+    auto epoch = loader.epoch(epoch_index);
+    for (int i = 0; i < total; ++i) {
+      const bool timed = i >= opts->warmup && i < opts->warmup + opts->steps;
+      if (profiled > 0 && i == opts->warmup + opts->steps) {
+        fast_mode->m.peak = peak_rss_bytes();  // before the profiler's own memory
+        profiler.start(opts->profile_shapes);
+      }
+      const auto t0 = Clock::now();
+      auto sample = epoch.next();
+      if (!sample) {
+        epoch = loader.epoch(++epoch_index);
+        sample = epoch.next();
+      }
+      const double data_seconds = since(t0);
+      if (!sample->semantics.defined()) throw input_error(data.string(), ": a training frame has no label file");
+      std::vector<Mode*> order{fast_mode.get()};
+      if (plain_mode && i < opts->warmup + opts->steps) {
+        order = i % 2 == 0 ? std::vector<Mode*>{plain_mode.get(), fast_mode.get()}
+                           : std::vector<Mode*>{fast_mode.get(), plain_mode.get()};
+      }
+      for (Mode* mode : order) {
+        const auto s0 = Clock::now();
+        const StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, *sample, cfg.train.optimizer.lr,
+                                               cfg.train.optimizer.grad_clip);
+        const double step_seconds = data_seconds + since(s0);
+        if (timed) {
+          mode->m.by_history[step.history_frames].add(data_seconds, step.seconds, step_seconds);
+          mode->m.all.add(data_seconds, step.seconds, step_seconds);
+          mode->m.step_seconds.push_back(step_seconds);
         }
       }
-      if (opts->profile > 0) m.ops = profiler.stop();
-      m.peak = peak_rss_bytes() - base_rss;
-      return m;
-    };
+    }
+    if (profiled > 0) {
+      fast_mode->m.ops = profiler.stop();
+    } else {
+      fast_mode->m.peak = peak_rss_bytes();
+    }
     std::optional<Measured> plain;
-    if (opts->compare) plain = measure(false);
-    const Measured fast = measure(true);
+    if (plain_mode) plain = plain_mode->m;
+    const Measured& fast = fast_mode->m;
     const auto& ops = fast.ops;
     const auto& by_history = fast.by_history;
     const auto& all = fast.all;
     const int64_t peak = fast.peak;
 
     const BuildInfo info = build_info();
+    nlohmann::json j_ratio;
     std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, fusion %s; "
                 "%d threads\n",
                 opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
@@ -191,32 +224,30 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     row("all", all);
     if (plain) {
       row("all, plain paths", plain->all);
-      std::printf("  fast / plain step time: %.3f (all steps)\n", all.step / plain->all.step);
+      // The per-sample ratios (both modes ran the same sample back to back): their mean and standard deviation.
+      std::vector<double> ratios;
+      for (size_t k = 0; k < fast.step_seconds.size() && k < plain->step_seconds.size(); ++k) {
+        ratios.push_back(fast.step_seconds[k] / plain->step_seconds[k]);
+      }
+      double mean = 0, var = 0;
+      for (double r : ratios) mean += r / static_cast<double>(ratios.size());
+      for (double r : ratios) var += (r - mean) * (r - mean) / std::max<double>(1.0, static_cast<double>(ratios.size()) - 1);
+      std::printf("  fast / plain step time: %.3f (all steps); per sample %.3f +- %.3f (mean +- sd of %zu)\n",
+                  all.step / plain->all.step, mean, std::sqrt(var), ratios.size());
+      j_ratio = {{"all_steps", all.step / plain->all.step}, {"per_sample_mean", mean}, {"per_sample_sd", std::sqrt(var)}};
     }
-    std::printf("  peak memory: %.1f MiB above the start of the steps\n", static_cast<double>(peak) / (1 << 20));
+    std::printf("  peak memory: %.1f MiB (the process's peak RSS after the timed steps)\n",
+                static_cast<double>(peak) / (1 << 20));
     nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
                         {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
                         {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit}};
     for (const auto& [h, s] : by_history) j["by_history_frames"][std::to_string(h)] = s.mean_json();
     if (plain) {
       j["plain_paths"] = plain->all.mean_json();
+      j["fast_over_plain"] = j_ratio;
       for (const auto& [h, s] : plain->by_history) j["plain_paths_by_history_frames"][std::to_string(h)] = s.mean_json();
     }
-    if (!ops.empty()) {
-      double self_total = 0;
-      for (const auto& o : ops) self_total += o.self_seconds;
-      const double steps = static_cast<double>(opts->steps);
-      std::printf("  per-op profile of the timed steps (self time per step; total includes nested ops):\n");
-      std::printf("  %-48s %8s %10s %10s %7s\n", "op", "calls", "self ms", "total ms", "self %");
-      for (size_t k = 0; k < ops.size() && static_cast<int>(k) < opts->profile; ++k) {
-        const auto& o = ops[k];
-        std::printf("  %-48s %8.1f %10.2f %10.2f %6.1f%%\n", o.name.c_str(),
-                    static_cast<double>(o.calls) / steps, 1e3 * o.self_seconds / steps, 1e3 * o.total_seconds / steps,
-                    100.0 * o.self_seconds / self_total);
-        j["ops"].push_back({{"name", o.name}, {"calls", o.calls}, {"self_seconds", o.self_seconds},
-                            {"total_seconds", o.total_seconds}});
-      }
-    }
+    if (!ops.empty()) print_op_profile(ops, kProfiledSteps, opts->profile, "step", j);
     if (!opts->json.empty()) write_text_atomically(opts->json, j.dump(1) + "\n");
   });
 }

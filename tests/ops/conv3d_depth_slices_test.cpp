@@ -54,6 +54,50 @@ TEST(Conv3dDepthSlices, GradientsMatchConv3d) {
   }
 }
 
+// The shifted sum's own forward and backward against the ATen reference (autograd through padded slices):
+// the same bits, for every depth geometry of kShapes, float32 and float64.
+TEST(DepthShiftSum, ForwardAndBackwardEqualTheReferenceBitForBit) {
+  for (const auto& s : kShapes) {
+    for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+      torch::manual_seed(s.kd * 13 + s.d);
+      const int64_t Dout = s.d + 2 * s.pd - s.kd + 1;
+      const auto partial = torch::randn({s.n * s.d, s.kd * s.o, s.h, s.w}, torch::TensorOptions().dtype(dtype));
+      const auto probe = torch::randn({s.n, s.o, Dout, s.h, s.w}, partial.options());
+      auto run = [&](bool fast) {
+        auto p = partial.clone().requires_grad_();
+        auto y = fast ? depth_shift_sum(p, s.n, s.d, s.kd, s.o, s.pd, Dout)
+                      : depth_shift_sum_reference(p, s.n, s.d, s.kd, s.o, s.pd, Dout);
+        (y * probe).sum().backward();
+        return std::make_pair(y.detach(), p.grad());
+      };
+      const auto [y_fast, g_fast] = run(true);
+      const auto [y_ref, g_ref] = run(false);
+      EXPECT_TRUE(y_fast.is_contiguous());
+      EXPECT_TRUE(torch::equal(y_fast, y_ref)) << "kd " << s.kd << " d " << s.d;
+      EXPECT_TRUE(torch::equal(g_fast, g_ref)) << "kd " << s.kd << " d " << s.d;
+    }
+  }
+}
+
+TEST(DepthShiftSum, BackwardAgreesWithFiniteDifferences) {
+  const int64_t N = 2, D = 4, kd = 3, O = 2, pd = 1, Dout = 4, h = 3, w = 2;
+  torch::manual_seed(9);
+  const auto partial = torch::randn({N * D, kd * O, h, w}, torch::kFloat64);
+  const auto probe = torch::randn({N, O, Dout, h, w}, torch::kFloat64);
+  const auto f = [&](const torch::Tensor& p) { return (depth_shift_sum(p, N, D, kd, O, pd, Dout) * probe).sum().item<double>(); };
+  auto p = partial.clone().requires_grad_();
+  (depth_shift_sum(p, N, D, kd, O, pd, Dout) * probe).sum().backward();
+  const double eps = 1e-6;
+  for (int64_t k = 0; k < partial.numel(); ++k) {
+    auto plus = partial.clone(), minus = partial.clone();
+    plus.view(-1)[k] += eps;
+    minus.view(-1)[k] -= eps;
+    const double numeric = (f(plus) - f(minus)) / (2 * eps);
+    EXPECT_NEAR(p.grad().reshape(-1)[k].item<double>(), numeric, 1e-8 * std::max(1.0, std::abs(numeric))) << k;
+  }
+  EXPECT_THROW(depth_shift_sum(partial, N, D + 1, kd, O, pd, Dout), c10::Error);
+}
+
 TEST(Conv3dDepthSlices, RejectsMismatchedChannels) {
   EXPECT_THROW(conv3d_depth_slices(torch::zeros({1, 3, 4, 4, 4}), torch::zeros({2, 4, 3, 3, 3}), {}, {1, 1, 1}),
                c10::Error);

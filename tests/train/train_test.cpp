@@ -67,6 +67,63 @@ TEST(AdamW, MatchesTorchAdamWWithGroupLearningRates) {
   }
 }
 
+// The one-pass update against the reference's ATen calls: the same parameters and optimizer state after several
+// steps, float32 to rounding and float64 tightly, on sizes that are not multiples of any vector width; with and
+// without weight decay.
+TEST(AdamW, FusedUpdateMatchesTheReference) {
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    for (double decay : {0.0, 0.05}) {
+      torch::manual_seed(3);
+      const std::vector<std::vector<int64_t>> shapes{{7}, {3, 5}, {64, 33}, {2, 3, 3, 3}, {40000}};
+      std::vector<torch::Tensor> a, b;
+      for (const auto& shape : shapes) {
+        a.push_back(torch::randn(shape, dtype).requires_grad_());
+        b.push_back(a.back().detach().clone().requires_grad_());
+      }
+      const auto group = [](const std::vector<torch::Tensor>& ps) {
+        ParamGroup g{"others", 1.0, {}};
+        for (size_t i = 0; i < ps.size(); ++i) g.params.emplace_back("p" + std::to_string(i), ps[i]);
+        return std::vector<ParamGroup>{g};
+      };
+      OptimizerConfig cfg;
+      cfg.lr = 1e-2;
+      cfg.weight_decay = decay;
+      AdamW fused(group(a), cfg), reference(group(b), cfg);
+      reference.set_fused(false);
+      for (int step = 0; step < 5; ++step) {
+        for (size_t i = 0; i < a.size(); ++i) {
+          const auto g = torch::randn(a[i].sizes(), dtype) * (step + 1);
+          a[i].mutable_grad() = g.clone();
+          b[i].mutable_grad() = g.clone();
+        }
+        fused.step();
+        reference.step();
+      }
+      const double tol = dtype == torch::kFloat32 ? 1e-6 : 1e-13;
+      for (size_t i = 0; i < a.size(); ++i) {
+        EXPECT_LT((a[i] - b[i]).abs().max().item<double>(), tol) << i;
+      }
+      const auto sa = fused.state(), sb = reference.state();
+      ASSERT_EQ(sa.size(), sb.size());
+      for (size_t k = 0; k < sa.size(); ++k) {
+        EXPECT_EQ(sa[k].first, sb[k].first);
+        const double scale = std::max(1.0, sb[k].second.abs().max().item<double>());
+        EXPECT_LT((sa[k].second - sb[k].second).abs().max().item<double>(), tol * scale) << sa[k].first;
+      }
+    }
+  }
+}
+
+TEST(AdamW, GradientNormMatchesTheReference) {
+  torch::manual_seed(4);
+  const std::vector<torch::Tensor> grads{torch::randn({100003}), torch::randn({3, 7}) * 1e3,
+                                         torch::randn({5}, torch::kFloat64), torch::randn({4, 6}).t()};
+  const double fast = gradient_norm(grads), ref = gradient_norm_reference(grads);
+  EXPECT_NEAR(fast, ref, 1e-12 * ref);
+  EXPECT_EQ(gradient_norm({}), 0.0);
+  EXPECT_TRUE(std::isnan(gradient_norm({torch::full({3}, std::nanf(""))})));
+}
+
 TEST(AdamW, StateRoundTripsAndBadStateIsNamed) {
   torch::manual_seed(1);
   TwoLayer m;

@@ -25,7 +25,7 @@ torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Te
   constexpr int64_t kDepthSliceMaxVoxels = 1 << 17;
   const int64_t voxels = x.dim() == 5 ? x.size(2) * x.size(3) * x.size(4) : 0;
   if (opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1 && voxels <= kDepthSliceMaxVoxels) {
-    return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding});
+    return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding}, fused_depth_sum_);
   }
   return torch::conv3d(x, weight, bias, opts_.stride, opts_.padding, opts_.dilation);
 }

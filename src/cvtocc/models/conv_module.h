@@ -26,6 +26,8 @@ class ConvModule3dImpl : public torch::nn::Module {
   /// slice of the weight (equal up to float summation order), so that backward computes input gradients only
   /// for the parts that require them: the cost volume's history slots come from a no-grad pass.
   torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
+  /// The depth-slice form's shifted sum through its own kernel (default) or ATen ops (ops::conv3d_depth_slices).
+  void set_fused_depth_sum(bool on) { fused_depth_sum_ = on; }
   torch::nn::Conv3d conv{nullptr};
   torch::nn::BatchNorm3d bn{nullptr};
 
@@ -35,6 +37,7 @@ class ConvModule3dImpl : public torch::nn::Module {
   torch::Tensor norm_and_activate(torch::Tensor y);
   ConvModuleOptions opts_;
   bool relu_;
+  bool fused_depth_sum_ = true;
 };
 TORCH_MODULE(ConvModule3d);
 

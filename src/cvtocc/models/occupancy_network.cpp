@@ -163,6 +163,9 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
 
 void OccupancyNetworkImpl::set_training_fast_paths(bool on) {
   if (auto& cv = pts_bbox_head->transformer->costvolume) cv->set_split_history(on);
+  for (const auto& m : modules(false)) {
+    if (auto* conv = m->as<ConvModule3dImpl>()) conv->set_fused_depth_sum(on);
+  }
 }
 
 void OccupancyNetworkImpl::reset_parameters() {

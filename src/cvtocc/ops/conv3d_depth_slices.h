@@ -5,7 +5,9 @@
 //   y[:, :, z] = Σ_dz conv2d(x[:, :, z + dz − p], w[:, :, dz])
 // so all k_d kernel slices are stacked along the output channels of one conv2d over the N·D depth slices, and
 // the k_d partial outputs are added with their depth shifts (zeros outside, i.e. zero padding in depth).
-// Autograd differentiates it through conv2d; `conv3d_reference` (torch::conv3d) stays beside it.
+// Autograd differentiates it through conv2d and the shifted sum's own backward (depth_shift_sum, one pass over
+// the planes each way on CPU); `conv3d_reference` (torch::conv3d) and `depth_shift_sum_reference` (padded
+// slices summed by ATen, differentiated by autograd) stay beside them.
 #pragma once
 
 #include <array>
@@ -16,8 +18,18 @@ namespace cvtocc::ops {
 
 /// x (N, C, D, H, W), weight (O, C, kd, kh, kw), bias (O) or undefined; stride 1, dilation 1, groups 1,
 /// padding (pd, ph, pw). Same result as torch::conv3d up to float summation order.
+/// `fused_sum`: the shifted sum through depth_shift_sum (CPU) rather than its ATen reference.
 torch::Tensor conv3d_depth_slices(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
-                                  const std::array<int64_t, 3>& padding);
+                                  const std::array<int64_t, 3>& padding, bool fused_sum = true);
+
+/// The shifted sum: partial (N·D, kd·O, h, w), the conv2d of the depth slices with the kernel's depth slices
+/// stacked along the output channels -> (N, O, Dout, h, w) contiguous, out[n, o, z] = Σ_dz partial[n·D + z + dz − pd,
+/// dz·O + o] over the input depths that exist. CPU; the same bits as the reference in both directions.
+torch::Tensor depth_shift_sum(const torch::Tensor& partial, int64_t N, int64_t D, int64_t kd, int64_t O, int64_t pd,
+                              int64_t Dout);
+/// The reference: shifted, zero-padded slices summed with ATen ops (any device).
+torch::Tensor depth_shift_sum_reference(const torch::Tensor& partial, int64_t N, int64_t D, int64_t kd, int64_t O,
+                                        int64_t pd, int64_t Dout);
 
 /// The reference: torch::conv3d with the same arguments.
 torch::Tensor conv3d_reference(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,

@@ -1,7 +1,11 @@
 #include "cvtocc/train/adamw.h"
 
 #include <cmath>
+#include <algorithm>
 #include <map>
+
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
 
 #include <torch/torch.h>
 
@@ -44,6 +48,38 @@ void AdamW::zero_grad() {
   }
 }
 
+namespace {
+
+// One parameter's AdamW update in one pass over its elements: the same operations in the same order as the
+// reference's ATen calls (decay, exp_avg, exp_avg_sq, denominator, step), in the parameter's own type; exp_avg's
+// a·b1 + (1 − b1)·g as one fused multiply-add, as ATen's vectorised add with alpha computes it.
+template <typename T>
+void adamw_update(T* p, const T* g, T* m, T* v, int64_t n, bool decay, T keep, T b1, T one_minus_b1, T b2,
+                  T one_minus_b2, T sqrt_bc2, T eps, T step_size) {
+  at::parallel_for(0, n, 1 << 14, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      T pi = decay ? p[i] * keep : p[i];
+      const T gi = g[i];
+      const T mi = std::fma(gi, one_minus_b1, m[i] * b1);
+      const T vi = v[i] * b2 + one_minus_b2 * gi * gi;
+      const T denom = std::sqrt(vi) / sqrt_bc2 + eps;
+      pi = pi + step_size * mi / denom;
+      m[i] = mi;
+      v[i] = vi;
+      p[i] = pi;
+    }
+  });
+}
+
+bool fusable(const torch::Tensor& p, const torch::Tensor& grad, const torch::Tensor& m, const torch::Tensor& v) {
+  const auto type = p.scalar_type();
+  return (type == torch::kFloat32 || type == torch::kFloat64) && p.device().is_cpu() && grad.scalar_type() == type &&
+         grad.device().is_cpu() && p.is_contiguous() && grad.is_contiguous() && m.is_contiguous() &&
+         v.is_contiguous() && !p.is_neg() && !p.is_conj();
+}
+
+}  // namespace
+
 void AdamW::step() {
   torch::NoGradGuard no_grad;
   const double b1 = cfg_.beta1, b2 = cfg_.beta2;
@@ -58,10 +94,21 @@ void AdamW::step() {
         s.exp_avg = torch::zeros_like(p, torch::MemoryFormat::Preserve);
         s.exp_avg_sq = torch::zeros_like(p, torch::MemoryFormat::Preserve);
       }
-      if (cfg_.weight_decay != 0) p.mul_(1 - lr * cfg_.weight_decay);
       s.step += 1;
       const double bc1 = 1 - std::pow(b1, static_cast<double>(s.step));
       const double bc2 = 1 - std::pow(b2, static_cast<double>(s.step));
+      if (fused_ && fusable(p, grad, s.exp_avg, s.exp_avg_sq)) {
+        AT_DISPATCH_FLOATING_TYPES(p.scalar_type(), "adamw_update", [&] {
+          using T = scalar_t;
+          adamw_update<T>(p.data_ptr<T>(), grad.data_ptr<T>(), s.exp_avg.data_ptr<T>(), s.exp_avg_sq.data_ptr<T>(),
+                          p.numel(), cfg_.weight_decay != 0, static_cast<T>(1 - lr * cfg_.weight_decay),
+                          static_cast<T>(b1), static_cast<T>(1 - b1), static_cast<T>(b2), static_cast<T>(1 - b2),
+                          static_cast<T>(std::sqrt(bc2)), static_cast<T>(cfg_.eps), static_cast<T>(-lr / bc1));
+        });
+        continue;
+      }
+      // The reference: torch.optim.AdamW's update as ATen calls.
+      if (cfg_.weight_decay != 0) p.mul_(1 - lr * cfg_.weight_decay);
       s.exp_avg.mul_(b1).add_(grad, 1 - b1);
       s.exp_avg_sq.mul_(b2).addcmul_(grad, grad, 1 - b2);
       const auto denom = (s.exp_avg_sq.sqrt() / std::sqrt(bc2)).add_(cfg_.eps);
@@ -135,6 +182,39 @@ std::vector<torch::Tensor> AdamW::parameters() const {
   return out;
 }
 
+double gradient_norm(const std::vector<torch::Tensor>& grads) {
+  double sq = 0.0;
+  for (const auto& g : grads) {
+    if (g.scalar_type() != torch::kFloat32 || !g.is_contiguous() || !g.device().is_cpu()) {
+      sq += g.to(torch::kFloat64).pow(2).sum().item<double>();
+      continue;
+    }
+    const float* x = g.data_ptr<float>();
+    // Per-chunk double sums, added in chunk order: the same result for any thread count.
+    constexpr int64_t kChunk = 1 << 14;
+    const int64_t n = g.numel(), chunks = (n + kChunk - 1) / kChunk;
+    std::vector<double> partial(static_cast<size_t>(chunks), 0.0);
+    at::parallel_for(0, chunks, 1, [&](int64_t begin, int64_t end) {
+      for (int64_t c = begin; c < end; ++c) {
+        double acc = 0.0;
+        for (int64_t i = c * kChunk, e = std::min(n, (c + 1) * kChunk); i < e; ++i) {
+          const double v = x[i];
+          acc += v * v;
+        }
+        partial[static_cast<size_t>(c)] = acc;
+      }
+    });
+    for (double p : partial) sq += p;
+  }
+  return std::sqrt(sq);
+}
+
+double gradient_norm_reference(const std::vector<torch::Tensor>& grads) {
+  double sq = 0.0;
+  for (const auto& g : grads) sq += g.to(torch::kFloat64).pow(2).sum().item<double>();
+  return std::sqrt(sq);
+}
+
 StepResult guarded_step(AdamW& optimizer, double loss_value, double max_norm) {
   StepResult r;
   if (!std::isfinite(loss_value)) {
@@ -143,14 +223,11 @@ StepResult guarded_step(AdamW& optimizer, double loss_value, double max_norm) {
     return r;
   }
   // The total L2 norm over all gradients (clip_grad_norm_), computed in double.
-  double sq = 0.0;
   std::vector<torch::Tensor> grads;
   for (const auto& p : optimizer.parameters()) {
-    if (!p.grad().defined()) continue;
-    grads.push_back(p.grad());
-    sq += p.grad().to(torch::kFloat64).pow(2).sum().item<double>();
+    if (p.grad().defined()) grads.push_back(p.grad());
   }
-  r.grad_norm = std::sqrt(sq);
+  r.grad_norm = optimizer.fused() ? gradient_norm(grads) : gradient_norm_reference(grads);
   if (!std::isfinite(r.grad_norm)) {
     r.skipped_because = "non-finite gradient";
     optimizer.zero_grad();

@@ -34,6 +34,11 @@ class AdamW {
   void zero_grad();
   /// One update of every parameter that has a gradient.
   void step();
+  /// Each contiguous float CPU parameter updated in one pass of its own (default), or with the reference's
+  /// five ATen calls per parameter (torch.optim.AdamW's formulation); equal to rounding (a test compares them).
+  /// Also picks guarded_step's gradient norm (gradient_norm or gradient_norm_reference).
+  void set_fused(bool on) { fused_ = on; }
+  bool fused() const { return fused_; }
 
   /// The state as named tensors: "optimizer/exp_avg/<name>", "optimizer/exp_avg_sq/<name>",
   /// "optimizer/step/<name>" (int64 scalar) for every parameter updated at least once.
@@ -53,7 +58,13 @@ class AdamW {
   OptimizerConfig cfg_;
   std::vector<double> lrs_;
   std::vector<std::vector<Slot>> slots_;  ///< per group, per parameter
+  bool fused_ = true;
 };
+
+/// The L2 norm of all `grads` together, accumulated in double: one pass per float tensor (no double copy).
+double gradient_norm(const std::vector<torch::Tensor>& grads);
+/// The reference: each gradient converted to double, squared and summed by ATen.
+double gradient_norm_reference(const std::vector<torch::Tensor>& grads);
 
 /// The step guard of the training loop: backward has run; clips the gradients to `max_norm` (0 = no clipping)
 /// and applies the step unless the loss or the gradient norm is non-finite.
