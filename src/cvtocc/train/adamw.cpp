@@ -51,8 +51,9 @@ void AdamW::zero_grad() {
 namespace {
 
 // One parameter's AdamW update in one pass over its elements: the same operations in the same order as the
-// reference's ATen calls (decay, exp_avg, exp_avg_sq, denominator, step), in the parameter's own type; exp_avg's
-// a·b1 + (1 − b1)·g as one fused multiply-add, as ATen's vectorised add with alpha computes it.
+// reference's ATen calls (decay, exp_avg, exp_avg_sq, denominator, step), in the parameter's own type. (ATen's
+// vectorised add with alpha fuses exp_avg's multiply-add, which this loop does not: std::fma without the FMA
+// instruction set is a library call that keeps the loop from vectorising, so the two differ by rounding.)
 template <typename T>
 void adamw_update(T* p, const T* g, T* m, T* v, int64_t n, bool decay, T keep, T b1, T one_minus_b1, T b2,
                   T one_minus_b2, T sqrt_bc2, T eps, T step_size) {
@@ -60,7 +61,7 @@ void adamw_update(T* p, const T* g, T* m, T* v, int64_t n, bool decay, T keep, T
     for (int64_t i = begin; i < end; ++i) {
       T pi = decay ? p[i] * keep : p[i];
       const T gi = g[i];
-      const T mi = std::fma(gi, one_minus_b1, m[i] * b1);
+      const T mi = m[i] * b1 + one_minus_b1 * gi;
       const T vi = v[i] * b2 + one_minus_b2 * gi * gi;
       const T denom = std::sqrt(vi) / sqrt_bc2 + eps;
       pi = pi + step_size * mi / denom;
