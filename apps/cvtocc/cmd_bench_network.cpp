@@ -194,6 +194,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     bool history = true;
     int profile = 0;
     bool profile_shapes = false;
+    bool plain_paths = false;
     std::string json;
   };
   auto mo = std::make_shared<ModelOptions>();
@@ -205,6 +206,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                 "then profile one more (untimed) pass per op and print the N largest ops by self time; default: 0 (off)")
       ->check(CLI::NonNegativeNumber);
   m->add_flag("--profile-shapes", mo->profile_shapes, "--profile: tell ops apart by their input shapes too");
+  m->add_flag("--plain-paths", mo->plain_paths,
+              "run with the fast paths off (BatchNorm not folded, ...: OccupancyNetwork::set_fast_paths); default: on");
   m->add_option("--json", mo->json, "also write the figures as JSON to this file; default: none");
   m->callback([mo, &globals]() {
     const ExperimentConfig cfg = mo->config.resolve();
@@ -214,6 +217,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     reset_peak_rss();
     OccupancyNetwork net(cfg.model, cfg.grid);
     net->eval();
+    net->set_fast_paths(!mo->plain_paths);
     const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
     const auto images = torch::rand({N, 3, H, W}) * 255;
     const auto ego2img = rig_ego2img(N, H, W);
@@ -251,6 +255,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                 (long long)net->grid().size_y(), (long long)net->grid().size_z(),
                 enum_name(cfg.model.fusion.kind, fusion_kind_names()), (long long)hist, info.threads);
     nlohmann::json j = {{"bench", "model"}, {"config", mo->config.file}, {"threads", info.threads},
+                        {"fast_paths", !mo->plain_paths},
                         {"input_size", cfg.model.input_size}, {"history_frames", hist},
                         {"cvtocc", info.version + " " + info.commit}};
     for (const auto& name : {"backbone+neck", "encoder", "temporal_fusion", "decoder", "total"}) {

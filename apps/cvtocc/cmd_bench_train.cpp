@@ -147,7 +147,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       torch::manual_seed(globals.seed);
       mode->net = OccupancyNetwork(cfg.model, cfg.grid);
       mode->net->reset_parameters();
-      mode->net->set_training_fast_paths(fast_paths);
+      mode->net->set_fast_paths(fast_paths);
       mode->optimizer = std::make_unique<AdamW>(parameter_groups(*mode->net, cfg.train.optimizer.backbone_lr_mult),
                                                 cfg.train.optimizer);
       mode->optimizer->set_fused(fast_paths);

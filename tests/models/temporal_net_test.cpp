@@ -129,5 +129,54 @@ TEST(ConvModule3d, ForwardPartsEqualsTheConcatenationAndSkipsUnneededGradients) 
   EXPECT_THROW(m->forward_parts({torch::randn({1, 2, 4, 4, 4}), torch::randn({1, 2, 4, 4, 4})}), c10::Error);
 }
 
+// Inference folds each ConvModule's BatchNorm into its convolution: equal to the conv + BN (eval) path to
+// rounding, for 3-D (both convolution forms) and 2-D modules, with and without ReLU; training mode, or a
+// recorded gradient, keeps the BatchNorm apart (the same bits as with folding off).
+TEST(ConvModule, FoldedBatchNormInInferenceMatchesConvThenNorm) {
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-5;
+    for (bool relu : {true, false}) {
+      torch::manual_seed(relu ? 21 : 22);
+      ConvModule3d m3(ConvModuleOptions{4, 6, 3, 1, 1, 1, true, relu});
+      ConvModule2d m2(ConvModuleOptions{4, 6, 3, 1, 2, 2, true, relu});
+      m3->to(dtype);
+      m2->to(dtype);
+      torch::NoGradGuard no_grad;
+      for (auto* bn : {static_cast<torch::nn::Module*>(m3->bn.get()), static_cast<torch::nn::Module*>(m2->bn.get())}) {
+        for (auto& p : bn->parameters()) p.uniform_(0.5, 1.5);
+        for (auto& b : bn->buffers()) {
+          if (b.is_floating_point()) b.uniform_(0.2, 2.0);
+        }
+      }
+      m3->eval();
+      m2->eval();
+      for (const auto& dims : {std::vector<int64_t>{3, 6, 5}, std::vector<int64_t>{4, 190, 190}}) {
+        const auto x3 = torch::randn({1, 4, dims[0], dims[1], dims[2]}, dtype);
+        m3->set_fold_norm(true);
+        const auto folded = m3->forward(x3);
+        m3->set_fold_norm(false);
+        const auto apart = m3->forward(x3);
+        EXPECT_LT((folded - apart).abs().max().item<double>(), tol * std::max(1.0, apart.abs().max().item<double>()));
+      }
+      const auto x2 = torch::randn({2, 4, 9, 7}, dtype);
+      m2->set_fold_norm(true);
+      const auto folded2 = m2->forward(x2);
+      m2->set_fold_norm(false);
+      const auto apart2 = m2->forward(x2);
+      EXPECT_LT((folded2 - apart2).abs().max().item<double>(), tol * std::max(1.0, apart2.abs().max().item<double>()));
+    }
+  }
+  // With a gradient recorded, no folding: the same bits whether folding is on or off.
+  torch::manual_seed(23);
+  ConvModule3d m(ConvModuleOptions{2, 3, 3, 1, 1, 1, true, true});
+  m->eval();
+  const auto x = torch::randn({1, 2, 3, 4, 4});
+  m->set_fold_norm(true);
+  const auto a = m->forward(x);
+  m->set_fold_norm(false);
+  const auto b = m->forward(x);
+  EXPECT_TRUE(torch::equal(a, b));
+}
+
 }  // namespace
 }  // namespace cvtocc

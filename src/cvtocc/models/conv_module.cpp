@@ -30,33 +30,53 @@ torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Te
   return torch::conv3d(x, weight, bias, opts_.stride, opts_.padding, opts_.dilation);
 }
 
-torch::Tensor ConvModule3dImpl::norm_and_activate(torch::Tensor y) {
-  if (bn) y = bn(y);
-  return relu_ ? torch::relu(y) : y;
+torch::Tensor relu_for_inference(torch::Tensor y) {
+  return torch::GradMode::is_enabled() ? torch::relu(y) : y.relu_();
 }
 
-torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) {
-  return norm_and_activate(convolve(x, conv->weight, conv->bias));
+FoldedNorm fold_batch_norm(const torch::Tensor& conv_weight, const torch::Tensor& conv_bias, const torch::Tensor& gamma,
+                           const torch::Tensor& beta, const torch::Tensor& mean, const torch::Tensor& var, double eps) {
+  // BN(conv(x)) = (conv(x) − μ) · γ / √(σ² + ε) + β = conv(x; w · s) + (b − μ) · s + β with s = γ / √(σ² + ε).
+  const auto s = (gamma.defined() ? gamma : torch::ones_like(var)) * torch::rsqrt(var + eps);
+  std::vector<int64_t> shape(static_cast<size_t>(conv_weight.dim()), 1);
+  shape[0] = -1;
+  FoldedNorm f;
+  f.weight = conv_weight * s.view(shape);
+  f.bias = ((conv_bias.defined() ? conv_bias : torch::zeros_like(mean)) - mean) * s +
+           (beta.defined() ? beta : torch::zeros_like(mean));
+  return f;
 }
+
+torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) { return forward_parts({x}); }
 
 torch::Tensor ConvModule3dImpl::forward_parts(const std::vector<torch::Tensor>& parts) {
   TORCH_CHECK(!parts.empty(), "ConvModule3d: forward_parts needs at least one part");
-  if (parts.size() == 1) return forward(parts[0]);
+  // Inference (eval mode, no gradient): the BatchNorm folded into the convolution's weight and bias, so the
+  // normalised tensor is never written apart from the convolution's output (equal up to rounding).
+  const bool fold = bn && fold_norm_ && !bn->is_training() && !torch::GradMode::is_enabled();
+  torch::Tensor weight = conv->weight, bias = conv->bias;
+  if (fold) {
+    const auto f = fold_batch_norm(weight, bias, bn->weight, bn->bias, bn->running_mean,
+                                   bn->running_var, bn->options.eps());
+    weight = f.weight;
+    bias = f.bias;
+  }
   torch::Tensor y;
   int64_t first = 0;
   for (const auto& part : parts) {
     TORCH_CHECK(part.dim() == 5 && first + part.size(1) <= opts_.in, "ConvModule3d: parts of ", part.sizes(),
                 " exceed the ", opts_.in, " input channels");
-    const auto w = conv->weight.narrow(1, first, part.size(1));
-    const auto yk = convolve(part, w, first == 0 ? conv->bias : torch::Tensor());
+    const auto w = parts.size() == 1 ? weight : weight.narrow(1, first, part.size(1));
+    const auto yk = convolve(part, w, first == 0 ? bias : torch::Tensor());
     y = y.defined() ? y + yk : yk;
     first += part.size(1);
   }
   TORCH_CHECK(first == opts_.in, "ConvModule3d: parts have ", first, " channels, the convolution ", opts_.in);
-  return norm_and_activate(y);
+  if (bn && !fold) y = bn(y);
+  return relu_ ? relu_for_inference(y) : y;
 }
 
-ConvModule2dImpl::ConvModule2dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
+ConvModule2dImpl::ConvModule2dImpl(const ConvModuleOptions& o) : opts_(o), relu_(o.relu) {
   TORCH_CHECK(o.in > 0 && o.out > 0, "ConvModule2d: expected positive channel counts, got ", o.in, " -> ", o.out);
   conv = register_module("conv", torch::nn::Conv2d(torch::nn::Conv2dOptions(o.in, o.out, o.kernel)
                                                        .stride(o.stride)
@@ -67,9 +87,17 @@ ConvModule2dImpl::ConvModule2dImpl(const ConvModuleOptions& o) : relu_(o.relu) {
 }
 
 torch::Tensor ConvModule2dImpl::forward(const torch::Tensor& x) {
-  auto y = conv(x);
-  if (bn) y = bn(y);
-  return relu_ ? torch::relu(y) : y;
+  const bool fold = bn && fold_norm_ && !bn->is_training() && !torch::GradMode::is_enabled();
+  torch::Tensor y;
+  if (fold) {
+    const auto f = fold_batch_norm(conv->weight, conv->bias, bn->weight, bn->bias, bn->running_mean,
+                                   bn->running_var, bn->options.eps());
+    y = torch::conv2d(x, f.weight, f.bias, opts_.stride, opts_.padding, opts_.dilation);
+  } else {
+    y = conv(x);
+    if (bn) y = bn(y);
+  }
+  return relu_ ? relu_for_inference(y) : y;
 }
 
 }  // namespace cvtocc

@@ -17,6 +17,17 @@ struct ConvModuleOptions {
   bool relu = true;  ///< ReLU after the norm
 };
 
+/// ReLU, in place when no gradient is recorded (inference: the input is a temporary), else torch::relu.
+torch::Tensor relu_for_inference(torch::Tensor y);
+
+/// A BatchNorm in eval mode folded into the convolution before it: weight · s and (bias − μ) · s + β, with
+/// s = γ / √(σ² + ε) (γ, β undefined: 1, 0; bias undefined: 0).
+struct FoldedNorm {
+  torch::Tensor weight, bias;
+};
+FoldedNorm fold_batch_norm(const torch::Tensor& conv_weight, const torch::Tensor& conv_bias, const torch::Tensor& gamma,
+                           const torch::Tensor& beta, const torch::Tensor& mean, const torch::Tensor& var, double eps);
+
 /// 3-D ConvModule (the cost volume's TemporalNet, WarpConcat). forward: (N, in, D, H, W) -> (N, out, D', H', W').
 class ConvModule3dImpl : public torch::nn::Module {
  public:
@@ -28,16 +39,18 @@ class ConvModule3dImpl : public torch::nn::Module {
   torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
   /// The depth-slice form's shifted sum through its own kernel (default) or ATen ops (ops::conv3d_depth_slices).
   void set_fused_depth_sum(bool on) { fused_depth_sum_ = on; }
+  /// In inference (eval mode, no gradient) the BatchNorm folded into the convolution (default) or run apart.
+  void set_fold_norm(bool on) { fold_norm_ = on; }
   torch::nn::Conv3d conv{nullptr};
   torch::nn::BatchNorm3d bn{nullptr};
 
  private:
   /// The convolution alone (no norm, no activation) with `weight` and `bias` (undefined: none).
   torch::Tensor convolve(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) const;
-  torch::Tensor norm_and_activate(torch::Tensor y);
   ConvModuleOptions opts_;
   bool relu_;
   bool fused_depth_sum_ = true;
+  bool fold_norm_ = true;
 };
 TORCH_MODULE(ConvModule3d);
 
@@ -46,11 +59,15 @@ class ConvModule2dImpl : public torch::nn::Module {
  public:
   explicit ConvModule2dImpl(const ConvModuleOptions& o);
   torch::Tensor forward(const torch::Tensor& x);
+  /// In inference (eval mode, no gradient) the BatchNorm folded into the convolution (default) or run apart.
+  void set_fold_norm(bool on) { fold_norm_ = on; }
   torch::nn::Conv2d conv{nullptr};
   torch::nn::BatchNorm2d bn{nullptr};
 
  private:
+  ConvModuleOptions opts_;
   bool relu_;
+  bool fold_norm_ = true;
 };
 TORCH_MODULE(ConvModule2d);
 

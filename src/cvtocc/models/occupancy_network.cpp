@@ -161,10 +161,14 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
   reset_parameters();
 }
 
-void OccupancyNetworkImpl::set_training_fast_paths(bool on) {
+void OccupancyNetworkImpl::set_fast_paths(bool on) {
   if (auto& cv = pts_bbox_head->transformer->costvolume) cv->set_split_history(on);
   for (const auto& m : modules(false)) {
-    if (auto* conv = m->as<ConvModule3dImpl>()) conv->set_fused_depth_sum(on);
+    if (auto* conv = m->as<ConvModule3dImpl>()) {
+      conv->set_fused_depth_sum(on);
+      conv->set_fold_norm(on);
+    }
+    if (auto* conv = m->as<ConvModule2dImpl>()) conv->set_fold_norm(on);
   }
 }
 

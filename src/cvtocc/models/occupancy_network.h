@@ -162,9 +162,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
   void set_stage_timing(bool on) { stage_timing_ = on; }
   /// Fast paths on (default) or off, for measuring them against the plain paths they replace: the cost volume's
-  /// history split in training (CostVolumeFusion::set_split_history) and the 3-D convolutions' shifted depth
-  /// sum (ConvModule3d::set_fused_depth_sum).
-  void set_training_fast_paths(bool on);
+  /// history split in training (CostVolumeFusion::set_split_history), the 3-D convolutions' shifted depth
+  /// sum (ConvModule3d::set_fused_depth_sum) and the ConvModules' BatchNorm folded in inference (set_fold_norm).
+  void set_fast_paths(bool on);
 
   const ModelConfig& config() const { return cfg_; }
   const VoxelGrid& grid() const { return grid_; }

@@ -1,5 +1,7 @@
 #include "cvtocc/models/backbone/resnet.h"
 
+#include "cvtocc/models/conv_module.h"
+
 #include <algorithm>
 
 #include <torch/nn/functional/pooling.h>
@@ -79,10 +81,12 @@ ResNetBlockImpl::ResNetBlockImpl(bool bottleneck, int64_t in, int64_t planes, in
 }
 
 torch::Tensor ResNetBlockImpl::forward(const torch::Tensor& x) {
-  auto y = torch::relu(bn1(conv1(x)));
+  // Without a gradient (inference, the history pass) the ReLUs and the residual add run in place: same bits.
+  auto y = relu_for_inference(bn1(conv1(x)));
   y = bn2(conv2_dcn ? conv2_dcn(y) : conv2(y));
-  if (bottleneck_) y = bn3(conv3(torch::relu(y)));
+  if (bottleneck_) y = bn3(conv3(relu_for_inference(y)));
   auto identity = downsample ? downsample->forward(x) : x;
+  if (!torch::GradMode::is_enabled()) return y.add_(identity).relu_();
   return torch::relu(y + identity);
 }
 
@@ -179,7 +183,7 @@ void ResNetImpl::train(bool on) {
 }
 
 std::vector<torch::Tensor> ResNetImpl::forward(const torch::Tensor& images) {
-  auto x = torch::relu(bn1(conv1(images)));
+  auto x = relu_for_inference(bn1(conv1(images)));
   x = torch::nn::functional::max_pool2d(x, torch::nn::functional::MaxPool2dFuncOptions(3).stride(2).padding(1));
   std::vector<torch::Tensor> outs;
   for (int64_t s = 0; s < 4; ++s) {

@@ -9,7 +9,9 @@ ResidualBlock3dImpl::ResidualBlock3dImpl(int64_t in, int64_t out) {
 }
 
 torch::Tensor ResidualBlock3dImpl::forward(const torch::Tensor& x) {
-  return torch::relu(conv2(conv1(x)) + downsample(x));
+  auto y = conv2(conv1(x));
+  if (!torch::GradMode::is_enabled()) return y.add_(downsample(x)).relu_();  // inference: in place, same bits
+  return torch::relu(y + downsample(x));
 }
 
 TemporalNetImpl::TemporalNetImpl(int64_t in_channels, const std::vector<int64_t>& plan, int64_t out_channels) {
@@ -41,7 +43,9 @@ ConcatFusionBlockImpl::ConcatFusionBlockImpl(int64_t in_channels, int64_t channe
 }
 
 torch::Tensor ConcatFusionBlockImpl::forward(const torch::Tensor& x) {
-  return torch::relu(conv3(conv2(conv1(x))) + downsample(x));
+  auto y = conv3(conv2(conv1(x)));
+  if (!torch::GradMode::is_enabled()) return y.add_(downsample(x)).relu_();  // inference: in place, same bits
+  return torch::relu(y + downsample(x));
 }
 
 }  // namespace cvtocc
