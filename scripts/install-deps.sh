@@ -38,7 +38,8 @@ select_openmp_blas() {
     alt="$lib-$multiarch"
     target="/usr/lib/$multiarch/openblas-openmp/$lib"
     [[ -e "$target" ]] || continue
-    current=$(update-alternatives --query "$alt" 2>/dev/null | awk '/^Value:/ {print $2}')
+    update-alternatives --query "$alt" > /dev/null 2>&1 || continue  # the group is not registered
+    current=$(update-alternatives --query "$alt" 2>/dev/null | awk '/^Value:/ {print $2}' || true)
     if [[ "$current" != "$target" ]]; then
       echo "install-deps: $alt -> $target"
       $SUDO update-alternatives --set "$alt" "$target" > /dev/null

@@ -160,6 +160,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const int profiled = opts->profile > 0 ? kProfiledSteps : 0;
     const int total = opts->warmup + opts->steps + profiled;
     OpProfiler profiler;
+    reset_peak_rss();  // the steps' peak, with the dataset made and the networks built
     int64_t epoch_index = 0;
     auto epoch = loader.epoch(epoch_index);
     for (int i = 0; i < total; ++i) {
@@ -185,11 +186,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         const auto s0 = Clock::now();
         const StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, *sample, cfg.train.optimizer.lr,
                                                cfg.train.optimizer.grad_clip);
-        const double step_seconds = data_seconds + since(s0);
+        const double compute_seconds = since(s0);
         if (timed) {
-          mode->m.by_history[step.history_frames].add(data_seconds, step.seconds, step_seconds);
-          mode->m.all.add(data_seconds, step.seconds, step_seconds);
-          mode->m.step_seconds.push_back(step_seconds);
+          mode->m.by_history[step.history_frames].add(data_seconds, step.seconds, data_seconds + compute_seconds);
+          mode->m.all.add(data_seconds, step.seconds, data_seconds + compute_seconds);
+          mode->m.step_seconds.push_back(compute_seconds);  // the per-sample ratios leave the shared data wait out
         }
       }
     }
@@ -236,8 +237,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                   all.step / plain->all.step, mean, std::sqrt(var), ratios.size());
       j_ratio = {{"all_steps", all.step / plain->all.step}, {"per_sample_mean", mean}, {"per_sample_sd", std::sqrt(var)}};
     }
-    std::printf("  peak memory: %.1f MiB (the process's peak RSS after the timed steps)\n",
-                static_cast<double>(peak) / (1 << 20));
+    std::printf("  peak memory: %.1f MiB (the process's peak RSS over the steps%s)\n",
+                static_cast<double>(peak) / (1 << 20), plain ? ", both networks held" : "");
     nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
                         {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
                         {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit}};

@@ -51,6 +51,8 @@ std::vector<OpTime> OpProfiler::stop() {
         if (it == depth_of.end() || it->second >= stack.size()) continue;  // opened before start()
         const size_t depth = it->second;
         depth_of.erase(it);
+        // A range dropped earlier (below) can leave its depth to a later one: only its own push closes.
+        if (stack[depth].push->handle() != e.handle()) continue;
         // Ranges left open above this one (not properly nested) are dropped.
         while (stack.size() > depth + 1) stack.pop_back();
         const Open open = stack.back();

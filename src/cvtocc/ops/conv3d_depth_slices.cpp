@@ -75,6 +75,8 @@ class DepthShiftSum : public torch::autograd::Function<DepthShiftSum> {
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
+    TORCH_CHECK(!torch::GradMode::is_enabled(),
+                "depth_shift_sum: no double backward (its backward is not differentiable); use depth_shift_sum_reference");
     const ShiftGeometry g = geometry_of(ctx);
     const auto hw = ctx->saved_data.at("hw").toIntVector();
     const auto grad_out = grads[0].contiguous();

@@ -7,6 +7,7 @@
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 
+#include <torch/csrc/autograd/variable.h>
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
@@ -106,6 +107,7 @@ void AdamW::step() {
                           static_cast<T>(b1), static_cast<T>(1 - b1), static_cast<T>(b2), static_cast<T>(1 - b2),
                           static_cast<T>(std::sqrt(bc2)), static_cast<T>(cfg_.eps), static_cast<T>(-lr / bc1));
         });
+        torch::autograd::impl::bump_version(p);  // written through data_ptr: as an in-place op would
         continue;
       }
       // The reference: torch.optim.AdamW's update as ATen calls.
