@@ -185,11 +185,16 @@ std::vector<torch::Tensor> AdamW::parameters() const {
   return out;
 }
 
+namespace {
+// One gradient's squared L2 norm the reference way: converted to double, squared and summed by ATen.
+double squared_norm_reference(const torch::Tensor& g) { return g.to(torch::kFloat64).pow(2).sum().item<double>(); }
+}  // namespace
+
 double gradient_norm(const std::vector<torch::Tensor>& grads) {
   double sq = 0.0;
   for (const auto& g : grads) {
     if (g.scalar_type() != torch::kFloat32 || !g.is_contiguous() || !g.device().is_cpu()) {
-      sq += g.to(torch::kFloat64).pow(2).sum().item<double>();
+      sq += squared_norm_reference(g);
       continue;
     }
     const float* x = g.data_ptr<float>();
@@ -214,7 +219,7 @@ double gradient_norm(const std::vector<torch::Tensor>& grads) {
 
 double gradient_norm_reference(const std::vector<torch::Tensor>& grads) {
   double sq = 0.0;
-  for (const auto& g : grads) sq += g.to(torch::kFloat64).pow(2).sum().item<double>();
+  for (const auto& g : grads) sq += squared_norm_reference(g);
   return std::sqrt(sq);
 }
 

@@ -216,8 +216,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
         spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step, result.skipped_because,
                      loss_value, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
       }
-      const double step_seconds =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
+      const double step_seconds = since(step_start);
       nlohmann::json line = {{"step", progress.step},
                              {"epoch", progress.epoch + 1},
                              {"iter", pos},
