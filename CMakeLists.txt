@@ -4,7 +4,7 @@ project(cvtocc VERSION 0.1.0 LANGUAGES CXX)
 # ---------------------------------------------------------------------------------------------------------
 # Options
 option(CVTOCC_BUILD_TESTS "Build the GoogleTest suites (ctest labels: unit, op, smoke, slow)" ON)
-option(CVTOCC_BUILD_BENCH "Build the Google Benchmark programs in bench/" ON)
+option(CVTOCC_BUILD_BENCH "Build the Google Benchmark programs in bench/ (build/bench/ops_bench)" ON)
 option(CVTOCC_USE_PCH "Precompile the LibTorch headers" ON)
 option(CVTOCC_WERROR "Treat warnings in project code as errors" OFF)
 
@@ -19,6 +19,7 @@ endif()
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(CvtoccCcache)
 include(CvtoccWarnings)
+include(CvtoccSanitizers)
 
 # ---------------------------------------------------------------------------------------------------------
 # Dependencies (Debian packages; scripts/install-deps.sh installs them). LibTorch comes from Debian's
@@ -50,7 +51,15 @@ include(CvtoccTargets)
 add_subdirectory(src/cvtocc)
 add_subdirectory(apps/cvtocc)
 
-if(CVTOCC_BUILD_TESTS)
+if(CVTOCC_BUILD_TESTS OR CVTOCC_BUILD_FUZZ)
   enable_testing()
+endif()
+if(CVTOCC_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+if(CVTOCC_BUILD_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+if(CVTOCC_BUILD_BENCH AND NOT CVTOCC_SANITIZE)
+  add_subdirectory(bench)
 endif()

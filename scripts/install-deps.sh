@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Installs what cvtocc needs to build, test and run, from Debian's packages by name.
 # Idempotent: only packages that are not installed yet are passed to apt-get.
+#   scripts/install-deps.sh                 what the build, the tests and the demo need
+#   scripts/install-deps.sh --sanitizers    also clang with its sanitizer and libFuzzer runtimes and OpenMP
+#                                           (make test-asan, make fuzz)
 set -euo pipefail
 
 packages=(
@@ -22,6 +25,13 @@ packages=(
   # tools/pth_to_safetensors.py (reads official .pth checkpoints; its test converts a small one)
   python3-torch
 )
+
+if [[ "${1:-}" == "--sanitizers" ]]; then
+  packages+=(clang libclang-rt-dev libomp-dev)
+elif [[ -n "${1:-}" ]]; then
+  echo "install-deps: unknown option '$1' (expected --sanitizers or nothing)" >&2
+  exit 2
+fi
 
 SUDO=""
 if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi

@@ -30,6 +30,21 @@ cvtocc_add_test_suite(data_tests
           data/image_pipeline_test.cpp data/temporal_sampler_test.cpp data/sample_loader_test.cpp
   DEPENDS cvtocc::data nlohmann_json::nlohmann_json LABELS unit)
 
+cvtocc_add_test_suite(config_tests
+  SOURCES config/experiment_config_test.cpp
+  DEPENDS cvtocc::config LABELS unit)
+
+cvtocc_add_test_suite(eval_tests
+  SOURCES eval/eval_test.cpp
+  DEPENDS cvtocc::eval LABELS unit)
+
+# The sanitizer build (make test-asan, CVTOCC_SANITIZE) runs the suites above: the layers without LibTorch
+# kernels in their hot path (core, geometry, data, config, eval). The network's suites and everything that runs
+# the cvtocc binary stay in the everyday build.
+if(CVTOCC_SANITIZE)
+  return()
+endif()
+
 cvtocc_add_test_suite(synth_tests
   SOURCES synth/synth_test.cpp
   DEPENDS cvtocc::synth LABELS unit)
@@ -38,6 +53,11 @@ cvtocc_add_test_suite(ops_tests
   SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
           ops/conv3d_depth_slices_test.cpp
   DEPENDS cvtocc::ops LABELS op)
+
+# Paper-scale agreement of the ops (label slow: `make test-all`, not the everyday run).
+cvtocc_add_test_suite(ops_paper_scale_tests
+  SOURCES ops/cost_volume_paper_scale_test.cpp
+  DEPENDS cvtocc::ops LABELS slow)
 
 cvtocc_add_test_suite(models_tests
   SOURCES models/temporal_net_test.cpp models/cost_volume_test.cpp models/warp_concat_test.cpp
@@ -48,9 +68,6 @@ cvtocc_add_test_suite(losses_tests
   SOURCES losses/occupancy_losses_test.cpp
   DEPENDS cvtocc::losses LABELS unit)
 
-cvtocc_add_test_suite(config_tests
-  SOURCES config/experiment_config_test.cpp
-  DEPENDS cvtocc::config LABELS unit)
 
 cvtocc_add_test_suite(train_tests
   SOURCES train/train_test.cpp
@@ -79,9 +96,6 @@ add_test(NAME tools.pth_to_safetensors
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_pth_to_safetensors.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(tools.pth_to_safetensors PROPERTIES LABELS unit)
 
-cvtocc_add_test_suite(eval_tests
-  SOURCES eval/eval_test.cpp
-  DEPENDS cvtocc::eval LABELS unit)
 
 cvtocc_add_test_suite(infer_tests
   SOURCES infer/predictor_test.cpp

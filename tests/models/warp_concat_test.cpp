@@ -58,6 +58,20 @@ TEST(WarpConcat, FusesTheHistoryShiftedByTheEgoMotion) {
   EXPECT_FALSE(torch::allclose(fusion->forward(first, moved).bev, fused, 1e-3, 1e-3));
 }
 
+// The warp's gradient (the cost-volume op's backward) reaches exactly the history cells the warp samples.
+TEST(WarpConcat, GradientReachesTheSampledHistoryOnly) {
+  torch::manual_seed(6);
+  WarpConcatFusion fusion(small_options());
+  fusion->eval();
+  const auto bev = torch::randn({2, 63, 10}, torch::kFloat64).requires_grad_();
+  fusion->to(torch::kFloat64);
+  const auto moved = torch::stack({RigidTransform::translation({1.0, 0, 0}).to_tensor(), torch::eye(4, torch::kFloat64)});
+  (fusion->forward(bev, moved).bev * torch::randn({63, 10}, torch::kFloat64)).sum().backward();
+  const auto g = bev.grad()[0].view({7, 9, 10}).abs().sum(std::vector<int64_t>{0, 2});  // per history x column
+  EXPECT_EQ(g[8].item<double>(), 0.0);
+  for (int64_t x = 0; x < 8; ++x) EXPECT_GT(g[x].item<double>(), 1e-6) << x;
+}
+
 TEST(WarpConcat, OfficialOrMaskVersusStrictMask) {
   // History pose 0.75 m ahead: current points land at x − 0.75, so the first x column leaves the range. The official
   // (OR) mask keeps grid_sample's partial border value; the strict mask zeroes it. Identical elsewhere.

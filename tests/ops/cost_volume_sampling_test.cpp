@@ -123,6 +123,64 @@ TEST(CostVolumeSampling, StrictRangeMask) {
   EXPECT_EQ(edge[0].select(2, 8).abs().sum().item<double>(), 0.0);
 }
 
+// WarpConcat's mask (PaddingOnly): points outside the range keep the taps of the border voxels they reach.
+TEST(CostVolumeSampling, PaddingOnlyKeepsPartialSamplesBeyondTheRange) {
+  const auto grid = small_grid();
+  const auto vol = torch::ones({1, 1, 5, 7, 9}, torch::kFloat64);
+  const auto id = torch::eye(4, torch::kFloat64).unsqueeze(0);
+  const auto out = cost_volume_sample(vol, id, {1.2}, grid, 1, {}, SampleMask::PaddingOnly);
+  // x = 4 goes to 4.8, 0.3 m beyond the range: grid_sample's pixel position ((4.8 / 4.5 + 1) · 9 − 1) / 2 = 8.8
+  // (voxel centres at the integers): the tap at voxel 8 has weight 0.2, the one at 9 is outside. The same at
+  // the other side.
+  const auto centre_row = out[0].select(0, 2).select(0, 3);  // z level 2, y = 0: all 9 x
+  EXPECT_NEAR(centre_row[8].item<double>(), 0.2, 1e-12);
+  EXPECT_NEAR(centre_row[0].item<double>(), 0.2, 1e-12);
+  EXPECT_NEAR(centre_row[4].item<double>(), 1.0, 1e-12);
+  // Where the strict mask keeps a sample, the two masks agree.
+  const auto strict = cost_volume_sample(vol, id, {1.2}, grid, 1);
+  const auto kept = strict != 0;
+  EXPECT_TRUE(torch::equal(out.masked_select(kept), strict.masked_select(kept)));
+  EXPECT_GT((out - strict).abs().sum().item<double>(), 1.0);
+}
+
+TEST(CostVolumeSampling, PaddingOnlyMatchesTheReferenceAndFiniteDifferences) {
+  const auto grid = small_grid();
+  const std::vector<double> scales = {0.9, 1.0, 1.2};
+  const auto poses = random_poses(3, 21);
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    torch::manual_seed(22);
+    const auto base = torch::randn({3, 5, 5, 7, 9}, torch::TensorOptions().dtype(dtype));
+    const double tol = dtype == torch::kFloat64 ? 1e-9 : 1e-5;
+    const auto fast = cost_volume_sample(base, poses, scales, grid, 4, {}, SampleMask::PaddingOnly);
+    const auto ref = cost_volume_sample_reference(base, poses, scales, grid, 4, {}, SampleMask::PaddingOnly);
+    EXPECT_LT((fast - ref).abs().max().item<double>(), tol) << dtype;
+    // The random poses move points out of the range: the masks differ somewhere.
+    EXPECT_GT((fast - cost_volume_sample(base, poses, scales, grid, 4)).abs().max().item<double>(), 1e-3) << dtype;
+    const auto r = torch::randn_like(fast);
+    auto grad = [&](bool use_op) {
+      auto v = base.clone().requires_grad_();
+      const auto o = use_op ? cost_volume_sample(v, poses, scales, grid, 4, {}, SampleMask::PaddingOnly)
+                            : cost_volume_sample_reference(v, poses, scales, grid, 4, {}, SampleMask::PaddingOnly);
+      (o * r).sum().backward();
+      return v.grad();
+    };
+    const auto g = grad(true);
+    EXPECT_LT((g - grad(false)).abs().max().item<double>(), 10 * tol) << dtype;
+    if (dtype != torch::kFloat64) continue;
+    const double eps = 1e-6;
+    for (int64_t k = 0; k < base.numel(); k += 29) {
+      auto p = base.clone(), m = base.clone();
+      p.view(-1)[k] += eps;
+      m.view(-1)[k] -= eps;
+      const double numeric =
+          ((cost_volume_sample(p, poses, scales, grid, 4, {}, SampleMask::PaddingOnly) * r).sum().item<double>() -
+           (cost_volume_sample(m, poses, scales, grid, 4, {}, SampleMask::PaddingOnly) * r).sum().item<double>()) /
+          (2 * eps);
+      EXPECT_NEAR(g.view(-1)[k].item<double>(), numeric, 1e-7 * std::max(1.0, std::abs(numeric))) << k;
+    }
+  }
+}
+
 TEST(CostVolumeSampling, GradientsMatchTheReferenceAndFiniteDifferences) {
   const auto grid = small_grid();
   const std::vector<double> scales = {0.85, 1.0, 1.1};

@@ -20,19 +20,31 @@ void write_prediction(const std::filesystem::path& path, const torch::Tensor& se
   save_npz(path, {{"semantics", semantics.contiguous()}});
 }
 
-torch::Tensor read_prediction(const std::filesystem::path& path, const std::array<int64_t, 3>& dims,
-                              int64_t num_classes) {
-  if (!std::filesystem::exists(path)) throw input_error(path.string(), ": missing prediction file");
-  const auto npz = NpzReader::open(path);
-  if (!npz.contains("semantics")) throw input_error(path.string(), ": no 'semantics' array in the prediction file");
+namespace {
+
+torch::Tensor checked_prediction(const NpzReader& npz, const std::array<int64_t, 3>& dims, int64_t num_classes) {
+  if (!npz.contains("semantics")) throw input_error(npz.name(), ": no 'semantics' array in the prediction file");
   const auto t = npz.get("semantics", {dims[0], dims[1], dims[2]},
                          {torch::kUInt8, torch::kInt8, torch::kInt16, torch::kInt32, torch::kInt64});
   const auto as_long = t.to(torch::kLong);
   const int64_t lo = as_long.min().item<int64_t>(), hi = as_long.max().item<int64_t>();
   if (lo < 0 || hi >= num_classes) {
-    throw input_error(path.string(), ": prediction labels span ", lo, "..", hi, ", outside 0..", num_classes - 1);
+    throw input_error(npz.name(), ": prediction labels span ", lo, "..", hi, ", outside 0..", num_classes - 1);
   }
   return as_long.to(torch::kUInt8);
+}
+
+}  // namespace
+
+torch::Tensor read_prediction(const std::filesystem::path& path, const std::array<int64_t, 3>& dims,
+                              int64_t num_classes) {
+  if (!std::filesystem::exists(path)) throw input_error(path.string(), ": missing prediction file");
+  return checked_prediction(NpzReader::open(path), dims, num_classes);
+}
+
+torch::Tensor parse_prediction(std::string bytes, const std::string& what, const std::array<int64_t, 3>& dims,
+                               int64_t num_classes) {
+  return checked_prediction(NpzReader::from_bytes(std::move(bytes), what), dims, num_classes);
 }
 
 }  // namespace cvtocc

@@ -19,5 +19,8 @@ void write_prediction(const std::filesystem::path& path, const torch::Tensor& se
 /// shape `dims` and values < num_classes. Any deviation is an input Error naming the file.
 torch::Tensor read_prediction(const std::filesystem::path& path, const std::array<int64_t, 3>& dims,
                               int64_t num_classes);
+/// The same checks on a prediction file's bytes; `what` names it in errors.
+torch::Tensor parse_prediction(std::string bytes, const std::string& what, const std::array<int64_t, 3>& dims,
+                               int64_t num_classes);
 
 }  // namespace cvtocc

@@ -38,12 +38,13 @@ struct Setup {
   double cx[3], half[3];       // normalisation
   std::vector<double> centre[3];  // voxel centres per axis (x, y, z), as VoxelGrid::axis_centres
   const double* origins = nullptr;  // (Z, H, W, 3) line-of-sight origins, or none (the ego origin)
+  bool strict_range = true;         // SampleMask::StrictRange
 };
 
 Setup make_setup(const torch::Tensor& volumes, const torch::Tensor& mats, const std::vector<double>& scales,
-                 const VoxelGrid& grid, int64_t slots) {
+                 const VoxelGrid& grid, int64_t slots, bool strict_range) {
   Setup s{volumes.size(0), volumes.size(1), volumes.size(2), volumes.size(3), volumes.size(4),
-          static_cast<int64_t>(scales.size()), slots, {}, scales, {}, {}, {}, {}, {}};
+          static_cast<int64_t>(scales.size()), slots, {}, scales, {}, {}, {}, {}, {}, nullptr, strict_range};
   const auto m = mats.to(torch::kCPU, torch::kFloat64).contiguous();
   s.m.assign(m.data_ptr<double>(), m.data_ptr<double>() + m.numel());
   const Vec3 c = grid.range_centre(), h = grid.half_extent();
@@ -67,7 +68,8 @@ struct Trilinear {
 
 /// The samples of one output row (t, scale, z, y; all x) computed together: each step is one plain loop over
 /// the row, which the compiler vectorises (the divisions above all). ok[x] is false where the warped point is
-/// not strictly inside the range or no tap is inside the volume; such samples are zero.
+/// not strictly inside the range (with the strict range mask) or no tap is inside the volume; such samples are
+/// zero.
 template <class T>
 struct RowSamples {
   std::vector<double> q[3];
@@ -106,11 +108,15 @@ struct RowSamples {
         for (int64_t w = 0; w < W; ++w) qr[w] = m0 * (scale * cx[w]) + m1 * p1 + m2 * p2 + m3;
       }
     }
-    // Strict in-range mask.
+    // Strict in-range mask (PaddingOnly: every sample passes here; the taps below still test the volume).
     char* okp = ok.data();
-    for (int64_t w = 0; w < W; ++w) {
-      okp[w] = s.lo[0] < qa[0][w] && qa[0][w] < s.hi[0] && s.lo[1] < qa[1][w] && qa[1][w] < s.hi[1] &&
-               s.lo[2] < qa[2][w] && qa[2][w] < s.hi[2];
+    if (s.strict_range) {
+      for (int64_t w = 0; w < W; ++w) {
+        okp[w] = s.lo[0] < qa[0][w] && qa[0][w] < s.hi[0] && s.lo[1] < qa[1][w] && qa[1][w] < s.hi[1] &&
+                 s.lo[2] < qa[2][w] && qa[2][w] < s.hi[2];
+      }
+    } else {
+      std::fill(okp, okp + W, char(1));
     }
     // Normalise in the feature dtype, then grid_sample's unnormalisation: ((g + 1) · size − 1) / 2.
     const int64_t size[3] = {s.W, s.H, s.Z};
@@ -299,13 +305,14 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& volumes,
                                const torch::Tensor& mats, const torch::Tensor& origins, std::vector<double> scales,
-                               std::vector<double> range, std::vector<double> voxel, int64_t slots) {
+                               std::vector<double> range, std::vector<double> voxel, int64_t slots,
+                               bool strict_range) {
     GridConfig gc;
     std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
     std::copy(voxel.begin(), voxel.end(), gc.voxel_size.begin());
     const VoxelGrid grid(gc);
     const auto v = volumes.contiguous();
-    Setup s = make_setup(v, mats, scales, grid, slots);
+    Setup s = make_setup(v, mats, scales, grid, slots, strict_range);
     const auto o = origins.to(torch::kCPU, torch::kFloat64).contiguous();
     if (o.numel() > 0) s.origins = o.data_ptr<double>();
     ctx->save_for_backward({mats, o});
@@ -313,6 +320,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     ctx->saved_data["range"] = range;
     ctx->saved_data["voxel"] = voxel;
     ctx->saved_data["slots"] = slots;
+    ctx->saved_data["strict_range"] = strict_range;
     ctx->saved_data["shape"] = v.sizes().vec();
     auto out = zeros_large_cpu({slots * s.S * s.C, s.Z, s.H, s.W}, v.scalar_type());
     AT_DISPATCH_FLOATING_TYPES(v.scalar_type(), "cost_volume_sample", [&] {
@@ -330,6 +338,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     const auto range = ctx->saved_data["range"].toDoubleVector();
     const auto voxel = ctx->saved_data["voxel"].toDoubleVector();
     const int64_t slots = ctx->saved_data["slots"].toInt();
+    const bool strict_range = ctx->saved_data["strict_range"].toBool();
     const auto shape = ctx->saved_data["shape"].toIntVector();
     GridConfig gc;
     std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
@@ -337,12 +346,19 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     const VoxelGrid grid(gc);
     const auto g = grads[0].contiguous();
     auto gv = torch::zeros(shape, g.options());
-    Setup s = make_setup(gv, mats, scales, grid, slots);
+    Setup s = make_setup(gv, mats, scales, grid, slots, strict_range);
     if (origins.numel() > 0) s.origins = origins.data_ptr<double>();
     AT_DISPATCH_FLOATING_TYPES(g.scalar_type(), "cost_volume_sample_backward", [&] {
       backward_kernel<scalar_t>(g.data_ptr<scalar_t>(), gv.data_ptr<scalar_t>(), s);
     });
-    return {gv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    return {gv,
+            torch::Tensor(),
+            torch::Tensor(),
+            torch::Tensor(),
+            torch::Tensor(),
+            torch::Tensor(),
+            torch::Tensor(),
+            torch::Tensor()};
   }
 };
 
@@ -350,7 +366,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
 
 torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
                                  const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
-                                 const torch::Tensor& origins) {
+                                 const torch::Tensor& origins, SampleMask mask) {
   check(volumes, curr_to_frame, scales, grid, slots, origins);
   TORCH_CHECK(volumes.device().is_cpu(), "cost_volume_sample: this build has the CPU kernel only; use "
               "cost_volume_sample_reference for ", volumes.device(), " tensors");
@@ -358,12 +374,13 @@ torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tens
   std::vector<double> voxel(grid.voxel_size().begin(), grid.voxel_size().end());
   // autograd::Function wants defined tensors: "no origins" travels as an empty one.
   const auto o = origins.defined() ? origins : torch::empty({0}, torch::kFloat64);
-  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, o, scales, range, voxel, slots);
+  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, o, scales, range, voxel, slots,
+                                         mask == SampleMask::StrictRange);
 }
 
 torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
                                            const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
-                                           const torch::Tensor& origins) {
+                                           const torch::Tensor& origins, SampleMask mask) {
   check(volumes, curr_to_frame, scales, grid, slots, origins);
   namespace F = torch::nn::functional;
   const int64_t T = volumes.size(0), C = volumes.size(1), Z = grid.size_z(), H = grid.size_y(), W = grid.size_x();
@@ -389,13 +406,15 @@ torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const t
   for (int64_t t = 0; t < T; ++t) {
     const auto m = curr_to_frame[t].to(dev, torch::kFloat64);
     const auto q = torch::matmul(homo, m.t()).narrow(-1, 0, 3);          // (S, W, H, Z, 3)
-    const auto in_range = ((q > lo) & (q < hi)).all(-1);                 // (S, W, H, Z)
     const auto g = (q.to(volumes.scalar_type()) - bias) / half;          // normalised (x, y, z)
     // grid_sample wants (N, D, H, W, 3) = (S, Z, H, W, 3) with the last dim (x, y, z).
     const auto grid5 = g.permute({0, 3, 2, 1, 4});
     const auto feats = volumes[t].unsqueeze(0).expand({S, C, Z, H, W});  // repeated per scale
     auto sampled = F::grid_sample(feats, grid5, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));  // (S, C, Z, H, W)
-    sampled = sampled * in_range.permute({0, 3, 2, 1}).unsqueeze(1).to(sampled.scalar_type());
+    if (mask == SampleMask::StrictRange) {
+      const auto in_range = ((q > lo) & (q < hi)).all(-1);  // (S, W, H, Z)
+      sampled = sampled * in_range.permute({0, 3, 2, 1}).unsqueeze(1).to(sampled.scalar_type());
+    }
     frames.push_back(sampled);
   }
   auto out = torch::stack(frames);  // (T, S, C, Z, H, W)

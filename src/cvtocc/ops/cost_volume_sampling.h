@@ -15,8 +15,13 @@
 //                  o + s · (p − o) (the paper's camera centre); undefined = the ego origin, s · p (official)
 //   returns        (slots · S · C, Z, H, W), channel (t · S + s) · C + c
 //
-// A sample is zero when its warped point is not strictly inside the grid's range, or falls outside the
-// volume (grid_sample's zero padding, align_corners = false). Gradients flow to `volumes`.
+//   mask           StrictRange (the cost volume, spec §3.7 step 9): a sample is zero when its warped point is not
+//                  strictly inside the grid's range; PaddingOnly (WarpConcat's official OR-mask, which never
+//                  masks, spec §3.9): only the zero padding acts, so a point just outside the range still takes
+//                  the taps of the border voxels it reaches
+//
+// A sample is also zero when it falls outside the volume (grid_sample's zero padding, align_corners = false).
+// Gradients flow to `volumes`.
 #pragma once
 
 #include <vector>
@@ -27,14 +32,18 @@
 
 namespace cvtocc::ops {
 
+/// Which warped samples count: those strictly inside the grid's range, or all that reach the volume.
+enum class SampleMask { StrictRange, PaddingOnly };
+
 torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
                                  const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
-                                 const torch::Tensor& origins = {});
+                                 const torch::Tensor& origins = {}, SampleMask mask = SampleMask::StrictRange);
 
 /// The plain formulation of the official code: warp all points, then grid_sample each frame's volume once per
 /// scale, then mask and lay out. Memory-hungry by design; the reference for tests and benchmarks.
 torch::Tensor cost_volume_sample_reference(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
                                            const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
-                                           const torch::Tensor& origins = {});
+                                           const torch::Tensor& origins = {},
+                                           SampleMask mask = SampleMask::StrictRange);
 
 }  // namespace cvtocc::ops

@@ -145,20 +145,15 @@ struct Builder {
   }
 };
 
-}  // namespace
+// Where the scene happens along the main street: the ego's start, how far it travels, the street's length, the
+// ego's lane offset, and the crossing street's position (drawn whether or not there is one).
+struct Layout {
+  double s_start = 70.0, travel = 0, length = 0, ego_d = 0, s_cross = 0;
+  bool crossing = false;
+};
 
-SpeedProfile profile_for_scene(int n) {
-  static const SpeedProfile cycle[] = {SpeedProfile::Urban, SpeedProfile::Fast, SpeedProfile::StopAndGo,
-                                       SpeedProfile::Fast};
-  return cycle[n % 4];
-}
-
-GeneratedScene generate_scene(const SceneSpec& spec) {
-  Rng rng = Rng::derive(spec.seed, 0x5ce1e);
-  GeneratedScene out;
-  World& w = out.world;
-  // ---- ego speed plan ------------------------------------------------------------------------------------------
-  const double dt = 1.0 / spec.fps;
+// ---- ego speed plan: a speed per frame step, from the scene's profile.
+void plan_ego_speeds(const SceneSpec& spec, Rng& rng, GeneratedScene& out) {
   double v = 0;
   switch (spec.profile) {
     case SpeedProfile::StopAndGo: v = rng.uniform(2.0, 4.0); break;
@@ -172,41 +167,63 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     if (spec.profile == SpeedProfile::StopAndGo) target = phase < 0.3 ? v0 * (1 - phase / 0.3) : phase < 0.6 ? 0.0 : v0 * (phase - 0.6) / 0.4;
     out.speeds.push_back(std::max(0.0, target));
   }
-  double travel = 0;
-  for (double s : out.speeds) travel += s * dt;
-  const double s_start = 70.0;
-  const double length = s_start + travel + 110.0;
-  w.streets.reserve(2);  // `main` below must stay valid when the crossing street is added
-  w.streets.push_back(make_main_street(rng, length));
+}
+
+// ---- streets: the main street long enough for the drive, and a crossing street in 60 % of the scenes.
+Layout lay_out_streets(const SceneSpec& spec, Rng& rng, GeneratedScene& out) {
+  World& w = out.world;
+  Layout lay;
+  const double dt = 1.0 / spec.fps;
+  for (double s : out.speeds) lay.travel += s * dt;
+  lay.length = lay.s_start + lay.travel + 110.0;
+  w.streets.reserve(2);  // the main street's reference must stay valid when the crossing street is added
+  w.streets.push_back(make_main_street(rng, lay.length));
   Street& main = w.streets[0];
   main.half_width = 7.0;
   main.sidewalk = rng.uniform(2.5, 4.0);
-  const bool crossing = rng.bernoulli(0.6);
-  const double s_cross = s_start + rng.uniform(15.0, std::max(20.0, travel + 30.0));
-  if (crossing) w.streets.push_back(make_cross_street(main, s_cross, 90.0));
-  // Ego: right-hand lane, frame poses from the planned speeds.
-  double s = s_start;
-  const double ego_d = -main.lane_width / 2;
+  lay.crossing = rng.bernoulli(0.6);
+  lay.s_cross = lay.s_start + rng.uniform(15.0, std::max(20.0, lay.travel + 30.0));
+  if (lay.crossing) w.streets.push_back(make_cross_street(main, lay.s_cross, 90.0));
+  lay.ego_d = -main.lane_width / 2;
+  return lay;
+}
+
+// ---- the ego: right-hand lane, frame poses from the planned speeds.
+void drive_ego(const SceneSpec& spec, const Layout& lay, GeneratedScene& out) {
+  const Street& main = out.world.streets[0];
+  const double dt = 1.0 / spec.fps;
+  double s = lay.s_start;
   for (int k = 0; k < spec.frames; ++k) {
-    const Vec3 p = main.at(s, ego_d);
+    const Vec3 p = main.at(s, lay.ego_d);
     out.ego2world.push_back(RigidTransform::from_yaw(main.heading_at(s), {p.x, p.y, 0.0}));
     // The lane is offset from the centreline: on a curve of curvature kappa it is (1 - kappa d) times as long.
     const double kappa = std::remainder(main.heading_at(s + 0.5) - main.heading_at(s - 0.5), 2 * M_PI);
-    if (k + 1 < spec.frames) s += out.speeds[static_cast<size_t>(k)] * dt / (1.0 - kappa * ego_d);
+    if (k + 1 < spec.frames) s += out.speeds[static_cast<size_t>(k)] * dt / (1.0 - kappa * lay.ego_d);
   }
-  // ---- sun and sky ---------------------------------------------------------------------------------------------
+}
+
+// ---- sun and sky.
+void place_sun(Rng& rng, World& w) {
   const double sun_az = rng.uniform(0, 2 * M_PI), sun_el = rng.uniform(0.35, 1.1);
   w.sun = {std::cos(sun_el) * std::cos(sun_az), std::cos(sun_el) * std::sin(sun_az), std::sin(sun_el)};
-  Builder b{w, rng};
-  auto near_crossing = [&](double ss, double margin) { return crossing && std::abs(ss - s_cross) < 6.0 + main.sidewalk + margin; };
-  const double curb = main.half_width, outer = main.half_width + main.sidewalk;
-  // ---- along both sides of the main street -----------------------------------------------------------------------
+}
+
+bool near_crossing(const Layout& lay, const Street& main, double ss, double margin) {
+  return lay.crossing && std::abs(ss - lay.s_cross) < 6.0 + main.sidewalk + margin;
+}
+
+// ---- along both sides of the main street: buildings with gaps (bushes in some), trees, poles with signs, parked
+// vehicles at the curb, and sidewalk furniture.
+void line_main_street(const SceneSpec& spec, const Layout& lay, Builder& b) {
+  World& w = b.w;
+  Rng& rng = b.rng;
+  const Street& main = w.streets[0];
+  const double curb = main.half_width, outer = main.half_width + main.sidewalk, length = lay.length;
   for (int side : {-1, 1}) {
-    // Buildings with gaps; bushes in some gaps.
     for (double ss = 0; ss < length;) {
       const double width = rng.uniform(8, 20), gap = rng.bernoulli(0.4) ? rng.uniform(2, 8) : 0.4;
       const double mid = ss + width / 2;
-      if (!near_crossing(mid, width / 2 + 2)) {
+      if (!near_crossing(lay, main, mid, width / 2 + 2)) {
         const double setback = rng.uniform(0.3, 3.0), depth = rng.uniform(8, 14), height = rng.uniform(5, 22);
         const Vec3 c = main.at(mid, side * (outer + setback + depth / 2));
         w.statics.push_back(box(kBuilding, Material::Facade, {c.x, c.y, height / 2}, {width / 2, depth / 2, height / 2},
@@ -216,20 +233,19 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
       ss += width + gap;
     }
     for (double ss = rng.uniform(0, 10); ss < length; ss += rng.uniform(8, 16)) {
-      if (!near_crossing(ss, 1) && rng.bernoulli(0.7)) b.tree(main.at(ss, side * (outer - 0.9)));
+      if (!near_crossing(lay, main, ss, 1) && rng.bernoulli(0.7)) b.tree(main.at(ss, side * (outer - 0.9)));
     }
     for (double ss = rng.uniform(0, 20); ss < length; ss += rng.uniform(20, 35)) {
-      if (near_crossing(ss, 1)) continue;
+      if (near_crossing(lay, main, ss, 1)) continue;
       b.pole(main.at(ss, side * (curb + 0.5)), main.heading_at(ss) + (side > 0 ? M_PI : 0.0), rng.bernoulli(0.6), false);
     }
-    // Parked vehicles at the curb.
     for (double ss = rng.uniform(0, 10); ss < length; ss += rng.uniform(6, 16)) {
-      if (near_crossing(ss, 4) || !rng.bernoulli(spec.parked_probability)) continue;
+      if (near_crossing(lay, main, ss, 4) || !rng.bernoulli(spec.parked_probability)) continue;
       b.vehicle_parts(w.statics, main.at(ss, side * (curb - 1.2)), main.heading_at(ss), rng.bernoulli(0.1));
     }
-    // Sidewalk furniture: generic objects, parked bicycles and motorcycles.
+    // Generic objects, parked bicycles and motorcycles.
     for (double ss = rng.uniform(0, 15); ss < length; ss += rng.uniform(10, 25)) {
-      if (near_crossing(ss, 1)) continue;
+      if (near_crossing(lay, main, ss, 1)) continue;
       const Vec3 c = main.at(ss, side * (curb + rng.uniform(0.8, main.sidewalk - 0.5)));
       const double yaw = main.heading_at(ss);
       const uint64_t kind = rng.below(4);
@@ -243,38 +259,60 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
       }
     }
   }
-  // ---- the intersection: traffic lights on the corners ------------------------------------------------------------
-  const double s_lights = crossing ? s_cross : s_start + rng.uniform(20, 40);
+}
+
+// ---- the intersection: traffic lights on the corners (at a plain stretch of street without a crossing).
+void place_traffic_lights(const Layout& lay, Builder& b) {
+  const Street& main = b.w.streets[0];
+  const double curb = main.half_width;
+  const double s_lights = lay.crossing ? lay.s_cross : lay.s_start + b.rng.uniform(20, 40);
   for (int side : {-1, 1}) {
     for (int end : {-1, 1}) {
-      const double ss = s_lights + end * (crossing ? 6.0 + main.sidewalk + 1.0 : 1.5);
+      const double ss = s_lights + end * (lay.crossing ? 6.0 + main.sidewalk + 1.0 : 1.5);
       b.pole(main.at(ss, side * (curb + 0.6)), main.heading_at(ss) + (side > 0 ? M_PI : 0.0), false, true);
     }
   }
-  if (crossing) {
-    const Street& cross = w.streets[1];
-    for (int side : {-1, 1}) {
-      for (double u = 0; u < cross.length(); u += rng.uniform(12, 22)) {
-        const Vec3 c = cross.at(u, 0);
-        const Vec3 m = main.at(s_cross, 0);
-        if (std::hypot(c.x - m.x, c.y - m.y) < main.half_width + main.sidewalk + 14) continue;
-        const double width = rng.uniform(8, 16), height = rng.uniform(5, 18);
-        const Vec3 bc = cross.at(u, side * (cross.half_width + cross.sidewalk + 6));
-        w.statics.push_back(box(kBuilding, Material::Facade, {bc.x, bc.y, height / 2}, {width / 2, 5, height / 2},
-                                cross.heading_at(u), kFacade[rng.below(6)], b.seed()));
-      }
+}
+
+// ---- buildings along the crossing street, away from the intersection.
+void line_cross_street(const Layout& lay, Builder& b) {
+  if (!lay.crossing) return;
+  World& w = b.w;
+  Rng& rng = b.rng;
+  const Street& main = w.streets[0];
+  const Street& cross = w.streets[1];
+  for (int side : {-1, 1}) {
+    for (double u = 0; u < cross.length(); u += rng.uniform(12, 22)) {
+      const Vec3 c = cross.at(u, 0);
+      const Vec3 m = main.at(lay.s_cross, 0);
+      if (std::hypot(c.x - m.x, c.y - m.y) < main.half_width + main.sidewalk + 14) continue;
+      const double width = rng.uniform(8, 16), height = rng.uniform(5, 18);
+      const Vec3 bc = cross.at(u, side * (cross.half_width + cross.sidewalk + 6));
+      w.statics.push_back(box(kBuilding, Material::Facade, {bc.x, bc.y, height / 2}, {width / 2, 5, height / 2},
+                              cross.heading_at(u), kFacade[rng.below(6)], b.seed()));
     }
   }
-  // ---- a construction zone with cones near the ego's path -----------------------------------------------------------
-  {
-    const double s0 = s_start + rng.uniform(5, 25);
-    const double d = main.half_width - 0.6;
-    const int n = static_cast<int>(rng.uniform_int(4, 9));
-    for (int i = 0; i < n; ++i) {
-      w.statics.push_back(cylinder(kConstructionCone, Material::Cone, main.at(s0 + 2.0 * i, d), 0.2, 0.75, {0.95, 0.4, 0.05}, b.seed()));
-    }
+}
+
+// ---- a construction zone with cones near the ego's path.
+void place_construction_zone(const Layout& lay, Builder& b) {
+  const Street& main = b.w.streets[0];
+  const double s0 = lay.s_start + b.rng.uniform(5, 25);
+  const double d = main.half_width - 0.6;
+  const int n = static_cast<int>(b.rng.uniform_int(4, 9));
+  for (int i = 0; i < n; ++i) {
+    b.w.statics.push_back(cylinder(kConstructionCone, Material::Cone, main.at(s0 + 2.0 * i, d), 0.2, 0.75,
+                                   {0.95, 0.4, 0.05}, b.seed()));
   }
-  // ---- moving agents --------------------------------------------------------------------------------------------
+}
+
+// ---- moving agents: cars in both directions (none right in front of the ego at the start), pedestrians on the
+// sidewalks, cyclists at the right-hand curb.
+void add_moving_agents(const Layout& lay, Builder& b) {
+  World& w = b.w;
+  Rng& rng = b.rng;
+  const Street& main = w.streets[0];
+  const double curb = main.half_width;
   const int cars = static_cast<int>(rng.uniform_int(4, 9));
   for (int i = 0; i < cars; ++i) {
     Agent a;
@@ -283,8 +321,8 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     a.reverse = oncoming;
     const double sp = rng.uniform(5, 14);
     a.speed = oncoming ? -sp : sp;
-    a.s0 = s_start + rng.uniform(-30, travel + 60);
-    if (!oncoming && std::abs(a.d - ego_d) < 0.1 && std::abs(a.s0 - s_start) < 15) a.s0 += 25;
+    a.s0 = lay.s_start + rng.uniform(-30, lay.travel + 60);
+    if (!oncoming && std::abs(a.d - lay.ego_d) < 0.1 && std::abs(a.s0 - lay.s_start) < 15) a.s0 += 25;
     b.vehicle_parts(a.parts, {0, 0, 0}, 0.0, rng.bernoulli(0.15));
     w.agents.push_back(a);
   }
@@ -295,7 +333,7 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     a.d = side * (curb + rng.uniform(0.5, main.sidewalk - 0.4));
     a.reverse = rng.bernoulli(0.5);
     a.speed = (a.reverse ? -1 : 1) * rng.uniform(0.8, 1.6);
-    a.s0 = s_start + rng.uniform(-10, travel + 40);
+    a.s0 = lay.s_start + rng.uniform(-10, lay.travel + 40);
     b.pedestrian_parts(a.parts, {0, 0, 0}, 0.0);
     w.agents.push_back(a);
   }
@@ -304,11 +342,14 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     Agent a;
     a.d = -(curb - 1.0);
     a.speed = rng.uniform(3.5, 6.0);
-    a.s0 = s_start + rng.uniform(0, travel + 30);
+    a.s0 = lay.s_start + rng.uniform(0, lay.travel + 30);
     b.cyclist_parts(a.parts, {0, 0, 0}, 0.0);
     w.agents.push_back(a);
   }
-  // ---- ground map over everything ---------------------------------------------------------------------------------
+}
+
+// ---- the ground map over every street, with a 60 m margin.
+void lay_ground(Rng& rng, World& w) {
   double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
   for (const auto& st : w.streets) {
     for (size_t i = 0; i < st.x.size(); ++i) {
@@ -319,6 +360,31 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
     }
   }
   w.ground = GroundMap(w.streets, x0 - 60, y0 - 60, x1 + 60, y1 + 60, 0.2, static_cast<uint32_t>(rng.next_u64()));
+}
+
+}  // namespace
+
+SpeedProfile profile_for_scene(int n) {
+  static const SpeedProfile cycle[] = {SpeedProfile::Urban, SpeedProfile::Fast, SpeedProfile::StopAndGo,
+                                       SpeedProfile::Fast};
+  return cycle[n % 4];
+}
+
+GeneratedScene generate_scene(const SceneSpec& spec) {
+  // The sections draw from one generator in this order; changing the order changes every scene.
+  Rng rng = Rng::derive(spec.seed, 0x5ce1e);
+  GeneratedScene out;
+  plan_ego_speeds(spec, rng, out);
+  const Layout lay = lay_out_streets(spec, rng, out);
+  drive_ego(spec, lay, out);
+  place_sun(rng, out.world);
+  Builder b{out.world, rng};
+  line_main_street(spec, lay, b);
+  place_traffic_lights(lay, b);
+  line_cross_street(lay, b);
+  place_construction_zone(lay, b);
+  add_moving_agents(lay, b);
+  lay_ground(rng, out.world);
   return out;
 }
 

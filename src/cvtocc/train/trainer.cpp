@@ -78,127 +78,228 @@ std::vector<fs::path> earlier_run_outputs(const fs::path& work_dir) {
   return out;
 }
 
+// What a run starts from, read and checked before anything in the work folder is touched: the checkpoint of a
+// resumed run, or the outputs of an earlier run that a fresh one replaces (--force), and the seed.
+struct RunStart {
+  std::optional<Checkpoint> resumed;
+  std::vector<fs::path> earlier;
+  uint64_t seed = 0;
+};
+
+RunStart check_work_folder(const TrainOptions& opts) {
+  RunStart start;
+  const fs::path latest = latest_checkpoint_path(opts.work_dir);
+  if (opts.resume) {
+    if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
+    start.resumed = load_checkpoint(latest);
+  } else {
+    start.earlier = earlier_run_outputs(opts.work_dir);
+    if (!start.earlier.empty() && !opts.overwrite) {
+      throw input_error(opts.work_dir.string(), ": holds an earlier training run (",
+                        start.earlier.front().filename().string(),
+                        start.earlier.size() > 1 ? " and " + std::to_string(start.earlier.size() - 1) + " more"
+                                                 : std::string(),
+                        "): pass --resume to continue it or --force to replace it");
+    }
+  }
+  // The seed fixes the model initialisation, the data order and the queue draws; a resumed run keeps its own.
+  start.seed = opts.seed;
+  if (start.resumed && start.resumed->progress.seed != start.seed) {
+    spdlog::warn("resuming with the checkpoint's seed {} (not --seed {}) so that the data order continues",
+                 start.resumed->progress.seed, start.seed);
+    start.seed = start.resumed->progress.seed;
+  }
+  return start;
+}
+
+// Class weights fitted to the train split (loss.class_weight_power), the same at every (re)start: sets them in
+// `loss` and returns the run's class_weights.json (none when the config gives its weights).
+std::optional<nlohmann::json> fit_class_weights(const ExperimentConfig& cfg, const Manifest& manifest,
+                                                OccupancyLossConfig& loss) {
+  if (loss.class_weight_power <= 0) return std::nullopt;
+  std::vector<int64_t> class_counts;
+  loss.class_weights = resolved_class_weights(cfg, manifest, &class_counts);
+  spdlog::info("class weights fitted to split '{}' (power {}): {}", cfg.train.split, loss.class_weight_power,
+               fmt::format("{:.3f}", fmt::join(loss.class_weights, ", ")));
+  return nlohmann::json{{"power", loss.class_weight_power}, {"class_counts", class_counts},
+                        {"class_weights", loss.class_weights}, {"classes", manifest.classes}};
+}
+
+// The number of steps: epochs of train.epoch_length samples (all of the split by default), capped by max_iters.
+struct StepBudget {
+  int64_t iters_per_epoch = 0;
+  int64_t total_steps = 0;
+};
+
+StepBudget step_budget(const TrainConfig& train, int64_t split_size) {
+  StepBudget b;
+  b.iters_per_epoch = train.epoch_length > 0 ? std::min(train.epoch_length, split_size) : split_size;
+  b.total_steps = train.epochs * b.iters_per_epoch;
+  if (train.max_iters > 0) b.total_steps = std::min(b.total_steps, train.max_iters);
+  return b;
+}
+
+// Weights, optimizer state, RNG and progress of a resumed run; frees the checkpoint's copy of the weights.
+void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetworkImpl& net, AdamW& optimizer,
+                             TrainingProgress& progress, const std::string& config_yaml, const fs::path& latest) {
+  auto& ckpt = *resumed;
+  if (ckpt.config_yaml != config_yaml) {
+    spdlog::warn("resuming {} with a config that differs from the one it was written with", latest.string());
+  }
+  load_state_dict_strict(net, ckpt.model, latest.string());
+  optimizer.load_state(ckpt.optimizer, latest.string());
+  if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
+  progress = ckpt.progress;
+  resumed.reset();
+}
+
+// Every input is good: the run's outputs may now be written. A fresh run starts from an empty slate (no earlier
+// weights, checkpoints or log); a resumed one keeps its log up to the checkpoint's step.
+void prepare_work_folder(const TrainOptions& opts, const RunStart& start,
+                         const std::optional<nlohmann::json>& class_weights, const std::string& config_yaml,
+                         int64_t resumed_step) {
+  const fs::path log_path = train_log_path(opts.work_dir);
+  if (!opts.resume) {
+    for (const auto& f : start.earlier) fs::remove(f);
+    if (fs::exists(log_path)) fs::remove(log_path);
+    if (!class_weights && fs::exists(opts.work_dir / "class_weights.json")) {
+      fs::remove(opts.work_dir / "class_weights.json");  // an earlier run's, which this run does not use
+    }
+  }
+  fs::create_directories(opts.work_dir / "checkpoints");
+  if (class_weights) write_text_atomically(opts.work_dir / "class_weights.json", class_weights->dump(2) + "\n");
+  write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
+  if (opts.resume) truncate_log(log_path, resumed_step);
+}
+
+// Writes the run's checkpoints: latest.safetensors every train.checkpoint_interval steps, at the last step and at
+// every epoch end, when epoch_NNN.safetensors is also kept.
+class CheckpointWriter {
+ public:
+  CheckpointWriter(OccupancyNetworkImpl& net, AdamW& optimizer, const TrainingProgress& progress,
+                   const std::string& config_yaml, const fs::path& work_dir, int64_t interval)
+      : net_(net), optimizer_(optimizer), progress_(progress), config_yaml_(config_yaml), work_dir_(work_dir),
+        latest_(latest_checkpoint_path(work_dir)), interval_(interval) {}
+
+  const fs::path& latest() const { return latest_; }
+
+  void save_latest() const {
+    Checkpoint c;
+    c.model = state_dict(net_);
+    c.optimizer = optimizer_.state();
+    c.torch_rng = torch_rng_state();
+    c.progress = progress_;
+    c.config_yaml = config_yaml_;
+    c.cvtocc_version = build_info().version;
+    save_checkpoint(latest_, c);
+  }
+
+  /// After the step that brought progress to its current state.
+  void after_step(bool epoch_end, bool last_step) const {
+    if (epoch_end) {
+      // latest first (what --resume reads), then the epoch's copy of the same file: a kill between the two
+      // leaves a resumable folder.
+      save_latest();
+      const auto epoch_path = work_dir_ / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress_.epoch);
+      write_atomically(epoch_path, [&](const fs::path& tmp) {
+        fs::copy_file(latest_, tmp, fs::copy_options::overwrite_existing);
+      });
+    } else if (last_step || (interval_ > 0 && progress_.step % interval_ == 0)) {
+      save_latest();
+    }
+  }
+
+ private:
+  OccupancyNetworkImpl& net_;
+  AdamW& optimizer_;
+  const TrainingProgress& progress_;
+  const std::string& config_yaml_;
+  fs::path work_dir_, latest_;
+  int64_t interval_;
+};
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+// The train.jsonl line of one step.
+nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, double lr, const StepOutcome& step,
+                             const Sample& sample, double data_seconds, double step_seconds, double elapsed_seconds) {
+  nlohmann::json line = {{"step", progress.step},
+                         {"epoch", progress.epoch + 1},
+                         {"iter", pos},
+                         {"lr", lr},
+                         {"loss", step.loss},
+                         {"grad_norm", step.update.grad_norm},
+                         {"skipped", !step.update.applied},
+                         {"history_frames", step.history_frames},
+                         {"scene", sample.scenes.back()},
+                         {"frame", sample.frame_indices.back()},
+                         {"step_seconds", step_seconds},
+                         {"split_seconds",
+                          {{"data", data_seconds},
+                           {"history", step.seconds.history},
+                           {"forward", step.seconds.forward},
+                           {"backward", step.seconds.backward},
+                           {"optimizer", step.seconds.optimizer}}},
+                         {"elapsed_seconds", elapsed_seconds},
+                         {"peak_rss_mib", static_cast<double>(peak_rss_bytes()) / (1 << 20)}};
+  for (const auto& [name, value] : step.terms) line[name] = value;
+  return line;
+}
+
 }  // namespace
 
 TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
   // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
   // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
-  const fs::path latest = latest_checkpoint_path(opts.work_dir);
-  const fs::path log_path = train_log_path(opts.work_dir);
-  std::optional<Checkpoint> resumed;
-  const std::vector<fs::path> earlier = opts.resume ? std::vector<fs::path>() : earlier_run_outputs(opts.work_dir);
-  if (opts.resume) {
-    if (!fs::exists(latest)) throw input_error(latest.string(), ": --resume given but there is no checkpoint to resume");
-    resumed = load_checkpoint(latest);
-  } else if (!earlier.empty() && !opts.overwrite) {
-    throw input_error(opts.work_dir.string(), ": holds an earlier training run (", earlier.front().filename().string(),
-                      earlier.size() > 1 ? " and " + std::to_string(earlier.size() - 1) + " more" : std::string(),
-                      "): pass --resume to continue it or --force to replace it");
-  }
-  // The seed fixes the model initialisation, the data order and the queue draws; a resumed run keeps its own.
-  uint64_t seed = opts.seed;
-  if (resumed && resumed->progress.seed != seed) {
-    spdlog::warn("resuming with the checkpoint's seed {} (not --seed {}) so that the data order continues",
-                 resumed->progress.seed, seed);
-    seed = resumed->progress.seed;
-  }
+  RunStart start = check_work_folder(opts);
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   validate_against_dataset(cfg, *manifest);
-  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, seed);
+  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, start.seed);
   if (loader.size() == 0) {
     throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
   }
-  // Class weights fitted to the train split (loss.class_weight_power), the same at every (re)start.
   OccupancyLossConfig loss_cfg = cfg.loss;
-  std::optional<nlohmann::json> class_weights_json;  // written with the run's other outputs, below
-  if (loss_cfg.class_weight_power > 0) {
-    std::vector<int64_t> class_counts;
-    loss_cfg.class_weights = resolved_class_weights(cfg, *manifest, &class_counts);
-    class_weights_json = nlohmann::json{{"power", loss_cfg.class_weight_power}, {"class_counts", class_counts},
-                                        {"class_weights", loss_cfg.class_weights}, {"classes", manifest->classes}};
-    spdlog::info("class weights fitted to split '{}' (power {}): {}", cfg.train.split, loss_cfg.class_weight_power,
-                 fmt::format("{:.3f}", fmt::join(loss_cfg.class_weights, ", ")));
-  }
-  const int64_t iters_per_epoch =
-      cfg.train.epoch_length > 0 ? std::min(cfg.train.epoch_length, loader.size()) : loader.size();
-  int64_t total_steps = cfg.train.epochs * iters_per_epoch;
-  if (cfg.train.max_iters > 0) total_steps = std::min(total_steps, cfg.train.max_iters);
-
+  const auto class_weights = fit_class_weights(cfg, *manifest, loss_cfg);
+  const StepBudget budget = step_budget(cfg.train, loader.size());
   const std::string config_yaml = experiment_config_yaml(cfg);
 
-  torch::manual_seed(seed);
+  torch::manual_seed(start.seed);
   OccupancyNetwork net(cfg.model, cfg.grid);
   net->reset_parameters();
   AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
-  const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, iters_per_epoch);
-
+  const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget.iters_per_epoch);
   TrainingProgress progress;
-  progress.seed = seed;
-  if (resumed) {
-    auto& ckpt = *resumed;
-    if (ckpt.config_yaml != config_yaml) {
-      spdlog::warn("resuming {} with a config that differs from the one it was written with", latest.string());
-    }
-    load_state_dict_strict(*net, ckpt.model, latest.string());
-    optimizer.load_state(ckpt.optimizer, latest.string());
-    if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
-    progress = ckpt.progress;
-    resumed.reset();  // free the checkpoint's copy of the weights
-  }
+  progress.seed = start.seed;
+  const CheckpointWriter checkpoints(*net, optimizer, progress, config_yaml, opts.work_dir,
+                                     cfg.train.checkpoint_interval);
+  if (start.resumed) restore_from_checkpoint(start.resumed, *net, optimizer, progress, config_yaml, checkpoints.latest());
 
-  // Every input is good: the run's outputs may now be written.
-  if (!opts.resume) {
-    // A fresh run starts from an empty slate: no earlier weights, checkpoints or log (--force; refused above).
-    for (const auto& f : earlier) fs::remove(f);
-    if (fs::exists(log_path)) fs::remove(log_path);
-    if (!class_weights_json && fs::exists(opts.work_dir / "class_weights.json")) {
-      fs::remove(opts.work_dir / "class_weights.json");  // an earlier run's, which this run does not use
-    }
-  }
-  fs::create_directories(opts.work_dir / "checkpoints");
-  if (class_weights_json) write_text_atomically(opts.work_dir / "class_weights.json", class_weights_json->dump(2) + "\n");
-  write_text_atomically(opts.work_dir / "config.yaml", config_yaml);
+  prepare_work_folder(opts, start, class_weights, config_yaml, progress.step);
   if (opts.resume) {
-    truncate_log(log_path, progress.step);
-    spdlog::info("resumed {} at step {} (epoch {}, position {})", latest.string(), progress.step, progress.epoch + 1,
-                 progress.epoch_position);
+    spdlog::info("resumed {} at step {} (epoch {}, position {})", checkpoints.latest().string(), progress.step,
+                 progress.epoch + 1, progress.epoch_position);
   }
-
-  const auto save = [&](const fs::path& path) {
-    Checkpoint c;
-    c.model = state_dict(*net);
-    c.optimizer = optimizer.state();
-    c.torch_rng = torch_rng_state();
-    c.progress = progress;
-    c.config_yaml = config_yaml;
-    c.cvtocc_version = build_info().version;
-    save_checkpoint(path, c);
-  };
-
-  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters", total_steps,
-               cfg.train.epochs, iters_per_epoch,
-               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step,
-               [&] {
-                 int64_t n = 0;
-                 for (const auto& p : optimizer.parameters()) n += p.numel();
-                 return n;
-               }());
+  int64_t trainable = 0;
+  for (const auto& p : optimizer.parameters()) trainable += p.numel();
+  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters",
+               budget.total_steps, cfg.train.epochs, budget.iters_per_epoch,
+               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step, trainable);
+  const fs::path log_path = train_log_path(opts.work_dir);
   std::ofstream log(log_path, std::ios::app);
   if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
 
   TrainSummary summary;
   const auto run_start = std::chrono::steady_clock::now();
-  ProgressBar bar("train", total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
-  bool done = progress.step >= total_steps;
+  ProgressBar bar("train", budget.total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
+  bool done = progress.step >= budget.total_steps;
   while (!done && progress.epoch < cfg.train.epochs) {
     auto epoch = loader.epoch(progress.epoch, progress.epoch_position);
-    for (int64_t pos = progress.epoch_position; pos < iters_per_epoch; ++pos) {
+    for (int64_t pos = progress.epoch_position; pos < budget.iters_per_epoch && !done; ++pos) {
       const auto step_start = std::chrono::steady_clock::now();
-      auto since = [](std::chrono::steady_clock::time_point t) {
-        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-      };
       auto sample = epoch.next();
-      const double data_seconds = since(step_start);
+      const double data_seconds = seconds_since(step_start);
       CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
       if (!sample->semantics.defined()) {
         throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(), " of scene '",
@@ -206,78 +307,48 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       }
       const double lr = schedule.lr(progress.step);
       const StepOutcome step = training_step(*net, optimizer, loss_cfg, *sample, lr, cfg.train.optimizer.grad_clip);
-      const StepResult& result = step.update;
-      const double loss_value = step.loss;
       ++progress.step;
       progress.epoch_position = pos + 1;
-      if (!result.applied) {
+      if (!step.update.applied) {
         ++progress.nonfinite_steps;
         ++summary.skipped_steps;
-        spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step, result.skipped_because,
-                     loss_value, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
+        spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step,
+                     step.update.skipped_because, step.loss, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
       }
-      const double step_seconds = since(step_start);
-      nlohmann::json line = {{"step", progress.step},
-                             {"epoch", progress.epoch + 1},
-                             {"iter", pos},
-                             {"lr", lr},
-                             {"loss", loss_value},
-                             {"grad_norm", result.grad_norm},
-                             {"skipped", !result.applied},
-                             {"history_frames", step.history_frames},
-                             {"scene", sample->scenes.back()},
-                             {"frame", sample->frame_indices.back()},
-                             {"step_seconds", step_seconds},
-                             {"split_seconds",
-                              {{"data", data_seconds},
-                               {"history", step.seconds.history},
-                               {"forward", step.seconds.forward},
-                               {"backward", step.seconds.backward},
-                               {"optimizer", step.seconds.optimizer}}},
-                             {"elapsed_seconds",
-                              std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count()},
-                             {"peak_rss_mib", static_cast<double>(peak_rss_bytes()) / (1 << 20)}};
-      for (const auto& [name, value] : step.terms) line[name] = value;
-      log << line.dump() << "\n" << std::flush;
-      summary.last_loss = loss_value;
-      bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", loss_value, lr));
+      log << step_log_line(progress, pos, lr, step, *sample, data_seconds, seconds_since(step_start),
+                           seconds_since(run_start)).dump()
+          << "\n"
+          << std::flush;
+      summary.last_loss = step.loss;
+      bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", step.loss, lr));
       bar.advance();
 
       if (progress.nonfinite_steps > cfg.train.max_nonfinite_steps) {
-        save(latest);
+        checkpoints.save_latest();
         throw input_error("training stopped: ", progress.nonfinite_steps,
                           " non-finite steps exceed train.max_nonfinite_steps = ", cfg.train.max_nonfinite_steps,
-                          " (last checkpoint: ", latest.string(), ")");
+                          " (last checkpoint: ", checkpoints.latest().string(), ")");
       }
-      done = progress.step >= total_steps;
-      const bool epoch_end = pos + 1 == iters_per_epoch;
+      done = progress.step >= budget.total_steps;
+      const bool epoch_end = pos + 1 == budget.iters_per_epoch;
       if (epoch_end) {
         ++progress.epoch;
         progress.epoch_position = 0;
-        const auto epoch_path = opts.work_dir / "checkpoints" / fmt::format("epoch_{:03d}.safetensors", progress.epoch);
-        // latest first (what --resume reads), then the epoch's copy of the same file: a kill between the two
-        // leaves a resumable folder.
-        save(latest);
-        write_atomically(epoch_path, [&](const fs::path& tmp) {
-          fs::copy_file(latest, tmp, fs::copy_options::overwrite_existing);
-        });
-      } else if (done || (cfg.train.checkpoint_interval > 0 && progress.step % cfg.train.checkpoint_interval == 0)) {
-        save(latest);
       }
+      checkpoints.after_step(epoch_end, done);
       if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step) {
         log.close();
         std::fflush(nullptr);
         std::raise(SIGKILL);
       }
       ++summary.steps_this_run;
-      if (done) break;
     }
   }
   bar.finish();
   const auto weights = final_weights_path(opts.work_dir);
   save_safetensors(weights, state_dict(*net), {{"format", "cvtocc-weights"}, {"config", config_yaml}});
   summary.steps = progress.step;
-  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+  summary.seconds = seconds_since(run_start);
   summary.peak_rss_bytes = peak_rss_bytes();
   summary.weights = weights;
   return summary;

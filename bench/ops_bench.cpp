@@ -1,0 +1,131 @@
+// Micro-benchmarks of the custom ops against their references (Google Benchmark), at the tiny configs' sizes,
+// where the training step spends its time, forward and backward:
+//   ./build/bench/ops_bench [--benchmark_filter=CostVolume] [--benchmark_repetitions=5]
+// The paper-scale figures come from `cvtocc bench cost-volume --preset paper` and `cvtocc bench model`.
+#include <benchmark/benchmark.h>
+#include <torch/torch.h>
+
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/geometry/rigid_transform.h"
+#include "cvtocc/ops/conv3d_depth_slices.h"
+#include "cvtocc/ops/cost_volume_sampling.h"
+#include "cvtocc/ops/modulated_deform_conv.h"
+#include "cvtocc/ops/ms_deform_attn.h"
+
+namespace {
+
+using namespace cvtocc;
+
+// The tiny grid: 50 x 50 x 8 voxels of 1.6 x 1.6 x 0.8 m, 8 channels, 4 frames, the 7 official scales.
+VoxelGrid tiny_grid() {
+  GridConfig g;
+  g.point_cloud_range = {-40.0, -40.0, -1.0, 40.0, 40.0, 5.4};
+  g.voxel_size = {1.6, 1.6, 0.8};
+  return VoxelGrid(g);
+}
+
+torch::Tensor tiny_poses(int64_t T) {
+  std::vector<torch::Tensor> m;
+  for (int64_t t = 0; t + 1 < T; ++t) {
+    m.push_back(RigidTransform::from_yaw(0.02 * static_cast<double>(T - 1 - t),
+                                         {1.5 * static_cast<double>(T - 1 - t), 0.1, 0.0})
+                    .to_tensor());
+  }
+  m.push_back(torch::eye(4, torch::kFloat64));
+  return torch::stack(m);
+}
+
+const std::vector<double> kScales = {0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2};
+
+template <bool Reference, bool Backward>
+void CostVolume(benchmark::State& state) {
+  torch::manual_seed(0);
+  const auto grid = tiny_grid();
+  const auto vol = torch::randn({4, 8, 8, 50, 50}).requires_grad_(Backward);
+  const auto poses = tiny_poses(4);
+  for (auto _ : state) {
+    auto out = Reference ? ops::cost_volume_sample_reference(vol, poses, kScales, grid, 4)
+                         : ops::cost_volume_sample(vol, poses, kScales, grid, 4);
+    if (Backward) out.sum().backward();
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+BENCHMARK(CostVolume<false, false>)->Name("CostVolume/op")->Unit(benchmark::kMillisecond);
+BENCHMARK(CostVolume<true, false>)->Name("CostVolume/reference")->Unit(benchmark::kMillisecond);
+BENCHMARK(CostVolume<false, true>)->Name("CostVolume/op+backward")->Unit(benchmark::kMillisecond);
+BENCHMARK(CostVolume<true, true>)->Name("CostVolume/reference+backward")->Unit(benchmark::kMillisecond);
+
+// TemporalNet's first convolution at the tiny size: 4 slots x 7 scales x 8 channels -> 16, 3 x 3 x 3.
+template <int Path, bool Backward>
+void Conv3d(benchmark::State& state) {
+  torch::manual_seed(1);
+  const auto x = torch::randn({1, 224, 8, 50, 50}).requires_grad_(Backward);
+  const auto w = torch::randn({16, 224, 3, 3, 3}) * 0.05, b = torch::randn({16});
+  for (auto _ : state) {
+    auto out = Path == 0   ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, true)
+               : Path == 1 ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, false)
+                           : ops::conv3d_reference(x, w, b, {1, 1, 1});
+    if (Backward) out.sum().backward();
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+BENCHMARK(Conv3d<0, false>)->Name("Conv3d/depth_slices")->Unit(benchmark::kMillisecond);
+BENCHMARK(Conv3d<1, false>)->Name("Conv3d/depth_slices_aten_sum")->Unit(benchmark::kMillisecond);
+BENCHMARK(Conv3d<2, false>)->Name("Conv3d/reference")->Unit(benchmark::kMillisecond);
+BENCHMARK(Conv3d<0, true>)->Name("Conv3d/depth_slices+backward")->Unit(benchmark::kMillisecond);
+BENCHMARK(Conv3d<2, true>)->Name("Conv3d/reference+backward")->Unit(benchmark::kMillisecond);
+
+// The tiny encoder's spatial cross-attention: 2500 BEV queries, 4 heads of 16 channels, one level of 5 cameras'
+// 12 x 20 feature maps (stacked as 60 x 20), 8 points per query.
+template <bool Reference, bool Backward>
+void MsDeformAttn(benchmark::State& state) {
+  torch::manual_seed(2);
+  const auto value = torch::randn({1, 60 * 20, 4, 16}).requires_grad_(Backward);
+  const auto shapes = torch::tensor({60, 20}, torch::kInt64).view({1, 2});
+  const auto start = torch::zeros({1}, torch::kInt64);
+  const auto loc = torch::rand({1, 2500, 4, 1, 8, 2});
+  const auto attn = torch::softmax(torch::randn({1, 2500, 4, 1, 8}), -1);
+  for (auto _ : state) {
+    auto out = Reference ? ops::ms_deform_attn_reference(value, shapes, start, loc, attn)
+                         : ops::ms_deform_attn(value, shapes, start, loc, attn);
+    if (Backward) out.sum().backward();
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+BENCHMARK(MsDeformAttn<false, false>)->Name("MsDeformAttn/op")->Unit(benchmark::kMillisecond);
+BENCHMARK(MsDeformAttn<true, false>)->Name("MsDeformAttn/reference")->Unit(benchmark::kMillisecond);
+BENCHMARK(MsDeformAttn<false, true>)->Name("MsDeformAttn/op+backward")->Unit(benchmark::kMillisecond);
+BENCHMARK(MsDeformAttn<true, true>)->Name("MsDeformAttn/reference+backward")->Unit(benchmark::kMillisecond);
+
+// ResNet-18's DCN stage at the tiny input: 5 cameras, 256 -> 512 channels at 3 x 5 (layer4), 3 x 3.
+template <bool Reference, bool Backward>
+void DeformConv(benchmark::State& state) {
+  torch::manual_seed(3);
+  const auto input = torch::randn({5, 256, 6, 10}).requires_grad_(Backward);
+  const auto offset = torch::randn({5, 18, 3, 5}) * 0.5, mask = torch::sigmoid(torch::randn({5, 9, 3, 5}));
+  const auto weight = torch::randn({512, 256, 3, 3}) * 0.02;
+  ops::DeformConvOptions o;
+  o.stride = 2;
+  for (auto _ : state) {
+    auto out = Reference ? ops::modulated_deform_conv2d_reference(input, offset, mask, weight, {}, o)
+                         : ops::modulated_deform_conv2d(input, offset, mask, weight, {}, o);
+    if (Backward) out.sum().backward();
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+BENCHMARK(DeformConv<false, false>)->Name("DeformConv/op")->Unit(benchmark::kMillisecond);
+BENCHMARK(DeformConv<true, false>)->Name("DeformConv/reference")->Unit(benchmark::kMillisecond);
+BENCHMARK(DeformConv<false, true>)->Name("DeformConv/op+backward")->Unit(benchmark::kMillisecond);
+BENCHMARK(DeformConv<true, true>)->Name("DeformConv/reference+backward")->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Debian's LibTorch starts with one intra-op thread: use every core, as the CLI does.
+  cvtocc::set_num_threads(0);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
