@@ -35,6 +35,16 @@ torch::Tensor tiny_poses(int64_t T) {
   return torch::stack(m);
 }
 
+// The timed loop: the op's forward, and its backward from the sum of the outputs when asked.
+template <class Op>
+void time_op(benchmark::State& state, bool backward, Op&& op) {
+  for (auto _ : state) {
+    auto out = op();
+    if (backward) out.sum().backward();
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+
 const std::vector<double> kScales = {0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2};
 
 template <bool Reference, bool Backward>
@@ -43,12 +53,10 @@ void CostVolume(benchmark::State& state) {
   const auto grid = tiny_grid();
   const auto vol = torch::randn({4, 8, 8, 50, 50}).requires_grad_(Backward);
   const auto poses = tiny_poses(4);
-  for (auto _ : state) {
-    auto out = Reference ? ops::cost_volume_sample_reference(vol, poses, kScales, grid, 4)
-                         : ops::cost_volume_sample(vol, poses, kScales, grid, 4);
-    if (Backward) out.sum().backward();
-    benchmark::DoNotOptimize(out.data_ptr());
-  }
+  time_op(state, Backward, [&] {
+    return Reference ? ops::cost_volume_sample_reference(vol, poses, kScales, grid, 4)
+                     : ops::cost_volume_sample(vol, poses, kScales, grid, 4);
+  });
 }
 BENCHMARK(CostVolume<false, false>)->Name("CostVolume/op")->Unit(benchmark::kMillisecond);
 BENCHMARK(CostVolume<true, false>)->Name("CostVolume/reference")->Unit(benchmark::kMillisecond);
@@ -61,13 +69,11 @@ void Conv3d(benchmark::State& state) {
   torch::manual_seed(1);
   const auto x = torch::randn({1, 224, 8, 50, 50}).requires_grad_(Backward);
   const auto w = torch::randn({16, 224, 3, 3, 3}) * 0.05, b = torch::randn({16});
-  for (auto _ : state) {
-    auto out = Path == 0   ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, true)
-               : Path == 1 ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, false)
-                           : ops::conv3d_reference(x, w, b, {1, 1, 1});
-    if (Backward) out.sum().backward();
-    benchmark::DoNotOptimize(out.data_ptr());
-  }
+  time_op(state, Backward, [&] {
+    return Path == 0   ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, true)
+           : Path == 1 ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, false)
+                       : ops::conv3d_reference(x, w, b, {1, 1, 1});
+  });
 }
 BENCHMARK(Conv3d<0, false>)->Name("Conv3d/depth_slices")->Unit(benchmark::kMillisecond);
 BENCHMARK(Conv3d<1, false>)->Name("Conv3d/depth_slices_aten_sum")->Unit(benchmark::kMillisecond);
@@ -85,12 +91,10 @@ void MsDeformAttn(benchmark::State& state) {
   const auto start = torch::zeros({1}, torch::kInt64);
   const auto loc = torch::rand({1, 2500, 4, 1, 8, 2});
   const auto attn = torch::softmax(torch::randn({1, 2500, 4, 1, 8}), -1);
-  for (auto _ : state) {
-    auto out = Reference ? ops::ms_deform_attn_reference(value, shapes, start, loc, attn)
-                         : ops::ms_deform_attn(value, shapes, start, loc, attn);
-    if (Backward) out.sum().backward();
-    benchmark::DoNotOptimize(out.data_ptr());
-  }
+  time_op(state, Backward, [&] {
+    return Reference ? ops::ms_deform_attn_reference(value, shapes, start, loc, attn)
+                     : ops::ms_deform_attn(value, shapes, start, loc, attn);
+  });
 }
 BENCHMARK(MsDeformAttn<false, false>)->Name("MsDeformAttn/op")->Unit(benchmark::kMillisecond);
 BENCHMARK(MsDeformAttn<true, false>)->Name("MsDeformAttn/reference")->Unit(benchmark::kMillisecond);
@@ -106,12 +110,10 @@ void DeformConv(benchmark::State& state) {
   const auto weight = torch::randn({512, 256, 3, 3}) * 0.02;
   ops::DeformConvOptions o;
   o.stride = 2;
-  for (auto _ : state) {
-    auto out = Reference ? ops::modulated_deform_conv2d_reference(input, offset, mask, weight, {}, o)
-                         : ops::modulated_deform_conv2d(input, offset, mask, weight, {}, o);
-    if (Backward) out.sum().backward();
-    benchmark::DoNotOptimize(out.data_ptr());
-  }
+  time_op(state, Backward, [&] {
+    return Reference ? ops::modulated_deform_conv2d_reference(input, offset, mask, weight, {}, o)
+                     : ops::modulated_deform_conv2d(input, offset, mask, weight, {}, o);
+  });
 }
 BENCHMARK(DeformConv<false, false>)->Name("DeformConv/op")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<true, false>)->Name("DeformConv/reference")->Unit(benchmark::kMillisecond);
