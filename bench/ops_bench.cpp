@@ -35,12 +35,16 @@ torch::Tensor tiny_poses(int64_t T) {
   return torch::stack(m);
 }
 
-// The timed loop: the op's forward, and its backward from the sum of the outputs when asked.
+// The timed loop: the op's forward, and when asked its backward from the sum of the outputs into `leaf`, whose
+// gradient is dropped after each iteration (so no iteration pays for accumulating into the last one's).
 template <class Op>
-void time_op(benchmark::State& state, bool backward, Op&& op) {
+void time_op(benchmark::State& state, bool backward, torch::Tensor leaf, Op&& op) {
   for (auto _ : state) {
     auto out = op();
-    if (backward) out.sum().backward();
+    if (backward) {
+      out.sum().backward();
+      leaf.mutable_grad() = torch::Tensor();
+    }
     benchmark::DoNotOptimize(out.data_ptr());
   }
 }
@@ -53,7 +57,7 @@ void CostVolume(benchmark::State& state) {
   const auto grid = tiny_grid();
   const auto vol = torch::randn({4, 8, 8, 50, 50}).requires_grad_(Backward);
   const auto poses = tiny_poses(4);
-  time_op(state, Backward, [&] {
+  time_op(state, Backward, vol, [&] {
     return Reference ? ops::cost_volume_sample_reference(vol, poses, kScales, grid, 4)
                      : ops::cost_volume_sample(vol, poses, kScales, grid, 4);
   });
@@ -69,7 +73,7 @@ void Conv3d(benchmark::State& state) {
   torch::manual_seed(1);
   const auto x = torch::randn({1, 224, 8, 50, 50}).requires_grad_(Backward);
   const auto w = torch::randn({16, 224, 3, 3, 3}) * 0.05, b = torch::randn({16});
-  time_op(state, Backward, [&] {
+  time_op(state, Backward, x, [&] {
     return Path == 0   ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, true)
            : Path == 1 ? ops::conv3d_depth_slices(x, w, b, {1, 1, 1}, false)
                        : ops::conv3d_reference(x, w, b, {1, 1, 1});
@@ -91,7 +95,7 @@ void MsDeformAttn(benchmark::State& state) {
   const auto start = torch::zeros({1}, torch::kInt64);
   const auto loc = torch::rand({1, 2500, 4, 1, 8, 2});
   const auto attn = torch::softmax(torch::randn({1, 2500, 4, 1, 8}), -1);
-  time_op(state, Backward, [&] {
+  time_op(state, Backward, value, [&] {
     return Reference ? ops::ms_deform_attn_reference(value, shapes, start, loc, attn)
                      : ops::ms_deform_attn(value, shapes, start, loc, attn);
   });
@@ -110,7 +114,7 @@ void DeformConv(benchmark::State& state) {
   const auto weight = torch::randn({512, 256, 3, 3}) * 0.02;
   ops::DeformConvOptions o;
   o.stride = 2;
-  time_op(state, Backward, [&] {
+  time_op(state, Backward, input, [&] {
     return Reference ? ops::modulated_deform_conv2d_reference(input, offset, mask, weight, {}, o)
                      : ops::modulated_deform_conv2d(input, offset, mask, weight, {}, o);
   });

@@ -16,10 +16,14 @@ function(cvtocc_add_fuzzer name)
   file(MAKE_DIRECTORY "${work}")
   # -rss_limit_mb / -malloc_limit_mb: an input that makes a reader allocate more than the file could hold is a
   # finding. -timeout: a hang is one. Findings are written to the build folder as crash-*/timeout-*/leak-*.
+  set(seeds "${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name}")
+  if(NOT IS_DIRECTORY "${seeds}")
+    message(FATAL_ERROR "fuzz: no seed corpus ${seeds} (fuzz/make_seed_corpus.sh writes it)")
+  endif()
   add_test(NAME fuzz.${name}
            COMMAND ${name} -max_total_time=${CVTOCC_FUZZ_SECONDS} -timeout=10 -rss_limit_mb=3072
                    -malloc_limit_mb=1024 -print_final_stats=1 -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/${name}-
-                   "${work}" "${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name}")
+                   "${work}" "${seeds}")
   set_tests_properties(fuzz.${name} PROPERTIES LABELS fuzz TIMEOUT 600)
   file(GLOB regressions "${CMAKE_CURRENT_SOURCE_DIR}/regressions/${name}/*")
   if(regressions)

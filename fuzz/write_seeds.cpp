@@ -29,7 +29,7 @@ int main(int argc, char** argv) {
       {"uint8_4x4x2", torch::randint(0, 16, {4, 4, 2}).to(torch::kUInt8)},
       {"int64_scalar", torch::tensor(7, torch::kInt64)},
       {"bool_3", torch::tensor({true, false, true})},
-      {"int16_empty", torch::zeros({0, 3}, torch::kInt16)},
+      {"int32_empty", torch::zeros({0, 3}, torch::kInt32)},
   };
   for (const auto& [name, t] : arrays) {
     cvtocc::write_text_atomically(root / "npy_fuzzer" / (name + ".npy"), cvtocc::serialize_npy(t));

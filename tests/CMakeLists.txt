@@ -68,7 +68,6 @@ cvtocc_add_test_suite(losses_tests
   SOURCES losses/occupancy_losses_test.cpp
   DEPENDS cvtocc::losses LABELS unit)
 
-
 cvtocc_add_test_suite(train_tests
   SOURCES train/train_test.cpp
   DEPENDS cvtocc::train LABELS unit)
@@ -95,7 +94,6 @@ set_tests_properties(tools.converters PROPERTIES LABELS unit)
 add_test(NAME tools.pth_to_safetensors
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_pth_to_safetensors.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(tools.pth_to_safetensors PROPERTIES LABELS unit)
-
 
 cvtocc_add_test_suite(infer_tests
   SOURCES infer/predictor_test.cpp

@@ -53,6 +53,14 @@ TEST(Manifest, ValidationErrorsNameThePlace) {
   check([](auto& j) { j["label_format"] = "kitti"; }, "expected occ3d-waymo or occ3d-nuscenes, got 'kitti'");
   check([](auto& j) { j["scenes"][0]["frames"][0]["cameras"][0]["image_size"] = {0, 10}; },
         "camera FRONT: image_size: expected positive [width, height]");
+  // Found by the manifest fuzzer: an empty list passed the length check of a list without alternative length
+  // (and was then indexed), and a size beyond int64 was converted before its check.
+  check([](auto& j) { j["scenes"][0]["frames"][0]["cameras"][0]["image_size"] = nlohmann::json::array(); },
+        "camera FRONT: image_size: expected a list of 2 numbers");
+  check([](auto& j) { j["scenes"][0]["frames"][0]["cameras"][0]["image_size"] = {1e30, 10}; },
+        "camera FRONT: image_size: expected positive [width, height]");
+  check([](auto& j) { j["scenes"][0]["frames"][0]["cameras"][0]["image_size"] = {640.5, 480}; },
+        "camera FRONT: image_size: expected positive [width, height]");
   check([](auto& j) { j["free_label"] = 0; }, "m.json: free_label: must be the last class (15 of 16 names), got 0");
   check([](auto& j) { j["free_label"] = 16; }, "m.json: free_label: must index into classes (16 names)");
   {

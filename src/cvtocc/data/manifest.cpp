@@ -1,5 +1,6 @@
 #include "cvtocc/data/manifest.h"
 
+#include <cmath>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -89,7 +90,7 @@ class Fields {
   }
   std::vector<double> numbers(const std::string& key, size_t n1, size_t n2 = 0) const {
     const auto& v = at(key);
-    if (!v.is_array() || (v.size() != n1 && v.size() != n2)) {
+    if (!v.is_array() || (v.size() != n1 && (n2 == 0 || v.size() != n2))) {
       fail(key, "expected a list of " + std::to_string(n1) + (n2 ? " or " + std::to_string(n2) : "") + " numbers");
     }
     std::vector<double> out;
@@ -223,9 +224,14 @@ Manifest parse_manifest(const std::string& text, const std::string& what, const 
         }
         c.sensor2ego = rigid(cf, "sensor2ego");
         const auto size = cf.numbers("image_size", 2);
+        for (const double d : size) {
+          // Checked as doubles: a huge number would not survive the conversion to an integer.
+          if (!(d >= 1 && d <= 1e6) || d != std::floor(d)) {
+            cf.fail("image_size", "expected positive [width, height], whole numbers of at most 1000000 pixels");
+          }
+        }
         c.width = static_cast<int64_t>(size[0]);
         c.height = static_cast<int64_t>(size[1]);
-        if (c.width <= 0 || c.height <= 0) cf.fail("image_size", "expected positive [width, height]");
         f.cameras.push_back(std::move(c));
       }
       s.frames.push_back(std::move(f));

@@ -208,7 +208,7 @@ torch::Tensor parse_npy(const std::string& bytes, const std::string& what) {
   if (fortran) std::reverse(storage_shape.begin(), storage_shape.end());
   auto t = torch::empty(storage_shape, torch::TensorOptions().dtype(d.type));
   auto* dst = static_cast<unsigned char*>(t.data_ptr());
-  std::memcpy(dst, bytes.data() + data_offset, expected);
+  if (expected > 0) std::memcpy(dst, bytes.data() + data_offset, expected);  // an empty tensor has no storage
   if (swap) {
     for (uint64_t n = 0; n < expected; n += d.size) std::reverse(dst + n, dst + n + d.size);
   }

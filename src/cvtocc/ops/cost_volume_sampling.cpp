@@ -128,6 +128,11 @@ struct RowSamples {
         const T g = (static_cast<T>(qr[w]) - centre) / half;
         pr[w] = ((g + T(1)) * n - T(1)) / T(2);
       }
+      if (!s.strict_range) {
+        // Without the range mask a position may be anywhere (or NaN, from a bad pose): only those within one
+        // voxel of the volume have a tap inside it, and only those may reach the integer conversion below.
+        for (int64_t w = 0; w < W; ++w) okp[w] = okp[w] && pr[w] > T(-1) && pr[w] < n;
+      }
     }
     for (int64_t w = 0; w < W; ++w) {
       if (!okp[w]) continue;
