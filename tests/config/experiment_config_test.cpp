@@ -87,8 +87,9 @@ TEST(ExperimentConfig, LossOptionsOutOfRangeAreRefused) {
       {"loss.refine_weight=.inf", "--set: loss.refine_weight: expected a finite number, got '.inf'"},
       {"train.optimizer.lr=.nan", "--set: train.optimizer.lr: expected a finite number, got '.nan'"},
   };
-  for (const auto& [set, expect] : cases) {
-    EXPECT_EQ(test::error_message([&] { load_experiment_config("", {set}); }), expect) << set;
+  for (const auto& c : cases) {
+    const std::string set = c.first;  // a plain variable: C++17 lambdas cannot capture structured bindings
+    EXPECT_EQ(test::error_message([&] { load_experiment_config("", {set}); }), c.second) << set;
   }
   EXPECT_NO_THROW(load_experiment_config("", {"loss.top_weight=0", "loss.focal_alpha=1", "loss.class_weights=[]"}));
 }

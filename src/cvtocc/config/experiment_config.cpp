@@ -9,12 +9,13 @@
 namespace cvtocc {
 
 void ExperimentConfig::visit(ConfigVisitor& v) {
-  field(v, "grid", grid, "occupancy grid geometry");
-  field(v, "data", data, "how samples are made from a dataset folder");
-  field(v, "model", model, "the network (spec section 3)");
-  field(v, "loss", loss, "loss terms (spec section 3.11)");
-  field(v, "train", train, "training (spec section 4)");
-  field(v, "eval", eval, "evaluation (spec section 5)");
+  field(v, "grid", grid, "occupancy grid geometry (Occ3D: 200 x 200 x 16 at 0.4 m over [-40, -40, -1, 40, 40, 5.4])");
+  field(v, "data", data,
+        "how samples are made from a dataset folder: image pipeline, masks, temporal sampling and loading");
+  field(v, "model", model, "the network: backbone, neck, encoder, temporal fusion, decoder (spec section 3)");
+  field(v, "loss", loss, "loss terms and weights (spec section 3.11)");
+  field(v, "train", train, "training: optimiser, schedule, epochs, checkpoints (spec section 4)");
+  field(v, "eval", eval, "evaluation: the evaluation split and the analysis splits (spec section 5)");
 }
 
 ExperimentConfig load_experiment_config(const std::filesystem::path& file,

@@ -16,17 +16,11 @@
 namespace cvtocc {
 
 struct ExperimentConfig {
-  /// The occupancy grid (Occ3D: 200 x 200 x 16 at 0.4 m over [-40, -40, -1, 40, 40, 5.4]).
   GridConfig grid;
-  /// Image pipeline, masks, temporal sampling and loading.
   DataConfig data;
-  /// The network: backbone, neck, encoder, temporal fusion, decoder.
   ModelConfig model;
-  /// Loss terms and weights.
   OccupancyLossConfig loss;
-  /// Optimiser, schedule, epochs, checkpoints.
   TrainConfig train;
-  /// Evaluation split and the analysis splits.
   EvalConfig eval;
 
   void visit(ConfigVisitor& v);

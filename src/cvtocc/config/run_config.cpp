@@ -9,9 +9,10 @@ void OptimizerConfig::visit(ConfigVisitor& v) {
   field(v, "beta1", beta1, "AdamW beta1");
   field(v, "beta2", beta2, "AdamW beta2");
   field(v, "eps", eps, "AdamW epsilon");
-  field(v, "weight_decay", weight_decay, "decoupled weight decay on every parameter");
-  field(v, "backbone_lr_mult", backbone_lr_mult, "learning-rate multiplier of the img_backbone parameters");
-  field(v, "grad_clip", grad_clip, "L2 max norm of the gradients (0 = no clipping)");
+  field(v, "weight_decay", weight_decay, "decoupled weight decay on every parameter (no norm or bias exemption)");
+  field(v, "backbone_lr_mult", backbone_lr_mult,
+        "learning-rate multiplier of the img_backbone parameters (they use lr x this)");
+  field(v, "grad_clip", grad_clip, "L2 max norm of all gradients together (0 = no clipping)");
   v.check(lr > 0, "lr", "must be positive");
   v.check(beta1 >= 0 && beta1 < 1, "beta1", "must be in [0, 1)");
   v.check(beta2 >= 0 && beta2 < 1, "beta2", "must be in [0, 1)");
@@ -41,11 +42,13 @@ void TrainConfig::visit(ConfigVisitor& v) {
   field(v, "optimizer", optimizer, "AdamW and gradient clipping");
   field(v, "schedule", schedule, "warmup and cosine annealing");
   field(v, "epochs", epochs, "passes over the train split");
-  field(v, "max_iters", max_iters, "stop after this many steps in total (0 = all epochs)");
+  field(v, "max_iters", max_iters,
+        "stop after this many steps in total (0 = all epochs); the schedule keeps its epoch length");
   field(v, "epoch_length", epoch_length,
-        "steps per epoch (0 = every frame of the split; N = the first N of each epoch's shuffled order)");
+        "steps per epoch (0 = one per frame of the split, official; N = the first N positions of each epoch's "
+        "shuffled order, so that epochs x N steps make a fixed budget over which the whole schedule runs)");
   field(v, "checkpoint_interval", checkpoint_interval, "also checkpoint every N steps (0 = epoch ends only)");
-  field(v, "max_nonfinite_steps", max_nonfinite_steps, "non-finite steps skipped before the run stops");
+  field(v, "max_nonfinite_steps", max_nonfinite_steps, "non-finite steps skipped (tolerated) before the run stops");
   field(v, "split", split, "manifest split to train on");
   v.check(epochs >= 1, "epochs", "must be at least 1");
   v.check(max_iters >= 0, "max_iters", "must be non-negative");
@@ -66,11 +69,14 @@ void EvalConfig::visit(ConfigVisitor& v) {
              "speed split: threshold (fast above fast_speed_threshold, the official script) | median (fast above "
              "the median scene speed of the split: two equal halves, as the paper describes)");
   field(v, "fast_speed_threshold", fast_speed_threshold,
-        "speed split 'threshold': scenes faster than this many metres per frame are 'fast' (spec 5.3)");
-  field(v, "range_split", range_split, "range split: near/far boundary as a fraction of the grid's max |x|");
+        "speed split 'threshold': scenes faster than this many metres per frame (net start-to-end displacement "
+        "/ frames) are 'fast' (spec 5.3)");
+  field(v, "range_split", range_split,
+        "range split: near/far boundary as a fraction of the grid's max |x| (Occ3D: 20 of 40 m)");
   field(v, "logit_adjustment", logit_adjustment,
-        "decision of eval and infer: argmax of logit_c - tau * log(w_c), w the loss's class weights; 0 = plain "
-        "argmax (official), 1 = undo the class weighting of the loss");
+        "decision of eval and infer: argmax over c of logit_c - tau * log(w_c), w the loss's class weights "
+        "(fitted ones as the trainer fits them); 0 = plain argmax (the official code), 1 = undo the class "
+        "weighting of the loss: the argmax of the posterior it skews (logit adjustment, Menon et al., ICLR 2021)");
   v.check(std::isfinite(logit_adjustment) && logit_adjustment >= 0 && logit_adjustment <= 10, "logit_adjustment",
           "must be in [0, 10]");
   v.check(fast_speed_threshold >= 0, "fast_speed_threshold", "must be non-negative");

@@ -3,6 +3,8 @@
 // that names every field once, with its documentation:
 //   field(v, "voxel_size", voxel_size, "edge of a cubic voxel in metres");
 //   v.check(voxel_size > 0, "voxel_size", "must be positive");
+// An option's documentation is its visit() doc string, one per option, printed beside it in every resolved
+// config; the struct members carry no second copy.
 // The same visit() fills the struct from YAML (strictly: unknown keys and wrong types are errors naming the
 // file and key), writes the resolved config back as commented YAML, and compares configs. YAML itself stays
 // out of this header (see config_yaml.h).

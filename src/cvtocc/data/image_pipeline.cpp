@@ -11,10 +11,13 @@
 namespace cvtocc {
 
 void ImagePipelineConfig::visit(ConfigVisitor& v) {
-  field(v, "scale", scale, "image resize factor (Waymo 0.5: 1280x1920 -> 640x960; nuScenes 1.0)");
-  field(v, "normalize", normalize, "subtract mean_bgr and divide by std_bgr (Waymo configs: false, nuScenes: true)");
-  field(v, "mean_bgr", mean_bgr, "caffe mean per BGR channel");
-  field(v, "std_bgr", std_bgr, "std per BGR channel");
+  field(v, "scale", scale,
+        "image resize factor, applied after the common-size padding (Waymo 0.5: 1280x1920 -> 640x960; nuScenes 1.0)");
+  field(v, "normalize", normalize,
+        "caffe mean subtraction: subtract mean_bgr and divide by std_bgr (nuScenes: true; Waymo: false, as the "
+        "official Waymo configs never apply it, spec section 1.6)");
+  field(v, "mean_bgr", mean_bgr, "caffe mean per BGR channel, subtracted when normalize is on");
+  field(v, "std_bgr", std_bgr, "std per BGR channel, divided by when normalize is on");
   field(v, "size_divisor", size_divisor, "pad height and width to a multiple of this");
   v.check(scale > 0, "scale", "must be positive");
   v.check(size_divisor >= 1, "size_divisor", "must be at least 1");

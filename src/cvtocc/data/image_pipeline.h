@@ -15,11 +15,11 @@
 namespace cvtocc {
 
 struct ImagePipelineConfig {
-  double scale = 0.5;  ///< resize factor applied after the common-size padding (Waymo: 0.5, nuScenes: 1.0)
-  bool normalize = false;  ///< caffe mean subtraction; the official Waymo configs never apply it (spec §1.6)
-  std::array<double, 3> mean_bgr{103.530, 116.280, 123.675};  ///< subtracted per BGR channel when normalize
-  std::array<double, 3> std_bgr{1.0, 1.0, 1.0};               ///< divided per BGR channel when normalize
-  int64_t size_divisor = 32;  ///< the padded image is a multiple of this (height and width)
+  double scale = 0.5;
+  bool normalize = false;
+  std::array<double, 3> mean_bgr{103.530, 116.280, 123.675};
+  std::array<double, 3> std_bgr{1.0, 1.0, 1.0};
+  int64_t size_divisor = 32;
 
   void visit(ConfigVisitor& v);
 };

@@ -6,9 +6,13 @@
 namespace cvtocc {
 
 void MaskPolicy::visit(ConfigVisitor& v) {
-  field(v, "use_camera_mask", use_camera_mask, "count only camera-visible voxels (Occ3D default: on)");
-  field(v, "use_lidar_mask", use_lidar_mask, "count only LiDAR-visible voxels (default: off)");
-  field(v, "use_infov_mask", use_infov_mask, "Waymo: count only voxels in some camera's frustum (default: on)");
+  field(v, "use_camera_mask", use_camera_mask,
+        "count only camera-visible voxels: Waymo final_voxel_state, nuScenes mask_camera (Occ3D default: on)");
+  field(v, "use_lidar_mask", use_lidar_mask,
+        "count only LiDAR-visible voxels: Waymo origin_voxel_state, nuScenes mask_lidar (default: off)");
+  field(v, "use_infov_mask", use_infov_mask,
+        "Waymo: count only voxels in some camera's frustum, the infov mask (nuScenes has none: ignored there; "
+        "default: on)");
 }
 
 std::string MaskPolicy::describe(LabelFormat format) const {

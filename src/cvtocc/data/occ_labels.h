@@ -15,9 +15,9 @@ inline constexpr int64_t kWaymoFileFreeLabel = 23;
 
 /// Which visibility masks make a voxel valid for the loss and the metrics. Recorded in every report.
 struct MaskPolicy {
-  bool use_camera_mask = true;  ///< Waymo final_voxel_state / nuScenes mask_camera
-  bool use_lidar_mask = false;  ///< Waymo origin_voxel_state / nuScenes mask_lidar
-  bool use_infov_mask = true;   ///< Waymo infov (nuScenes has none: ignored there)
+  bool use_camera_mask = true;
+  bool use_lidar_mask = false;
+  bool use_infov_mask = true;
 
   void visit(ConfigVisitor& v);
   /// "infov & camera" style description for reports.

@@ -18,8 +18,8 @@
 namespace cvtocc {
 
 struct LoaderConfig {
-  int64_t workers = 2;          ///< loading threads (0 = load on the calling thread)
-  int64_t prefetch = 4;         ///< samples prepared ahead of the consumer
+  int64_t workers = 2;
+  int64_t prefetch = 4;
   void visit(ConfigVisitor& v);
 };
 

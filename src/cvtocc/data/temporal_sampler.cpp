@@ -19,9 +19,11 @@ void TemporalConfig::visit(ConfigVisitor& v) {
   enum_field(v, "policy", policy, queue_policy_names(), "how a training queue is drawn from the window");
   field(v, "interval", interval, "fixed interval of the interval policies, in frames (5 = 0.5 s at 10 Hz)");
   field(v, "sampled_frames", sampled_frames, "frames kept by the interval policies (sampled_queue_length)");
-  field(v, "test_offsets", test_offsets, "test-time history offsets in frames, 0 = the current frame");
+  field(v, "test_offsets", test_offsets,
+        "test-time history offsets in frames, incl. 0 = the current frame (sample_num: [30, 25, ..., 5, 0])");
   field(v, "zero_bev_when_empty", zero_bev_when_empty,
-        "test time without history: fuse one zero BEV with the current pose (false: no history, Waymo TSA)");
+        "test time without usable history: fuse one zero BEV with the current pose (official: every config but "
+        "BEVFormer-TSA on Waymo; false: run without a previous BEV, as that one does)");
   v.check(queue_length >= 1, "queue_length", "must be at least 1");
   v.check(interval >= 1, "interval", "must be at least 1");
   v.check(sampled_frames >= 1, "sampled_frames", "must be at least 1");

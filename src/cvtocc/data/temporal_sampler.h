@@ -21,13 +21,11 @@ enum class QueuePolicy {
 const std::vector<std::pair<const char*, QueuePolicy>>& queue_policy_names();
 
 struct TemporalConfig {
-  int64_t queue_length = 1;  ///< frames in the training window incl. the current (Waymo temporal: 31; 1 = single frame)
-  QueuePolicy policy = QueuePolicy::Normal;  ///< how the queue is drawn from the window
-  int64_t interval = 5;          ///< the fixed interval of the interval policies (frames)
-  int64_t sampled_frames = 7;    ///< frames the interval policies keep (sampled_queue_length)
-  std::vector<int64_t> test_offsets{0};  ///< test-time history offsets incl. 0 (sample_num: [30, 25, …, 5, 0])
-  /// Test time with no usable history: fuse one zero BEV posed like the current frame (official: every config
-  /// but BEVFormer-TSA on Waymo, which then runs without a previous BEV).
+  int64_t queue_length = 1;
+  QueuePolicy policy = QueuePolicy::Normal;
+  int64_t interval = 5;
+  int64_t sampled_frames = 7;
+  std::vector<int64_t> test_offsets{0};
   bool zero_bev_when_empty = true;
 
   void visit(ConfigVisitor& v);

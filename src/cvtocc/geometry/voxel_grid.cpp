@@ -9,7 +9,8 @@ namespace cvtocc {
 void GridConfig::visit(ConfigVisitor& v) {
   field(v, "point_cloud_range", point_cloud_range,
         "[x_min, y_min, z_min, x_max, y_max, z_max] in metres, ego frame (x forward, y left, z up)");
-  field(v, "voxel_size", voxel_size, "voxel edge per axis [x, y, z] in metres; must divide the range");
+  field(v, "voxel_size", voxel_size,
+        "voxel edge per axis [x, y, z] in metres; each must divide its extent of the range");
   for (int a = 0; a < 3; ++a) {
     v.check(point_cloud_range[a + 3] > point_cloud_range[a], "point_cloud_range",
             "each max must exceed its min");

@@ -16,9 +16,7 @@ namespace cvtocc {
 
 /// Grid geometry as configured. Defaults: the Occ3D grid of both benchmarks (200 x 200 x 16 at 0.4 m).
 struct GridConfig {
-  /// [x_min, y_min, z_min, x_max, y_max, z_max] in metres, ego frame.
   std::array<double, 6> point_cloud_range{-40.0, -40.0, -1.0, 40.0, 40.0, 5.4};
-  /// Voxel edge per axis [x, y, z] in metres; each must divide its extent.
   std::array<double, 3> voxel_size{0.4, 0.4, 0.4};
 
   void visit(ConfigVisitor& v);

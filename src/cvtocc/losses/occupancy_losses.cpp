@@ -23,10 +23,12 @@ void OccupancyLossConfig::visit(ConfigVisitor& v) {
              "occupancy loss: CE with OHEM and class weights (Waymo) or plain CE (nuScenes)");
   field(v, "class_weights", class_weights, "CE-OHEM weight per class (empty: none); default: the official Waymo weights");
   field(v, "class_weight_power", class_weight_power,
-        "> 0: replace class_weights by (n_free / n_c)^power fitted to the train split's valid voxels; 0: as given");
+        "> 0: the trainer replaces class_weights by (n_free / n_c)^power fitted to the train split's class "
+        "histogram over the valid voxels; 0: as given");
   field(v, "top_ratio", top_ratio, "OHEM: fraction of the hardest voxels");
   field(v, "top_weight", top_weight, "OHEM: weight of the hardest voxels' mean loss");
-  field(v, "use_refine_loss", use_refine_loss, "train the cost volume's 2-channel refine logits");
+  field(v, "use_refine_loss", use_refine_loss,
+        "the CVT refine loss: train the cost volume's 2-channel refine logits (when the fusion returns them)");
   field(v, "refine_weight", refine_weight, "lambda of the refine loss (Waymo 500, nuScenes 10)");
   field(v, "focal_gamma", focal_gamma, "refine focal loss gamma");
   field(v, "focal_alpha", focal_alpha, "refine focal loss alpha");

@@ -38,15 +38,13 @@ torch::Tensor refine_focal_loss(const torch::Tensor& logits, const torch::Tensor
 enum class OccupancyLossKind { CeOhem, CrossEntropy };
 
 struct OccupancyLossConfig {
-  OccupancyLossKind kind = OccupancyLossKind::CeOhem;  ///< ce_ohem (Waymo) | cross_entropy (nuScenes)
-  std::vector<double> class_weights = waymo_class_weights();  ///< CE-OHEM class weights (empty: none)
-  /// > 0: the trainer replaces class_weights by power_class_weights of the train split's class histogram over
-  /// the valid voxels with this exponent; 0: as given.
+  OccupancyLossKind kind = OccupancyLossKind::CeOhem;
+  std::vector<double> class_weights = waymo_class_weights();
   double class_weight_power = 0.0;
-  double top_ratio = 0.2;   ///< OHEM: fraction of hardest voxels
-  double top_weight = 4.0;  ///< OHEM: weight of their mean
-  bool use_refine_loss = true;      ///< the CVT refine loss (when the fusion returns refine logits)
-  double refine_weight = 500.0;     ///< λ (Waymo 500, nuScenes 10)
+  double top_ratio = 0.2;
+  double top_weight = 4.0;
+  bool use_refine_loss = true;
+  double refine_weight = 500.0;
   double focal_gamma = 2.0;
   double focal_alpha = 0.25;
 

@@ -37,16 +37,20 @@ const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names() {
 void FusionConfig::visit(ConfigVisitor& v) {
   enum_field(v, "kind", kind, fusion_kind_names(),
              "none (BEVFormer w/o TSA), cost_volume (CVT-Occ), warp_concat, temporal_self_attention (BEVFormer)");
-  field(v, "slots", slots, "frames fused, current included; missing history is zero-padded at the front");
-  field(v, "scales", scales, "cost volume: line-of-sight scales about the ego origin (empty = 0.8, 0.85, ..., 1.2)");
+  field(v, "slots", slots,
+        "frames fused, current included (sampled_queue_length); missing history is zero-padded at the front");
+  field(v, "scales", scales,
+        "cost volume: line-of-sight scales about the ego origin (empty = the official nine: 0.8, 0.85, ..., 1.2)");
   field(v, "temporal_net_plan", temporal_net_plan, "cost volume: TemporalNet widths [head, layer1, layer2, layer3]");
   field(v, "strict_range_mask", strict_range_mask, "warp_concat: mask out-of-range warps (the official OR mask never masks)");
   field(v, "align_previous_bev", align_previous_bev, "temporal_self_attention: warp the previous BEV by ego motion (official: false)");
   enum_field(v, "line_of_sight", line_of_sight, line_of_sight_names(),
-             "cost volume: rays from the ego origin (official code) or from the viewing camera's centre (paper)");
+             "cost volume: the rays the scales move along, from the ego origin (official code) or from the optical "
+             "centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego "
+             "origin)");
   enum_field(v, "history_source", history_source, history_source_names(),
-             "cost volume / warp_concat: fuse the history frames, or copies of the current frame in their place "
-             "(a zero-parallax control with the same parameters)");
+             "cost volume / warp_concat: fuse the history frames (default), or copies of the current frame's BEV "
+             "and pose in their place (a zero-parallax control with the same parameters and slots)");
   v.check(slots >= 1, "slots", "must be at least 1");
   v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
   for (double s : scales) v.check(s > 0, "scales", "must be positive");
@@ -58,8 +62,8 @@ void ModelConfig::visit(ConfigVisitor& v) {
   field(v, "encoder", encoder, "BEV encoder");
   field(v, "fusion", fusion, "temporal fusion between encoder and decoder");
   field(v, "decoder", decoder, "occupancy decoder and predicter");
-  field(v, "num_cameras", num_cameras, "cameras per frame (Waymo 5, nuScenes 6)");
-  field(v, "num_classes", num_classes, "classes incl. free (Waymo 16, nuScenes 18)");
+  field(v, "num_cameras", num_cameras, "cameras per frame, the rows of cams_embeds (Waymo 5, nuScenes 6)");
+  field(v, "num_classes", num_classes, "classes incl. free, the last (Waymo 16, free = 15; nuScenes 18, free = 17)");
   enum_field(v, "positional_encoding", positional_encoding,
              {{"learned3d", PositionalEncodingKind::Learned3d}, {"learned2d", PositionalEncodingKind::Learned2d}},
              "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");

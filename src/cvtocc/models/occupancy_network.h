@@ -56,16 +56,12 @@ const std::vector<std::pair<const char*, HistorySource>>& history_source_names()
 
 struct FusionConfig {
   FusionKind kind = FusionKind::CostVolume;
-  int64_t slots = 7;                  ///< sampled_queue_length: history zero-padded at the front up to it
-  std::vector<double> scales;         ///< cost volume: line-of-sight scales (empty = the official nine)
-  std::vector<int64_t> temporal_net_plan{16, 128, 64, 32};  ///< cost volume: TemporalNet widths
-  bool strict_range_mask = false;     ///< warp-concat: apply the in-range mask the official OR disables
-  bool align_previous_bev = false;    ///< bevformer: warp the previous BEV by ego motion (official: false)
-  /// cost volume: the rays the scales move along — from the ego origin (official code) or from the optical
-  /// centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego origin).
+  int64_t slots = 7;
+  std::vector<double> scales;
+  std::vector<int64_t> temporal_net_plan{16, 128, 64, 32};
+  bool strict_range_mask = false;
+  bool align_previous_bev = false;
   LineOfSight line_of_sight = LineOfSight::EgoOrigin;
-  /// cost volume and warp-concat: fuse the history frames (default), or, as a control experiment, copies of the
-  /// current frame's BEV and pose in their place: the same parameters and slots, zero parallax.
   HistorySource history_source = HistorySource::Frames;
   void visit(ConfigVisitor& v);
 };
@@ -76,11 +72,10 @@ struct ModelConfig {
   EncoderConfig encoder;
   FusionConfig fusion;
   DecoderConfig decoder;
-  int64_t num_cameras = 5;             ///< cams_embeds rows (Waymo 5, nuScenes 6)
-  int64_t num_classes = 16;            ///< Waymo 16 (free = 15), nuScenes 18 (free = 17)
-  PositionalEncodingKind positional_encoding = PositionalEncodingKind::Learned3d;  ///< YAML: learned3d | learned2d
-  int64_t positional_height_rows = 9999;          ///< learned3d: rows of the height embedding
-  /// Padded network input [H, W] the config is built for (inspect-model and bench use it; Waymo 640 x 960).
+  int64_t num_cameras = 5;
+  int64_t num_classes = 16;
+  PositionalEncodingKind positional_encoding = PositionalEncodingKind::Learned3d;
+  int64_t positional_height_rows = 9999;
   std::vector<int64_t> input_size{640, 960};
   void visit(ConfigVisitor& v);
 };

@@ -14,7 +14,7 @@ namespace cvtocc::synth {
 
 struct LidarModel {
   Vec3 origin{0.0, 0.0, 2.0};  ///< ego frame
-  int beams = 64;              ///< elevation channels
+  int beams = 64;
   double elevation_min_deg = -25.0, elevation_max_deg = 3.0;
   int azimuths = 1024;
   void visit(ConfigVisitor& v);

@@ -25,13 +25,13 @@ enum class ResNetStyle {
 };
 
 struct BackboneConfig {
-  int64_t depth = 101;                     ///< 18, 34, 50 or 101
-  ResNetStyle style = ResNetStyle::Caffe;  ///< YAML: caffe | pytorch
-  int64_t frozen_stages = 1;               ///< -1 none; 0 the stem; k the stem and layer1..k
-  std::vector<int64_t> out_indices{1, 2, 3};  ///< stages returned (0 = layer1)
-  std::vector<int64_t> dcn_stages{0, 0, 1, 1};  ///< 1 = DCNv2 replaces conv2 of every block of the stage
-  bool norm_eval = true;                   ///< BatchNorm always uses running statistics
-  bool norm_requires_grad = false;         ///< BatchNorm affine parameters are trained
+  int64_t depth = 101;
+  ResNetStyle style = ResNetStyle::Caffe;
+  int64_t frozen_stages = 1;
+  std::vector<int64_t> out_indices{1, 2, 3};
+  std::vector<int64_t> dcn_stages{0, 0, 1, 1};
+  bool norm_eval = true;
+  bool norm_requires_grad = false;
   void visit(ConfigVisitor& v);
 };
 

@@ -25,13 +25,13 @@ enum class DecoderKind {
 };
 
 struct DecoderConfig {
-  DecoderKind kind = DecoderKind::Conv;  ///< YAML: conv | mlp
-  int64_t conv_num = 3;                 ///< conv: leading 3x3 ConvModules
-  std::vector<int64_t> aspp_dilations{1, 3, 6, 9};  ///< conv: ASPP branches (dilation 1 is a 1x1 kernel)
-  int64_t pillar_h = 4;                 ///< conv: the last conv widens E to E·pillar_h
-  int64_t mlp_hidden = 512;             ///< mlp: hidden width of the per-cell MLP
-  int64_t mlp_out = 512;                ///< mlp: its output width, Z·F
-  int64_t predicter_hidden = 0;         ///< predicter hidden width; 0 = twice the per-voxel width
+  DecoderKind kind = DecoderKind::Conv;
+  int64_t conv_num = 3;
+  std::vector<int64_t> aspp_dilations{1, 3, 6, 9};
+  int64_t pillar_h = 4;
+  int64_t mlp_hidden = 512;
+  int64_t mlp_out = 512;
+  int64_t predicter_hidden = 0;
   void visit(ConfigVisitor& v);
 };
 

@@ -15,7 +15,8 @@ void EncoderConfig::visit(ConfigVisitor& v) {
   field(v, "num_levels", num_levels, "feature levels attended (= neck.num_outs)");
   field(v, "num_points", num_points, "spatial cross-attention points per head and level (Waymo 4, nuScenes 8)");
   field(v, "num_points_in_pillar", num_points_in_pillar, "reference anchors per BEV pillar");
-  field(v, "ffn_channels", ffn_channels, "FFN hidden width");
+  field(v, "ffn_channels", ffn_channels,
+        "FFN hidden width: the deprecated argument that wins over ffn_cfgs (spec section 3.5)");
   field(v, "dropout", dropout, "dropout of the attention outputs and the FFN");
   field(v, "tsa_points", tsa_points, "temporal self-attention points per head (bevformer fusion only)");
   v.check(embed_dims > 0 && num_heads > 0 && embed_dims % num_heads == 0, "embed_dims",

@@ -20,14 +20,14 @@ namespace cvtocc {
 
 struct EncoderConfig {
   int64_t embed_dims = 256;
-  int64_t num_layers = 4;            ///< Waymo 4, nuScenes 6
+  int64_t num_layers = 4;
   int64_t num_heads = 8;
-  int64_t num_levels = 4;            ///< feature levels (= the neck's num_outs)
-  int64_t num_points = 4;            ///< SCA points per head and level (nuScenes 8)
-  int64_t num_points_in_pillar = 4;  ///< pillar anchors per BEV cell
-  int64_t ffn_channels = 512;        ///< the deprecated argument that wins over ffn_cfgs (spec §3.5)
+  int64_t num_levels = 4;
+  int64_t num_points = 4;
+  int64_t num_points_in_pillar = 4;
+  int64_t ffn_channels = 512;
   double dropout = 0.1;
-  int64_t tsa_points = 4;            ///< temporal self-attention points (bevformer only)
+  int64_t tsa_points = 4;
   void visit(ConfigVisitor& v);
 };
 

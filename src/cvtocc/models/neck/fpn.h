@@ -15,8 +15,8 @@
 namespace cvtocc {
 
 struct NeckConfig {
-  int64_t out_channels = 256;  ///< width of every output level (= the encoder's embed_dims)
-  int64_t num_outs = 4;        ///< output levels: one per input, then extra stride-2 levels
+  int64_t out_channels = 256;
+  int64_t num_outs = 4;
   void visit(ConfigVisitor& v);
 };
 
