@@ -1,6 +1,10 @@
 #include "cli_common.h"
 
+#include <cerrno>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <sstream>
 
 #include <nlohmann/json.hpp>
 
@@ -34,6 +38,23 @@ void print_op_profile(const std::vector<OpTime>& ops, int64_t runs, int top, con
                            {"total_seconds", o.total_seconds}});
   }
   json["op_profile_runs"] = runs;
+}
+
+CLI::Validator at_least(double lo, const std::string& name) {
+  std::ostringstream bound;
+  bound << lo;
+  const std::string rule = ">= " + bound.str();
+  return CLI::Validator(
+      [lo, rule](std::string& text) -> std::string {
+        errno = 0;
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (end == text.c_str() || *end != '\0' || errno == ERANGE || !std::isfinite(v)) {
+          return "expected a number, got '" + text + "'";
+        }
+        return v >= lo ? std::string() : "must be " + rule + ", got " + text;
+      },
+      name, "at_least");
 }
 
 }  // namespace cvtocc::cli

@@ -33,6 +33,13 @@ struct ConfigOptions {
   ExperimentConfig resolve() const;
 };
 
+/// Numeric option checks with one-line messages ("--threads: must be >= 0, got -5"); CLI11's own
+/// NonNegativeNumber and PositiveNumber print their open upper bound as a 309-digit number.
+/// `name` is what --help shows after the type (INT:NONNEGATIVE).
+CLI::Validator at_least(double lo, const std::string& name);
+inline CLI::Validator non_negative() { return at_least(0, "NONNEGATIVE"); }
+inline CLI::Validator positive() { return at_least(1, "POSITIVE"); }
+
 /// Prints the `top` ops of a bench's per-op profile (per `runs` timed runs: calls, self and total ms, share of
 /// all self time) and appends them to json["ops"].
 void print_op_profile(const std::vector<OpTime>& ops, int64_t runs, int top, const char* per, nlohmann::json& json);

@@ -200,11 +200,11 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   auto mo = std::make_shared<ModelOptions>();
   auto* m = bench->add_subcommand("model", "time and peak memory of one forward pass per stage at the config's input size");
   mo->config.add_to(m, true);
-  m->add_option("--iters", mo->iters, "timed forward passes after one warm-up; default: 1")->check(CLI::PositiveNumber);
+  m->add_option("--iters", mo->iters, "timed forward passes after one warm-up; default: 1")->check(positive());
   m->add_flag("!--no-history", mo->history, "run without history BEVs; default: a full history of fusion.slots - 1 frames");
   m->add_option("--profile", mo->profile,
                 "then profile one more (untimed) pass per op and print the N largest ops by self time; default: 0 (off)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(non_negative());
   m->add_flag("--profile-shapes", mo->profile_shapes, "--profile: tell ops apart by their input shapes too");
   m->add_flag("--plain-paths", mo->plain_paths,
               "run with the fast paths off (BatchNorm not folded, ...: OccupancyNetwork::set_fast_paths); default: on");

@@ -98,11 +98,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                   "dataset folder; default: a synthetic one of 3 scenes (2 train) of --frames frames, made for the run");
   cmd->add_option("--preset", opts->preset, "synthetic preset of the generated dataset; default: tiny")
       ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
-  cmd->add_option("--steps", opts->steps, "timed steps after the warm-up; default: 12")->check(CLI::PositiveNumber);
-  cmd->add_option("--warmup", opts->warmup, "untimed steps first; default: 2")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--steps", opts->steps, "timed steps after the warm-up; default: 12")->check(positive());
+  cmd->add_option("--warmup", opts->warmup, "untimed steps first; default: 2")->check(non_negative());
   cmd->add_option("--profile", opts->profile,
                   "then profile 4 more (untimed) steps per op and print the N largest ops by self time; default: 0 (off)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(non_negative());
   cmd->add_flag("--profile-shapes", opts->profile_shapes, "--profile: tell ops apart by their input shapes too");
   cmd->add_flag("--compare", opts->compare,
                 "also train a second network with the fast paths off (the plain paths they replace), the two taking "

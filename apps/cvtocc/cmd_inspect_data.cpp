@@ -24,7 +24,7 @@ void register_inspect_data_command(CLI::App& app, const GlobalOptions& globals) 
                 "even with --no-labels); default: off");
   cmd->add_flag("--no-labels", opts->no_labels, "skip reading label files (no class histogram); default: read");
   cmd->add_option("--speed-threshold", opts->speed_threshold, "fast/slow scene threshold in m/frame (spec 5.3)")
-      ->check(CLI::PositiveNumber);
+      ->check(positive());
   opts->config.add_to(cmd, false);
   cmd->callback([opts]() {
     const ExperimentConfig cfg = opts->config.resolve();

@@ -25,12 +25,14 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
                   "(6-camera 360° rig)")
       ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
   cmd->add_option("--out,-o", opts->out, "dataset folder to write")->required();
-  cmd->add_option("--scenes", opts->scenes, "number of scenes; default: the preset's (tiny 32, experiment 32, waymo 4)");
-  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default: the preset's (40; experiment 80)");
+  cmd->add_option("--scenes", opts->scenes, "number of scenes; default (or 0): the preset's (tiny 32, experiment 32, waymo 4)")
+      ->check(non_negative());
+  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default (or 0): the preset's (40; experiment 80)")
+      ->check(non_negative());
   cmd->add_option("--val-scenes", opts->val_scenes,
                   "the last N scenes are val; default: the preset's with its own scene count (tiny 8, experiment 8, others a "
                   "third), a third of the scenes with any other --scenes")
-      ->check(CLI::NonNegativeNumber);
+      ->check(non_negative());
   cmd->add_flag("--preview", opts->preview, "also write preview/<scene>_<frame>.png for every frame; default: off");
   cmd->add_flag("--force", opts->force, "replace an existing non-empty output folder; default: refuse");
   cmd->callback([opts, &globals]() {

@@ -1,7 +1,9 @@
 // cvtocc: one binary, one subcommand per feature. This file owns the global flags and the single place where
 // errors are caught: one line on stderr, exit code 2 for usage errors and 1 for everything else.
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <string>
 
 #include <c10/util/Exception.h>
 #include <torch/utils.h>
@@ -28,6 +30,22 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_experiment_command,
 };
 
+// std::filesystem's "filesystem error: cannot create directories: No such file or directory [p]" as our line:
+// the path first, then what failed and why ("p: cannot create directories (No such file or directory)").
+std::string filesystem_error_line(const std::filesystem::filesystem_error& e) {
+  std::string what = e.what();
+  const std::string prefix = "filesystem error: ";
+  if (what.rfind(prefix, 0) == 0) what.erase(0, prefix.size());
+  const auto bracket = what.find(" [");
+  if (bracket != std::string::npos) what.erase(bracket);  // the paths, named below
+  const std::string reason = e.code().message();
+  const auto tail = what.rfind(": " + reason);
+  if (!reason.empty() && tail != std::string::npos && tail + 2 + reason.size() == what.size()) what.erase(tail);
+  std::string paths = e.path1().string();
+  if (!e.path2().empty()) paths += " -> " + e.path2().string();
+  return (paths.empty() ? std::string() : paths + ": ") + what + (reason.empty() ? "" : " (" + reason + ")");
+}
+
 int run(int argc, char** argv) {
   using namespace cvtocc;
   keep_freed_memory_in_heap();
@@ -37,7 +55,7 @@ int run(int argc, char** argv) {
   app.fallthrough();
   app.add_option("--threads", globals.threads,
                  "intra-op threads; 0 = all cores (" + std::to_string(hardware_threads()) + " here)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli::non_negative());
   app.add_option("--log-level", globals.log_level, "trace | debug | info | warn | error | off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   app.add_option("--seed", globals.seed, "seed of every random generator");
@@ -88,6 +106,9 @@ int main(int argc, char** argv) {
       if (ch == '\n') ch = ' ';
     }
     std::fprintf(stderr, "cvtocc: error: %s\n", msg.c_str());
+    return 1;
+  } catch (const std::filesystem::filesystem_error& e) {
+    std::fprintf(stderr, "cvtocc: error: %s\n", filesystem_error_line(e).c_str());
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "cvtocc: error: %s\n", e.what());

@@ -81,6 +81,30 @@ TEST(Cli, InputErrorsAreOneLineAndExitOne) {
   EXPECT_EQ(r.err, "cvtocc: error: /nonexistent/cfg.yaml: config file not found\n");
 }
 
+// Found by hand (issue 18's bad inputs): CLI11's range checks printed their open upper bound as a 309-digit
+// number; a negative scene count ran with the preset's; std::filesystem's messages came through raw.
+TEST(Cli, NumericAndFilesystemErrorsAreOurOneLine) {
+  Result r = run("--threads -5 config");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.err, "cvtocc: error: --threads: must be >= 0, got -5 (see cvtocc --help)\n");
+  r = run("synth --preset tiny --scenes -3 --out " + std::string(CVTOCC_TEST_TMP) + "/never");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.err, "cvtocc: error: --scenes: must be >= 0, got -3 (see cvtocc --help)\n");
+  EXPECT_FALSE(std::filesystem::exists(std::string(CVTOCC_TEST_TMP) + "/never"));
+  r = run("bench train --config " + std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/cvtocc.yaml --steps 0");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--steps: must be >= 1, got 0"), std::string::npos) << r.err;
+  r = run("synth --preset tiny --scenes 1 --frames 2 --out /proc/cvtocc-cannot-be-here");
+  EXPECT_EQ(r.code, 1);
+  // (the progress bar's first line may come before it)
+  const auto line = r.err.find("cvtocc: error:");
+  ASSERT_NE(line, std::string::npos) << r.err;
+  EXPECT_EQ(count_lines(r.err.substr(line)), 1) << r.err;
+  EXPECT_EQ(r.err.find("filesystem error"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("cvtocc: error: /proc/"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(": cannot create directories (No such file or directory)"), std::string::npos) << r.err;
+}
+
 TEST(Cli, ConfigPrintsAndWritesTheResolvedConfig) {
   const auto dir = cvtocc::test::temp_dir();
   const auto out = dir / "resolved.yaml";
