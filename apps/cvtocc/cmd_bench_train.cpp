@@ -126,7 +126,6 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     if (loss_cfg.class_weight_power > 0) loss_cfg.class_weights = resolved_class_weights(cfg, *manifest);
 
     using Clock = std::chrono::steady_clock;
-    const auto since = [](Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); };
     struct Measured {
       std::map<int64_t, SplitSums> by_history;  // timed steps by the number of history BEVs they fused
       SplitSums all;
@@ -175,7 +174,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         epoch = loader.epoch(++epoch_index);
         sample = epoch.next();
       }
-      const double data_seconds = since(t0);
+      const double data_seconds = seconds_since(t0);
       if (!sample->semantics.defined()) throw input_error(data.string(), ": a training frame has no label file");
       std::vector<Mode*> order{fast_mode.get()};
       if (plain_mode && i < opts->warmup + opts->steps) {
@@ -186,7 +185,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         const auto s0 = Clock::now();
         const StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, *sample, cfg.train.optimizer.lr,
                                                cfg.train.optimizer.grad_clip);
-        const double compute_seconds = since(s0);
+        const double compute_seconds = seconds_since(s0);
         if (timed) {
           mode->m.by_history[step.history_frames].add(data_seconds, step.seconds, data_seconds + compute_seconds);
           mode->m.all.add(data_seconds, step.seconds, data_seconds + compute_seconds);

@@ -218,10 +218,6 @@ class CheckpointWriter {
   int64_t interval_;
 };
 
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
-
 // The train.jsonl line of one step.
 nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, double lr, const StepOutcome& step,
                              const Sample& sample, double data_seconds, double step_seconds, double elapsed_seconds) {

@@ -9,10 +9,9 @@
 
 namespace cvtocc {
 
-namespace {
 using Clock = std::chrono::steady_clock;
+
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-}  // namespace
 
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip) {

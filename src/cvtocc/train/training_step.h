@@ -2,6 +2,7 @@
 // guarded AdamW update. The training loop and `cvtocc bench train` run this same function.
 #pragma once
 
+#include <chrono>
 #include <map>
 #include <string>
 
@@ -27,6 +28,9 @@ struct StepOutcome {
   int64_t history_frames = 0;           ///< BEVs the fusion saw (0: fusion bypassed)
   StepSplit seconds;
 };
+
+/// Seconds of wall time since `t` (the trainer's and the step's one clock).
+double seconds_since(std::chrono::steady_clock::time_point t);
 
 /// Runs one step on `sample` at learning rate `lr`, leaving the network in train mode.
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
