@@ -1,6 +1,6 @@
 # The two commands of the README's quick start:
 #   make demo   installs what is missing, builds, and runs the main job on the bundled synthetic default
-#   make test   installs what is missing, builds, and runs the everyday test suite (ctest labels unit|op|smoke)
+#   make test   installs what is missing, builds, and runs the everyday test suite (ctest labels unit|op|smoke|browser)
 # Other targets: make build, make deps, make test-all (every label, slow included), make clean,
 #   make test-asan  the core, geometry, data, config and eval suites and the fuzz regressions under
 #                   AddressSanitizer + UndefinedBehaviorSanitizer (clang, build folder build-asan)
@@ -10,7 +10,7 @@ BUILD_DIR ?= build
 BUILD_TYPE ?= Release
 JOBS ?= 2
 CMAKE_ARGS ?=
-CTEST_LABELS ?= unit|op|smoke
+CTEST_LABELS ?= unit|op|smoke|browser
 
 .PHONY: demo test test-all build deps configure clean configure-asan test-asan fuzz
 

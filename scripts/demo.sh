@@ -24,7 +24,7 @@ echo
 for method in cvtocc class_prior; do
   echo "== $method: $DEMO_DIR/eval/$method/report.md"
   # The Table 3 row (mIoU, binary, range, speed) and the Table 1 row.
-  sed -n '/^| mIoU | Non-Free/,/^$/p; /^| mIoU | GENERAL/,/^$/p' "$DEMO_DIR/eval/$method/report.md"
+  sed -n '/^| mIoU | Non-Free/,/^$/p; /^| mIoU | \(RayIoU | \)\{0,1\}GENERAL/,/^$/p' "$DEMO_DIR/eval/$method/report.md"
 done
 echo "pictures: $DEMO_DIR/render/"
 echo "demo finished in $(( $(date +%s) - start )) s"

@@ -24,6 +24,9 @@ packages=(
   python3 python3-numpy
   # tools/pth_to_safetensors.py (reads official .pth checkpoints; its test converts a small one)
   python3-torch
+  # cvtocc view: three.js from the npm package pinned in src/cvtocc/viz/web/package.json (compiled into the
+  # binary); the viewer's browser test drives Debian's Chromium with playwright-core from the same package
+  nodejs chromium
 )
 
 if [[ "${1:-}" == "--sanitizers" ]]; then
@@ -57,6 +60,21 @@ select_openmp_blas() {
   done
 }
 
+# Node.js builds that bundle npm (NodeSource's) have no separate npm package.
+command -v npm > /dev/null 2>&1 || packages+=(npm)
+
+# three.js and the browser test's driver, at the versions package-lock.json pins (npm registry).
+install_web_packages() {
+  local web
+  web="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/src/cvtocc/viz/web"
+  if [[ -e "$web/node_modules/three/build/three.min.js" && -e "$web/node_modules/playwright-core/package.json" &&
+        -e "$web/node_modules/pngjs/package.json" ]]; then
+    return
+  fi
+  echo "install-deps: npm ci in $web"
+  npm ci --prefix "$web" --no-audit --no-fund --loglevel=error
+}
+
 missing=()
 for p in "${packages[@]}"; do
   status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)
@@ -66,6 +84,7 @@ done
 if ((${#missing[@]} == 0)); then
   echo "install-deps: all ${#packages[@]} packages present"
   select_openmp_blas
+  install_web_packages
   exit 0
 fi
 
@@ -74,3 +93,4 @@ export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 select_openmp_blas
+install_web_packages

@@ -35,7 +35,7 @@ cvtocc_add_test_suite(config_tests
   DEPENDS cvtocc::config LABELS unit)
 
 cvtocc_add_test_suite(eval_tests
-  SOURCES eval/eval_test.cpp
+  SOURCES eval/eval_test.cpp eval/ray_iou_test.cpp
   DEPENDS cvtocc::eval LABELS unit)
 
 # The sanitizer build (make test-asan, CVTOCC_SANITIZE) runs the suites above: the layers without LibTorch
@@ -113,3 +113,20 @@ cvtocc_add_test_suite(experiments_runner_tests
   DEPENDS cvtocc::experiments LABELS smoke)
 target_compile_definitions(experiments_runner_tests PRIVATE CVTOCC_BINARY="$<TARGET_FILE:cvtocc>")
 add_dependencies(experiments_runner_tests cvtocc)
+
+# The viewer in a real browser (label browser): headless Chromium on the page `cvtocc view` writes. Registered
+# when the install script has put Chromium, Node.js and the pinned npm packages (three.js, playwright-core,
+# pngjs) on the machine.
+find_program(CVTOCC_NODE node)
+find_program(CVTOCC_CHROMIUM NAMES chromium chromium-browser)
+set(CVTOCC_WEB_MODULES "${CMAKE_SOURCE_DIR}/src/cvtocc/viz/web/node_modules")
+if(CVTOCC_NODE AND CVTOCC_CHROMIUM AND EXISTS "${CVTOCC_WEB_MODULES}/three/build/three.min.js"
+   AND EXISTS "${CVTOCC_WEB_MODULES}/playwright-core/package.json" AND EXISTS "${CVTOCC_WEB_MODULES}/pngjs/package.json")
+  add_test(NAME viewer_browser
+           COMMAND ${CVTOCC_NODE} "${CMAKE_SOURCE_DIR}/tests/viewer/viewer_browser_test.mjs" $<TARGET_FILE:cvtocc>
+                   "${CMAKE_SOURCE_DIR}" "${CMAKE_BINARY_DIR}/test-tmp/viewer_browser")
+  set_tests_properties(viewer_browser PROPERTIES LABELS browser TIMEOUT 300)
+else()
+  message(STATUS "cvtocc: the browser test is off (needs node, chromium and src/cvtocc/viz/web/node_modules: "
+                 "scripts/install-deps.sh)")
+endif()

@@ -7,6 +7,7 @@ add_executable(cvtocc
   cmd_bench.cpp
   cmd_bench_network.cpp
   cmd_bench_train.cpp
+  cmd_bench_rayiou.cpp
   cmd_inspect_model.cpp
   cmd_run_module.cpp
   cmd_train.cpp
@@ -14,6 +15,7 @@ add_executable(cvtocc
   cmd_infer.cpp
   cmd_baseline.cpp
   cmd_render.cpp
+  cmd_view.cpp
   cmd_experiment.cpp)
 target_link_libraries(cvtocc PRIVATE cvtocc::experiments cvtocc::parity cvtocc::viz cvtocc::eval cvtocc::train cvtocc::config cvtocc::synth CLI11::CLI11 nlohmann_json::nlohmann_json cvtocc_warnings)
 cvtocc_use_pch(cvtocc)

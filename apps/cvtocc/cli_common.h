@@ -56,6 +56,8 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals);
 void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals);
 /// bench train, added under the bench subcommand.
 void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals);
+/// bench rayiou, added under the bench subcommand.
+void add_bench_rayiou_command(CLI::App* bench, const GlobalOptions& globals);
 void register_inspect_model_command(CLI::App& app, const GlobalOptions& globals);
 void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
 void register_train_command(CLI::App& app, const GlobalOptions& globals);
@@ -63,6 +65,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals);
 void register_infer_command(CLI::App& app, const GlobalOptions& globals);
 void register_baseline_command(CLI::App& app, const GlobalOptions& globals);
 void register_render_command(CLI::App& app, const GlobalOptions& globals);
+void register_view_command(CLI::App& app, const GlobalOptions& globals);
 void register_experiment_command(CLI::App& app, const GlobalOptions& globals);
 
 }  // namespace cvtocc::cli

@@ -50,6 +50,7 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals) {
   });
   add_bench_network_commands(bench, globals);
   add_bench_train_command(bench, globals);
+  add_bench_rayiou_command(bench, globals);
 }
 
 }  // namespace cvtocc::cli

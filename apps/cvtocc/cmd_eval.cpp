@@ -12,6 +12,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
     ConfigOptions config;
     std::string data, out, ckpt, pred_dir, method;
     bool save_predictions = false;
+    bool no_rayiou = false;
     std::vector<double> decision_sweep;
   };
   auto opts = std::make_shared<Options>();
@@ -25,6 +26,9 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   cmd->add_option("--method", opts->method, "a name for the method in the report; default: model / prediction files");
   cmd->add_flag("--save-predictions", opts->save_predictions,
                 "with --ckpt: also write OUT/predictions/<scene>/<frame>.npz; default: off");
+  cmd->add_flag("--no-rayiou", opts->no_rayiou,
+                "score the voxel mIoU only (eval.ray_iou.enabled=false; RayIoU casts up to 8 x 8,280 query rays per Waymo frame); "
+                "default: both");
   cmd->add_option("--decision-sweep", opts->decision_sweep,
                   "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
                   "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
@@ -33,7 +37,8 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
     if (!opts->ckpt.empty() && opts->config.file.empty()) {
       throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
     }
-    const ExperimentConfig cfg = opts->config.resolve();
+    ExperimentConfig cfg = opts->config.resolve();
+    if (opts->no_rayiou) cfg.eval.ray_iou.enabled = false;
     EvalOptions e;
     e.data = opts->data;
     e.out = opts->out;

@@ -108,9 +108,16 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     ref->add_option("--table", opts->runner.tables, "only the cells of these tables (repeatable); default: all");
     ref->add_option("--cell", opts->runner.cells, "only these cells (repeatable); default: all of the tables'");
     ref->add_option("--runs-dir", opts->runner.runs_dir, "work folders of the runs (checkpoints, logs, reports)");
-    ref->callback([opts]() {
+    ref->add_flag("--reevaluate", opts->runner.reevaluate,
+                  "first evaluate each finished run's final weights again with this binary (new metrics such as "
+                  "RayIoU join the records; a run whose old metrics move is refused); default: reports as they are");
+    ref->add_option("--data-dir", opts->runner.data_dir, "where the synthetic worlds are (with --reevaluate)");
+    ref->callback([opts, &globals]() {
       const auto grid = experiments::load_grid_spec(opts->grid);
-      const auto s = experiments::refresh_records(grid, opts->runner);
+      auto o = opts->runner;
+      o.cvtocc = current_executable();
+      o.threads = globals.threads;
+      const auto s = experiments::refresh_records(grid, o);
       for (const auto& line : s.refused) std::fprintf(stderr, "%s\n", line.c_str());
       std::printf("%s tier %s: %d records refreshed, %d unchanged, %d without their run folder and report, %zu "
                   "refused\n",

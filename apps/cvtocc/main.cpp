@@ -27,6 +27,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_infer_command,
     cvtocc::cli::register_baseline_command,
     cvtocc::cli::register_render_command,
+    cvtocc::cli::register_view_command,
     cvtocc::cli::register_experiment_command,
 };
 

@@ -150,9 +150,27 @@ TEST_F(EvalOnDisk, PerfectPredictionsAndTheSplits) {
   EXPECT_LT(sp["speed"]["slow"]["miou"].get<double>(), 1.0);
   EXPECT_TRUE(std::filesystem::exists(dir / "report" / "report.json"));
   const auto md = read_text_file(dir / "report" / "report.md");
-  EXPECT_NE(md.find("| mIoU | GENERAL_OBJECT | VEHICLE |"), std::string::npos);
+  EXPECT_NE(md.find("| mIoU | RayIoU | GENERAL_OBJECT | VEHICLE |"), std::string::npos);
   EXPECT_EQ(md.find("MOTORCYCLE |\n|---"), std::string::npos);  // not a Table 1 column
   EXPECT_NE(md.find("infov"), std::string::npos);                // the mask policy is stated
+  // RayIoU beside mIoU: the vehicle is predicted exactly, so every ray that meets it agrees; the missed road
+  // voxel costs road some rays.
+  const auto& ray = r["ray_iou"];
+  EXPECT_GT(ray["rays"].get<int64_t>(), 0);
+  EXPECT_EQ(ray["frames"].get<int64_t>(), 4);
+  EXPECT_DOUBLE_EQ(ray["per_class"]["VEHICLE"]["rayiou@1"].get<double>(), 1.0);
+  EXPECT_LE(ray["per_class"]["ROAD"]["rayiou@1"].get<double>(), 1.0);
+  EXPECT_GT(ray["rayiou"].get<double>(), 0.5);
+  EXPECT_NE(md.find("| RayIoU | RayIoU@1 | RayIoU@2 | RayIoU@4 |"), std::string::npos);
+  // Switched off, the report has the voxel metric only.
+  ExperimentConfig off = cfg;
+  off.eval.ray_iou.enabled = false;
+  o.out = dir / "report_off";
+  const auto r_off = evaluate(off, o);
+  EXPECT_FALSE(r_off.contains("ray_iou"));
+  EXPECT_EQ(r_off["miou"], r["miou"]);
+  EXPECT_NE(read_text_file(dir / "report_off" / "report.md").find("| mIoU | GENERAL_OBJECT | VEHICLE |"),
+            std::string::npos);
 }
 
 TEST_F(EvalOnDisk, BadPredictionFilesNameTheFile) {

@@ -266,6 +266,20 @@ TEST(RunRecord, PredictionVolumeFromTheConfusionMatrix) {
   EXPECT_FALSE(is_known_metric("volume:"));
 }
 
+TEST(RunRecord, RayIouMetricsWhenTheReportHasThem) {
+  auto r = three_class_report({{4, 0, 1}, {1, 2, 1}, {2, 1, 10}});
+  EXPECT_EQ(metrics_from_report(r, "r.json").count("rayiou"), 0u);  // a report from before RayIoU
+  r["ray_iou"] = {{"rayiou", 0.3}, {"at_threshold", {{"rayiou@1", 0.2}, {"rayiou@2", 0.3}, {"rayiou@4", 0.4}}}};
+  const auto m = metrics_from_report(r, "r.json");
+  EXPECT_DOUBLE_EQ(m.at("rayiou"), 30.0);
+  EXPECT_DOUBLE_EQ(m.at("rayiou@1"), 20.0);
+  EXPECT_DOUBLE_EQ(m.at("rayiou@4"), 40.0);
+  EXPECT_DOUBLE_EQ(m.at("miou"), 50.0);
+  EXPECT_TRUE(is_known_metric("rayiou"));
+  EXPECT_TRUE(is_known_metric("rayiou@2"));
+  EXPECT_FALSE(is_known_metric("rayiou@"));
+}
+
 TEST(ResultsReport, VolumeTableShowsPredictedClassesOnly) {
   const auto dir = test::temp_dir();
   write(dir / "c.yaml", "train:\n  epochs: 1\n");

@@ -184,6 +184,36 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_EQ(rs.unchanged, 1);
   write(other_fingerprint, plan_runs(g, o)[recs[1].cell == "single" ? 0 : 1].fingerprint);
 
+  // Re-evaluation: a record and report from before RayIoU gain it from the run's weights evaluated again, and
+  // the new report becomes the run's evaluation; a record whose old metric moved is refused, its run's
+  // evaluation kept and the new one left beside it.
+  const fs::path run_dir = dir / "runs" / "micro" / "quick" / recs[0].cell / "seed_0";
+  nlohmann::json no_rays = full, old_report = nlohmann::json::parse(read_text_file(run_dir / "eval" / "report.json"));
+  for (const char* k : {"rayiou", "rayiou@1", "rayiou@2", "rayiou@4"}) {
+    ASSERT_TRUE(no_rays["metrics"].contains(k)) << k;
+    no_rays["metrics"].erase(k);
+  }
+  old_report.erase("ray_iou");
+  write(rec_file, no_rays.dump(2));
+  write(run_dir / "eval" / "report.json", old_report.dump(2));
+  RunnerOptions again = o;
+  again.reevaluate = true;
+  rs = refresh_records(g, again);
+  EXPECT_EQ(rs.refreshed, 1);
+  EXPECT_EQ(rs.unchanged, 1);
+  EXPECT_TRUE(rs.refused.empty());
+  EXPECT_EQ(read_run_record(rec_file).json, full);  // the same metrics to the last bit, RayIoU back
+  EXPECT_TRUE(nlohmann::json::parse(read_text_file(run_dir / "eval" / "report.json")).contains("ray_iou"));
+  EXPECT_FALSE(fs::exists(run_dir / "eval.new"));
+  write(rec_file, tampered.dump(2));
+  const std::string kept_report = read_text_file(run_dir / "eval" / "report.json");
+  rs = refresh_records(g, again);
+  ASSERT_EQ(rs.refused.size(), 1u);
+  EXPECT_NE(rs.refused[0].find("the report gives another miou"), std::string::npos) << rs.refused[0];
+  EXPECT_EQ(read_text_file(run_dir / "eval" / "report.json"), kept_report);
+  EXPECT_TRUE(fs::exists(run_dir / "eval.new" / "report.json"));
+  write(rec_file, full.dump(2));
+
   // A changed cell (another config) is refused unless asked to rerun.
   write(dir / "micro2.yaml", read_text_file(dir / "micro.yaml")
                                  .replace(read_text_file(dir / "micro.yaml").find("train.epoch_length=4"),

@@ -63,6 +63,42 @@ const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names() {
   return names;
 }
 
+const std::vector<std::pair<const char*, RaySensor>>& ray_sensor_names() {
+  static const std::vector<std::pair<const char*, RaySensor>> names = {
+      {"auto", RaySensor::Auto}, {"waymo", RaySensor::Waymo}, {"nuscenes", RaySensor::Nuscenes},
+      {"custom", RaySensor::Custom}};
+  return names;
+}
+
+void RayIouConfig::visit(ConfigVisitor& v) {
+  field(v, "enabled", enabled, "also score RayIoU@1/@2/@4 m (SparseOcc's protocol, docs/metrics.md); false = mIoU only");
+  enum_field(v, "sensor", sensor, ray_sensor_names(),
+             "where the query rays start and how high they reach: auto (by the label format) | waymo (top LiDAR at "
+             "(1.43, 0, 2.184) m, pitches up to +2.4 deg) | nuscenes (LIDAR_TOP at (0.944, 0, 1.840) m, pitches up "
+             "to 0.21 rad, SparseOcc's) | custom (sensor_offset, pitch_max_deg)");
+  field(v, "sensor_offset", sensor_offset,
+        "sensor 'custom': the ray origin in each frame's ego frame, metres (x forward, y left, z up)");
+  field(v, "pitch_max_deg", pitch_max_deg,
+        "sensor 'custom': SparseOcc's pitch series (-45 deg, then ever finer steps) is extended until it passes "
+        "this many degrees above the horizon");
+  field(v, "thresholds", thresholds,
+        "a ray is a true positive when the classes of its first hits agree and their depths differ by less than "
+        "this many metres; one RayIoU per threshold");
+  field(v, "max_origins", max_origins,
+        "at most this many ray origins per frame, evenly spaced over the scene's frames (SparseOcc: 8)");
+  field(v, "origin_margin", origin_margin,
+        "origins (the sensor at every frame of the scene, in the current ego frame) are kept when their |x| and "
+        "|y| lie this many metres inside the grid (SparseOcc: 39 of 40 m)");
+  field(v, "field_of_view_only", field_of_view_only,
+        "keep only rays whose ground-truth hit lies in some camera's field of view (the labels' infov; every "
+        "voxel for nuScenes): Waymo's five cameras do not see behind the car");
+  v.check(pitch_max_deg > -45 && pitch_max_deg < 89, "pitch_max_deg", "must be in (-45, 89) degrees");
+  v.check(!thresholds.empty(), "thresholds", "must list at least one depth threshold");
+  for (double t : thresholds) v.check(std::isfinite(t) && t > 0, "thresholds", "each must be a positive number of metres");
+  v.check(max_origins >= 1, "max_origins", "must be at least 1");
+  v.check(std::isfinite(origin_margin) && origin_margin >= 0, "origin_margin", "must be non-negative");
+}
+
 void EvalConfig::visit(ConfigVisitor& v) {
   field(v, "split", split, "manifest split to evaluate");
   enum_field(v, "speed_split", speed_split, speed_split_names(),
@@ -77,6 +113,7 @@ void EvalConfig::visit(ConfigVisitor& v) {
         "decision of eval and infer: argmax over c of logit_c - tau * log(w_c), w the loss's class weights "
         "(fitted ones as the trainer fits them); 0 = plain argmax (the official code), 1 = undo the class "
         "weighting of the loss: the argmax of the posterior it skews (logit adjustment, Menon et al., ICLR 2021)");
+  field(v, "ray_iou", ray_iou, "RayIoU: first-hit depth and class along LiDAR-like query rays");
   v.check(std::isfinite(logit_adjustment) && logit_adjustment >= 0 && logit_adjustment <= 10, "logit_adjustment",
           "must be in [0, 10]");
   v.check(fast_speed_threshold >= 0, "fast_speed_threshold", "must be non-negative");

@@ -3,6 +3,7 @@
 // an experiment end to end.
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -53,6 +54,28 @@ enum class SpeedSplit {
 };
 const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names();
 
+/// Which sensor the query rays of RayIoU start from (docs/metrics.md).
+enum class RaySensor {
+  Auto,      ///< by the dataset's label format: Occ3D-Waymo -> waymo, Occ3D-nuScenes -> nuscenes
+  Waymo,     ///< the top LiDAR of the Waymo vehicle: (1.43, 0, 2.184) m, vertical field of view up to +2.4°
+  Nuscenes,  ///< nuScenes' LIDAR_TOP: (0.944, 0, 1.840) m, pitches up to 0.21 rad (SparseOcc's constants)
+  Custom,    ///< ray_iou.sensor_offset and ray_iou.pitch_max_deg
+};
+const std::vector<std::pair<const char*, RaySensor>>& ray_sensor_names();
+
+/// RayIoU beside the voxel mIoU: SparseOcc's protocol (docs/metrics.md).
+struct RayIouConfig {
+  bool enabled = true;
+  RaySensor sensor = RaySensor::Auto;
+  std::array<double, 3> sensor_offset{1.43, 0.0, 2.184};
+  double pitch_max_deg = 2.4;
+  std::vector<double> thresholds{1.0, 2.0, 4.0};
+  int64_t max_origins = 8;
+  double origin_margin = 1.0;
+  bool field_of_view_only = true;
+  void visit(ConfigVisitor& v);
+};
+
 /// Evaluation (spec §5): the paper's Table 3 splits on top of the Occ3D confusion matrix.
 struct EvalConfig {
   std::string split = "val";
@@ -60,6 +83,7 @@ struct EvalConfig {
   double fast_speed_threshold = 1.0;
   double range_split = 0.5;
   double logit_adjustment = 0.0;
+  RayIouConfig ray_iou;
   void visit(ConfigVisitor& v);
 };
 

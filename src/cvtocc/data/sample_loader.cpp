@@ -78,6 +78,7 @@ Sample SampleLoader::load(int64_t idx, uint64_t draw) const {
                                         static_cast<int64_t>(manifest_->classes.size()), cfg_.masks);
     s.semantics = labels.semantics;
     s.valid = labels.valid;
+    s.infov = labels.infov;
   }
   return s;
 }

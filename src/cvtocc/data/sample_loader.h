@@ -49,6 +49,7 @@ struct Sample {
   int64_t image_width = 0;   ///< padded W
   torch::Tensor semantics;   ///< uint8 [X, Y, Z] of the current frame (undefined if it has no label)
   torch::Tensor valid;       ///< bool [X, Y, Z]
+  torch::Tensor infov;       ///< bool [X, Y, Z]: inside some camera's field of view (all true for nuScenes)
   std::vector<int64_t> test_history;  ///< Test mode: global indices of the history frames to use (spec §2.3)
   bool scene_start = false;  ///< Test mode: the first frame of its scene (reset the BEV history)
   int64_t T() const { return images.size(0); }

@@ -45,9 +45,11 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
     }
     std::vector<std::vector<double>> sweep_offsets;
     std::vector<OccupancyEvaluator> sweep;
+    EvalConfig sweep_cfg = cfg.eval;
+    sweep_cfg.ray_iou.enabled = false;  // the sweep is a diagnostic of the voxel decision
     for (double tau : opts.decision_sweep) {
       sweep_offsets.push_back(logit_adjustment_offsets(weights, tau, cfg.model.num_classes, where));
-      sweep.emplace_back(*manifest, cfg.eval, cfg.data.masks);
+      sweep.emplace_back(*manifest, sweep_cfg, cfg.data.masks);
     }
     const auto pred_out = opts.out / "predictions";
     std::optional<StagedFolder> staged;  // all or nothing: moved into pred_out once every frame is written
@@ -63,9 +65,10 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
             ++unlabelled;
             return;
           }
-          evaluator.add(s.scenes.back(), s.semantics, s.valid, out.semantics);
+          const int64_t frame = s.frame_indices.back();
+          evaluator.add(s.scenes.back(), frame, s.semantics, s.valid, out.semantics, s.infov);
           for (size_t i = 0; i < sweep.size(); ++i) {
-            sweep[i].add(s.scenes.back(), s.semantics, s.valid, decide_classes(out.logits, sweep_offsets[i]));
+            sweep[i].add(s.scenes.back(), frame, s.semantics, s.valid, decide_classes(out.logits, sweep_offsets[i]));
           }
         },
         opts.progress_bar);
@@ -112,7 +115,7 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
         const auto labels = read_occ_labels(manifest->resolve(f.label), manifest->label_format, grid.dims(), C,
                                             cfg.data.masks);
         const auto pred = read_prediction(prediction_path(opts.pred_dir, s->name, f.index), grid.dims(), C);
-        evaluator.add(s->name, labels.semantics, labels.valid, pred);
+        evaluator.add(s->name, f.index, labels.semantics, labels.valid, pred, labels.infov);
       }
     }
     bar.finish();

@@ -52,10 +52,12 @@ OccupancyEvaluator::OccupancyEvaluator(const Manifest& manifest, const EvalConfi
   range_boundary_ = cfg.range_split * range_reach_;
   const auto x = grid.axis_centres(0);
   near_ = (x.abs() < range_boundary_).view({-1, 1, 1});
+  if (cfg.ray_iou.enabled) rays_.emplace(manifest, cfg.ray_iou);
 }
 
-void OccupancyEvaluator::add(const std::string& scene, const torch::Tensor& gt, const torch::Tensor& valid,
-                             const torch::Tensor& pred) {
+void OccupancyEvaluator::add(const std::string& scene, int64_t frame_index, const torch::Tensor& gt,
+                             const torch::Tensor& valid, const torch::Tensor& pred, const torch::Tensor& fov) {
+  if (rays_) rays_->add(scene, frame_index, gt, pred, fov);
   const auto v = valid.to(torch::kBool);
   overall_.add(gt, pred, v);
   near_m_.add(gt, pred, v & near_);
@@ -128,6 +130,7 @@ nlohmann::json OccupancyEvaluator::report(const EvalProvenance& from, const nloh
         {"rule", enum_name(cfg_.speed_split, speed_split_names())},
         {"fast", {{"miou", number(fast.miou)}, {"voxels", fast.voxels}, {"scenes", fast_scenes}}},
         {"slow", {{"miou", number(slow.miou)}, {"voxels", slow.voxels}, {"scenes", slow_scenes}}}}}};
+  if (rays_) j["ray_iou"] = rays_->json(headline_classes(fmt, overall_.num_classes(), free));
   for (const auto& [k, v] : extra.items()) j[k] = v;
   return j;
 }
@@ -156,29 +159,71 @@ std::string report_markdown(const nlohmann::json& r) {
        << " * log(class weight) (eval.logit_adjustment)\n";
   }
   md << "- mIoU: " << r["headline_definition"].get<std::string>() << "\n";
+  const bool rays = r.contains("ray_iou") && r["ray_iou"].is_object();
+  if (rays) {
+    const auto& p = r["ray_iou"]["protocol"];
+    char buf[256];
+    std::snprintf(buf, sizeof(buf),
+                  "- RayIoU: SparseOcc's protocol, sensor %s, %d rays per origin, %.1f origins per frame, %lld rays "
+                  "kept%s (docs/metrics.md)\n",
+                  p["sensor"].get<std::string>().c_str(), p["rays_per_origin"].get<int>(),
+                  r["ray_iou"]["origins_per_frame"].get<double>(),
+                  static_cast<long long>(r["ray_iou"]["rays"].get<int64_t>()),
+                  p["field_of_view_only"].get<bool>() ? " (ground-truth hits in the cameras' field of view)" : "");
+    md << buf;
+  }
   md << "- cvtocc " << r["cvtocc_version"].get<std::string>() << " (" << r["cvtocc_commit"].get<std::string>() << ")\n\n";
-  md << "IoU in %.\n\n| mIoU |";
+  md << "IoU in %.\n\n| mIoU |" << (rays ? " RayIoU |" : "");
   for (const auto& c : r["headline_classes"]) md << " " << c.get<std::string>() << " |";
-  md << "\n|---|";
+  md << "\n|---|" << (rays ? "---|" : "");
   for (size_t i = 0; i < r["headline_classes"].size(); ++i) md << "---|";
   md << "\n| " << pct(r["miou"]) << " |";
+  if (rays) md << " " << pct(r["ray_iou"]["rayiou"]) << " |";
   for (const auto& c : r["headline_classes"]) md << " " << pct(r["per_class_iou"][c.get<std::string>()]) << " |";
   const auto& s = r["splits"];
   const auto near = s["range"]["near"]["metres"], far = s["range"]["far"]["metres"];
   char nb[64], fb[64];
   std::snprintf(nb, sizeof(nb), "[%g, %g] m", near[0].get<double>(), near[1].get<double>());
   std::snprintf(fb, sizeof(fb), "[%g, %g] m", far[0].get<double>(), far[1].get<double>());
-  md << "\n\n| mIoU | Non-Free | Free | " << nb << " | " << fb << " | Fast | Slow | non-free mIoU |\n";
-  md << "|---|---|---|---|---|---|---|---|\n";
-  md << "| " << pct(r["miou"]) << " | " << pct(s["binary"]["occupied_iou"]) << " | " << pct(s["binary"]["free_iou"])
+  md << "\n\n| mIoU | Non-Free | Free | " << nb << " | " << fb << " | Fast | Slow | non-free mIoU |";
+  std::vector<std::string> thresholds;
+  if (rays) {
+    for (const auto& t : r["ray_iou"]["protocol"]["thresholds_m"]) {
+      char key[32];
+      std::snprintf(key, sizeof(key), "rayiou@%g", t.get<double>());  // the keys RayIouEvaluator::json writes
+      thresholds.emplace_back(key);
+    }
+    md << " RayIoU |";
+    for (const auto& k : thresholds) md << " RayIoU" << k.substr(6) << " |";
+  }
+  md << "\n|---|---|---|---|---|---|---|---|";
+  for (size_t i = 0; rays && i < thresholds.size() + 1; ++i) md << "---|";
+  md << "\n| " << pct(r["miou"]) << " | " << pct(s["binary"]["occupied_iou"]) << " | " << pct(s["binary"]["free_iou"])
      << " | " << pct(s["range"]["near"]["miou"]) << " | " << pct(s["range"]["far"]["miou"]) << " | "
      << pct(s["speed"]["fast"]["miou"]) << " | " << pct(s["speed"]["slow"]["miou"]) << " | " << pct(r["miou_nonfree"])
-     << " |\n\n";
+     << " |";
+  if (rays) {
+    md << " " << pct(r["ray_iou"]["rayiou"]) << " |";
+    for (const auto& k : thresholds) md << " " << pct(r["ray_iou"]["at_threshold"][k]) << " |";
+  }
+  md << "\n\n";
   md << "Fast: scenes above " << s["speed"]["threshold_metres_per_frame"].get<double>() << " m per frame ("
      << s["speed"]["fast"]["scenes"].size() << " fast, " << s["speed"]["slow"]["scenes"].size()
      << " slow). Binary: classes merged into occupied / free. Range: |x| of the voxel centre.\n\n";
-  md << "| class | IoU |\n|---|---|\n";
-  for (const auto& c : r["classes"]) md << "| " << c.get<std::string>() << " | " << pct(r["per_class_iou"][c.get<std::string>()]) << " |\n";
+  md << "| class | IoU |";
+  for (const auto& k : thresholds) md << " RayIoU" << k.substr(6) << " |";
+  md << "\n|---|---|";
+  for (size_t i = 0; i < thresholds.size(); ++i) md << "---|";
+  md << "\n";
+  for (const auto& c : r["classes"]) {
+    const std::string name = c.get<std::string>();
+    md << "| " << name << " | " << pct(r["per_class_iou"][name]) << " |";
+    for (const auto& k : thresholds) {
+      const auto& pc = r["ray_iou"]["per_class"];
+      md << " " << (pc.contains(name) ? pct(pc[name][k]) : std::string("–")) << " |";
+    }
+    md << "\n";
+  }
   if (r.contains("decision_sweep")) {
     md << "\nDecision sweep (a diagnostic on this split, not a choice of τ): argmax of logit - τ * log(class "
           "weight).\n\n| τ | mIoU | Non-Free | Free |\n|---|---|---|---|\n";

@@ -9,6 +9,7 @@
 
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,7 @@
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/data/occ_labels.h"
 #include "cvtocc/eval/confusion_matrix.h"
+#include "cvtocc/eval/ray_iou.h"
 
 namespace cvtocc {
 
@@ -47,10 +49,14 @@ class OccupancyEvaluator {
  public:
   OccupancyEvaluator(const Manifest& manifest, const EvalConfig& cfg, const MaskPolicy& masks);
 
-  /// One frame of `scene`: gt and pred integer [X, Y, Z], valid bool [X, Y, Z].
-  void add(const std::string& scene, const torch::Tensor& gt, const torch::Tensor& valid, const torch::Tensor& pred);
+  /// Frame `frame_index` of `scene`: gt and pred integer [X, Y, Z], valid bool [X, Y, Z] (the mIoU's voxels);
+  /// fov bool [X, Y, Z], the cameras' field of view that RayIoU keeps its rays in (undefined: every voxel).
+  void add(const std::string& scene, int64_t frame_index, const torch::Tensor& gt, const torch::Tensor& valid,
+           const torch::Tensor& pred, const torch::Tensor& fov = {});
   int64_t frames() const { return frames_; }
   const ConfusionMatrix& overall() const { return overall_; }
+  /// RayIoU's counts (nothing when eval.ray_iou.enabled is false).
+  const std::optional<RayIouEvaluator>& rays() const { return rays_; }
 
   /// The report (see the file comment); `extra` is merged in (latency, memory, ...).
   nlohmann::json report(const EvalProvenance& from, const nlohmann::json& extra = {}) const;
@@ -64,10 +70,12 @@ class OccupancyEvaluator {
   torch::Tensor near_;  ///< bool [X, 1, 1]
   double range_boundary_ = 0.0, range_reach_ = 0.0;
   ConfusionMatrix overall_, near_m_, far_m_, fast_m_, slow_m_;
+  std::optional<RayIouEvaluator> rays_;
   int64_t frames_ = 0;
 };
 
-/// The Markdown version of a report: provenance, the Table 1 row, the Table 3 row, and all per-class IoUs.
+/// The Markdown version of a report: provenance, the Table 1 row, the Table 3 row, and all per-class IoUs
+/// (RayIoU beside mIoU in each when the report has it).
 std::string report_markdown(const nlohmann::json& report);
 /// Writes out_dir/report.json and out_dir/report.md atomically.
 void write_report(const std::filesystem::path& out_dir, const nlohmann::json& report);

@@ -76,8 +76,8 @@ TableKind table_kind(const Reader& r, const std::string& s, const std::string& k
 bool is_known_metric(const std::string& m) {
   static const std::set<std::string> known = {
       "miou",      "miou_nonfree", "occupied_iou",    "free_iou",         "near_miou",       "far_miou",
-      "fast_miou", "slow_miou",    "occupied_volume", "free_as_occupied", "occupied_as_free"};
-  return known.count(m) > 0 || (m.rfind("class:", 0) == 0 && m.size() > 6) ||
+      "fast_miou", "slow_miou",    "occupied_volume", "free_as_occupied", "occupied_as_free", "rayiou"};
+  return known.count(m) > 0 || (m.rfind("rayiou@", 0) == 0 && m.size() > 7) || (m.rfind("class:", 0) == 0 && m.size() > 6) ||
          (m.rfind("volume:", 0) == 0 && m.size() > 7);
 }
 

@@ -45,9 +45,24 @@ struct Column {
   std::string header, metric;
 };
 
-std::vector<Column> split_columns() {
-  return {{"mIoU", "miou"},          {"Non-Free", "occupied_iou"}, {"Free", "free_iou"}, {"[0, 20] m", "near_miou"},
-          {"[20, 40] m", "far_miou"}, {"Fast", "fast_miou"},       {"Slow", "slow_miou"}};
+// Whether some record of `cells` has `metric` (RayIoU columns appear only where some run measured it).
+bool any_has(const std::vector<RunRecord>& recs, const std::vector<std::string>& cells, const std::string& metric) {
+  for (const auto& c : cells) {
+    if (cell_stats(recs, c, metric).n > 0) return true;
+  }
+  return false;
+}
+
+std::vector<Column> split_columns(bool ray_iou) {
+  std::vector<Column> cols = {{"mIoU", "miou"},          {"Non-Free", "occupied_iou"}, {"Free", "free_iou"},
+                              {"[0, 20] m", "near_miou"}, {"[20, 40] m", "far_miou"},   {"Fast", "fast_miou"},
+                              {"Slow", "slow_miou"}};
+  if (ray_iou) {
+    for (const char* m : {"rayiou", "rayiou@1", "rayiou@2", "rayiou@4"}) {
+      cols.push_back({std::string("RayIoU") + (m[6] == '@' ? m + 6 : ""), m});
+    }
+  }
+  return cols;
 }
 
 // The header and one row per cell of a table of metric columns: the runs of `runs_metric` and the mean ± std
@@ -139,22 +154,25 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
   const std::string stem = g.name + "_" + opts.tier + "_";
   for (const auto& t : g.tables) {
     md << "### " << t.title << "\n\n";
+    const bool rays = any_has(recs, t.cells, "rayiou");
     if (t.kind == TableKind::Classes) {
-      md << "| Method | runs | mIoU |";
+      md << "| Method | runs | mIoU |" << (rays ? " RayIoU |" : "");
       for (const auto& c : headline) md << " " << c << " |";
-      md << "\n|---|---|---|";
+      md << "\n|---|---|---|" << (rays ? "---|" : "");
       for (size_t i = 0; i < headline.size(); ++i) md << "---|";
       md << "\n";
       for (const auto& c : t.cells) {
         const Stats m = cell_stats(recs, c, "miou");
         md << "| " << g.cell(c).label << " | " << m.n << " | " << mean_std(m) << " |";
+        if (rays) md << " " << mean_std(cell_stats(recs, c, "rayiou")) << " |";
         for (const auto& h : headline) md << " " << mean_std(cell_stats(recs, c, "class:" + h)) << " |";
         md << "\n";
       }
       if (has_paper(t)) {
         for (const auto& c : t.cells) {
           if (!t.paper.count(c)) continue;
-          md << "| *" << g.cell(c).label << ", paper (Occ3D-Waymo)* | – | " << paper_value(t, c, "miou") << " |";
+          md << "| *" << g.cell(c).label << ", paper (Occ3D-Waymo)* | – | " << paper_value(t, c, "miou") << " |"
+             << (rays ? " |" : "");
           for (const auto& h : headline) md << " " << paper_value(t, c, "class:" + h) << " |";
           md << "\n";
         }
@@ -195,7 +213,7 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       md << "\n" << per_seed_line(g, recs, t.cells, "miou");
       write_chart(opts, stem + t.name + ".png", render_bar_chart(t.title, "mIoU (%)", groups, {s}, 760, 380), md, t.title);
     } else if (t.kind == TableKind::Splits) {
-      const auto cols = split_columns();
+      const auto cols = split_columns(rays);
       const auto series = metric_rows(md, g, recs, t.cells, cols, "miou", [](const Column&) { return true; });
       for (const auto& c : t.cells) {
         if (!t.paper.count(c)) continue;

@@ -77,6 +77,11 @@ std::map<std::string, double> metrics_from_report(const nlohmann::json& r, const
     m["fast_miou"] = percent(s.at("speed").at("fast").at("miou"));
     m["slow_miou"] = percent(s.at("speed").at("slow").at("miou"));
     for (const auto& [name, v] : r.at("per_class_iou").items()) m["class:" + name] = percent(v);
+    if (r.contains("ray_iou") && r.at("ray_iou").is_object()) {  // reports made before RayIoU have none
+      const auto& ray = r.at("ray_iou");
+      m["rayiou"] = percent(ray.at("rayiou"));
+      for (const auto& [key, v] : ray.at("at_threshold").items()) m[key] = percent(v);  // "rayiou@2", ...
+    }
     if (r.contains("confusion_matrix")) add_prediction_volume(r, origin, m);
     return m;
   } catch (const nlohmann::json::exception& e) {

@@ -206,6 +206,18 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
   return out;
 }
 
+namespace {
+// The evaluation of a run's final weights, as the runner runs it.
+std::vector<std::string> eval_args(const RunnerOptions& opts, const PlannedRun& r, const CellSpec& cell,
+                                   const fs::path& world, const fs::path& out) {
+  std::vector<std::string> argv = common_args(opts, r.seed);
+  argv.insert(argv.end(), {"eval", "--config", (r.run_dir / "config.yaml").string(), "--data", world.string(),
+                           "--ckpt", (r.run_dir / "train" / "model.safetensors").string(), "--out", out.string(),
+                           "--method", cell.label});
+  return argv;
+}
+}  // namespace
+
 RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   const TierSpec& tier = grid.tier(opts.tier);
   const auto runs = plan_runs(grid, opts);
@@ -295,11 +307,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       if (resume) ++summary.resumed;
     }
     say(opts, tag + ": evaluating");
-    std::vector<std::string> argv = common_args(opts, r.seed);
-    argv.insert(argv.end(), {"eval", "--config", config.string(), "--data", world.string(), "--ckpt",
-                             (train_dir / "model.safetensors").string(), "--out", (r.run_dir / "eval").string(),
-                             "--method", cell.label});
-    const auto ev = run_process(argv, r.run_dir / "eval.log");
+    const auto ev = run_process(eval_args(opts, r, cell, world, r.run_dir / "eval"), r.run_dir / "eval.log");
     if (!ev.ok()) {
       throw input_error((r.run_dir / "eval.log").string(), ": evaluating ", name, " failed (", ev.describe(), ")");
     }
@@ -384,6 +392,7 @@ std::string refresh_refusal(const RunRecord& rec, const nlohmann::json& report,
 
 RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) {
   RefreshSummary summary;
+  const fs::path world = world_dir(grid, opts);
   for (const PlannedRun& r : plan_runs(grid, opts)) {
     if (r.state != PlannedRun::State::Done) continue;
     const fs::path report_path = r.run_dir / "eval" / "report.json";
@@ -393,19 +402,41 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
       continue;
     }
     const RunRecord rec = read_run_record(r.record);
+    fs::path checked = report_path;
+    const fs::path fresh = r.run_dir / "eval.new";
+    if (opts.reevaluate) {
+      if (!fs::exists(r.run_dir / "train" / "model.safetensors") || !fs::exists(world / "manifest.json")) {
+        ++summary.no_run;
+        continue;
+      }
+      say(opts, r.cell + " seed " + std::to_string(r.seed) + ": evaluating again");
+      fs::remove_all(fresh);
+      const auto ev = run_process(eval_args(opts, r, grid.cell(r.cell), world, fresh), r.run_dir / "eval.new.log");
+      if (!ev.ok()) {
+        summary.refused.push_back(r.record.string() + ": left as it is: evaluating again failed (" + ev.describe() +
+                                  ", " + (r.run_dir / "eval.new.log").string() + ")");
+        continue;
+      }
+      checked = fresh / "report.json";
+    }
     nlohmann::json report;
     std::map<std::string, double> metrics;
     std::string refusal;
     try {
-      report = read_eval_report(report_path);
-      metrics = metrics_from_report(report, report_path.string());
+      report = read_eval_report(checked);
+      metrics = metrics_from_report(report, checked.string());
       refusal = refresh_refusal(rec, report, metrics);
     } catch (const Error& e) {
       refusal = e.what();
     }
     if (!refusal.empty()) {
-      summary.refused.push_back(r.record.string() + ": left as it is: " + refusal + " (" + report_path.string() + ")");
+      summary.refused.push_back(r.record.string() + ": left as it is: " + refusal + " (" + checked.string() + ")");
       continue;
+    }
+    if (opts.reevaluate) {  // the new report passed: it becomes the run's evaluation
+      fs::remove_all(r.run_dir / "eval");
+      fs::rename(fresh, r.run_dir / "eval");
+      fs::rename(r.run_dir / "eval.new.log", r.run_dir / "eval.log");
     }
     nlohmann::json json = rec.json;
     json["metrics"] = nlohmann::json(metrics);

@@ -38,6 +38,7 @@ struct RunnerOptions {
   int threads = 0;                     ///< passed to the children (0 = all cores)
   bool dry_run = false;                ///< list what would run
   bool rerun_changed = false;          ///< replace records whose fingerprint changed instead of failing
+  bool reevaluate = false;             ///< refresh: first evaluate each finished run's weights again (this binary)
   int64_t abort_after_step = 0;        ///< testing: the first training started is killed after this step
   std::function<void(const std::string&)> log;  ///< progress lines (default: stdout)
 };
@@ -77,6 +78,10 @@ struct RefreshSummary {
 /// and its report scored the same frames and gives every metric the record already has, unchanged; records
 /// whose run folder is gone (a run made on another machine) are left as they are, and so is a record whose
 /// report is unreadable or disagrees (listed in `refused`; the others are still refreshed).
+/// With opts.reevaluate each such run's final weights are first evaluated again by opts.cvtocc, with the
+/// runner's own eval command, into <run>/eval.new; the new report replaces <run>/eval only when it passes the
+/// same check (every metric the record has, unchanged), so newer metrics (RayIoU) join old records without
+/// retraining, and a code change that moved an old metric is caught and left in eval.new for inspection.
 RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts);
 
 /// The folder of the tier's world under opts.data_dir.
