@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The README's main job on the bundled synthetic default: generate the tiny synthetic dataset (32 scenes, 8 of
 # them val), train tiny CVT-Occ for its fixed budget (configs/tiny: 6 epochs of 160 steps), evaluate it on the
-# val scenes beside the class-prior baseline, render pictures, and print both reports.
+# val scenes beside the class-prior baseline, render pictures, write the 3-D viewer, and print both reports.
 #   scripts/demo.sh [BUILD_DIR] [DEMO_DIR]
 set -euo pipefail
 BUILD_DIR=${1:-build}
@@ -19,6 +19,8 @@ start=$(date +%s)
   --out "$DEMO_DIR/eval/class_prior" --method "class prior (most frequent class per height)" --log-level warn > /dev/null
 "$CVTOCC" render --config "$CONFIG" --data "$DEMO_DIR/data" --pred-dir "$DEMO_DIR/eval/cvtocc/predictions" \
   --log "$DEMO_DIR/train/train.jsonl" --out "$DEMO_DIR/render"
+"$CVTOCC" view --config "$CONFIG" --data "$DEMO_DIR/data" --pred-dir "$DEMO_DIR/eval/cvtocc/predictions" \
+  --method "tiny CVT-Occ" --out "$DEMO_DIR/viewer" --force
 
 echo
 for method in cvtocc class_prior; do
@@ -27,4 +29,5 @@ for method in cvtocc class_prior; do
   sed -n '/^| mIoU | Non-Free/,/^$/p; /^| mIoU | \(RayIoU | \)\{0,1\}GENERAL/,/^$/p' "$DEMO_DIR/eval/$method/report.md"
 done
 echo "pictures: $DEMO_DIR/render/"
+echo "3-D viewer: $DEMO_DIR/viewer/index.html (open it in a browser)"
 echo "demo finished in $(( $(date +%s) - start )) s"
