@@ -11,9 +11,8 @@ foreach(name file IN ZIP_LISTS NAMES FILES)
   file(READ "${file}" hex HEX)
   string(LENGTH "${hex}" chars)
   math(EXPR bytes "${chars} / 2")
-  # 32 bytes per line: "0x.." for every byte.
+  # "0x.." for every byte, on one line per file (compilers take long lines; CMake's regexes have no {n}).
   string(REGEX REPLACE "([0-9a-f][0-9a-f])" "0x\\1," body "${hex}")
-  string(REGEX REPLACE "((0x[0-9a-f][0-9a-f],){32})" "\\1\n" body "${body}")
   string(APPEND arrays "const unsigned char asset_${n}[${bytes} + 1] = {\n${body}0x00};\n")
   string(APPEND entries "      {\"${name}\", asset_${n}, ${bytes}},\n")
   math(EXPR n "${n} + 1")

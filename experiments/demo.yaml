@@ -32,3 +32,5 @@ tables:
 
 claims:
   - {text: tiny CVT-Occ beats the tiny single-frame model, table: classes, terms: [[1, cvtocc, miou], [-1, wotsa, miou]]}
+  # Added with RayIoU (issue 17), before the grid's runs were evaluated again to measure it.
+  - {text: tiny CVT-Occ beats the tiny single-frame model in RayIoU, table: classes, terms: [[1, cvtocc, rayiou], [-1, wotsa, rayiou]]}

@@ -72,7 +72,10 @@ install_web_packages() {
     return
   fi
   echo "install-deps: npm ci in $web"
-  npm ci --prefix "$web" --no-audit --no-fund --loglevel=error
+  # Optional for the build (without three.js `cvtocc view` says how to get it, the browser test is off).
+  if ! npm ci --prefix "$web" --no-audit --no-fund --loglevel=error; then
+    echo "install-deps: warning: npm ci failed (no npm registry?): the viewer and its browser test are off" >&2
+  fi
 }
 
 missing=()

@@ -115,9 +115,18 @@ target_compile_definitions(experiments_runner_tests PRIVATE CVTOCC_BINARY="$<TAR
 add_dependencies(experiments_runner_tests cvtocc)
 
 # The viewer in a real browser (label browser): headless Chromium on the page `cvtocc view` writes. Registered
-# when the install script has put Chromium, Node.js and the pinned npm packages (three.js, playwright-core,
-# pngjs) on the machine.
+# when the install script has put Chromium, Node.js (20 or later) and the pinned npm packages (three.js,
+# playwright-core, pngjs) on the machine.
 find_program(CVTOCC_NODE node)
+if(CVTOCC_NODE)  # playwright-core 1.66 needs Node.js 20 or later
+  execute_process(COMMAND ${CVTOCC_NODE} --version OUTPUT_VARIABLE node_version OUTPUT_STRIP_TRAILING_WHITESPACE)
+  string(REGEX MATCH "^v([0-9]+)" node_major "${node_version}")
+  if(NOT CMAKE_MATCH_1 OR CMAKE_MATCH_1 LESS 20)
+    message(STATUS "cvtocc: node ${node_version} is older than 20 (playwright-core)")
+    unset(CVTOCC_NODE)
+    set(CVTOCC_NODE "")
+  endif()
+endif()
 find_program(CVTOCC_CHROMIUM NAMES chromium chromium-browser)
 set(CVTOCC_WEB_MODULES "${CMAKE_SOURCE_DIR}/src/cvtocc/viz/web/node_modules")
 if(CVTOCC_NODE AND CVTOCC_CHROMIUM AND EXISTS "${CVTOCC_WEB_MODULES}/three/build/three.min.js"

@@ -10,7 +10,7 @@ void register_view_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   struct Options {
     ConfigOptions config;
     std::string data, pred_dir, out, scene, method;
-    int64_t frames = 0;
+    int64_t frames = 50;
     bool no_images = false, force = false;
   };
   auto opts = std::make_shared<Options>();
@@ -21,7 +21,8 @@ void register_view_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   cmd->add_option("-p,--pred-dir", opts->pred_dir, "prediction folder (<scene>/<frame>.npz); default: ground truth only");
   cmd->add_option("-o,--out", opts->out, "viewer folder to write (opens from the file system)")->required();
   cmd->add_option("--scene", opts->scene, "scene to show; default: the first scene of eval.split");
-  cmd->add_option("--frames", opts->frames, "show at most this many frames of the scene; default: 0 = all")
+  cmd->add_option("--frames", opts->frames, "show the scene's first this many frames in time order (each adds its voxels to data.js); 0 = all; "
+                  "default: 50")
       ->check(non_negative());
   cmd->add_option("--method", opts->method, "a name for the prediction shown in the page; default: none");
   cmd->add_flag("--no-images", opts->no_images, "leave the camera images out; default: copy them");

@@ -87,6 +87,39 @@ TEST(RayIou, WallAtAKnownDistance) {
   EXPECT_EQ(cast_ray(g, p, kFree, {2.0, 0.1, 9.0}, {1, 0, 0}).depth, 0.0);
 }
 
+TEST(RayIou, BoundariesEdgesAndCorners) {
+  const auto g = corridor();
+  const auto at = [&](double x, double y, double z) {  // the voxel holding (x, y, z)
+    return g.linear_index(*g.index_of({x, y, z}));
+  };
+  auto v = empty_volume(g);
+  auto* p = v.data_ptr<uint8_t>();
+  // An origin on the boundary y = 0 heading to -y starts in the cell below it: the occupied cell above is
+  // touched at one point only (the current frame's sensor sits on such a boundary on the default grids).
+  p[at(2.2, 0.2, 2.2)] = 4;
+  p[at(2.2, -1.8, 2.2)] = 5;
+  const Vec3 o{2.2, 0.0, 2.2};
+  const RayHit down = cast_ray(g, p, kFree, o, {0, -1, 0});
+  EXPECT_EQ(down.label, 5);
+  EXPECT_NEAR(down.depth, 1.5, 1e-12);
+  EXPECT_EQ(cast_ray_reference(g, p, kFree, o, {0, -1, 0}).voxel, down.voxel);
+  EXPECT_EQ(cast_ray(g, p, kFree, o, {0, 1, 0}).label, 4);  // heading up it is in the cell at once
+  EXPECT_EQ(cast_ray(g, p, kFree, o, {0, 1, 0}).depth, 0.0);
+  // Through a corner: the two cells beside the diagonal are touched at a point, the ray goes on diagonally.
+  auto w = empty_volume(g);
+  auto* q = w.data_ptr<uint8_t>();
+  q[at(2.7, 0.2, 2.2)] = 6;  // beside the corner (2.5, 0.5)
+  q[at(2.2, 0.7, 2.2)] = 6;
+  q[at(2.7, 0.7, 2.2)] = 7;  // diagonal
+  const double s = std::sqrt(0.5);
+  const Vec3 corner_o{2.0, 0.0, 2.2}, diag{s, s, 0};
+  const RayHit hit = cast_ray(g, q, kFree, corner_o, diag);
+  const RayHit ref = cast_ray_reference(g, q, kFree, corner_o, diag);
+  EXPECT_EQ(hit.label, 7);
+  EXPECT_EQ(hit.voxel, ref.voxel);
+  EXPECT_NEAR(hit.depth, 0.5 / s, 1e-12);
+}
+
 TEST(RayIou, DepthOffByOneAndAHalfMetresCountsAtTwoAndFourNotOne) {
   const auto g = corridor();
   auto gt = empty_volume(g), pred = empty_volume(g);
@@ -154,7 +187,9 @@ struct RandomRays {
   std::vector<Vec3> origins, dirs;
 };
 
-RandomRays random_rays(uint64_t seed, int64_t rays, double occupancy) {
+// `in_plane`: axis-parallel and horizontal rays may also start on a cell boundary, so that some run inside a
+// boundary plane (between two cells; which one holds the ray is the half-open convention's choice).
+RandomRays random_rays(uint64_t seed, int64_t rays, double occupancy, bool in_plane = true) {
   GridConfig cfg;
   cfg.point_cloud_range = {-3.2, -2.0, -1.0, 3.2, 2.8, 1.4};
   cfg.voxel_size = {0.8, 0.6, 0.4};  // 8 x 8 x 6
@@ -174,6 +209,12 @@ RandomRays random_rays(uint64_t seed, int64_t rays, double occupancy) {
     }
     if (n % 11 == 0) d.z = 0;  // horizontal rays
     if (d.norm() < 1e-3) d = {1, 0, 0};
+    if (n % 5 == 0 && (in_plane || (n % 7 != 0 && n % 11 != 0))) {  // an origin on a boundary, edge or corner
+      const auto snap = [](double x, double lo, double size) { return lo + size * std::round((x - lo) / size); };
+      o.x = snap(o.x, -3.2, 0.8);
+      if (n % 10 == 0) o.y = snap(o.y, -2.0, 0.6);
+      if (n % 20 == 0) o.z = snap(o.z, -1.0, 0.4);
+    }
     r.origins.push_back(o);
     r.dirs.push_back(d * (1.0 / d.norm()));
   }
@@ -203,7 +244,7 @@ TEST(RayIou, DdaAgreesWithADenseRayMarch) {
   const double step = 1e-3;
   int64_t grazed = 0, compared = 0;
   for (uint64_t seed : {4, 5}) {
-    const auto r = random_rays(seed, 400, 0.2);
+    const auto r = random_rays(seed, 400, 0.2, /*in_plane=*/false);  // the march samples by floor alone
     const uint8_t* p = r.volume.data_ptr<uint8_t>();
     for (size_t n = 0; n < r.origins.size(); ++n) {
       const RayHit fast = cast_ray(r.grid, p, kFree, r.origins[n], r.dirs[n]);

@@ -121,6 +121,7 @@ try {
   await page.click(`#class-${hidden}`);
   await page.waitForFunction((n) => Number(document.body.dataset.renders) > n, renders, { timeout: 10000 });
   const after = await countColours(path.join(work, 'viewer_top_hidden.png'));
+  if (errors.length) fail('the page threw: ' + errors.join('; '));
   if (after.counts.get(hidden) > 2) {
     fail(`${json.classes[hidden].name} still shows ${after.counts.get(hidden)} pixels after its toggle`);
   }

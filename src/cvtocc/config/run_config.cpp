@@ -94,7 +94,11 @@ void RayIouConfig::visit(ConfigVisitor& v) {
         "voxel for nuScenes): Waymo's five cameras do not see behind the car");
   v.check(pitch_max_deg > -45 && pitch_max_deg < 89, "pitch_max_deg", "must be in (-45, 89) degrees");
   v.check(!thresholds.empty(), "thresholds", "must list at least one depth threshold");
-  for (double t : thresholds) v.check(std::isfinite(t) && t > 0, "thresholds", "each must be a positive number of metres");
+  for (size_t i = 0; i < thresholds.size(); ++i) {
+    v.check(std::isfinite(thresholds[i]) && thresholds[i] > 0, "thresholds", "each must be a positive number of metres");
+    v.check(i == 0 || thresholds[i] > thresholds[i - 1], "thresholds", "must increase (each names a column)");
+  }
+  for (double x : sensor_offset) v.check(std::isfinite(x), "sensor_offset", "must be three finite numbers of metres");
   v.check(max_origins >= 1, "max_origins", "must be at least 1");
   v.check(std::isfinite(origin_margin) && origin_margin >= 0, "origin_margin", "must be non-negative");
 }

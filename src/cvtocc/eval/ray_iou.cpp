@@ -151,8 +151,20 @@ RayHit cast_ray(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_la
   int64_t idx[3];
   int step[3];
   for (int a = 0; a < 3; ++a) {
+    // The voxel the ray runs into from here: on a cell boundary, the one on the side it is heading to (a ray
+    // heading down from the boundary between cells 99 and 100 starts in 99; it only touches 100 at a point).
+    // The boundaries are lo + size·i, as the steps below and the reference compute them; floor's guess is put
+    // right against them, so that a point on a boundary is on it whatever the rounding of the division.
     const double p = o[a] + d[a] * t;
-    idx[a] = std::clamp<int64_t>(static_cast<int64_t>(std::floor((p - b.lo[a]) / b.size[a])), 0, b.dims[a] - 1);
+    const auto boundary = [&](int64_t i) { return b.lo[a] + b.size[a] * static_cast<double>(i); };
+    auto cell = static_cast<int64_t>(std::floor((p - b.lo[a]) / b.size[a]));
+    if (p < boundary(cell)) {
+      --cell;
+    } else if (p >= boundary(cell + 1)) {
+      ++cell;
+    }
+    if (d[a] < 0 && p == boundary(cell)) --cell;
+    idx[a] = std::clamp<int64_t>(cell, 0, b.dims[a] - 1);
     step[a] = d[a] > 0 ? 1 : (d[a] < 0 ? -1 : 0);
   }
   const int64_t max_steps = b.dims[0] + b.dims[1] + b.dims[2] + 3;
@@ -160,22 +172,23 @@ RayHit cast_ray(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_la
     const int64_t lin = b.linear(idx);
     if (semantics[lin] != free_label) return {static_cast<int64_t>(semantics[lin]), lin, t};
     // The distance at which the ray crosses the next cell boundary of each axis, from the boundary's position
-    // (no accumulated increments), and a step across the nearest one.
-    int axis = -1;
+    // (no accumulated increments), and a step across the nearest one: across every axis whose boundary it
+    // crosses at that distance (through an edge or a corner, the cells beside it are touched at a point only).
+    double cross[3] = {kInf, kInf, kInf};
     double next = kInf;
     for (int a = 0; a < 3; ++a) {
       if (step[a] == 0) continue;
       const double boundary = b.lo[a] + b.size[a] * static_cast<double>(idx[a] + (step[a] > 0 ? 1 : 0));
-      const double ta = (boundary - o[a]) / d[a];
-      if (ta < next) {
-        next = ta;
-        axis = a;
-      }
+      cross[a] = (boundary - o[a]) / d[a];
+      next = std::min(next, cross[a]);
     }
-    if (axis < 0) break;
+    if (next == kInf) break;
     t = std::max(t, next);
-    idx[axis] += step[axis];
-    if (idx[axis] < 0 || idx[axis] >= b.dims[axis]) return miss(free_label, t);
+    for (int a = 0; a < 3; ++a) {
+      if (cross[a] != next) continue;
+      idx[a] += step[a];
+      if (idx[a] < 0 || idx[a] >= b.dims[a]) return miss(free_label, t);
+    }
   }
   return miss(free_label, t1);
 }

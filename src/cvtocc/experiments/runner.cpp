@@ -405,8 +405,12 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
     fs::path checked = report_path;
     const fs::path fresh = r.run_dir / "eval.new";
     if (opts.reevaluate) {
-      if (!fs::exists(r.run_dir / "train" / "model.safetensors") || !fs::exists(world / "manifest.json")) {
-        ++summary.no_run;
+      const fs::path weights = r.run_dir / "train" / "model.safetensors";
+      if (!fs::exists(weights) || !fs::exists(world / "manifest.json")) {
+        summary.refused.push_back(r.record.string() + ": left as it is: cannot evaluate again: " +
+                                  (fs::exists(weights) ? "no world " + (world / "manifest.json").string() +
+                                                             " (--data-dir)"
+                                                       : "the run kept no final weights " + weights.string()));
         continue;
       }
       say(opts, r.cell + " seed " + std::to_string(r.seed) + ": evaluating again");
@@ -433,10 +437,19 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
       summary.refused.push_back(r.record.string() + ": left as it is: " + refusal + " (" + checked.string() + ")");
       continue;
     }
-    if (opts.reevaluate) {  // the new report passed: it becomes the run's evaluation
-      fs::remove_all(r.run_dir / "eval");
-      fs::rename(fresh, r.run_dir / "eval");
-      fs::rename(r.run_dir / "eval.new.log", r.run_dir / "eval.log");
+    if (opts.reevaluate) {  // the new report passed: it becomes the run's evaluation, the old one kept until then
+      try {
+        const fs::path eval = r.run_dir / "eval", old = r.run_dir / "eval.old";
+        fs::remove_all(old);
+        if (fs::exists(eval)) fs::rename(eval, old);
+        fs::rename(fresh, eval);
+        fs::rename(r.run_dir / "eval.new.log", r.run_dir / "eval.log");
+        fs::remove_all(old);
+      } catch (const fs::filesystem_error& e) {
+        summary.refused.push_back(r.record.string() + ": left as it is: cannot move " + fresh.string() +
+                                  " into place (" + e.code().message() + ")");
+        continue;
+      }
     }
     nlohmann::json json = rec.json;
     json["metrics"] = nlohmann::json(metrics);

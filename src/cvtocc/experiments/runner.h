@@ -81,7 +81,8 @@ struct RefreshSummary {
 /// With opts.reevaluate each such run's final weights are first evaluated again by opts.cvtocc, with the
 /// runner's own eval command, into <run>/eval.new; the new report replaces <run>/eval only when it passes the
 /// same check (every metric the record has, unchanged), so newer metrics (RayIoU) join old records without
-/// retraining, and a code change that moved an old metric is caught and left in eval.new for inspection.
+/// retraining, and a code change that moved an old metric is caught and left in eval.new for inspection; a run
+/// without its final weights, or a tier whose world is missing, is refused with the reason.
 RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts);
 
 /// The folder of the tier's world under opts.data_dir.

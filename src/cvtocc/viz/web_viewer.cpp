@@ -1,5 +1,6 @@
 #include "cvtocc/viz/web_viewer.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 
@@ -124,16 +125,29 @@ ViewerSummary write_viewer(const ViewerOptions& opts) {
   ViewerSummary summary;
   summary.scene = scene->name;
   nlohmann::json frames = nlohmann::json::array();
-  for (const Frame& f : scene->frames) {
+  std::vector<const Frame*> in_time_order;
+  for (const Frame& f : scene->frames) in_time_order.push_back(&f);
+  std::stable_sort(in_time_order.begin(), in_time_order.end(), [](const Frame* a, const Frame* b) {
+    return a->timestamp_us != b->timestamp_us ? a->timestamp_us < b->timestamp_us : a->index < b->index;
+  });
+  std::vector<bool> present(static_cast<size_t>(C), false);
+  const auto note_classes = [&](const torch::Tensor& v) {
+    const auto counts = torch::bincount(v.flatten().to(torch::kLong), {}, C);
+    for (int64_t c = 0; c < C; ++c) present[static_cast<size_t>(c)] = present[static_cast<size_t>(c)] || counts[c].item<int64_t>() > 0;
+  };
+  for (const Frame* fp : in_time_order) {
+    const Frame& f = *fp;
     if (opts.max_frames > 0 && summary.frames >= opts.max_frames) break;
     if (f.label.empty()) continue;  // the viewer compares with the ground truth
     const auto labels = read_occ_labels(m.resolve(f.label), m.label_format, grid.dims(), C, opts.masks);
     nlohmann::json j = {{"index", f.index}, {"timestamp_us", f.timestamp_us}};
     j["gt"] = pack_voxels(labels.semantics, labels.valid, m.free_label);
+    note_classes(labels.semantics);
     summary.gt_voxels += (labels.semantics != m.free_label).sum().item<int64_t>();
     if (!opts.pred_dir.empty()) {
       const auto pred = read_prediction(prediction_path(opts.pred_dir, scene->name, f.index), grid.dims(), C);
       j["pred"] = pack_voxels(pred, labels.valid, m.free_label);
+      note_classes(pred);
       summary.pred_voxels += (pred != m.free_label).sum().item<int64_t>();
     } else {
       j["pred"] = nullptr;
@@ -157,7 +171,9 @@ ViewerSummary write_viewer(const ViewerOptions& opts) {
   if (summary.frames == 0) throw input_error(opts.data.string(), ": scene '", scene->name, "' has no labelled frames");
 
   nlohmann::json classes = nlohmann::json::array();
-  for (int64_t c = 0; c < C; ++c) classes.push_back({{"name", m.classes[c]}, {"color", hex_colour(palette[c])}});
+  for (int64_t c = 0; c < C; ++c) {
+    classes.push_back({{"name", m.classes[c]}, {"color", hex_colour(palette[c])}, {"present", bool(present[c])}});
+  }
   const BuildInfo info = build_info();
   const nlohmann::json data = {
       {"format", "cvtocc-viewer"},

@@ -16,7 +16,7 @@ struct ViewerOptions {
   std::filesystem::path out;       ///< the viewer folder (replaced as a whole once complete)
   std::string scene;               ///< "" = the first scene of `split`
   std::string split = "val";
-  int64_t max_frames = 0;          ///< 0 = every frame of the scene
+  int64_t max_frames = 50;         ///< the first frames of the scene in time order (0 = all)
   std::string method;              ///< shown in the page ("" = none)
   MaskPolicy masks;                ///< the voxels marked observed (the evaluation's valid mask)
   bool images = true;              ///< copy the frames' camera images

@@ -27,13 +27,19 @@
     for (let n = 0; n < out.length; ++n) out[n] = view.getUint32(4 * n, true);
     return out;
   }
-  const frames = data.frames.map((f) => ({ meta: f, gt: decode(f.gt), pred: f.pred ? decode(f.pred) : null }));
-  const hasPred = frames.some((f) => f.pred !== null);
+  // Frames are decoded when first shown (a long scene's data.js holds many volumes).
+  const frames = data.frames.map((f) => ({ meta: f, volumes: null }));
+  function volumes(f) {
+    if (!f.volumes) f.volumes = { gt: decode(f.meta.gt), pred: f.meta.pred ? decode(f.meta.pred) : null };
+    return f.volumes;
+  }
+  const hasPred = data.frames.some((f) => f.pred !== null && f.pred !== undefined);
+  const MODES = ['side', 'gt', 'pred'];
 
   // ---- state -------------------------------------------------------------------------------------------
   const state = {
     frame: Math.min(Math.max(parseInt(params.get('frame') || '0', 10) || 0, 0), frames.length - 1),
-    mode: hasPred ? (params.get('mode') || 'side') : 'gt',
+    mode: hasPred ? (MODES.includes(params.get('mode')) ? params.get('mode') : 'side') : 'gt',
     unobserved: params.get('unobserved') === '1',
     frusta: params.get('frusta') !== '0',
     hidden: new Set(),
@@ -72,6 +78,7 @@
       g.remove(m);
       if (m.isInstancedMesh) m.dispose();
       else if (m.geometry && m.geometry !== cube) m.geometry.dispose();
+      if (m.material && !materials.includes(m.material)) m.material.dispose();
     }
   }
 
@@ -209,13 +216,9 @@
 
   // ---- controls ----------------------------------------------------------------------------------------
   const legend = document.getElementById('legend');
-  const present = new Set();
-  for (const f of frames) {
-    for (const words of [f.gt, f.pred]) if (words) for (const w of words) present.add(w & 31);
-  }
   const countCells = {};
   data.classes.forEach((c, cls) => {
-    if (!present.has(cls) || cls === data.free_label) return;
+    if (!c.present || cls === data.free_label) return;  // classes of no frame shown
     const label = document.createElement('label');
     const box = document.createElement('input');
     box.type = 'checkbox';
@@ -266,11 +269,12 @@
 
   function showFrame() {
     const f = frames[state.frame];
+    const v = volumes(f);
     document.getElementById('frame-label').textContent = `${state.frame + 1} / ${frames.length} (frame ${f.meta.index})`;
-    const gtCounts = buildVolume(views.gt, f.gt);
-    const predCounts = buildVolume(views.pred, f.pred);
+    const gtCounts = buildVolume(views.gt, v.gt);
+    const predCounts = buildVolume(views.pred, v.pred);
     for (const [cls, cell] of Object.entries(countCells)) {
-      cell.textContent = `${gtCounts[cls] || 0}` + (f.pred ? ` / ${predCounts[cls] || 0}` : '');
+      cell.textContent = `${gtCounts[cls] || 0}` + (v.pred ? ` / ${predCounts[cls] || 0}` : '');
     }
     buildEgo(f.meta);
     const strip = document.getElementById('images');
