@@ -152,6 +152,49 @@ TEST(Cli, SynthWritesADatasetThatInspectDataAccepts) {
   EXPECT_NE(r.err.find("1 problem(s) found by --check"), std::string::npos) << r.err;
 }
 
+TEST(Cli, ViewWritesAWholeFolderOrNothing) {
+  const auto dir = cvtocc::test::temp_dir();
+  const auto ds = (dir / "ds").string(), out = (dir / "viewer").string();
+  ASSERT_EQ(run("synth --preset tiny --scenes 2 --frames 2 --out " + ds).code, 0);
+  Result r = run("view --data " + ds + " --out " + out);
+  if (r.code == 2 && r.err.find("no three.js") != std::string::npos) GTEST_SKIP() << r.err;
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("scene 001, 2 frames"), std::string::npos) << r.out;
+  for (const char* f : {"index.html", "viewer.js", "viewer.css", "three.min.js", "LICENSE.three.txt", "data.js"}) {
+    EXPECT_TRUE(std::filesystem::exists(dir / "viewer" / f)) << f;
+  }
+  const std::string data = slurp(dir / "viewer" / "data.js");
+  EXPECT_NE(data.find("\"format\":\"cvtocc-viewer\""), std::string::npos);
+  EXPECT_NE(data.find("\"pred\":null"), std::string::npos);  // ground truth only
+  EXPECT_TRUE(std::filesystem::exists(dir / "viewer" / "images" / "0_FRONT.png"));
+  // An existing folder is kept unless --force.
+  r = run("view --data " + ds + " --out " + out);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("exists (give --force"), std::string::npos) << r.err;
+  // A missing prediction file: one line naming it, and no folder at all.
+  std::filesystem::create_directories(dir / "pred");
+  r = run("view --data " + ds + " --pred-dir " + (dir / "pred").string() + " --out " + (dir / "v2").string());
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(count_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find((dir / "pred" / "001" / "000.npz").string()), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "v2"));
+  // --force replaces the folder as a whole.
+  r = run("view --data " + ds + " --frames 1 --no-images --force --out " + out);
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "viewer" / "images" / "0_FRONT.png"));
+}
+
+TEST(Cli, BenchRayIouReportsFramesPerSecond) {
+  const auto dir = cvtocc::test::temp_dir();
+  const auto ds = (dir / "ds").string();
+  ASSERT_EQ(run("synth --preset tiny --scenes 2 --frames 3 --out " + ds).code, 0);
+  const auto json = dir / "bench.json";
+  Result r = run("bench rayiou --data " + ds + " --json " + json.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("bench rayiou: 3 frames of val (grid 50 x 50 x 8)"), std::string::npos) << r.out;
+  EXPECT_NE(slurp(json).find("\"frames_per_second\""), std::string::npos);
+}
+
 TEST(Cli, SynthValScenesDefaultToThePresetsOwnWithItsSceneCountAndAThirdOtherwise) {
   const auto dir = cvtocc::test::temp_dir();
   // The tiny preset (the demo's data): 32 scenes, the last 8 val.

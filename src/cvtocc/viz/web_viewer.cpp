@@ -91,7 +91,9 @@ void write_bytes(const fs::path& file, const unsigned char* data, std::size_t n)
 
 }  // namespace
 
-ViewerSummary write_viewer(const ViewerOptions& opts) {
+namespace {
+
+ViewerSummary write_viewer_folder(const ViewerOptions& opts) {
   const WebAsset* three = nullptr;
   for (const auto& a : web_assets()) {
     if (std::string(a.name) == "three.min.js") three = &a;
@@ -196,9 +198,26 @@ ViewerSummary write_viewer(const ViewerOptions& opts) {
   summary.bytes = static_cast<int64_t>(js.size());
   write_bytes(root / "data.js", reinterpret_cast<const unsigned char*>(js.data()), js.size());
   for (const auto& a : web_assets()) write_bytes(root / a.name, a.data, a.size);
-  if (opts.overwrite && fs::exists(opts.out)) fs::remove_all(opts.out);  // --force: no stale frames or images
+  // --force: the earlier viewer goes as a whole (no stale frames or images); the staging folder lives inside.
+  for (const auto& e : std::vector<fs::directory_entry>{fs::directory_iterator(opts.out), fs::directory_iterator()}) {
+    if (e.path() != root) fs::remove_all(e.path());
+  }
   staged.commit();
   return summary;
+}
+
+}  // namespace
+
+ViewerSummary write_viewer(const ViewerOptions& opts) {
+  const bool existed = fs::exists(opts.out);
+  try {
+    return write_viewer_folder(opts);
+  } catch (...) {
+    // The folder is staged inside `out`: a failure leaves an `out` that was not there before not there.
+    std::error_code ignored;
+    if (!existed) fs::remove_all(opts.out, ignored);
+    throw;
+  }
 }
 
 }  // namespace cvtocc
