@@ -2,25 +2,17 @@
 // node scripts/viewer_screenshot.mjs work_dirs/demo/viewer docs/viewer.png). Needs scripts/install-deps.sh's
 // Chromium and the npm packages of src/cvtocc/viz/web.
 //   node scripts/viewer_screenshot.mjs VIEWER_DIR OUT.png [QUERY, e.g. "frame=10&mode=side"]
-import fs from 'node:fs';
-import { createRequire } from 'node:module';
 import path from 'node:path';
-import { fileURLToPath, pathToFileURL } from 'node:url';
+import { pathToFileURL } from 'node:url';
+
+import { launchChromium } from '../src/cvtocc/viz/web/headless_chromium.mjs';
 
 const [viewer, out, query = ''] = process.argv.slice(2);
 if (!viewer || !out) {
   console.error('usage: node scripts/viewer_screenshot.mjs VIEWER_DIR OUT.png [QUERY]');
   process.exit(2);
 }
-const root = path.dirname(path.dirname(fileURLToPath(import.meta.url)));
-const require = createRequire(path.join(root, 'src/cvtocc/viz/web/package.json'));
-const { chromium } = require('playwright-core');
-const executablePath = process.env.CHROMIUM ||
-    (fs.existsSync('/usr/lib/chromium/chromium') ? '/usr/lib/chromium/chromium' : '/usr/bin/chromium');
-const browser = await chromium.launch({
-  executablePath,
-  args: ['--headless=new', '--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
-});
+const browser = await launchChromium();
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
   const errors = [];

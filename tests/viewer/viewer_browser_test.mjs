@@ -5,19 +5,17 @@
 //   node viewer_browser_test.mjs CVTOCC_BINARY SOURCE_DIR WORK_DIR
 import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
-import { createRequire } from 'node:module';
 import path from 'node:path';
 import { pathToFileURL } from 'node:url';
+
+import { launchChromium, requireWeb } from '../../src/cvtocc/viz/web/headless_chromium.mjs';
 
 const [cvtocc, sourceDir, work] = process.argv.slice(2);
 if (!cvtocc || !sourceDir || !work) {
   console.error('usage: node viewer_browser_test.mjs CVTOCC_BINARY SOURCE_DIR WORK_DIR');
   process.exit(2);
 }
-const webDir = path.join(sourceDir, 'src/cvtocc/viz/web');
-const require = createRequire(path.join(webDir, 'package.json'));
-const { chromium } = require('playwright-core');
-const { PNG } = require('pngjs');
+const { PNG } = requireWeb('pngjs');
 
 function fail(message) {
   console.error('FAIL: ' + message);
@@ -65,13 +63,7 @@ const rgb = (cls) => {
   return [1, 3, 5].map((i) => parseInt(h.slice(i, i + 2), 16));
 };
 
-// Debian's /usr/bin/chromium is a shell wrapper around the binary; the binary itself is enough here.
-const executablePath = process.env.CHROMIUM ||
-    (fs.existsSync('/usr/lib/chromium/chromium') ? '/usr/lib/chromium/chromium' : '/usr/bin/chromium');
-const browser = await chromium.launch({
-  executablePath,
-  args: ['--headless=new', '--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
-});
+const browser = await launchChromium();
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
   const errors = [];
