@@ -51,7 +51,7 @@ cvtocc_add_test_suite(synth_tests
 
 cvtocc_add_test_suite(ops_tests
   SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
-          ops/conv3d_depth_slices_test.cpp
+          ops/conv3d_depth_slices_test.cpp ops/op_dispatch_test.cpp
   DEPENDS cvtocc::ops LABELS op)
 
 # Paper-scale agreement of the ops (label slow: `make test-all`, not the everyday run).

@@ -1,6 +1,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 
 #include "cvtocc/core/large_tensor.h"
+#include "cvtocc/ops/op_dispatch.h"
 
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
@@ -373,8 +374,9 @@ torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tens
                                  const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
                                  const torch::Tensor& origins, SampleMask mask) {
   check(volumes, curr_to_frame, scales, grid, slots, origins);
-  TORCH_CHECK(volumes.device().is_cpu(), "cost_volume_sample: this build has the CPU kernel only; use "
-              "cost_volume_sample_reference for ", volumes.device(), " tensors");
+  if (dispatch_op("cost_volume_sample", volumes.device()) == OpPath::Reference) {
+    return cost_volume_sample_reference(volumes, curr_to_frame, scales, grid, slots, origins, mask);
+  }
   std::vector<double> range(grid.range().begin(), grid.range().end());
   std::vector<double> voxel(grid.voxel_size().begin(), grid.voxel_size().end());
   // autograd::Function wants defined tensors: "no origins" travels as an empty one.

@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "cvtocc/ops/bilinear_taps.h"
+#include "cvtocc/ops/op_dispatch.h"
 
 namespace cvtocc::ops {
 
@@ -184,6 +185,9 @@ torch::Tensor modulated_deform_conv2d(const torch::Tensor& input, const torch::T
                                       const DeformConvOptions& opts) {
   TORCH_CHECK(weight.dim() == 4 && weight.size(1) == input.size(1),
               "modulated_deform_conv2d: expected weight (C_out, ", input.size(1), ", kh, kw), got ", weight.sizes());
+  if (dispatch_op("modulated_deform_conv2d", input.device()) == OpPath::Reference) {
+    return modulated_deform_conv2d_reference(input, offset, mask, weight, bias, opts);
+  }
   const auto col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
   const Geometry g = geometry_of(input, weight.size(2), weight.size(3), opts);
   return columns_to_output(col, weight, bias, g.N, g.Ho, g.Wo);

@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "cvtocc/ops/bilinear_taps.h"
+#include "cvtocc/ops/op_dispatch.h"
 
 namespace cvtocc::ops {
 
@@ -155,8 +156,9 @@ torch::Tensor ms_deform_attn(const torch::Tensor& value, const torch::Tensor& sp
                              const torch::Tensor& level_start_index, const torch::Tensor& sampling_locations,
                              const torch::Tensor& attention_weights) {
   check_inputs(value, spatial_shapes, level_start_index, sampling_locations, attention_weights);
-  TORCH_CHECK(value.device().is_cpu(), "ms_deform_attn: the direct kernel runs on the CPU; use "
-              "ms_deform_attn_reference for ", value.device(), " tensors");
+  if (dispatch_op("ms_deform_attn", value.device()) == OpPath::Reference) {
+    return ms_deform_attn_reference(value, spatial_shapes, level_start_index, sampling_locations, attention_weights);
+  }
   return MsDeformAttnFunction::apply(value, spatial_shapes, level_start_index, sampling_locations, attention_weights);
 }
 
