@@ -163,6 +163,9 @@ TEST(Cli, ViewWritesAWholeFolderOrNothing) {
   for (const char* f : {"index.html", "viewer.js", "viewer.css", "three.min.js", "LICENSE.three.txt", "data.js"}) {
     EXPECT_TRUE(std::filesystem::exists(dir / "viewer" / f)) << f;
   }
+  for (const char* f : {"index.html", "viewer.js", "viewer.css"}) {  // the page as in the sources, byte for byte
+    EXPECT_EQ(slurp(dir / "viewer" / f), slurp(std::filesystem::path(CVTOCC_SOURCE_DIR) / "src/cvtocc/viz/web" / f)) << f;
+  }
   const std::string data = slurp(dir / "viewer" / "data.js");
   EXPECT_NE(data.find("\"format\":\"cvtocc-viewer\""), std::string::npos);
   EXPECT_NE(data.find("\"pred\":null"), std::string::npos);  // ground truth only
