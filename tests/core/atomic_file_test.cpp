@@ -116,6 +116,20 @@ TEST(StagedFolder, CommitMovesEveryFileIntoPlaceAndKeepsOthers) {
   EXPECT_EQ(count_files(out), 4u);
 }
 
+TEST(StagedFolder, CommitReplacingKeepsOnlyTheStagedFiles) {
+  const auto dir = test::temp_dir();
+  const fs::path out = dir / "viewer";
+  fs::create_directories(out / "images");
+  std::ofstream(out / "images" / "old.png") << "old";
+  std::ofstream(out / "data.js") << "old";
+  StagedFolder staged(out);
+  write_text_atomically(staged.path() / "data.js", "new");
+  staged.commit(/*replace_existing=*/true);
+  EXPECT_FALSE(fs::exists(out / "images"));
+  EXPECT_EQ(read_text_file(out / "data.js"), "new");
+  EXPECT_EQ(count_files(out), 1u);
+}
+
 TEST(StagedFolder, AFailureBeforeTheCommitLeavesNothingAndAKilledOneIsCleanedUp) {
   const auto dir = test::temp_dir();
   const fs::path out = dir / "pred";

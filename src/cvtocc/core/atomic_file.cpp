@@ -104,9 +104,14 @@ void move_tree(const fs::path& from, const fs::path& to) {
 }
 }  // namespace
 
-void StagedFolder::commit() {
+void StagedFolder::commit(bool replace_existing) {
   CVTOCC_INTERNAL_CHECK(!committed_, "StagedFolder::commit called twice");
   try {
+    if (replace_existing) {
+      for (const auto& e : std::vector<fs::directory_entry>{fs::directory_iterator(final_), fs::directory_iterator()}) {
+        if (e.path() != staging_) fs::remove_all(e.path());
+      }
+    }
     move_tree(staging_, final_);
     for (const auto& e : fs::recursive_directory_iterator(staging_)) {
       if (!e.is_directory()) {

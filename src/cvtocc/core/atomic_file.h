@@ -23,7 +23,8 @@ void remove_stale_temporaries(const std::filesystem::path& dir, const std::strin
 
 /// A folder of outputs written file by file and published only when all of it is written: the files go to a
 /// hidden folder inside it, `final/.cvtocc-partial-<pid>` (path()), and commit() moves them into `final` (files
-/// already there under other names are kept, same names are replaced). Without commit() (an exception) the
+/// already there under other names are kept, same names are replaced; commit(true) first removes everything
+/// else `final` holds, so it ends up holding exactly the staged files). Without commit() (an exception) the
 /// destructor removes the partial folder and `final` holds what it held before (it is created if it did not
 /// exist); a killed process's partial folder is removed by the next StagedFolder of the same destination.
 class StagedFolder {
@@ -34,7 +35,8 @@ class StagedFolder {
   StagedFolder& operator=(const StagedFolder&) = delete;
   /// Where to write the files.
   const std::filesystem::path& path() const { return staging_; }
-  void commit();
+  /// Moves the staged files into place; `replace_existing` removes the rest of `final` first.
+  void commit(bool replace_existing = false);
 
  private:
   std::filesystem::path final_, staging_;

@@ -1,5 +1,6 @@
 #include "cvtocc/data/dataset_stats.h"
 
+#include <algorithm>
 #include <cmath>
 #include <iomanip>
 #include <limits>
@@ -10,6 +11,15 @@
 #include "cvtocc/data/image_pipeline.h"
 
 namespace cvtocc {
+
+std::vector<const Frame*> frames_in_time_order(const Scene& scene) {
+  std::vector<const Frame*> frames;
+  for (const Frame& f : scene.frames) frames.push_back(&f);
+  std::stable_sort(frames.begin(), frames.end(), [](const Frame* a, const Frame* b) {
+    return a->timestamp_us != b->timestamp_us ? a->timestamp_us < b->timestamp_us : a->index < b->index;
+  });
+  return frames;
+}
 
 double scene_speed(const Scene& scene) {
   if (scene.frames.empty()) return 0.0;

@@ -10,6 +10,9 @@
 
 namespace cvtocc {
 
+/// The scene's frames in time order (timestamp, then frame index), whatever order the manifest lists them in.
+std::vector<const Frame*> frames_in_time_order(const Scene& scene);
+
 /// Net start-to-end displacement of a scene divided by its frame count, in metres per frame: the speed of
 /// the official condition benchmark (spec §5.3). 0 for an empty scene.
 double scene_speed(const Scene& scene);

@@ -188,11 +188,7 @@ std::string report_markdown(const nlohmann::json& r) {
   md << "\n\n| mIoU | Non-Free | Free | " << nb << " | " << fb << " | Fast | Slow | non-free mIoU |";
   std::vector<std::string> thresholds;
   if (rays) {
-    for (const auto& t : r["ray_iou"]["protocol"]["thresholds_m"]) {
-      char key[32];
-      std::snprintf(key, sizeof(key), "rayiou@%g", t.get<double>());  // the keys RayIouEvaluator::json writes
-      thresholds.emplace_back(key);
-    }
+    for (const auto& t : r["ray_iou"]["protocol"]["thresholds_m"]) thresholds.push_back(ray_iou_key(t.get<double>()));
     md << " RayIoU |";
     for (const auto& k : thresholds) md << " RayIoU" << k.substr(6) << " |";
   }

@@ -10,6 +10,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/dataset_stats.h"
 
 namespace cvtocc {
 
@@ -108,16 +109,12 @@ std::vector<Vec3> ray_directions(const std::vector<double>& pitches) {
 }
 
 std::vector<Vec3> ray_origins(const Scene& scene, int64_t frame_index, const VoxelGrid& grid, const RayProtocol& p) {
-  std::vector<const Frame*> frames;
+  const std::vector<const Frame*> frames = frames_in_time_order(scene);
   const Frame* ref = nullptr;
-  for (const Frame& f : scene.frames) {
-    frames.push_back(&f);
-    if (f.index == frame_index) ref = &f;
+  for (const Frame* f : frames) {
+    if (f->index == frame_index) ref = f;
   }
   if (ref == nullptr) throw input_error("scene '", scene.name, "': no frame ", frame_index, " for the RayIoU origins");
-  std::sort(frames.begin(), frames.end(), [](const Frame* a, const Frame* b) {
-    return a->timestamp_us != b->timestamp_us ? a->timestamp_us < b->timestamp_us : a->index < b->index;
-  });
   const RigidTransform global2ref = ref->ego2global.inverse();
   const auto& r = grid.range();
   std::vector<Vec3> kept;
@@ -141,9 +138,10 @@ std::vector<Vec3> ray_origins(const Scene& scene, int64_t frame_index, const Vox
   return out;
 }
 
-RayHit cast_ray(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_label, const Vec3& origin,
-                const Vec3& dir) {
-  const GridBox b(grid);
+namespace {
+// cast_ray's DDA on a grid's box, built once per frame by ray_counts rather than once per ray.
+RayHit cast_through(const GridBox& b, const uint8_t* semantics, int64_t free_label, const Vec3& origin,
+                    const Vec3& dir) {
   const double o[3] = {origin.x, origin.y, origin.z}, d[3] = {dir.x, dir.y, dir.z};
   double t0, t1;
   if (!slab(o, d, b.lo, b.hi, t0, t1) || t1 <= 0) return miss(free_label, 0.0);
@@ -191,6 +189,12 @@ RayHit cast_ray(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_la
     }
   }
   return miss(free_label, t1);
+}
+}  // namespace
+
+RayHit cast_ray(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_label, const Vec3& origin,
+                const Vec3& dir) {
+  return cast_through(GridBox(grid), semantics, free_label, origin, dir);
 }
 
 RayHit cast_ray_reference(const VoxelGrid& grid, const uint8_t* semantics, int64_t free_label, const Vec3& origin,
@@ -282,15 +286,16 @@ RayCounts ray_counts(const VoxelGrid& grid, const torch::Tensor& gt, const torch
   RayCounts total(C, T);
   total.origins = static_cast<int64_t>(origins.size());
   std::mutex merge;
+  const GridBox box(grid);
   const auto D = static_cast<int64_t>(directions.size());
   at::parallel_for(0, static_cast<int64_t>(origins.size()) * D, 2048, [&](int64_t r0, int64_t r1) {
     RayCounts local(C, T);
     for (int64_t r = r0; r < r1; ++r) {
       const Vec3& o = origins[static_cast<size_t>(r / D)];
       const Vec3& d = directions[static_cast<size_t>(r % D)];
-      const RayHit hg = cast_ray(grid, gp, free_label, o, d);
+      const RayHit hg = cast_through(box, gp, free_label, o, d);
       if (hg.voxel < 0 || (fp != nullptr && !fp[hg.voxel])) continue;
-      const RayHit hp = cast_ray(grid, qp, free_label, o, d);
+      const RayHit hp = cast_through(box, qp, free_label, o, d);
       ++local.rays;
       ++local.gt[static_cast<size_t>(hg.label)];
       ++local.pred[static_cast<size_t>(hp.label)];
@@ -354,12 +359,13 @@ void RayIouEvaluator::add(const std::string& scene, int64_t frame_index, const t
 namespace {
 nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
 
-std::string threshold_key(double t) {
+}  // namespace
+
+std::string ray_iou_key(double threshold) {
   char buf[32];
-  std::snprintf(buf, sizeof(buf), "rayiou@%g", t);
+  std::snprintf(buf, sizeof(buf), "rayiou@%g", threshold);
   return buf;
 }
-}  // namespace
 
 nlohmann::json RayIouEvaluator::json(const std::vector<int64_t>& averaged_classes) const {
   const auto s = ray_iou_scores(counts_, averaged_classes);
@@ -381,7 +387,7 @@ nlohmann::json RayIouEvaluator::json(const std::vector<int64_t>& averaged_classe
   j["rays"] = counts_.rays;
   j["rayiou"] = number_or_null(s.rayiou);
   nlohmann::json at = nlohmann::json::object();
-  for (size_t t = 0; t < p.thresholds.size(); ++t) at[threshold_key(p.thresholds[t])] = number_or_null(s.mean[t]);
+  for (size_t t = 0; t < p.thresholds.size(); ++t) at[ray_iou_key(p.thresholds[t])] = number_or_null(s.mean[t]);
   j["at_threshold"] = at;
   std::vector<std::string> names;
   for (int64_t c : averaged_classes) names.push_back(manifest_.classes[static_cast<size_t>(c)]);
@@ -390,7 +396,7 @@ nlohmann::json RayIouEvaluator::json(const std::vector<int64_t>& averaged_classe
   for (size_t c = 0; c < manifest_.classes.size(); ++c) {
     if (static_cast<int64_t>(c) == manifest_.free_label) continue;
     nlohmann::json row = nlohmann::json::object();
-    for (size_t t = 0; t < p.thresholds.size(); ++t) row[threshold_key(p.thresholds[t])] = number_or_null(s.iou[t][c]);
+    for (size_t t = 0; t < p.thresholds.size(); ++t) row[ray_iou_key(p.thresholds[t])] = number_or_null(s.iou[t][c]);
     row["gt_rays"] = counts_.gt[c];
     row["pred_rays"] = counts_.pred[c];
     per_class[manifest_.classes[c]] = row;

@@ -95,6 +95,9 @@ struct RayIouScores {
 };
 RayIouScores ray_iou_scores(const RayCounts& c, const std::vector<int64_t>& averaged_classes);
 
+/// The key of RayIoU at `threshold` metres in reports and run records: "rayiou@2" for 2 m.
+std::string ray_iou_key(double threshold);
+
 /// RayIoU over a split: add() every labelled frame, json() for the report.
 class RayIouEvaluator {
  public:

@@ -9,6 +9,7 @@
 
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/eval/ray_iou.h"
 #include "cvtocc/experiments/aggregate.h"
 #include "cvtocc/viz/charts.h"
 #include "cvtocc/viz/renders.h"
@@ -57,10 +58,9 @@ std::vector<Column> split_columns(bool ray_iou) {
   std::vector<Column> cols = {{"mIoU", "miou"},          {"Non-Free", "occupied_iou"}, {"Free", "free_iou"},
                               {"[0, 20] m", "near_miou"}, {"[20, 40] m", "far_miou"},   {"Fast", "fast_miou"},
                               {"Slow", "slow_miou"}};
-  if (ray_iou) {
-    for (const char* m : {"rayiou", "rayiou@1", "rayiou@2", "rayiou@4"}) {
-      cols.push_back({std::string("RayIoU") + (m[6] == '@' ? m + 6 : ""), m});
-    }
+  if (ray_iou) {  // the default thresholds' columns (1, 2, 4 m)
+    cols.push_back({"RayIoU", "rayiou"});
+    for (double t : RayIouConfig{}.thresholds) cols.push_back({"RayIoU" + ray_iou_key(t).substr(6), ray_iou_key(t)});
   }
   return cols;
 }

@@ -1,6 +1,5 @@
 #include "cvtocc/viz/web_viewer.h"
 
-#include <algorithm>
 #include <cstdio>
 #include <fstream>
 
@@ -10,6 +9,7 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/runtime.h"
+#include "cvtocc/data/dataset_stats.h"
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/infer/prediction_files.h"
@@ -127,17 +127,12 @@ ViewerSummary write_viewer_folder(const ViewerOptions& opts) {
   ViewerSummary summary;
   summary.scene = scene->name;
   nlohmann::json frames = nlohmann::json::array();
-  std::vector<const Frame*> in_time_order;
-  for (const Frame& f : scene->frames) in_time_order.push_back(&f);
-  std::stable_sort(in_time_order.begin(), in_time_order.end(), [](const Frame* a, const Frame* b) {
-    return a->timestamp_us != b->timestamp_us ? a->timestamp_us < b->timestamp_us : a->index < b->index;
-  });
   std::vector<bool> present(static_cast<size_t>(C), false);
   const auto note_classes = [&](const torch::Tensor& v) {
     const auto counts = torch::bincount(v.flatten().to(torch::kLong), {}, C);
     for (int64_t c = 0; c < C; ++c) present[static_cast<size_t>(c)] = present[static_cast<size_t>(c)] || counts[c].item<int64_t>() > 0;
   };
-  for (const Frame* fp : in_time_order) {
+  for (const Frame* fp : frames_in_time_order(*scene)) {
     const Frame& f = *fp;
     if (opts.max_frames > 0 && summary.frames >= opts.max_frames) break;
     if (f.label.empty()) continue;  // the viewer compares with the ground truth
@@ -198,11 +193,7 @@ ViewerSummary write_viewer_folder(const ViewerOptions& opts) {
   summary.bytes = static_cast<int64_t>(js.size());
   write_bytes(root / "data.js", reinterpret_cast<const unsigned char*>(js.data()), js.size());
   for (const auto& a : web_assets()) write_bytes(root / a.name, a.data, a.size);
-  // --force: the earlier viewer goes as a whole (no stale frames or images); the staging folder lives inside.
-  for (const auto& e : std::vector<fs::directory_entry>{fs::directory_iterator(opts.out), fs::directory_iterator()}) {
-    if (e.path() != root) fs::remove_all(e.path());
-  }
-  staged.commit();
+  staged.commit(/*replace_existing=*/true);  // --force: the earlier viewer goes as a whole, no stale frames
   return summary;
 }
 
@@ -213,7 +204,7 @@ ViewerSummary write_viewer(const ViewerOptions& opts) {
   try {
     return write_viewer_folder(opts);
   } catch (...) {
-    // The folder is staged inside `out`: a failure leaves an `out` that was not there before not there.
+    // StagedFolder creates `out` to stage inside it: a failed first write leaves no empty viewer folder.
     std::error_code ignored;
     if (!existed) fs::remove_all(opts.out, ignored);
     throw;
