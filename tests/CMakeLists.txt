@@ -4,20 +4,25 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # cvtocc_add_test_suite(NAME SOURCES ... DEPENDS ... LABELS ...)
+# ENVIRONMENT: VAR=value pairs set for every test of the suite.
 function(cvtocc_add_test_suite name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;DEPENDS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPENDS;LABELS;ENVIRONMENT" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_DEPENDS} GTest::gtest GTest::gtest_main cvtocc_warnings)
   target_compile_definitions(${name} PRIVATE CVTOCC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                              CVTOCC_TEST_TMP="${CMAKE_BINARY_DIR}/test-tmp")
   cvtocc_use_pch(${name})
-  gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" DISCOVERY_TIMEOUT 60)
+  if(ARG_ENVIRONMENT)
+    gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" ENVIRONMENT "${ARG_ENVIRONMENT}" DISCOVERY_TIMEOUT 60)
+  else()
+    gtest_discover_tests(${name} PROPERTIES LABELS "${ARG_LABELS}" DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()
 
 cvtocc_add_test_suite(core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/progress_test.cpp core/atomic_file_test.cpp
           core/runtime_test.cpp core/random_test.cpp core/large_tensor_test.cpp core/subprocess_test.cpp
-          core/op_profile_test.cpp
+          core/op_profile_test.cpp core/device_test.cpp
   DEPENDS cvtocc::core LABELS unit)
 
 cvtocc_add_test_suite(geometry_tests
@@ -51,8 +56,11 @@ cvtocc_add_test_suite(synth_tests
 
 cvtocc_add_test_suite(ops_tests
   SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
-          ops/conv3d_depth_slices_test.cpp ops/op_dispatch_test.cpp
-  DEPENDS cvtocc::ops LABELS op)
+          ops/conv3d_depth_slices_test.cpp ops/op_dispatch_test.cpp ops/op_device_test.cpp
+  DEPENDS cvtocc::ops LABELS op
+  # OpOnDevice.*: the ops on a device of their own, LibTorch's lazy-tensor device (TorchScript backend, which
+  # computes on the CPU but refuses a CPU operand); scripts/gpu-check.sh runs them with CVTOCC_TEST_DEVICE=cuda.
+  ENVIRONMENT CVTOCC_TEST_DEVICE=lazy)
 
 # Paper-scale agreement of the ops (label slow: `make test-all`, not the everyday run).
 cvtocc_add_test_suite(ops_paper_scale_tests

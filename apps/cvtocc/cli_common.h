@@ -5,6 +5,7 @@
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <c10/core/Device.h>
 
 #include <nlohmann/json_fwd.hpp>
 
@@ -19,6 +20,8 @@ struct GlobalOptions {
   int threads = 0;                 ///< intra-op threads; 0 = all cores
   std::string log_level = "info";  ///< trace | debug | info | warn | error | off
   uint64_t seed = 0;               ///< seed of every random generator a command uses
+  std::string device = "cpu";      ///< --device as given: cpu | cuda | cuda:N | auto
+  c10::Device compute_device{c10::kCPU};  ///< --device resolved (core/device.h), before any callback runs
   bool version = false;
 };
 

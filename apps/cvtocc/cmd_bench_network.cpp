@@ -10,6 +10,7 @@
 
 #include "cli_common.h"
 #include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/geometry/line_of_sight.h"
 #include "cvtocc/models/occupancy_network.h"
@@ -90,15 +91,18 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     const auto scales = round_scales_to_float32(default_line_of_sight_scales());
     const int64_t S = static_cast<int64_t>(scales.size());
     const int64_t out_bytes = T * S * C * Z * H * W * 4, in_bytes = T * C * Z * H * W * 4;
+    const auto dev = globals.compute_device;  // peaks are the host's resident memory (device memory is not read)
     auto measure = [&](const std::function<torch::Tensor(const torch::Tensor&, const torch::Tensor&)>& f) {
       Measured m;
       for (int r = 0; r < repeat; ++r) {
         const int64_t base = current_rss_bytes();
         reset_peak_rss();
-        const auto volumes = torch::randn({T, C, Z, H, W});
+        const auto volumes = torch::randn({T, C, Z, H, W}).to(dev);
         const auto rel = relative_transforms(driving_poses(T, 1.0));
+        synchronize(dev);
         const auto t0 = Clock::now();
         const auto out = f(volumes, rel);
+        synchronize(dev);
         m.add(seconds_since(t0), peak_rss_bytes() - base);
       }
       return m;
@@ -116,21 +120,23 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       torch::AutoGradMode grad_mode(true);
       back = Measured{};
       for (int r = 0; r < repeat; ++r) {
-        const auto volumes = torch::randn({T, C, Z, H, W}).requires_grad_();
+        const auto volumes = torch::randn({T, C, Z, H, W}).to(dev).requires_grad_();
         const auto rel = relative_transforms(driving_poses(T, 1.0));
         const auto out = ops::cost_volume_sample(volumes, rel, scales, grid, T);
         const auto grad = torch::randn_like(out);  // as dense as the gradient TemporalNet hands back
         const int64_t base = current_rss_bytes();
         reset_peak_rss();
+        synchronize(dev);
         const auto t0 = Clock::now();
         out.backward(grad);
+        synchronize(dev);
         back->add(seconds_since(t0), peak_rss_bytes() - base);
       }
     }
     // Agreement on one shared input (after the timed runs, so their peaks stay separate).
     std::optional<double> max_diff;
     if (op && ref) {
-      const auto volumes = torch::randn({T, C, Z, H, W});
+      const auto volumes = torch::randn({T, C, Z, H, W}).to(dev);
       const auto rel = relative_transforms(driving_poses(T, 1.0));
       max_diff = (ops::cost_volume_sample(volumes, rel, scales, grid, T) -
                   ops::cost_volume_sample_reference(volumes, rel, scales, grid, T)).abs().max().item<double>();
@@ -142,21 +148,24 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       mo.slots = T;
       CostVolumeFusion module(mo);
       module->eval();
+      module->to(dev);
       mod = Measured{};
       for (int r = 0; r < repeat; ++r) {
         const int64_t base = current_rss_bytes();
         reset_peak_rss();
-        const auto bev = torch::randn({T, H * W, C * Z});
+        const auto bev = torch::randn({T, H * W, C * Z}).to(dev);
         const auto poses = driving_poses(T, 1.0);
+        synchronize(dev);
         const auto t0 = Clock::now();
         const auto out = module->forward(bev, poses);
+        synchronize(dev);
         mod->add(seconds_since(t0), peak_rss_bytes() - base);
       }
     }
     const BuildInfo info = build_info();
-    std::printf("bench cost-volume --preset %s: grid %lldx%lldx%lld, %lld frames x %lld scales x %lld channels; %d threads\n",
+    std::printf("bench cost-volume --preset %s: grid %lldx%lldx%lld, %lld frames x %lld scales x %lld channels; %d threads, on %s\n",
                 cv->preset.c_str(), (long long)W, (long long)H, (long long)Z, (long long)T, (long long)S, (long long)C,
-                info.threads);
+                info.threads, device_name(dev).c_str());
     std::printf("  inputs %.1f MiB, output %.1f MiB (bound for the op: (inputs + output) x 1.1 = %.1f MiB)\n",
                 mib(in_bytes), mib(out_bytes), mib(in_bytes + out_bytes) * 1.1);
     std::printf("  %-34s %11s %11s %14s   (%d runs)\n", "", "first run", "fastest", "peak", repeat);
@@ -173,6 +182,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     if (max_diff) std::printf("  op max |diff| vs reference: %.3g\n", *max_diff);
     if (!cv->json.empty()) {
       nlohmann::json j = {{"bench", "cost-volume"}, {"preset", cv->preset}, {"threads", info.threads},
+                          {"device", device_name(dev)},
                           {"input_bytes", in_bytes}, {"output_bytes", out_bytes},
                           {"cvtocc", info.version + " " + info.commit}};
       const auto put = [&](const char* name, const std::optional<Measured>& m) {
@@ -215,14 +225,16 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     torch::NoGradGuard no_grad;
     const int64_t base = current_rss_bytes();
     reset_peak_rss();
+    const auto dev = globals.compute_device;
     OccupancyNetwork net(cfg.model, cfg.grid);
     net->eval();
     net->set_fast_paths(!mo->plain_paths);
+    net->to(dev);
     const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
-    const auto images = torch::rand({N, 3, H, W}) * 255;
+    const auto images = (torch::rand({N, 3, H, W}) * 255).to(dev);
     const auto ego2img = rig_ego2img(N, H, W);
     const int64_t hist = mo->history && cfg.model.fusion.kind != FusionKind::None ? cfg.model.fusion.slots - 1 : 0;
-    const auto history = torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1;
+    const auto history = (torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1).to(dev);
     const auto poses = driving_poses(hist + 1, 1.0);
     const int64_t model_bytes = peak_rss_bytes() - base;
     std::map<std::string, double> best{{"backbone+neck", 1e300}, {"encoder", 1e300}, {"temporal_fusion", 1e300},
@@ -232,8 +244,10 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     // aligned TSA input, the camera-centre line of sight and the copies control included).
     net->set_stage_timing(true);
     for (int it = 0; it <= mo->iters; ++it) {  // iteration 0 warms up
+      synchronize(dev);
       const auto t0 = Clock::now();
       const auto out = net->forward(images, ego2img, H, W, history, poses);
+      synchronize(dev);
       const double total = seconds_since(t0);
       if (it > 0) {
         for (const auto& [name, s] : out.stage_seconds) best[name] = std::min(best[name], s);
@@ -254,7 +268,9 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                 mo->config.file.c_str(), (long long)N, (long long)H, (long long)W, (long long)net->grid().size_x(),
                 (long long)net->grid().size_y(), (long long)net->grid().size_z(),
                 enum_name(cfg.model.fusion.kind, fusion_kind_names()), (long long)hist, info.threads);
+    if (!dev.is_cpu()) std::printf("  on %s (the peaks below are the host's memory)\n", device_name(dev).c_str());
     nlohmann::json j = {{"bench", "model"}, {"config", mo->config.file}, {"threads", info.threads},
+                        {"device", device_name(dev)},
                         {"fast_paths", !mo->plain_paths},
                         {"input_size", cfg.model.input_size}, {"history_frames", hist},
                         {"cvtocc", info.version + " " + info.commit}};

@@ -15,6 +15,7 @@
 #include <torch/torch.h>
 
 #include "cli_common.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/op_profile.h"
 #include "cvtocc/core/runtime.h"
@@ -147,6 +148,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       mode->net = OccupancyNetwork(cfg.model, cfg.grid);
       mode->net->reset_parameters();
       mode->net->set_fast_paths(fast_paths);
+      mode->net->to(globals.compute_device);  // training_step moves each sample there
       mode->optimizer = std::make_unique<AdamW>(parameter_groups(*mode->net, cfg.train.optimizer.backbone_lr_mult),
                                                 cfg.train.optimizer);
       mode->optimizer->set_fused(fast_paths);
@@ -209,10 +211,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const BuildInfo info = build_info();
     nlohmann::json j_ratio;
     std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, fusion %s; "
-                "%d threads\n",
+                "%d threads, on %s\n",
                 opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
                 (long long)cfg.model.input_size[0], (long long)cfg.model.input_size[1],
-                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads);
+                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads,
+                device_name(globals.compute_device).c_str());
     std::printf("  %-22s %6s %8s %8s %8s %8s %8s %8s %8s\n", "history BEVs", "steps", "step s", "steps/s", "data",
                 "history", "forward", "backward", "optim");
     const auto row = [](const std::string& name, const SplitSums& s) {
@@ -240,7 +243,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                 static_cast<double>(peak) / (1 << 20), plain ? ", both networks held" : "");
     nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
                         {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
-                        {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit}};
+                        {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit},
+                        {"device", device_name(globals.compute_device)}};
     for (const auto& [h, s] : by_history) j["by_history_frames"][std::to_string(h)] = s.mean_json();
     if (plain) {
       j["plain_paths"] = plain->all.mean_json();

@@ -7,7 +7,7 @@
 
 namespace cvtocc::cli {
 
-void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
+void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
   struct Options {
     ConfigOptions config;
     std::string data, out, ckpt, pred_dir, method;
@@ -33,7 +33,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
                   "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
                   "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
       ->delimiter(',');
-  cmd->callback([opts]() {
+  cmd->callback([opts, &globals]() {
     if (!opts->ckpt.empty() && opts->config.file.empty()) {
       throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
     }
@@ -48,6 +48,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& /*globals*/) {
     e.method = opts->method;
     e.save_predictions = opts->save_predictions;
     e.decision_sweep = opts->decision_sweep;
+    e.device = globals.compute_device;
     if (!e.decision_sweep.empty() && e.weights.empty()) {
       throw usage_error("eval --decision-sweep: needs --ckpt (prediction files carry no logits)");
     }

@@ -54,6 +54,7 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
       auto o = opts->runner;
       o.cvtocc = current_executable();
       o.threads = globals.threads;
+      o.device = globals.device;
       const auto s = experiments::run_grid(grid, o);
       const std::string work = o.dry_run ? std::to_string(s.planned - s.skipped) + " to run"
                                          : std::to_string(s.ran) + " run now (" + std::to_string(s.resumed) + " resumed)";
@@ -117,6 +118,7 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
       auto o = opts->runner;
       o.cvtocc = current_executable();
       o.threads = globals.threads;
+      o.device = globals.device;
       const auto s = experiments::refresh_records(grid, o);
       for (const auto& line : s.refused) std::fprintf(stderr, "%s\n", line.c_str());
       std::printf("%s tier %s: %d records refreshed, %d unchanged, %d without their run folder and report, %zu "

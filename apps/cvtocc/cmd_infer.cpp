@@ -6,7 +6,7 @@
 
 namespace cvtocc::cli {
 
-void register_infer_command(CLI::App& app, const GlobalOptions& /*globals*/) {
+void register_infer_command(CLI::App& app, const GlobalOptions& globals) {
   struct Options {
     ConfigOptions config;
     std::string data, ckpt, out, split = "val", scene;
@@ -19,11 +19,12 @@ void register_infer_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   cmd->add_option("-o,--out", opts->out, "output folder: <scene>/<frame>.npz, latency.jsonl, summary.json")->required();
   cmd->add_option("--split", opts->split, "manifest split to stream");
   cmd->add_option("--scene", opts->scene, "only this scene; default: every scene of the split");
-  cmd->callback([opts]() {
+  cmd->callback([opts, &globals]() {
     const ExperimentConfig cfg = opts->config.resolve();
     InferOptions o;
     o.data = opts->data;
     o.weights = opts->ckpt;
+    o.device = globals.compute_device;
     o.out = opts->out;
     o.split = opts->split;
     o.scene = opts->scene;

@@ -38,6 +38,7 @@ void register_run_module_command(CLI::App& app, const GlobalOptions& globals) {
     StageRunOptions ro;
     ro.grad = opts->grad;
     ro.train = opts->train;
+    ro.device = globals.compute_device;
     const auto out = run_stage(cfg, opts->module, inputs, opts->inputs, weights, opts->weights, ro);
     save_safetensors(opts->out, out, {{"stage", opts->module}, {"config", opts->config.file}});
     for (const auto& [k, v] : out) std::cout << k << ' ' << v.sizes() << ' ' << v.scalar_type() << '\n';

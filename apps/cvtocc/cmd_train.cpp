@@ -35,6 +35,7 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
     opts->train.data = opts->data;
     opts->train.work_dir = opts->work_dir;
     opts->train.seed = globals.seed;
+    opts->train.device = globals.compute_device;
     const TrainSummary s = train_model(cfg, opts->train);
     std::printf("trained %lld steps (%lld this run, %lld skipped) in %.1f s; last loss %.4f; peak memory %.0f MiB\n",
                 (long long)s.steps, (long long)s.steps_this_run, (long long)s.skipped_steps, s.seconds, s.last_loss,

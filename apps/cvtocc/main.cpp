@@ -9,6 +9,7 @@
 #include <torch/utils.h>
 
 #include "cli_common.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/log.h"
 #include "cvtocc/core/runtime.h"
@@ -60,6 +61,9 @@ int run(int argc, char** argv) {
   app.add_option("--log-level", globals.log_level, "trace | debug | info | warn | error | off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   app.add_option("--seed", globals.seed, "seed of every random generator");
+  app.add_option("--device", globals.device,
+                 "where train, eval, infer, bench and run-module compute: cpu | cuda | cuda:N | auto (CUDA when the "
+                 "build and the machine have it)");
   app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
       ->capture_default_str();
 
@@ -68,6 +72,7 @@ int run(int argc, char** argv) {
     init_logging(globals.log_level);
     set_num_threads(globals.threads);
     torch::manual_seed(globals.seed);
+    globals.compute_device = resolve_device(globals.device);
   });
   for (auto reg : kCommands) reg(app, globals);
 
@@ -82,7 +87,8 @@ int run(int argc, char** argv) {
     return 2;
   }
   if (globals.version) {
-    std::cout << build_report();
+    std::cout << build_report() << "device: " << device_name(globals.compute_device) << " (--device "
+              << globals.device << ")\n";
     return 0;
   }
   if (app.get_subcommands().empty()) {

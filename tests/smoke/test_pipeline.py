@@ -4,7 +4,8 @@
 On a small synthetic dataset: trains tiny CVT-Occ for a few dozen steps and checks that the loss falls; kills a
 second run mid-way (SIGKILL after a step) and resumes it from its checkpoint, checking that the resumed losses
 equal the uninterrupted run's exactly; evaluates the model and a prediction folder; streams one scene with
-`infer`; renders; and checks that bad inputs (missing checkpoint, mismatched config, corrupt prediction file)
+`infer`; renders; checks that `--device cpu` trains and evaluates bit for bit as the default does and that
+`--device cuda` on a CPU-only build is one clear error; and checks that bad inputs (missing checkpoint, mismatched config, corrupt prediction file)
 fail with one line naming the file. Standard library only.
 """
 import argparse
@@ -217,6 +218,39 @@ class Pipeline(unittest.TestCase):
             self.assertEqual(written, [], f"{args[0]} left {written}")
             partial = [dp for dp, _, _ in os.walk(self.tmp) if "partial-" in os.path.basename(dp)]
             self.assertEqual(partial, [])
+
+
+    def test_7_device_cpu_is_the_default_bit_for_bit_and_cuda_is_refused_on_a_cpu_build(self):
+        work = os.path.join(self.tmp, "device_cpu")
+        run("--device", "cpu", "train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET)
+        for name in ["model.safetensors", "checkpoints/latest.safetensors"]:
+            with open(os.path.join(work, name), "rb") as a, open(os.path.join(self.work, name), "rb") as b:
+                self.assertEqual(a.read(), b.read(), name)
+        self.assertEqual(losses(work), losses(self.work))
+        with open(os.path.join(work, "train.jsonl")) as f:
+            self.assertEqual({j["device"] for j in map(json.loads, f)}, {"cpu"})
+        ckpt = os.path.join(self.work, "model.safetensors")
+        reports = []
+        for flags, out in (([], "eval_default"), (["--device", "cpu"], "eval_cpu")):
+            out = os.path.join(self.tmp, out)
+            run(*flags, "eval", "--config", CONFIG, "--data", self.data, "--ckpt", ckpt, "--out", out, "--no-rayiou")
+            with open(os.path.join(out, "report.json")) as f:
+                reports.append(json.load(f))
+        self.assertEqual(reports[0]["device"], "cpu")
+        for key in ["miou", "per_class_iou", "confusion_matrix"]:
+            self.assertEqual(reports[0][key], reports[1][key], key)
+        version = run("--version").stdout
+        self.assertIn("device: cpu (--device cpu)", version)
+        if "CPU" in [l for l in version.splitlines() if l.startswith("LibTorch:")][0]:
+            self.assertIn("device: cpu (--device auto)", run("--device", "auto", "--version").stdout)
+            never = os.path.join(self.tmp, "never_cuda")
+            for spec in ["cuda", "cuda:1"]:
+                p = run("--device", spec, "train", "--config", CONFIG, "--data", self.data, "--work-dir", never, ok=False)
+                self.assertEqual(p.returncode, 2, p.stderr)
+                self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
+                self.assertIn(f"--device {spec}: this cvtocc is built against LibTorch", p.stderr)
+                self.assertIn("for the CPU only", p.stderr)
+                self.assertFalse(os.path.exists(never))
 
 
 if __name__ == "__main__":

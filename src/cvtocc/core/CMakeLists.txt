@@ -17,6 +17,7 @@ cvtocc_add_layer(core
     large_tensor.cpp
     op_profile.cpp
     runtime.cpp
+    device.cpp
     random.cpp
     subprocess.cpp
     "${CVTOCC_COMMIT_CPP}"

@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/eval/occupancy_evaluator.h"
@@ -28,7 +29,8 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
   if (!opts.weights.empty()) {
     from.method = opts.method.empty() ? "model" : opts.method;
     from.checkpoint = opts.weights.string();
-    OccupancyPredictor predictor(cfg, opts.weights);
+    OccupancyPredictor predictor(cfg, opts.weights, opts.device);
+    extra["device"] = device_name(opts.device);
     // The decision (eval.logit_adjustment) and the sweep's decisions, each scored by its own evaluator.
     for (double tau : opts.decision_sweep) {
       if (!std::isfinite(tau) || tau < 0 || tau > 10) {

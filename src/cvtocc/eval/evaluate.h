@@ -4,6 +4,8 @@
 
 #include <filesystem>
 #include <string>
+
+#include <c10/core/Device.h>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -25,6 +27,7 @@ struct EvalOptions {
   /// Reading τ off val is tuning on the test split: the sweep shows what the decision costs, it picks nothing.
   std::vector<double> decision_sweep;
   bool progress_bar = true;
+  c10::Device device{c10::kCPU};   ///< model mode: where the network runs (the metrics are computed on the host)
 };
 
 /// Runs the evaluation, writes the report files and returns the report. Exactly one of weights and pred_dir.

@@ -107,7 +107,7 @@ void null_nan_metrics(nlohmann::json& rec) {
 
 std::vector<std::string> common_args(const RunnerOptions& opts, uint64_t seed) {
   return {opts.cvtocc.string(), "--threads", std::to_string(opts.threads), "--seed", std::to_string(seed),
-          "--log-level", "warn"};
+          "--device", opts.device, "--log-level", "warn"};
 }
 
 std::string run_fingerprint(const std::string& canonical, uint64_t seed, const std::string& world_key) {
@@ -341,6 +341,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
         {"cvtocc", {{"version", info.version}, {"commit", info.commit}}},
         {"machine", machine_description()},
         {"threads", opts.threads},
+        {"device", opts.device},
         {"finished", utc_now()},
         {"train", {{"sessions", sessions}, {"wall_seconds", train_wall}, {"peak_rss_mib", train_peak},
                    {"log", training_stats(train_dir / "train.jsonl")}}},

@@ -36,6 +36,7 @@ struct RunnerOptions {
   std::vector<std::string> tables;     ///< empty: every table of the grid
   std::vector<std::string> cells;      ///< further restrict to these cells (empty: all of the tables')
   int threads = 0;                     ///< passed to the children (0 = all cores)
+  std::string device = "cpu";          ///< passed to the children (--device)
   bool dry_run = false;                ///< list what would run
   bool rerun_changed = false;          ///< replace records whose fingerprint changed instead of failing
   bool reevaluate = false;             ///< refresh: first evaluate each finished run's weights again (this binary)

@@ -75,15 +75,18 @@ BevHistoryOptions history_options(const ExperimentConfig& cfg) {
   return o;
 }
 
-OccupancyNetwork load_network(const ExperimentConfig& cfg, const std::filesystem::path& weights) {
+OccupancyNetwork load_network(const ExperimentConfig& cfg, const std::filesystem::path& weights,
+                              const c10::Device& device) {
   OccupancyNetwork net(cfg.model, cfg.grid);
-  load_state_dict_strict(*net, load_model_weights(weights), weights.string());
+  net->to(device);
+  load_state_dict_strict(*net, load_model_weights(weights), weights.string());  // copied onto the device
   return net;
 }
 }  // namespace
 
-OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights)
-    : OccupancyPredictor(cfg, load_network(cfg, weights)) {}
+OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights,
+                                       const c10::Device& device)
+    : OccupancyPredictor(cfg, load_network(cfg, weights, device)) {}
 
 OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net)
     : cfg_(cfg), net_(std::move(net)), history_(history_options(cfg)) {
@@ -103,15 +106,17 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   torch::NoGradGuard no_grad;
   net_->eval();
   history_.begin_frame(frame.scene);
-  const auto ego2global = frame.ego2global.to(torch::kFloat64);
+  // Poses and camera matrices stay on the host (core/device.h); the images and the BEVs live on the device.
+  const auto device = net_->device();
+  const auto ego2global = frame.ego2global.to(torch::kCPU, torch::kFloat64);
   const auto sel = history_.select(ego2global, {net_->num_queries(), cfg_.model.encoder.embed_dims},
-                                   torch::TensorOptions().dtype(torch::kFloat32));
-  const auto out = net_->forward(frame.images, frame.ego2img, frame.image_height, frame.image_width, sel.bevs,
-                                 sel.ego2global);
+                                   torch::TensorOptions().dtype(torch::kFloat32).device(device));
+  const auto out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height,
+                                 frame.image_width, sel.bevs, sel.ego2global);
   history_.push(out.bev, ego2global);
   PredictorOutput r;
-  r.logits = out.logits;
-  r.semantics = decide_classes(out.logits, offsets_);
+  r.semantics = decide_classes(out.logits, offsets_).to(torch::kCPU);
+  r.logits = out.logits.to(torch::kCPU);
   r.history_frames = sel.size();
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return r;

@@ -50,16 +50,20 @@ PredictorFrame predictor_frame(const Sample& sample);
 
 class OccupancyPredictor {
  public:
-  /// Loads `weights` (a weights file or a training checkpoint) strictly into the config's network.
-  OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights);
-  /// Wraps a network in memory (put in eval mode).
+  /// Loads `weights` (a weights file or a training checkpoint) strictly into the config's network on `device`.
+  OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights,
+                     const c10::Device& device = c10::kCPU);
+  /// Wraps a network in memory (put in eval mode); it runs on the device its parameters are on.
   OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net);
 
   void reset() { history_.reset(); }
   /// Per-class offsets subtracted from the logits before the argmax (decision_offsets() of the config; empty:
   /// the plain argmax). The logits of the output stay as the network gives them.
   void set_decision_offsets(std::vector<double> offsets);
+  /// One frame: its images go to the network's device (the frame may be on the host), the history stays there,
+  /// and the output's logits and semantics come back on the host.
   PredictorOutput push(const PredictorFrame& frame);
+  c10::Device device() const { return net_->device(); }
 
   const BevHistory& history() const { return history_; }
   OccupancyNetwork network() const { return net_; }

@@ -7,6 +7,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/core/runtime.h"
@@ -63,7 +64,7 @@ StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<cons
 
 StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts) {
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
-  OccupancyPredictor predictor(cfg, opts.weights);
+  OccupancyPredictor predictor(cfg, opts.weights, opts.device);
   const auto offsets = decision_offsets(cfg, *manifest);
   predictor.set_decision_offsets(offsets);
   // All or nothing: the files go to a partial folder that is moved into opts.out once the stream has finished.
@@ -90,6 +91,7 @@ StreamStats run_inference(const ExperimentConfig& cfg, const InferOptions& opts)
                                   {"peak_rss_mib", stats.peak_rss_bytes / double(1 << 20)},
                                   {"history_peak_mib", stats.history_peak_bytes / double(1 << 20)},
                                   {"threads", build_info().threads},
+                                  {"device", device_name(opts.device)},
                                   {"weights", opts.weights.string()},
                                   {"dataset", opts.data.string()},
                                   {"split", opts.split},

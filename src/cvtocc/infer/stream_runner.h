@@ -7,6 +7,8 @@
 #include <functional>
 #include <string>
 
+#include <c10/core/Device.h>
+
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/infer/occupancy_predictor.h"
 
@@ -31,6 +33,7 @@ struct InferOptions {
   std::filesystem::path data, weights, out;
   std::string split = "val";
   std::string scene;  ///< "" = all scenes of the split
+  c10::Device device{c10::kCPU};  ///< where the network runs
 };
 
 /// cvtocc infer: prediction files out/<scene>/<frame>.npz, out/latency.jsonl (one line per frame: scene, frame,

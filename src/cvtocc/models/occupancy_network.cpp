@@ -8,6 +8,7 @@
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/normalization.h>
 
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/geometry/line_of_sight.h"
 
@@ -273,13 +274,15 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
 }
 
 namespace {
-// The seconds since the last lap when timing is on (no clock reads when it is off).
+// The seconds since the last lap when timing is on (no clock reads when it is off); on a device that runs
+// asynchronously (CUDA) each lap first waits for the queued work.
 class StageClock {
  public:
-  explicit StageClock(bool on) : on_(on), last_(on ? std::chrono::steady_clock::now() : std::chrono::steady_clock::time_point()) {}
+  StageClock(bool on, const c10::Device& device)
+      : on_(on), device_(device), last_(on ? now() : std::chrono::steady_clock::time_point()) {}
   double lap() {
     if (!on_) return 0.0;
-    const auto now = std::chrono::steady_clock::now();
+    const auto now = this->now();
     const double s = std::chrono::duration<double>(now - last_).count();
     last_ = now;
     return s;
@@ -289,7 +292,12 @@ class StageClock {
   }
 
  private:
+  std::chrono::steady_clock::time_point now() const {
+    synchronize(device_);
+    return std::chrono::steady_clock::now();
+  }
   bool on_;
+  c10::Device device_;
   std::chrono::steady_clock::time_point last_;
 };
 }  // namespace
@@ -297,7 +305,7 @@ class StageClock {
 NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
                                             int64_t image_w, const torch::Tensor& history_bevs,
                                             const torch::Tensor& ego2global) {
-  StageClock clock(stage_timing_);
+  StageClock clock(stage_timing_, device());
   const auto features = image_features(images);
   const double backbone_seconds = clock.lap();
   NetworkOutput out = forward_features(features, ego2img, image_h, image_w, history_bevs, ego2global);
@@ -316,7 +324,7 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
                 ego2global.defined() ? ego2global.size(0) : 0);
   }
   NetworkOutput out;
-  StageClock clock(stage_timing_);
+  StageClock clock(stage_timing_, device());
   torch::Tensor prev;
   if (has_history && cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
     const int64_t T = ego2global.size(0);

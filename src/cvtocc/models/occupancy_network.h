@@ -162,6 +162,8 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   void set_fast_paths(bool on);
 
   const ModelConfig& config() const { return cfg_; }
+  /// The device of the parameters (after to(device)); tensors the forward makes go there.
+  c10::Device device() const { return pts_bbox_head->bev_embedding->weight.device(); }
   const VoxelGrid& grid() const { return grid_; }
   int64_t num_queries() const { return grid_.num_bev_cells(); }
 

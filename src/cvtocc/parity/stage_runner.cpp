@@ -55,8 +55,8 @@ bool owned(const Stage& s, const std::string& key) {
 
 class Inputs {
  public:
-  Inputs(const NamedTensors& t, std::string source, bool track_grad)
-      : source_(std::move(source)), track_grad_(track_grad) {
+  Inputs(const NamedTensors& t, std::string source, bool track_grad, const c10::Device& device)
+      : source_(std::move(source)), track_grad_(track_grad), device_(device) {
     for (const auto& [k, v] : t) map_[k] = v;
   }
   bool has(const std::string& k) const { return map_.count(k) != 0; }
@@ -68,9 +68,11 @@ class Inputs {
     }
     return it->second;
   }
-  /// A float32 copy; with gradients tracked it is a leaf that collects its gradient.
+  /// On the stage's device, as stored.
+  torch::Tensor on_device(const std::string& k, int64_t dim) const { return get(k, dim).to(device_); }
+  /// A float32 copy on the stage's device; with gradients tracked it is a leaf that collects its gradient.
   torch::Tensor floats(const std::string& k, int64_t dim) {
-    auto t = get(k, dim).to(torch::kFloat32).detach().clone();
+    auto t = get(k, dim).to(device_, torch::kFloat32).detach().clone();
     if (track_grad_) {
       t.set_requires_grad(true);
       tracked_.emplace_back(k, t);
@@ -95,6 +97,7 @@ class Inputs {
   std::map<std::string, torch::Tensor> map_;
   std::string source_;
   bool track_grad_;
+  c10::Device device_;
   NamedTensors tracked_;  ///< float inputs that take gradients
 };
 
@@ -105,6 +108,7 @@ NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, co
                        const std::string& weights_source, const StageRunOptions& opts) {
   const Stage st = stage_of(cfg, stage);
   OccupancyNetwork net(cfg.model, cfg.grid);
+  net->to(opts.device);
   if (!weights.empty()) {
     StrictLoadScope scope;
     scope.prefix = st.prefix;
@@ -114,7 +118,7 @@ NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, co
   }
   net->train(opts.train);
   torch::AutoGradMode grad_mode(opts.grad);
-  Inputs in(inputs, inputs_source, opts.grad);
+  Inputs in(inputs, inputs_source, opts.grad, opts.device);
   NamedTensors out;
   const int64_t Q = net->num_queries();
 
@@ -161,14 +165,14 @@ NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, co
     if (o.refine_logits.defined()) out.emplace_back("refine_logits", o.refine_logits);
   } else if (stage == "loss") {
     const auto logits = in.floats("logits", 4);
-    const auto labels = in.get("labels", 3).to(torch::kInt64);
-    const auto valid = in.get("valid", 3).to(torch::kBool);
+    const auto labels = in.on_device("labels", 3).to(torch::kInt64);
+    const auto valid = in.on_device("valid", 3).to(torch::kBool);
     const auto refine = in.has("refine_logits") ? in.floats("refine_logits", 4) : torch::Tensor();
     for (const auto& [k, v] : occupancy_losses(cfg.loss, logits, labels, valid, refine)) out.emplace_back(k, v);
   }
 
   if (opts.grad) {
-    auto total = torch::zeros({});
+    auto total = torch::zeros({}, torch::TensorOptions().device(opts.device));
     for (const auto& [k, v] : out) {
       if (v.is_floating_point() && v.requires_grad()) total = total + v.sum();
     }

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include <c10/core/Device.h>
+
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/data/npy.h"
 
@@ -17,6 +19,8 @@ const std::vector<std::string>& stage_names();
 struct StageRunOptions {
   bool train = false;  ///< train mode (dropout, batch statistics) instead of eval mode
   bool grad = false;   ///< also the gradients of Σ outputs w.r.t. the float inputs and the parameters
+  c10::Device device{c10::kCPU};  ///< where the stage runs: its float inputs and parameters go there, the
+                                  ///< poses stay on the host; the outputs are written from host copies
 };
 
 /// Runs `stage`. weights: the stage's own names (may be empty: the config's initialisation, seeded by the

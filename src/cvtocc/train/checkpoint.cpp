@@ -12,6 +12,7 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
   for (const auto& [name, t] : ckpt.model) tensors.emplace_back(name, t.detach().contiguous());
   for (const auto& [name, t] : ckpt.optimizer) tensors.emplace_back(name, t.detach().contiguous());
   if (ckpt.torch_rng.defined()) tensors.emplace_back("rng/torch", ckpt.torch_rng.contiguous());
+  if (ckpt.cuda_rng.defined()) tensors.emplace_back("rng/cuda", ckpt.cuda_rng.contiguous());
   const nlohmann::json progress = {{"step", ckpt.progress.step},
                                    {"epoch", ckpt.progress.epoch},
                                    {"epoch_position", ckpt.progress.epoch_position},
@@ -59,6 +60,8 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       c.optimizer.emplace_back(name, t);
     } else if (name == "rng/torch") {
       c.torch_rng = t;
+    } else if (name == "rng/cuda") {
+      c.cuda_rng = t;
     } else if (name.find('/') == std::string::npos) {
       c.model.emplace_back(name, t);
     } else {

@@ -1,7 +1,7 @@
 // Training checkpoints: one .safetensors file, written atomically. The model's tensors carry their official
 // names (so a checkpoint is also a weights file that `eval`, `infer` and the Python tools read); the training
-// state lives under names with a '/' — optimizer/… (AdamW moments and steps) and rng/torch (the global CPU
-// generator) — and in the metadata: format, version, progress (step, epoch, position in the epoch's order,
+// state lives under names with a '/' — optimizer/… (AdamW moments and steps), rng/torch (the global CPU
+// generator) and, for a run on CUDA, rng/cuda (that device's generator) — and in the metadata: format, version, progress (step, epoch, position in the epoch's order,
 // skipped steps), the resolved config and the cvtocc version.
 #pragma once
 
@@ -31,6 +31,7 @@ struct Checkpoint {
   StateDict model;
   NamedTensors optimizer;
   torch::Tensor torch_rng;  ///< uint8 state of the default CPU generator
+  torch::Tensor cuda_rng;   ///< uint8 state of the training device's default CUDA generator (rng/cuda); undefined on CPU
   TrainingProgress progress;
   std::string config_yaml;
   std::string cvtocc_version;

@@ -15,6 +15,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/core/runtime.h"
@@ -43,6 +44,20 @@ torch::Tensor torch_rng_state() {
 
 void set_torch_rng_state(const torch::Tensor& state) {
   auto gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  gen.set_state(state);
+}
+
+// The default generator of a CUDA device (dropout on the device draws from it); undefined off CUDA.
+torch::Tensor cuda_rng_state(const c10::Device& device) {
+  if (!device.is_cuda()) return {};
+  auto gen = at::globalContext().defaultGenerator(device);
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  return gen.get_state();
+}
+
+void set_cuda_rng_state(const c10::Device& device, const torch::Tensor& state) {
+  auto gen = at::globalContext().defaultGenerator(device);
   std::lock_guard<std::mutex> lock(gen.mutex());
   gen.set_state(state);
 }
@@ -149,6 +164,14 @@ void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetwor
   load_state_dict_strict(net, ckpt.model, latest.string());
   optimizer.load_state(ckpt.optimizer, latest.string());
   if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
+  const auto device = net.device();
+  if (device.is_cuda() && ckpt.cuda_rng.defined()) {
+    set_cuda_rng_state(device, ckpt.cuda_rng);
+  } else if (device.is_cuda() || ckpt.cuda_rng.defined()) {
+    spdlog::warn("resuming {} on {}, a checkpoint written on {}: the device's random draws (dropout) continue from "
+                 "the seed, not from the checkpoint, so the run is not bit-exact with an uninterrupted one",
+                 latest.string(), device_name(device), ckpt.cuda_rng.defined() ? "CUDA" : "the CPU");
+  }
   progress = ckpt.progress;
   resumed.reset();
 }
@@ -188,6 +211,7 @@ class CheckpointWriter {
     c.model = state_dict(net_);
     c.optimizer = optimizer_.state();
     c.torch_rng = torch_rng_state();
+    c.cuda_rng = cuda_rng_state(net_.device());
     c.progress = progress_;
     c.config_yaml = config_yaml_;
     c.cvtocc_version = build_info().version;
@@ -231,6 +255,7 @@ nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, doub
                          {"history_frames", step.history_frames},
                          {"scene", sample.scenes.back()},
                          {"frame", sample.frame_indices.back()},
+                         {"device", device_name(step.device)},
                          {"step_seconds", step_seconds},
                          {"split_seconds",
                           {{"data", data_seconds},
@@ -264,6 +289,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   torch::manual_seed(start.seed);
   OccupancyNetwork net(cfg.model, cfg.grid);
   net->reset_parameters();
+  net->to(opts.device);  // initialised on the CPU (the same weights on every device), then moved
   AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
   const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget.iters_per_epoch);
   TrainingProgress progress;
@@ -279,9 +305,10 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   }
   int64_t trainable = 0;
   for (const auto& p : optimizer.parameters()) trainable += p.numel();
-  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters",
+  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters, on {}",
                budget.total_steps, cfg.train.epochs, budget.iters_per_epoch,
-               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step, trainable);
+               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step, trainable,
+               device_name(opts.device));
   const fs::path log_path = train_log_path(opts.work_dir);
   std::ofstream log(log_path, std::ios::app);
   if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");

@@ -14,6 +14,8 @@
 #include <filesystem>
 #include <string>
 
+#include <c10/core/Device.h>
+
 #include "cvtocc/config/experiment_config.h"
 
 namespace cvtocc {
@@ -24,6 +26,7 @@ struct TrainOptions {
   bool resume = false;              ///< continue from work_dir/checkpoints/latest.safetensors
   bool overwrite = false;           ///< a fresh run may replace an earlier run's weights and log in work_dir
   uint64_t seed = 0;                ///< model initialisation, data order and queue draws
+  c10::Device device{c10::kCPU};    ///< where the network, its optimizer state and each step's batch live
   int64_t abort_after_step = 0;     ///< testing: kill the process (SIGKILL) right after this step, as a crash would
   bool progress_bar = true;
 };

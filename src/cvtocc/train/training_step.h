@@ -27,12 +27,14 @@ struct StepOutcome {
   StepResult update;                    ///< applied or skipped (non-finite), and the gradient norm
   int64_t history_frames = 0;           ///< BEVs the fusion saw (0: fusion bypassed)
   StepSplit seconds;
+  c10::Device device{c10::kCPU};        ///< where the step ran (the network's device)
 };
 
 /// Seconds of wall time since `t` (the trainer's and the step's one clock).
 double seconds_since(std::chrono::steady_clock::time_point t);
 
-/// Runs one step on `sample` at learning rate `lr`, leaving the network in train mode.
+/// Runs one step on `sample` at learning rate `lr`, leaving the network in train mode. The sample may be on the
+/// host: its images and labels go to the network's device for the step (poses stay on the host, core/device.h).
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip);
 

@@ -1,0 +1,195 @@
+#!/usr/bin/env bash
+# The CUDA path of cvtocc, checked on a machine with an NVIDIA GPU and PyTorch with CUDA (issue 16), in one go:
+#   0. the machine: nvidia-smi, PyTorch, CUDA, the C++ ABI of PyTorch's LibTorch
+#   1. a build against the LibTorch that PyTorch bundles (folder build-cuda; only the binary and the op tests)
+#   2. `cvtocc --device cuda --version`: the build has CUDA and sees the GPU
+#   3. the op tests on the GPU (CVTOCC_TEST_DEVICE=cuda): each custom op there (its CUDA kernel where it has one,
+#      else its ATen reference) against the CPU kernel on the same inputs, output and gradients in float64;
+#      then the op suite of this build on the CPU
+#   4. the tiny CVT-Occ trained 16 steps on the same synthetic data with --device cuda and --device cpu (the same
+#      initial weights, the same samples; the losses side by side), then the CPU-trained weights evaluated on
+#      both devices: the mIoU agrees to float tolerance (cuDNN's TF32 convolutions and summation order differ, so
+#      not bit for bit)
+#   5. `bench model` and `bench train` of the tiny CVT-Occ on the GPU (figures for the notes, not a check)
+# One "PASS"/"FAIL" line per check, then a summary; exit 0 only when every check passed. The log and the figures
+# go to OUT (default work_dirs/gpu-check; on the workplace's device machine its $OUT comes back).
+#
+# Needs: cmake, g++, the Debian/Ubuntu packages scripts/install-deps.sh names (yaml-cpp, spdlog, CLI11,
+# nlohmann-json, OpenCV, zlib, libpng, GoogleTest) and python3 with a CUDA PyTorch built with the C++11 ABI
+# (PyTorch >= 2.7's wheels). What is missing is said before anything is built.
+#   scripts/gpu-check.sh [--jobs N] [--keep-build]
+set -uo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+OUT=${OUT:-$ROOT/work_dirs/gpu-check}
+BUILD=$ROOT/build-cuda
+JOBS=$(nproc 2>/dev/null || echo 4)
+KEEP=0
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --jobs) JOBS=$2; shift 2 ;;
+    --keep-build) KEEP=1; shift ;;
+    *) echo "gpu-check: unknown option '$1' (expected --jobs N or --keep-build)" >&2; exit 2 ;;
+  esac
+done
+mkdir -p "$OUT"
+LOG=$OUT/gpu-check.log
+: > "$LOG"
+PASSED=0
+FAILED=0
+say() { echo "$*" | tee -a "$LOG"; }
+pass() { PASSED=$((PASSED + 1)); say "PASS $*"; }
+fail() { FAILED=$((FAILED + 1)); say "FAIL $*"; }
+summary() {
+  say ""
+  say "gpu-check: $PASSED passed, $FAILED failed (log: $LOG)"
+  [[ $KEEP -eq 1 ]] || rm -rf "$OUT/work"
+  [[ $FAILED -eq 0 && $PASSED -gt 0 ]]
+  exit $?
+}
+
+# ---- 0. the machine ------------------------------------------------------------------------------------------
+say "gpu-check of cvtocc $(git -C "$ROOT" describe --always --dirty 2>/dev/null || echo '?'), $(date -u +%Y-%m-%dT%H:%M:%SZ)"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 | sed 's/^/  gpu: /' | tee -a "$LOG"
+PY=${PYTHON:-python3}
+if ! TORCH_INFO=$("$PY" -c 'import torch, sys
+print(torch.__version__, torch.version.cuda, int(torch.cuda.is_available()), int(torch._C._GLIBCXX_USE_CXX11_ABI), torch.utils.cmake_prefix_path)' 2>&1); then
+  fail "python3 has no PyTorch: $TORCH_INFO"
+  summary
+fi
+read -r TORCH_VERSION TORCH_CUDA TORCH_GPU TORCH_ABI TORCH_PREFIX <<< "$TORCH_INFO"
+say "  PyTorch $TORCH_VERSION, CUDA $TORCH_CUDA, GPU visible $TORCH_GPU, C++11 ABI $TORCH_ABI, LibTorch at $TORCH_PREFIX"
+if [[ "$TORCH_CUDA" == "None" || "$TORCH_GPU" != "1" ]]; then
+  fail "PyTorch has no CUDA or sees no GPU (CUDA $TORCH_CUDA, visible $TORCH_GPU)"
+  summary
+fi
+if [[ "$TORCH_ABI" != "1" ]]; then
+  fail "PyTorch's LibTorch uses the pre-C++11 ABI: it cannot link with the distribution's C++ libraries (use PyTorch >= 2.7)"
+  summary
+fi
+missing=()
+for tool in cmake g++ make; do command -v "$tool" > /dev/null || missing+=("$tool"); done
+for header in yaml-cpp/yaml.h spdlog/spdlog.h CLI/CLI.hpp nlohmann/json.hpp opencv4/opencv2/core.hpp zlib.h png.h gtest/gtest.h; do
+  [[ -e /usr/include/$header || -e /usr/local/include/$header ]] || missing+=("$header")
+done
+if [[ ${#missing[@]} -gt 0 ]]; then
+  fail "missing to build cvtocc: ${missing[*]} (scripts/install-deps.sh installs them on Debian/Ubuntu)"
+  summary
+fi
+pass "machine: PyTorch $TORCH_VERSION with CUDA $TORCH_CUDA and the build's dependencies"
+
+# ---- 1. build --------------------------------------------------------------------------------------------------
+say "building in $BUILD (LibTorch of PyTorch $TORCH_VERSION, -j$JOBS) ..."
+if ! cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$TORCH_PREFIX" \
+      -DCVTOCC_BUILD_BENCH=OFF > "$OUT/configure.log" 2>&1; then
+  tail -20 "$OUT/configure.log" | tee -a "$LOG"
+  fail "cmake configure (see $OUT/configure.log)"
+  summary
+fi
+grep -E "cvtocc: (LibTorch|CUDA build)" "$OUT/configure.log" | sed 's/^-- /  /' | tee -a "$LOG"
+if ! cmake --build "$BUILD" -j"$JOBS" --target cvtocc ops_tests > "$OUT/build.log" 2>&1; then
+  grep -m 20 -E "error|Error" "$OUT/build.log" | tee -a "$LOG"
+  fail "build (see $OUT/build.log)"
+  summary
+fi
+pass "build against PyTorch's LibTorch"
+CVTOCC=$BUILD/cvtocc
+
+# ---- 2. the device ---------------------------------------------------------------------------------------------
+if "$CVTOCC" --device cuda --version > "$OUT/version.txt" 2>&1 && grep -q "device: cuda:0" "$OUT/version.txt"; then
+  sed 's/^/  /' "$OUT/version.txt" | tee -a "$LOG"
+  pass "--device cuda resolves to cuda:0"
+else
+  cat "$OUT/version.txt" | tee -a "$LOG"
+  fail "--device cuda"
+  summary
+fi
+
+# ---- 3. the ops on the GPU ------------------------------------------------------------------------------------
+if CVTOCC_TEST_DEVICE=cuda "$BUILD/ops_tests" --gtest_filter='OpOnDevice.*' > "$OUT/ops_cuda.log" 2>&1 &&
+   ! grep -q "SKIPPED \[" "$OUT/ops_cuda.log"; then
+  grep -E "^\[ +(OK|FAILED) +\]" "$OUT/ops_cuda.log" | sed 's/^/  /' | tee -a "$LOG"
+  pass "the custom ops on cuda equal the CPU kernels (float64, forward and backward)"
+else
+  grep -E "^\[ +(OK|FAILED|SKIPPED) +\]|Failure|error" "$OUT/ops_cuda.log" | head -20 | sed 's/^/  /' | tee -a "$LOG"
+  fail "the custom ops on cuda (see $OUT/ops_cuda.log)"
+fi
+if "$BUILD/ops_tests" > "$OUT/ops_cpu.log" 2>&1; then
+  pass "the op suite of the CUDA build on the CPU ($(grep -m1 -oE '[0-9]+ tests? from [0-9]+ test suites? ran' "$OUT/ops_cpu.log"))"
+else
+  grep -E "FAILED" "$OUT/ops_cpu.log" | head -10 | tee -a "$LOG"
+  fail "the op suite of the CUDA build on the CPU (see $OUT/ops_cpu.log)"
+fi
+
+# ---- 4. train and evaluate the tiny CVT-Occ on both devices ----------------------------------------------------
+W=$OUT/work
+rm -rf "$W"
+mkdir -p "$W"
+CONFIG=$ROOT/configs/tiny/cvtocc.yaml
+STEPS=16
+TRAIN_SET=(--set "train.max_iters=$STEPS" --set train.checkpoint_interval=0 --set train.schedule.warmup_iters=4)
+if ! "$CVTOCC" --log-level warn synth --preset tiny --out "$W/data" --scenes 3 --frames 12 > "$W/synth.log" 2>&1; then
+  fail "synthetic data (see $W/synth.log)"
+  summary
+fi
+for dev in cuda cpu; do
+  SECONDS=0
+  if "$CVTOCC" --log-level warn --device "$dev" train --config "$CONFIG" --data "$W/data" --work-dir "$W/train_$dev" \
+       "${TRAIN_SET[@]}" > "$W/train_$dev.log" 2>&1; then
+    say "  train --device $dev: $STEPS steps in ${SECONDS} s"
+  else
+    tail -5 "$W/train_$dev.log" | tee -a "$LOG"
+    fail "train --device $dev (see $W/train_$dev.log)"
+    summary
+  fi
+done
+for dev in cuda cpu; do
+  if ! "$CVTOCC" --log-level warn --device "$dev" eval --config "$CONFIG" --data "$W/data" \
+       --ckpt "$W/train_cpu/model.safetensors" --out "$W/eval_$dev" > "$W/eval_$dev.log" 2>&1; then
+    tail -5 "$W/eval_$dev.log" | tee -a "$LOG"
+    fail "eval --device $dev (see $W/eval_$dev.log)"
+    summary
+  fi
+done
+if "$PY" - "$W" "$STEPS" > "$OUT/train_eval.txt" 2>&1 <<'PYEOF'
+import json, math, sys
+w, steps = sys.argv[1], int(sys.argv[2])
+def losses(dev):
+    with open(f"{w}/train_{dev}/train.jsonl") as f:
+        rows = [json.loads(l) for l in f]
+    return [r["loss"] for r in rows], {r["device"] for r in rows}, [r["step_seconds"] for r in rows]
+cuda, cuda_dev, cuda_s = losses("cuda")
+cpu, cpu_dev, cpu_s = losses("cpu")
+print("  step   loss cuda     loss cpu     rel. diff")
+for i, (a, b) in enumerate(zip(cuda, cpu)):
+    print(f"  {i + 1:4d} {a:12.6f} {b:12.6f} {abs(a - b) / max(abs(b), 1e-12):12.2e}")
+print(f"  median step: cuda {sorted(cuda_s)[len(cuda_s) // 2]:.3f} s, cpu {sorted(cpu_s)[len(cpu_s) // 2]:.3f} s")
+reports = {}
+for dev in ("cuda", "cpu"):
+    with open(f"{w}/eval_{dev}/report.json") as f:
+        reports[dev] = json.load(f)
+print(f"  eval of the CPU-trained weights: mIoU cuda {reports['cuda']['miou']:.4f} ({reports['cuda'].get('device')}), "
+      f"cpu {reports['cpu']['miou']:.4f} ({reports['cpu'].get('device')})")
+ok = (len(cuda) == steps and cuda_dev == {"cuda:0"} and cpu_dev == {"cpu"} and all(map(math.isfinite, cuda))
+      and abs(cuda[0] - cpu[0]) <= 1e-3 * abs(cpu[0])
+      and sum(cuda[-4:]) / 4 < sum(cuda[:4]) / 4
+      and abs(reports["cuda"]["miou"] - reports["cpu"]["miou"]) < 0.5
+      and reports["cuda"].get("device") == "cuda:0")
+print("  agreement:", "yes" if ok else "no",
+      "(first loss within 1e-3, the CUDA loss falls, the mIoU of the same weights within 0.5 points)")
+sys.exit(0 if ok else 1)
+PYEOF
+then
+  tee -a "$LOG" < "$OUT/train_eval.txt"
+  pass "tiny CVT-Occ trains and evaluates on cuda and agrees with the CPU"
+else
+  tee -a "$LOG" < "$OUT/train_eval.txt"
+  fail "tiny CVT-Occ on cuda against the CPU (see above)"
+fi
+
+# ---- 5. figures -------------------------------------------------------------------------------------------------
+"$CVTOCC" --log-level warn --device cuda bench model --config "$CONFIG" --iters 5 --json "$OUT/bench_model_cuda.json" \
+  2>&1 | tee -a "$LOG" > /dev/null || say "  (bench model --device cuda failed)"
+"$CVTOCC" --log-level warn --device cuda bench train --config "$CONFIG" --steps 8 --json "$OUT/bench_train_cuda.json" \
+  2>&1 | tee -a "$LOG" > /dev/null || say "  (bench train --device cuda failed)"
+summary
