@@ -18,6 +18,8 @@ packages=(
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
   # npz (zip) members; PNG images decoded with our own error handler (one line, not libpng's stderr)
   zlib1g-dev libpng-dev
+  # c10d's Gloo headers: data-parallel training across processes (train --nproc, torchrun)
+  libgloo-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # tools/ converters and their tests

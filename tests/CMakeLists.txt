@@ -76,6 +76,10 @@ cvtocc_add_test_suite(losses_tests
   SOURCES losses/occupancy_losses_test.cpp
   DEPENDS cvtocc::losses LABELS unit)
 
+cvtocc_add_test_suite(distributed_tests
+  SOURCES distributed/distributed_test.cpp
+  DEPENDS cvtocc::distributed LABELS unit)
+
 cvtocc_add_test_suite(train_tests
   SOURCES train/train_test.cpp
   DEPENDS cvtocc::train LABELS unit)
@@ -111,6 +115,12 @@ cvtocc_add_test_suite(infer_tests
 add_test(NAME smoke.pipeline
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/smoke/test_pipeline.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(smoke.pipeline PROPERTIES LABELS smoke TIMEOUT 1200)
+# Data-parallel training: two ranks on c10d Gloo over loopback (needs the Gloo build; see src/cvtocc/distributed).
+if(CVTOCC_WITH_GLOO)
+  add_test(NAME smoke.distributed
+           COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/smoke/test_distributed.py" --cvtocc $<TARGET_FILE:cvtocc>)
+  set_tests_properties(smoke.distributed PROPERTIES LABELS smoke TIMEOUT 900)
+endif()
 
 cvtocc_add_test_suite(experiments_tests
   SOURCES experiments/experiments_test.cpp

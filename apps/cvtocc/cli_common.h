@@ -12,6 +12,7 @@
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/op_profile.h"
+#include "cvtocc/distributed/process_group.h"
 
 namespace cvtocc::cli {
 
@@ -23,6 +24,7 @@ struct GlobalOptions {
   std::string device = "cpu";      ///< --device as given: cpu | cuda | cuda:N | auto
   c10::Device compute_device{c10::kCPU};  ///< --device resolved (core/device.h), before any callback runs
   bool version = false;
+  std::vector<std::string> argv;   ///< the command line as given (argv[0] first): what --nproc starts per rank
 };
 
 /// --config FILE and repeated --set key=value.
@@ -35,6 +37,26 @@ struct ConfigOptions {
   /// Loads and resolves the experiment config (input Errors name the file and key).
   ExperimentConfig resolve() const;
 };
+
+/// The ranks of a data-parallel command (train, eval, bench train): --nproc N and --dist-timeout.
+struct RankOptions {
+  int nproc = 1;
+  double timeout_seconds = 300;
+  /// Adds both options to `cmd`.
+  void add_to(CLI::App* cmd, const std::string& what);
+};
+
+/// What this process is in a data-parallel command.
+struct RankSetup {
+  bool launcher = false;                ///< it started --nproc local ranks, which did the work: return
+  std::unique_ptr<Communicator> comm;   ///< its rank's group (null: one process)
+  c10::Device device{c10::kCPU};        ///< --device, or cuda:LOCAL_RANK for `cuda`/`auto` on a rank
+};
+
+/// Starts `nproc` local ranks of this command line (and returns with launcher set once they all succeeded), or
+/// joins the group the torchrun variables describe, or is one process. Ranks other than 0 log warnings only,
+/// and local ranks share the cores unless --threads says otherwise.
+RankSetup setup_ranks(const GlobalOptions& globals, const RankOptions& ranks, const std::string& command);
 
 /// Numeric option checks with one-line messages ("--threads: must be >= 0, got -5"); CLI11's own
 /// NonNegativeNumber and PositiveNumber print their open upper bound as a 309-digit number.

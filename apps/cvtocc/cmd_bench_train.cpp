@@ -18,6 +18,7 @@
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/op_profile.h"
+#include "cvtocc/core/prefetch.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/synth/synthetic_dataset.h"
@@ -34,20 +35,22 @@ constexpr int kProfiledSteps = 4;
 
 struct SplitSums {
   int64_t steps = 0;
-  double data = 0, history = 0, forward = 0, backward = 0, optimizer = 0, step = 0;
+  double data = 0, history = 0, forward = 0, backward = 0, communication = 0, optimizer = 0, step = 0;
   void add(double d, const StepSplit& s, double total) {
     ++steps;
     data += d;
     history += s.history;
     forward += s.forward;
     backward += s.backward;
+    communication += s.communication;
     optimizer += s.optimizer;
     step += total;
   }
   nlohmann::json mean_json() const {
     const double n = static_cast<double>(std::max<int64_t>(steps, 1));
-    return {{"steps", steps},          {"step", step / n},         {"data", data / n},          {"history", history / n},
-            {"forward", forward / n}, {"backward", backward / n}, {"optimizer", optimizer / n}};
+    return {{"steps", steps},          {"step", step / n},         {"data", data / n},
+            {"history", history / n},  {"forward", forward / n},   {"backward", backward / n},
+            {"communication", communication / n}, {"optimizer", optimizer / n}};
   }
 };
 
@@ -90,6 +93,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     bool compare = false;
     int frames = 24;
     std::string json;
+    RankOptions ranks;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = bench->add_subcommand(
@@ -111,7 +115,14 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
   cmd->add_option("--frames", opts->frames, "frames per scene of the generated dataset; default: 24")
       ->check(CLI::Range(4, 1000));
   cmd->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
+  opts->ranks.add_to(cmd, "time the step");
   cmd->callback([opts, &globals]() {
+    RankSetup ranks = setup_ranks(globals, opts->ranks, "bench train");
+    if (ranks.launcher) return;  // rank 0 printed the figures
+    if (ranks.comm && opts->compare) throw usage_error("bench train: --compare runs in one process (no --nproc)");
+    Communicator solo;
+    Communicator& comm = ranks.comm ? *ranks.comm : solo;
+    const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
     std::unique_ptr<ScratchDataset> scratch;
     fs::path data = opts->data;
@@ -148,7 +159,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       mode->net = OccupancyNetwork(cfg.model, cfg.grid);
       mode->net->reset_parameters();
       mode->net->set_fast_paths(fast_paths);
-      mode->net->to(globals.compute_device);  // training_step moves each sample there
+      mode->net->to(device);  // training_step moves each sample there
       mode->optimizer = std::make_unique<AdamW>(parameter_groups(*mode->net, cfg.train.optimizer.backbone_lr_mult),
                                                 cfg.train.optimizer);
       mode->optimizer->set_fused(fast_paths);
@@ -162,8 +173,26 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const int total = opts->warmup + opts->steps + profiled;
     OpProfiler profiler;
     reset_peak_rss();  // the steps' peak, with the dataset made and the networks built
+    // With ranks, rank r takes every world-th sample from position r (as the trainer's batch of one per rank),
+    // and each step all-reduces the gradients as training does.
+    GradientAllReduce gradients(fast_mode->optimizer->parameters());
+    StepSync sync;
+    sync.comm = &comm;
+    sync.gradients = comm.size() > 1 ? &gradients : nullptr;
+    sync.global_samples = comm.size();
     int64_t epoch_index = 0;
-    auto epoch = loader.epoch(epoch_index);
+    const auto shard_of = [&](int64_t e) {
+      const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(e));
+      const int64_t n = static_cast<int64_t>(order->size()) / comm.size();
+      if (n == 0) throw usage_error("bench train --nproc ", comm.size(), ": the split has fewer samples than ranks");
+      return std::make_unique<OrderedPrefetcher<Sample>>(
+          n,
+          [&loader, order, e, &comm](int64_t i) {
+            return loader.load((*order)[static_cast<size_t>(i * comm.size() + comm.rank())], static_cast<uint64_t>(e));
+          },
+          static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
+    };
+    auto epoch = shard_of(epoch_index);
     for (int i = 0; i < total; ++i) {
       const bool timed = i >= opts->warmup && i < opts->warmup + opts->steps;
       if (profiled > 0 && i == opts->warmup + opts->steps) {
@@ -171,10 +200,10 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         profiler.start(opts->profile_shapes);
       }
       const auto t0 = Clock::now();
-      auto sample = epoch.next();
+      auto sample = epoch->next();
       if (!sample) {
-        epoch = loader.epoch(++epoch_index);
-        sample = epoch.next();
+        epoch = shard_of(++epoch_index);
+        sample = epoch->next();
       }
       const double data_seconds = seconds_since(t0);
       if (!sample->semantics.defined()) throw input_error(data.string(), ": a training frame has no label file");
@@ -185,8 +214,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       }
       for (Mode* mode : order) {
         const auto s0 = Clock::now();
-        const StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, *sample, cfg.train.optimizer.lr,
-                                               cfg.train.optimizer.grad_clip);
+        const double comm_before = comm.communication_seconds();
+        if (comm.size() > 1) broadcast_from_root(comm, mode->net->buffers(), "the buffers' broadcast from rank 0");
+        StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, std::vector<const Sample*>{&*sample},
+                                         cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip, sync);
+        step.seconds.communication = comm.communication_seconds() - comm_before;  // the buffers' broadcast too
         const double compute_seconds = seconds_since(s0);
         if (timed) {
           mode->m.by_history[step.history_frames].add(data_seconds, step.seconds, data_seconds + compute_seconds);
@@ -208,20 +240,24 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const auto& all = fast.all;
     const int64_t peak = fast.peak;
 
+    if (!comm.is_root()) return;  // rank 0 reports its own steps
     const BuildInfo info = build_info();
     nlohmann::json j_ratio;
     std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, fusion %s; "
-                "%d threads, on %s\n",
+                "%d threads, on %s%s\n",
                 opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
                 (long long)cfg.model.input_size[0], (long long)cfg.model.input_size[1],
-                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads,
-                device_name(globals.compute_device).c_str());
-    std::printf("  %-22s %6s %8s %8s %8s %8s %8s %8s %8s\n", "history BEVs", "steps", "step s", "steps/s", "data",
-                "history", "forward", "backward", "optim");
+                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads, device_name(device).c_str(),
+                comm.size() > 1 ? (", rank 0 of " + std::to_string(comm.size()) + " (" + comm.backend() +
+                                   "), one sample per rank per step").c_str()
+                                : "");
+    std::printf("  %-22s %6s %8s %8s %8s %8s %8s %8s %8s %8s\n", "history BEVs", "steps", "step s", "steps/s", "data",
+                "history", "forward", "backward", "comm", "optim");
     const auto row = [](const std::string& name, const SplitSums& s) {
       const double n = static_cast<double>(s.steps);
-      std::printf("  %-22s %6lld %8.3f %8.2f %8.3f %8.3f %8.3f %8.3f %8.3f\n", name.c_str(), (long long)s.steps,
-                  s.step / n, n / s.step, s.data / n, s.history / n, s.forward / n, s.backward / n, s.optimizer / n);
+      std::printf("  %-22s %6lld %8.3f %8.2f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f\n", name.c_str(), (long long)s.steps,
+                  s.step / n, n / s.step, s.data / n, s.history / n, s.forward / n, s.backward / n,
+                  s.communication / n, s.optimizer / n);
     };
     for (const auto& [h, s] : by_history) row(std::to_string(h), s);
     row("all", all);
@@ -239,12 +275,19 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                   all.step / plain->all.step, mean, std::sqrt(var), ratios.size());
       j_ratio = {{"all_steps", all.step / plain->all.step}, {"per_sample_mean", mean}, {"per_sample_sd", std::sqrt(var)}};
     }
+    if (comm.size() > 1) {
+      std::printf("  communication: %.1f %% of the step (the gradients' and losses' all-reduce, the buffers' "
+                  "broadcast); %.2f samples/s over %d ranks\n",
+                  100.0 * all.communication / all.step, comm.size() * all.steps / all.step, comm.size());
+    }
     std::printf("  peak memory: %.1f MiB (the process's peak RSS over the steps%s)\n",
                 static_cast<double>(peak) / (1 << 20), plain ? ", both networks held" : "");
     nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
                         {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
                         {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit},
-                        {"device", device_name(globals.compute_device)}};
+                        {"device", device_name(device)},
+                        {"ranks", comm.size()},
+                        {"communication_share", all.step > 0 ? all.communication / all.step : 0.0}};
     for (const auto& [h, s] : by_history) j["by_history_frames"][std::to_string(h)] = s.mean_json();
     if (plain) {
       j["plain_paths"] = plain->all.mean_json();

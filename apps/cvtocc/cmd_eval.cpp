@@ -14,6 +14,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
     bool save_predictions = false;
     bool no_rayiou = false;
     std::vector<double> decision_sweep;
+    RankOptions ranks;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand("eval", "score a model (--ckpt) or prediction files (--pred-dir): report.json, report.md");
@@ -33,7 +34,13 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
                   "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
                   "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
       ->delimiter(',');
+  opts->ranks.add_to(cmd, "with --ckpt, stream the split's scenes");
   cmd->callback([opts, &globals]() {
+    RankSetup ranks = setup_ranks(globals, opts->ranks, "eval");
+    if (ranks.launcher) {
+      std::printf("evaluated with %d ranks: %s/report.json and report.md\n", opts->ranks.nproc, opts->out.c_str());
+      return;
+    }
     if (!opts->ckpt.empty() && opts->config.file.empty()) {
       throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
     }
@@ -48,11 +55,13 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
     e.method = opts->method;
     e.save_predictions = opts->save_predictions;
     e.decision_sweep = opts->decision_sweep;
-    e.device = globals.compute_device;
+    e.device = ranks.device;
+    e.comm = ranks.comm.get();
     if (!e.decision_sweep.empty() && e.weights.empty()) {
       throw usage_error("eval --decision-sweep: needs --ckpt (prediction files carry no logits)");
     }
     const auto report = evaluate(cfg, e);
+    if (ranks.comm && !ranks.comm->is_root()) return;
     std::fputs(report_markdown(report).c_str(), stdout);
     std::printf("\nwrote %s/report.json and report.md\n", opts->out.c_str());
   });

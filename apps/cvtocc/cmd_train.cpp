@@ -1,5 +1,8 @@
 // cvtocc train: trains a config on a dataset folder (spec §4), with checkpoints and --resume.
+#include <algorithm>
 #include <cstdio>
+#include <cstdlib>
+#include <memory>
 
 #include <spdlog/spdlog.h>
 
@@ -14,6 +17,7 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
     ConfigOptions config;
     TrainOptions train;
     std::string data, work_dir;
+    RankOptions ranks;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand("train", "train a config on a dataset folder (checkpoints, --resume, JSONL log)");
@@ -27,16 +31,34 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
                 "start afresh in a WORK_DIR that holds an earlier run, replacing its weights, checkpoints and log; "
                 "default: refuse")
       ->excludes(cmd->get_option("--resume"));
+  opts->ranks.add_to(cmd, "train");
   cmd->add_option("--abort-after-step", opts->train.abort_after_step,
                   "testing: kill the process right after this step, as a crash would; default: 0 (never)");
+  cmd->add_option("--abort-rank", opts->train.abort_rank,
+                  "testing: with --abort-after-step, the rank that is killed; default: 0")
+      ->check(non_negative());
   cmd->callback([opts, &globals]() {
+    RankSetup ranks = setup_ranks(globals, opts->ranks, "train");
+    if (ranks.launcher) {
+      std::printf("trained with %d ranks; weights: %s\nlog: %s\n", opts->ranks.nproc,
+                  final_weights_path(opts->work_dir).string().c_str(),
+                  train_log_path(opts->work_dir).string().c_str());
+      return;
+    }
+    if (ranks.comm && opts->train.abort_rank >= ranks.comm->size()) {
+      throw usage_error("train --abort-rank ", opts->train.abort_rank, ": there are ", ranks.comm->size(), " ranks");
+    }
+    std::unique_ptr<Communicator>& comm = ranks.comm;
+    const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
     spdlog::info("resolved config:\n{}", experiment_config_yaml(cfg, false));
     opts->train.data = opts->data;
     opts->train.work_dir = opts->work_dir;
     opts->train.seed = globals.seed;
-    opts->train.device = globals.compute_device;
+    opts->train.device = device;
+    opts->train.comm = comm.get();
     const TrainSummary s = train_model(cfg, opts->train);
+    if (comm && !comm->is_root()) return;
     std::printf("trained %lld steps (%lld this run, %lld skipped) in %.1f s; last loss %.4f; peak memory %.0f MiB\n",
                 (long long)s.steps, (long long)s.steps_this_run, (long long)s.skipped_steps, s.seconds, s.last_loss,
                 static_cast<double>(s.peak_rss_bytes) / (1 << 20));

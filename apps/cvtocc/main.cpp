@@ -52,6 +52,7 @@ int run(int argc, char** argv) {
   using namespace cvtocc;
   keep_freed_memory_in_heap();
   cli::GlobalOptions globals;
+  globals.argv.assign(argv, argv + argc);
   CLI::App app{"cvtocc: camera-only 3D occupancy prediction with cost-volume temporal fusion (CVT-Occ)", "cvtocc"};
   app.option_defaults()->always_capture_default();
   app.fallthrough();

@@ -1,6 +1,7 @@
 # Layers, bottom to top. A layer lists only the layers below it in DEPENDS, so an include that runs the wrong
 # way fails to link. Later layers (data, synth, ops, models, losses, train, eval, infer, viz) join here.
 add_subdirectory(core)
+add_subdirectory(distributed)
 add_subdirectory(geometry)
 add_subdirectory(data)
 add_subdirectory(synth)

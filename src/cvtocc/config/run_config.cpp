@@ -47,12 +47,17 @@ void TrainConfig::visit(ConfigVisitor& v) {
   field(v, "epoch_length", epoch_length,
         "steps per epoch (0 = one per frame of the split, official; N = the first N positions of each epoch's "
         "shuffled order, so that epochs x N steps make a fixed budget over which the whole schedule runs)");
+  field(v, "samples_per_step", samples_per_step,
+        "samples per optimizer step on each rank, their gradients summed (gradient accumulation); a step's batch "
+        "is samples_per_step x the ranks (train --nproc), taken in order from the epoch's shuffled positions, and "
+        "an epoch of N positions makes N / batch steps");
   field(v, "checkpoint_interval", checkpoint_interval, "also checkpoint every N steps (0 = epoch ends only)");
   field(v, "max_nonfinite_steps", max_nonfinite_steps, "non-finite steps skipped (tolerated) before the run stops");
   field(v, "split", split, "manifest split to train on");
   v.check(epochs >= 1, "epochs", "must be at least 1");
   v.check(max_iters >= 0, "max_iters", "must be non-negative");
   v.check(epoch_length >= 0, "epoch_length", "must be non-negative");
+  v.check(samples_per_step >= 1, "samples_per_step", "must be at least 1");
   v.check(checkpoint_interval >= 0, "checkpoint_interval", "must be non-negative");
   v.check(max_nonfinite_steps >= 0, "max_nonfinite_steps", "must be non-negative");
 }

@@ -41,6 +41,7 @@ struct TrainConfig {
   int64_t epochs = 8;
   int64_t max_iters = 0;
   int64_t epoch_length = 0;
+  int64_t samples_per_step = 1;
   int64_t checkpoint_interval = 0;
   int64_t max_nonfinite_steps = 10;
   std::string split = "train";

@@ -1,5 +1,7 @@
 #include "cvtocc/core/progress.h"
 
+#include <atomic>
+
 #include <unistd.h>
 
 #include <cmath>
@@ -42,6 +44,12 @@ ProgressBar::ProgressBar(std::string label, int64_t total, std::string unit, std
 
 ProgressBar::~ProgressBar() { finish(); }
 
+namespace {
+std::atomic<bool> g_bars_enabled{true};
+}  // namespace
+
+void ProgressBar::set_enabled(bool on) { g_bars_enabled = on; }
+
 double ProgressBar::elapsed_seconds() const {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
 }
@@ -75,6 +83,7 @@ void ProgressBar::advance(int64_t n) {
 }
 
 void ProgressBar::draw(bool final) {
+  if (!g_bars_enabled) return;
   const auto now = std::chrono::steady_clock::now();
   const double since_last = std::chrono::duration<double>(now - last_draw_).count();
   if (tty_) {

@@ -18,6 +18,8 @@ std::string format_rate(double items_per_second, const std::string& unit = "it")
 
 class ProgressBar {
  public:
+  /// Off: no bar of this process draws anything (the ranks other than 0 of a data-parallel job). Default on.
+  static void set_enabled(bool on);
   /// total <= 0 means unknown (no percentage, no ETA). `stream` defaults to stderr.
   ProgressBar(std::string label, int64_t total, std::string unit = "it", std::FILE* stream = nullptr);
   ~ProgressBar();

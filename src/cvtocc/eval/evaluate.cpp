@@ -9,6 +9,7 @@
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/progress.h"
+#include "cvtocc/distributed/process_group.h"
 #include "cvtocc/eval/occupancy_evaluator.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/infer/prediction_files.h"
@@ -16,10 +17,19 @@
 
 namespace cvtocc {
 
+namespace {
+std::filesystem::path fs_path_with_suffix(const std::filesystem::path& p, const std::string& suffix) {
+  return p.parent_path() / (p.filename().string() + suffix);
+}
+}  // namespace
+
 nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
   if (opts.weights.empty() == opts.pred_dir.empty()) {
     throw usage_error("eval: give exactly one of --ckpt (score a model) and --pred-dir (score prediction files)");
   }
+  Communicator solo;
+  Communicator& comm = opts.comm ? *opts.comm : solo;
+  if (!comm.is_root() && opts.weights.empty()) return {};  // prediction files: rank 0 scores them alone
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   OccupancyEvaluator evaluator(*manifest, cfg.eval, cfg.data.masks);
   EvalProvenance from;
@@ -54,8 +64,12 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
       sweep.emplace_back(*manifest, sweep_cfg, cfg.data.masks);
     }
     const auto pred_out = opts.out / "predictions";
-    std::optional<StagedFolder> staged;  // all or nothing: moved into pred_out once every frame is written
-    if (opts.save_predictions) staged.emplace(pred_out);
+    // All or nothing: moved into pred_out once every frame is written. Ranks other than 0 stage theirs beside
+    // it (pred_out.rank<r>), and rank 0 moves their scene folders into its own before it commits.
+    const auto rank_out = [&](int r) { return fs_path_with_suffix(pred_out, ".rank" + std::to_string(r)); };
+    std::optional<StagedFolder> staged;
+    if (opts.save_predictions && !comm.is_root()) std::filesystem::remove_all(rank_out(comm.rank()));  // a stale one
+    if (opts.save_predictions) staged.emplace(comm.is_root() ? pred_out : rank_out(comm.rank()));
     int64_t unlabelled = 0;
     const auto stats = stream_split(
         cfg, manifest, cfg.eval.split, "", predictor,
@@ -73,7 +87,45 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
             sweep[i].add(s.scenes.back(), frame, s.semantics, s.valid, decide_classes(out.logits, sweep_offsets[i]));
           }
         },
-        opts.progress_bar);
+        opts.progress_bar && comm.is_root(), SceneShard{comm.rank(), comm.size()});
+    if (comm.size() > 1) {
+      // One sum of every count over the ranks: the evaluators', the sweep's and the unlabelled frames.
+      std::vector<int64_t> state = evaluator.counts_state();
+      std::vector<size_t> sizes{state.size()};
+      for (const auto& e : sweep) {
+        const auto s = e.counts_state();
+        sizes.push_back(s.size());
+        state.insert(state.end(), s.begin(), s.end());
+      }
+      state.push_back(unlabelled);
+      // On the group's device (NCCL takes CUDA tensors only), read back on the host.
+      std::vector<torch::Tensor> t{torch::tensor(state, torch::kInt64).to(opts.device)};
+      comm.all_reduce_sum(t, "the evaluation's counts");
+      const auto sum = t[0].to(torch::kCPU).contiguous();
+      std::vector<int64_t> all(sum.data_ptr<int64_t>(), sum.data_ptr<int64_t>() + sum.numel());
+      size_t k = 0;
+      for (size_t i = 0; i < sizes.size(); ++i) {
+        const std::vector<int64_t> part(all.begin() + static_cast<std::ptrdiff_t>(k),
+                                        all.begin() + static_cast<std::ptrdiff_t>(k + sizes[i]));
+        k += sizes[i];
+        (i == 0 ? evaluator : sweep[i - 1]).restore_counts_state(part);
+      }
+      unlabelled = all.back();
+      if (staged && !comm.is_root()) staged->commit();
+      comm.barrier("the prediction files of every rank");
+      if (!comm.is_root()) return {};
+      if (staged) {
+        for (int r = 1; r < comm.size(); ++r) {
+          const auto dir = rank_out(r);
+          if (!std::filesystem::exists(dir)) continue;
+          for (const auto& e : std::filesystem::directory_iterator(dir)) {
+            std::filesystem::rename(e.path(), staged->path() / e.path().filename());
+          }
+          std::filesystem::remove_all(dir);
+        }
+      }
+      extra["ranks"] = comm.size();
+    }
     if (staged) staged->commit();
     extra["unlabelled_frames"] = unlabelled;
     extra["decision"] = {{"logit_adjustment", cfg.eval.logit_adjustment}, {"offsets", offsets}};

@@ -14,6 +14,8 @@
 
 namespace cvtocc {
 
+class Communicator;
+
 struct EvalOptions {
   std::filesystem::path data;      ///< dataset folder
   std::filesystem::path out;       ///< report folder
@@ -28,6 +30,11 @@ struct EvalOptions {
   std::vector<double> decision_sweep;
   bool progress_bar = true;
   c10::Device device{c10::kCPU};   ///< model mode: where the network runs (the metrics are computed on the host)
+  /// Model mode, one rank of a group (null: one process): each rank streams the scenes of its shard
+  /// (SceneShard: scene i on rank i mod ranks), the counts are summed over the ranks, and rank 0 writes the
+  /// report (the same report as one process gives) and gathers the prediction files. Prediction-files mode
+  /// runs on rank 0 alone.
+  Communicator* comm = nullptr;
 };
 
 /// Runs the evaluation, writes the report files and returns the report. Exactly one of weights and pred_dir.

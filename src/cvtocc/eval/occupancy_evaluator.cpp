@@ -55,6 +55,53 @@ OccupancyEvaluator::OccupancyEvaluator(const Manifest& manifest, const EvalConfi
   if (cfg.ray_iou.enabled) rays_.emplace(manifest, cfg.ray_iou);
 }
 
+std::vector<int64_t> OccupancyEvaluator::counts_state() const {
+  std::vector<int64_t> out;
+  for (const ConfusionMatrix* m : {&overall_, &near_m_, &far_m_, &fast_m_, &slow_m_}) {
+    const auto c = m->counts().to(torch::kInt64).contiguous();
+    out.insert(out.end(), c.data_ptr<int64_t>(), c.data_ptr<int64_t>() + c.numel());
+  }
+  if (rays_) {
+    const RayCounts& r = rays_->counts();
+    out.insert(out.end(), r.gt.begin(), r.gt.end());
+    out.insert(out.end(), r.pred.begin(), r.pred.end());
+    for (const auto& row : r.tp) out.insert(out.end(), row.begin(), row.end());
+    out.push_back(r.rays);
+    out.push_back(r.origins);
+    out.push_back(rays_->frames());
+  }
+  out.push_back(frames_);
+  return out;
+}
+
+void OccupancyEvaluator::restore_counts_state(const std::vector<int64_t>& state) {
+  CVTOCC_INTERNAL_CHECK(state.size() == counts_state().size(), "restore_counts_state: ", state.size(),
+                        " counts for ", counts_state().size());
+  size_t k = 0;
+  const auto take = [&](size_t n) {
+    std::vector<int64_t> v(state.begin() + static_cast<std::ptrdiff_t>(k),
+                           state.begin() + static_cast<std::ptrdiff_t>(k + n));
+    k += n;
+    return v;
+  };
+  for (ConfusionMatrix* m : {&overall_, &near_m_, &far_m_, &fast_m_, &slow_m_}) {
+    const int64_t C = m->num_classes();
+    auto v = take(static_cast<size_t>(C * C));
+    *m = ConfusionMatrix::from_counts(torch::tensor(v, torch::kInt64).view({C, C}));
+  }
+  if (rays_) {
+    RayCounts r = rays_->counts();
+    r.gt = take(r.gt.size());
+    r.pred = take(r.pred.size());
+    for (auto& row : r.tp) row = take(row.size());
+    r.rays = take(1)[0];
+    r.origins = take(1)[0];
+    const int64_t ray_frames = take(1)[0];
+    rays_->restore(std::move(r), ray_frames);
+  }
+  frames_ = take(1)[0];
+}
+
 void OccupancyEvaluator::add(const std::string& scene, int64_t frame_index, const torch::Tensor& gt,
                              const torch::Tensor& valid, const torch::Tensor& pred, const torch::Tensor& fov) {
   if (rays_) rays_->add(scene, frame_index, gt, pred, fov);

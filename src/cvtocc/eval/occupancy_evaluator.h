@@ -58,6 +58,12 @@ class OccupancyEvaluator {
   /// RayIoU's counts (nothing when eval.ray_iou.enabled is false).
   const std::optional<RayIouEvaluator>& rays() const { return rays_; }
 
+  /// Every count the report is made of, as one vector of integers (the confusion matrices, RayIoU's counts, the
+  /// frames), and the same put back: an evaluation sharded by scene over ranks sums the ranks' vectors and
+  /// restores the sum, which gives the report of one evaluation over every scene (the counts are exact).
+  std::vector<int64_t> counts_state() const;
+  void restore_counts_state(const std::vector<int64_t>& state);
+
   /// The report (see the file comment); `extra` is merged in (latency, memory, ...).
   nlohmann::json report(const EvalProvenance& from, const nlohmann::json& extra = {}) const;
 

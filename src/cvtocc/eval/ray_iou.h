@@ -106,6 +106,12 @@ class RayIouEvaluator {
   void add(const std::string& scene, int64_t frame_index, const torch::Tensor& gt, const torch::Tensor& pred,
            const torch::Tensor& fov);
   const RayCounts& counts() const { return counts_; }
+  int64_t frames() const { return frames_; }
+  /// Replaces the counts and the frame count (the sums over the ranks of a sharded evaluation).
+  void restore(RayCounts counts, int64_t frames) {
+    counts_ = std::move(counts);
+    frames_ = frames;
+  }
   const RayProtocol& protocol() const { return protocol_; }
   int64_t rays_per_origin() const { return static_cast<int64_t>(directions_.size()); }
   /// report.json's "ray_iou": the protocol, RayIoU and RayIoU@τ, per class, and the counts.

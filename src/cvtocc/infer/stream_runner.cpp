@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <map>
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -17,18 +18,22 @@ namespace cvtocc {
 
 StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<const Manifest>& manifest,
                          const std::string& split, const std::string& scene, OccupancyPredictor& predictor,
-                         const FrameCallback& on_frame, bool progress_bar) {
+                         const FrameCallback& on_frame, bool progress_bar, SceneShard shard) {
   validate_against_dataset(cfg, *manifest);
   SampleLoader loader(manifest, split, cfg.data, SampleMode::Test, 0);
+  std::map<std::string, int> ordinal;
+  for (const Scene* s : loader.index().scenes()) ordinal.emplace(s->name, static_cast<int>(ordinal.size()));
   std::vector<int64_t> indices;
   for (int64_t i = 0; i < loader.size(); ++i) {
-    if (scene.empty() || loader.index().scene(i).name == scene) indices.push_back(i);
+    const auto& name = loader.index().scene(i).name;
+    if ((scene.empty() || name == scene) && ordinal.at(name) % shard.count == shard.index) indices.push_back(i);
   }
   if (!scene.empty() && indices.empty()) {
     std::string names;
     for (const Scene* s : loader.index().scenes()) names += (names.empty() ? "" : ", ") + s->name;
     throw usage_error("--scene: no scene '", scene, "' in split '", split, "' (scenes: ", names, ")");
   }
+  if (indices.empty() && shard.count > 1) return StreamStats{};  // more ranks than scenes: this one has none
   if (indices.empty()) throw input_error(manifest->root.string(), ": split '", split, "' has no frames");
   predictor.reset();
   StreamStats stats;
@@ -41,7 +46,7 @@ StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<cons
     on_frame(sample, out);
     bar.advance();
   };
-  if (scene.empty()) {
+  if (scene.empty() && shard.count == 1) {
     auto epoch = loader.epoch(0);  // test mode: 0..n-1 in order, prefetched
     while (auto s = epoch.next()) run(*s);
   } else {

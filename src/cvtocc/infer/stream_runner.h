@@ -24,10 +24,18 @@ struct StreamStats {
 
 using FrameCallback = std::function<void(const Sample& sample, const PredictorOutput& out)>;
 
-/// scene: "" = every scene of `split`. An unknown scene is a usage Error listing the split's scenes.
+/// Which scenes of a split one rank streams: those whose position in the split's scene list is `index` modulo
+/// `count` (the history never crosses a scene, so a split sharded by scene streams as a whole one does).
+struct SceneShard {
+  int index = 0;
+  int count = 1;
+};
+
+/// scene: "" = every scene of `split` (of `shard`). An unknown scene is a usage Error listing the split's scenes.
+/// A shard with no scene streams nothing.
 StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<const Manifest>& manifest,
                          const std::string& split, const std::string& scene, OccupancyPredictor& predictor,
-                         const FrameCallback& on_frame, bool progress_bar = true);
+                         const FrameCallback& on_frame, bool progress_bar = true, SceneShard shard = {});
 
 struct InferOptions {
   std::filesystem::path data, weights, out;

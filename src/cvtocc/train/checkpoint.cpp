@@ -17,7 +17,8 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
                                    {"epoch", ckpt.progress.epoch},
                                    {"epoch_position", ckpt.progress.epoch_position},
                                    {"nonfinite_steps", ckpt.progress.nonfinite_steps},
-                                   {"seed", ckpt.progress.seed}};
+                                   {"seed", ckpt.progress.seed},
+                                   {"batch", ckpt.progress.batch}};
   save_safetensors(path, tensors,
                    {{"format", kCheckpointFormat},
                     {"version", std::to_string(kCheckpointVersion)},
@@ -50,6 +51,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
     c.progress.epoch_position = p.at("epoch_position").get<int64_t>();
     c.progress.nonfinite_steps = p.at("nonfinite_steps").get<int64_t>();
     c.progress.seed = p.at("seed").get<uint64_t>();
+    c.progress.batch = p.value("batch", int64_t{1});  // checkpoints before data parallelism: one sample a step
   } catch (const nlohmann::json::exception& e) {
     throw input_error(path.string(), ": malformed checkpoint progress: ", e.what());
   }

@@ -25,6 +25,7 @@ struct TrainingProgress {
   int64_t epoch_position = 0;   ///< the next position in that epoch's visiting order
   int64_t nonfinite_steps = 0;  ///< steps skipped so far for a non-finite loss or gradient
   uint64_t seed = 0;            ///< the run's seed: with the epoch it fixes the visiting order and queue draws
+  int64_t batch = 1;            ///< samples per step, all ranks together (steps are counted in these)
 };
 
 struct Checkpoint {

@@ -17,10 +17,13 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/prefetch.h"
 #include "cvtocc/core/progress.h"
+#include "cvtocc/core/random.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
+#include "cvtocc/distributed/data_parallel.h"
 #include "cvtocc/train/adamw.h"
 #include "cvtocc/train/checkpoint.h"
 #include "cvtocc/train/lr_schedule.h"
@@ -142,13 +145,20 @@ std::optional<nlohmann::json> fit_class_weights(const ExperimentConfig& cfg, con
 
 // The number of steps: epochs of train.epoch_length samples (all of the split by default), capped by max_iters.
 struct StepBudget {
-  int64_t iters_per_epoch = 0;
+  int64_t batch = 1;            ///< samples per step, all ranks together
+  int64_t iters_per_epoch = 0;  ///< steps per epoch
   int64_t total_steps = 0;
 };
 
-StepBudget step_budget(const TrainConfig& train, int64_t split_size) {
+StepBudget step_budget(const TrainConfig& train, int64_t split_size, int64_t batch) {
   StepBudget b;
-  b.iters_per_epoch = train.epoch_length > 0 ? std::min(train.epoch_length, split_size) : split_size;
+  b.batch = batch;
+  const int64_t positions = train.epoch_length > 0 ? std::min(train.epoch_length, split_size) : split_size;
+  b.iters_per_epoch = positions / batch;
+  if (b.iters_per_epoch == 0) {
+    throw usage_error("train: a step of ", batch, " samples (train.samples_per_step x the ranks) is more than the ",
+                      positions, " positions of an epoch");
+  }
   b.total_steps = train.epochs * b.iters_per_epoch;
   if (train.max_iters > 0) b.total_steps = std::min(b.total_steps, train.max_iters);
   return b;
@@ -272,6 +282,11 @@ nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, doub
 }  // namespace
 
 TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
+  // One process is a world of one; with a communicator this is one rank of a data-parallel group, and rank 0
+  // alone writes the work folder (log, checkpoints, weights).
+  Communicator solo;
+  Communicator& comm = opts.comm ? *opts.comm : solo;
+  const bool root = comm.is_root();
   // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
   // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
   RunStart start = check_work_folder(opts);
@@ -283,7 +298,8 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   }
   OccupancyLossConfig loss_cfg = cfg.loss;
   const auto class_weights = fit_class_weights(cfg, *manifest, loss_cfg);
-  const StepBudget budget = step_budget(cfg.train, loader.size());
+  const int64_t per_rank = cfg.train.samples_per_step;
+  const StepBudget budget = step_budget(cfg.train, loader.size(), per_rank * comm.size());
   const std::string config_yaml = experiment_config_yaml(cfg);
 
   torch::manual_seed(start.seed);
@@ -294,73 +310,133 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget.iters_per_epoch);
   TrainingProgress progress;
   progress.seed = start.seed;
+  progress.batch = budget.batch;
   const CheckpointWriter checkpoints(*net, optimizer, progress, config_yaml, opts.work_dir,
                                      cfg.train.checkpoint_interval);
   if (start.resumed) restore_from_checkpoint(start.resumed, *net, optimizer, progress, config_yaml, checkpoints.latest());
+  if (progress.batch != budget.batch) {
+    throw input_error(checkpoints.latest().string(), ": written with steps of ", progress.batch,
+                      " samples, and this run's are ", budget.batch, " (train.samples_per_step ", per_rank, " x ",
+                      comm.size(), " ranks); resume with the batch it was written with (its steps, schedule and "
+                      "epoch position are counted in it)");
+  }
+  // Every rank starts from rank 0's weights and buffers; every rank has read the checkpoint before rank 0 may
+  // write the folder.
+  broadcast_from_root(comm, net->parameters(), "the parameters' broadcast from rank 0");
+  broadcast_from_root(comm, net->buffers(), "the buffers' broadcast from rank 0");
+  comm.barrier("the start of training");
 
-  prepare_work_folder(opts, start, class_weights, config_yaml, progress.step);
+  if (root) prepare_work_folder(opts, start, class_weights, config_yaml, progress.step);
   if (opts.resume) {
     spdlog::info("resumed {} at step {} (epoch {}, position {})", checkpoints.latest().string(), progress.step,
                  progress.epoch + 1, progress.epoch_position);
   }
   int64_t trainable = 0;
   for (const auto& p : optimizer.parameters()) trainable += p.numel();
-  spdlog::info("training {} steps ({} epochs of {} samples{}) from step {}, {} trainable parameters, on {}",
+  spdlog::info("training {} steps ({} epochs of {} steps{}{}) from step {}, {} trainable parameters, on {}{}",
                budget.total_steps, cfg.train.epochs, budget.iters_per_epoch,
+               budget.batch > 1 ? fmt::format(" of {} samples", budget.batch) : std::string(),
                cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step, trainable,
-               device_name(opts.device));
+               device_name(opts.device),
+               comm.size() > 1 ? fmt::format(", rank {} of {} ({})", comm.rank(), comm.size(), comm.backend())
+                               : std::string());
   const fs::path log_path = train_log_path(opts.work_dir);
-  std::ofstream log(log_path, std::ios::app);
-  if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
+  std::ofstream log;
+  if (root) {
+    log.open(log_path, std::ios::app);
+    if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
+  }
+  GradientAllReduce gradients(optimizer.parameters());
+  StepSync sync;
+  sync.comm = &comm;
+  sync.gradients = comm.size() > 1 ? &gradients : nullptr;
+  sync.global_samples = budget.batch;
 
   TrainSummary summary;
   const auto run_start = std::chrono::steady_clock::now();
   ProgressBar bar("train", budget.total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
   bool done = progress.step >= budget.total_steps;
   while (!done && progress.epoch < cfg.train.epochs) {
-    auto epoch = loader.epoch(progress.epoch, progress.epoch_position);
-    for (int64_t pos = progress.epoch_position; pos < budget.iters_per_epoch && !done; ++pos) {
+    // This rank's samples of the epoch's remaining steps: step k takes the global positions [k·B, (k + 1)·B) of
+    // the shuffled order, rank r the per_rank of them from k·B + r·per_rank, so that the global order is the
+    // same for any number of ranks.
+    const int64_t epoch_index = progress.epoch;
+    const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(epoch_index));
+    const int64_t first_step = progress.epoch_position / budget.batch;
+    std::vector<int64_t> mine;
+    for (int64_t k = first_step; k < budget.iters_per_epoch; ++k) {
+      for (int64_t j = 0; j < per_rank; ++j) mine.push_back(k * budget.batch + comm.rank() * per_rank + j);
+    }
+    OrderedPrefetcher<Sample> fetch(
+        static_cast<int64_t>(mine.size()),
+        [&loader, order, mine, epoch_index](int64_t i) {
+          return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])],
+                             static_cast<uint64_t>(epoch_index));
+        },
+        static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
+    for (int64_t k = first_step; k < budget.iters_per_epoch && !done; ++k) {
       const auto step_start = std::chrono::steady_clock::now();
-      auto sample = epoch.next();
-      const double data_seconds = seconds_since(step_start);
-      CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
-      if (!sample->semantics.defined()) {
-        throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(), " of scene '",
-                          sample->scenes.back(), "' has no label file");
+      std::vector<Sample> samples;
+      for (int64_t j = 0; j < per_rank; ++j) {
+        auto sample = fetch.next();
+        CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
+        if (!sample->semantics.defined()) {
+          throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(),
+                            " of scene '", sample->scenes.back(), "' has no label file");
+        }
+        samples.push_back(std::move(*sample));
       }
+      const double data_seconds = seconds_since(step_start);
+      std::vector<const Sample*> batch;
+      for (const auto& smp : samples) batch.push_back(&smp);
       const double lr = schedule.lr(progress.step);
-      const StepOutcome step = training_step(*net, optimizer, loss_cfg, *sample, lr, cfg.train.optimizer.grad_clip);
+      // Each rank its own random draws (dropout), a function of (seed, step, rank) so that a resumed rank draws as
+      // it would have; one process keeps its one generator, checkpointed as before.
+      if (comm.size() > 1) {
+        torch::manual_seed(Rng::derive(start.seed, static_cast<uint64_t>(progress.step),
+                                       static_cast<uint64_t>(comm.rank()), 0x0d15cULL)
+                               .next_u64());
+      }
+      // BatchNorm's running statistics as DistributedDataParallel keeps them: rank 0's, broadcast each step.
+      if (comm.size() > 1) broadcast_from_root(comm, net->buffers(), "the buffers' broadcast from rank 0");
+      const StepOutcome step = training_step(*net, optimizer, loss_cfg, batch, lr, cfg.train.optimizer.grad_clip, sync);
       ++progress.step;
-      progress.epoch_position = pos + 1;
+      progress.epoch_position = (k + 1) * budget.batch;
       if (!step.update.applied) {
         ++progress.nonfinite_steps;
         ++summary.skipped_steps;
         spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step,
                      step.update.skipped_because, step.loss, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
       }
-      log << step_log_line(progress, pos, lr, step, *sample, data_seconds, seconds_since(step_start),
-                           seconds_since(run_start)).dump()
-          << "\n"
-          << std::flush;
+      if (root) {
+        auto line = step_log_line(progress, k, lr, step, samples.front(), data_seconds, seconds_since(step_start),
+                                  seconds_since(run_start));
+        if (comm.size() > 1 || budget.batch > 1) {
+          line["ranks"] = comm.size();
+          line["samples"] = budget.batch;
+          line["split_seconds"]["communication"] = step.seconds.communication;
+        }
+        log << line.dump() << "\n" << std::flush;
+      }
       summary.last_loss = step.loss;
       bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", step.loss, lr));
       bar.advance();
 
       if (progress.nonfinite_steps > cfg.train.max_nonfinite_steps) {
-        checkpoints.save_latest();
+        if (root) checkpoints.save_latest();
         throw input_error("training stopped: ", progress.nonfinite_steps,
                           " non-finite steps exceed train.max_nonfinite_steps = ", cfg.train.max_nonfinite_steps,
                           " (last checkpoint: ", checkpoints.latest().string(), ")");
       }
       done = progress.step >= budget.total_steps;
-      const bool epoch_end = pos + 1 == budget.iters_per_epoch;
+      const bool epoch_end = k + 1 == budget.iters_per_epoch;
       if (epoch_end) {
         ++progress.epoch;
         progress.epoch_position = 0;
       }
-      checkpoints.after_step(epoch_end, done);
-      if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step) {
-        log.close();
+      if (root) checkpoints.after_step(epoch_end, done);
+      if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step && comm.rank() == opts.abort_rank) {
+        if (log.is_open()) log.close();
         std::fflush(nullptr);
         std::raise(SIGKILL);
       }
@@ -369,7 +445,9 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   }
   bar.finish();
   const auto weights = final_weights_path(opts.work_dir);
-  save_safetensors(weights, state_dict(*net), {{"format", "cvtocc-weights"}, {"config", config_yaml}});
+  // Rank 0 writes the weights once every rank is through its last step (a rank that failed fails this too).
+  comm.barrier("the end of training");
+  if (root) save_safetensors(weights, state_dict(*net), {{"format", "cvtocc-weights"}, {"config", config_yaml}});
   summary.steps = progress.step;
   summary.seconds = seconds_since(run_start);
   summary.peak_rss_bytes = peak_rss_bytes();

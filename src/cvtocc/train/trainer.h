@@ -20,6 +20,8 @@
 
 namespace cvtocc {
 
+class Communicator;
+
 struct TrainOptions {
   std::filesystem::path data;       ///< dataset folder
   std::filesystem::path work_dir;   ///< outputs (created)
@@ -27,6 +29,9 @@ struct TrainOptions {
   bool overwrite = false;           ///< a fresh run may replace an earlier run's weights and log in work_dir
   uint64_t seed = 0;                ///< model initialisation, data order and queue draws
   c10::Device device{c10::kCPU};    ///< where the network, its optimizer state and each step's batch live
+  /// One rank of a data-parallel group (null: one process). Rank 0 writes the work folder; every rank reads it.
+  Communicator* comm = nullptr;
+  int abort_rank = 0;               ///< testing: the rank that abort_after_step kills
   int64_t abort_after_step = 0;     ///< testing: kill the process (SIGKILL) right after this step, as a crash would
   bool progress_bar = true;
 };

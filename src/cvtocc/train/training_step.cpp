@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/device.h"
+#include "cvtocc/core/error.h"
 #include "cvtocc/models/bev_history.h"
 
 namespace cvtocc {
@@ -15,44 +16,74 @@ using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
-                          const Sample& sample, double lr, double grad_clip) {
+                          const std::vector<const Sample*>& samples, double lr, double grad_clip,
+                          const StepSync& sync) {
+  CVTOCC_INTERNAL_CHECK(!samples.empty() && sync.global_samples >= static_cast<int64_t>(samples.size()),
+                        "training_step: ", samples.size(), " samples of ", sync.global_samples);
   StepOutcome out;
-  const int64_t T = sample.T();
   out.device = net.device();
-  // The batch moves to the device once: images and labels (a no-op on the CPU); poses stay on the host.
-  const auto images = sample.images.to(out.device);
-  const auto semantics = sample.semantics.to(out.device, torch::kLong);
-  const auto valid = sample.valid.defined() ? sample.valid.to(out.device) : sample.valid;
   optimizer.set_lr(lr);
   net.train();
-  auto t = Clock::now();
-  const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
-                                        sample.image_height, sample.image_width);
-  out.history_frames = history.size();
-  synchronize(out.device);
-  out.seconds.history = seconds_since(t);
-
-  t = Clock::now();
-  const auto result = net.forward(images[T - 1], sample.ego2img[T - 1], sample.image_height, sample.image_width,
-                                  history.bevs, history.ego2global);
-  const auto terms = occupancy_losses(loss_cfg, result.logits, semantics, valid, result.refine_logits);
-  torch::Tensor total;
-  for (const auto& [name, term] : terms) total = total.defined() ? total + term : term;
-  out.loss = total.item<double>();
-  for (const auto& [name, term] : terms) out.terms[name] = term.item<double>();
-  out.seconds.forward = seconds_since(t);
-
-  t = Clock::now();
   optimizer.zero_grad();
-  if (std::isfinite(out.loss)) total.backward();
-  synchronize(out.device);  // the device's queue, so that the seconds are the backward's
-  out.seconds.backward = seconds_since(t);
+  const int64_t n = sync.global_samples;
+  double loss_sum = 0.0;
+  std::map<std::string, double> term_sums;
+  for (size_t i = 0; i < samples.size(); ++i) {
+    const Sample& sample = *samples[i];
+    const int64_t T = sample.T();
+    // The batch moves to the device once: images and labels (a no-op on the CPU); poses stay on the host.
+    const auto images = sample.images.to(out.device);
+    const auto semantics = sample.semantics.to(out.device, torch::kLong);
+    const auto valid = sample.valid.defined() ? sample.valid.to(out.device) : sample.valid;
+    auto t = Clock::now();
+    const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
+                                          sample.image_height, sample.image_width);
+    if (i == 0) out.history_frames = history.size();
+    synchronize(out.device);
+    out.seconds.history += seconds_since(t);
+
+    t = Clock::now();
+    const auto result = net.forward(images[T - 1], sample.ego2img[T - 1], sample.image_height, sample.image_width,
+                                    history.bevs, history.ego2global);
+    const auto terms = occupancy_losses(loss_cfg, result.logits, semantics, valid, result.refine_logits);
+    torch::Tensor total;
+    for (const auto& [name, term] : terms) total = total.defined() ? total + term : term;
+    const double loss = total.item<double>();
+    loss_sum += loss;
+    for (const auto& [name, term] : terms) term_sums[name] += term.item<double>();
+    out.seconds.forward += seconds_since(t);
+
+    t = Clock::now();
+    // Weight 1 / n: the step's loss is the mean over its n samples (exactly the sample's own loss when n = 1).
+    if (std::isfinite(loss)) (n == 1 ? total : total / static_cast<double>(n)).backward();
+    synchronize(out.device);  // the device's queue, so that the seconds are the backward's
+    out.seconds.backward += seconds_since(t);
+  }
+
+  auto t = Clock::now();
+  if (sync.comm && sync.comm->size() > 1) {
+    std::vector<double> sums{loss_sum};
+    for (const auto& [name, s] : term_sums) sums.push_back(s);
+    sums = sync.comm->all_reduce_sum(sums, "the step's losses");
+    loss_sum = sums[0];
+    size_t k = 1;
+    for (auto& [name, s] : term_sums) s = sums[k++];
+  }
+  if (sync.gradients && sync.comm) sync.gradients->reduce(*sync.comm, 1.0, "the gradient all-reduce");
+  out.seconds.communication = seconds_since(t);
+  out.loss = n == 1 ? loss_sum : loss_sum / static_cast<double>(n);
+  for (const auto& [name, s] : term_sums) out.terms[name] = n == 1 ? s : s / static_cast<double>(n);
 
   t = Clock::now();
   out.update = guarded_step(optimizer, out.loss, grad_clip);
   synchronize(out.device);
   out.seconds.optimizer = seconds_since(t);
   return out;
+}
+
+StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+                          const Sample& sample, double lr, double grad_clip) {
+  return training_step(net, optimizer, loss_cfg, std::vector<const Sample*>{&sample}, lr, grad_clip);
 }
 
 }  // namespace cvtocc

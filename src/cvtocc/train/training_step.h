@@ -1,12 +1,15 @@
-// One training step (spec §4): the history pass without gradient, the forward pass and losses, backward, and the
-// guarded AdamW update. The training loop and `cvtocc bench train` run this same function.
+// One training step (spec §4): for each of the step's samples the history pass without gradient, the forward
+// pass and losses, and the backward; then the gradients summed over the ranks (data parallelism) and the guarded
+// AdamW update. The training loop and `cvtocc bench train` run this same function.
 #pragma once
 
 #include <chrono>
 #include <map>
 #include <string>
+#include <vector>
 
 #include "cvtocc/data/sample_loader.h"
+#include "cvtocc/distributed/data_parallel.h"
 #include "cvtocc/losses/occupancy_losses.h"
 #include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/train/adamw.h"
@@ -15,17 +18,18 @@ namespace cvtocc {
 
 /// Where a step's wall time went (seconds).
 struct StepSplit {
-  double history = 0;    ///< BEVs of the history frames (no gradient)
-  double forward = 0;    ///< the current frame's forward pass and the losses
+  double history = 0;        ///< BEVs of the history frames (no gradient)
+  double forward = 0;        ///< the current frame's forward pass and the losses
   double backward = 0;
-  double optimizer = 0;  ///< clipping and the AdamW update
+  double communication = 0;  ///< the losses and gradients summed over the ranks (0 in one process)
+  double optimizer = 0;      ///< clipping and the AdamW update
 };
 
 struct StepOutcome {
-  double loss = 0;                      ///< the total, before the update
-  std::map<std::string, double> terms;  ///< each loss term
+  double loss = 0;                      ///< the total, before the update: the mean over the step's samples (all ranks)
+  std::map<std::string, double> terms;  ///< each loss term, likewise
   StepResult update;                    ///< applied or skipped (non-finite), and the gradient norm
-  int64_t history_frames = 0;           ///< BEVs the fusion saw (0: fusion bypassed)
+  int64_t history_frames = 0;           ///< BEVs the fusion saw for this rank's first sample (0: fusion bypassed)
   StepSplit seconds;
   c10::Device device{c10::kCPU};        ///< where the step ran (the network's device)
 };
@@ -33,8 +37,22 @@ struct StepOutcome {
 /// Seconds of wall time since `t` (the trainer's and the step's one clock).
 double seconds_since(std::chrono::steady_clock::time_point t);
 
-/// Runs one step on `sample` at learning rate `lr`, leaving the network in train mode. The sample may be on the
-/// host: its images and labels go to the network's device for the step (poses stay on the host, core/device.h).
+/// How a step's gradients are combined: over `global_samples` samples in all (this rank's and the others'),
+/// summed over the ranks by `gradients` through `comm`. The default is one process, one sample.
+struct StepSync {
+  Communicator* comm = nullptr;
+  GradientAllReduce* gradients = nullptr;
+  int64_t global_samples = 1;
+};
+
+/// Runs one step on this rank's `samples` at learning rate `lr`, leaving the network in train mode. Each
+/// sample's loss enters the gradient with weight 1 / global_samples (the step's loss is their mean). The samples
+/// may be on the host: their images and labels go to the network's device (poses stay on the host,
+/// core/device.h). A non-finite loss on any sample of any rank skips the update on every rank.
+StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+                          const std::vector<const Sample*>& samples, double lr, double grad_clip,
+                          const StepSync& sync = {});
+/// One sample, one process.
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip);
 

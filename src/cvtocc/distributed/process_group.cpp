@@ -1,0 +1,206 @@
+#include "cvtocc/distributed/process_group.h"
+
+#include <cstdlib>
+
+#include <torch/torch.h>
+
+#include "cvtocc/core/error.h"
+
+#if defined(CVTOCC_WITH_GLOO)
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#endif
+#if defined(CVTOCC_WITH_GLOO) && defined(USE_C10D_NCCL)
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
+
+namespace cvtocc {
+
+namespace {
+
+std::optional<long> env_int(const char* name) {
+  const char* v = std::getenv(name);
+  if (!v || !*v) return std::nullopt;
+  char* end = nullptr;
+  const long n = std::strtol(v, &end, 10);
+  if (*end != '\0') throw usage_error("environment variable ", name, "='", v, "' is not an integer");
+  return n;
+}
+
+}  // namespace
+
+std::optional<DistributedEnv> distributed_env_from_environment() {
+  const auto world = env_int("WORLD_SIZE");
+  if (!world) return std::nullopt;
+  DistributedEnv e;
+  e.world_size = static_cast<int>(*world);
+  if (e.world_size < 1) throw usage_error("environment variable WORLD_SIZE=", *world, " must be >= 1");
+  const auto rank = env_int("RANK");
+  if (!rank && e.world_size > 1) throw usage_error("WORLD_SIZE=", e.world_size, " is set but RANK is not");
+  e.rank = static_cast<int>(rank.value_or(0));
+  if (e.rank < 0 || e.rank >= e.world_size) {
+    throw usage_error("environment variable RANK=", e.rank, " is outside [0, WORLD_SIZE=", e.world_size, ")");
+  }
+  e.local_rank = static_cast<int>(env_int("LOCAL_RANK").value_or(e.rank));
+  if (e.local_rank < 0) throw usage_error("environment variable LOCAL_RANK=", e.local_rank, " must be >= 0");
+  if (const char* addr = std::getenv("MASTER_ADDR"); addr && *addr) e.master_addr = addr;
+  e.master_port = static_cast<int>(env_int("MASTER_PORT").value_or(29500));
+  if (e.master_port < 1 || e.master_port > 65535) {
+    throw usage_error("environment variable MASTER_PORT=", e.master_port, " is not a port (1..65535)");
+  }
+  return e;
+}
+
+bool distributed_available() {
+#if defined(CVTOCC_WITH_GLOO)
+  return true;
+#else
+  return false;
+#endif
+}
+
+struct Communicator::Impl {
+#if defined(CVTOCC_WITH_GLOO)
+  c10::intrusive_ptr<c10d::Store> store;
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+#if defined(USE_C10D_NCCL)
+  c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
+#endif
+  // The Work of a collective on whichever group the device uses.
+  template <class F>
+  c10::intrusive_ptr<c10d::Work> run(F&& f) {
+#if defined(USE_C10D_NCCL)
+    if (nccl) return f(*nccl);
+#endif
+    return f(*gloo);
+  }
+#endif
+};
+
+Communicator::Communicator() = default;
+Communicator::~Communicator() = default;
+
+Communicator::Communicator(const DistributedEnv& env, const c10::Device& device, std::chrono::milliseconds timeout)
+    : rank_(env.rank), size_(env.world_size), device_(device) {
+  if (size_ == 1) return;
+#if defined(CVTOCC_WITH_GLOO)
+  impl_ = std::make_unique<Impl>();
+  try {
+    c10d::TCPStoreOptions so;
+    so.port = static_cast<std::uint16_t>(env.master_port);
+    so.isServer = rank_ == 0;
+    so.numWorkers = size_;
+    so.waitWorkers = true;
+    so.timeout = timeout;
+    impl_->store = c10::make_intrusive<c10d::TCPStore>(env.master_addr, so);
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank_, " of ", size_, ": no rendezvous at ", env.master_addr, ":", env.master_port,
+                      " within ", timeout.count() / 1000, " s (", e.what(), ")");
+  }
+  try {
+    if (device.is_cuda()) {
+#if defined(USE_C10D_NCCL)
+      auto o = c10d::ProcessGroupNCCL::Options::create();
+      o->timeout = timeout;
+      impl_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank_, size_, o);
+      backend_ = "nccl";
+#else
+      throw usage_error("this LibTorch has no NCCL: data-parallel training on CUDA needs a LibTorch built with it");
+#endif
+    } else {
+      auto o = c10d::ProcessGroupGloo::Options::create(timeout);
+      const char* ifname = std::getenv("GLOO_SOCKET_IFNAME");
+      if (ifname && *ifname) {
+        o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
+      } else if (env.master_addr == "127.0.0.1" || env.master_addr == "localhost") {
+        o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
+      } else {
+        o->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+      }
+      o->threads = 2;
+      impl_->gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank_, size_, o);
+      backend_ = "gloo";
+    }
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank_, " of ", size_, ": cannot form the process group (", e.what(), ")");
+  }
+#else
+  (void)timeout;
+  throw usage_error("WORLD_SIZE=", size_, ": this cvtocc was built without c10d's Gloo (install libgloo-dev and "
+                    "rebuild, or run one process)");
+#endif
+}
+
+namespace {
+using Clock = std::chrono::steady_clock;
+std::string one_line(std::string s) {
+  for (char& c : s) {
+    if (c == '\n') c = ' ';
+  }
+  return s.size() > 300 ? s.substr(0, 300) + " ..." : s;
+}
+}  // namespace
+
+void Communicator::all_reduce_sum(std::vector<torch::Tensor>& tensors, const std::string& what) {
+  if (size_ == 1 || tensors.empty()) return;
+#if defined(CVTOCC_WITH_GLOO)
+  const auto t0 = Clock::now();
+  try {
+    std::vector<c10::intrusive_ptr<c10d::Work>> work;
+    for (auto& t : tensors) {
+      std::vector<torch::Tensor> one{t};
+      work.push_back(impl_->run([&](auto& pg) { return pg.allreduce(one, c10d::AllreduceOptions()); }));
+    }
+    for (auto& w : work) w->wait();
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
+                      one_line(e.what()), ")");
+  }
+  comm_seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
+#else
+  (void)what;
+#endif
+}
+
+void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, const std::string& what) {
+  if (size_ == 1 || tensors.empty()) return;
+#if defined(CVTOCC_WITH_GLOO)
+  const auto t0 = Clock::now();
+  try {
+    std::vector<c10::intrusive_ptr<c10d::Work>> work;
+    for (auto& t : tensors) {
+      std::vector<torch::Tensor> one{t};
+      c10d::BroadcastOptions o;
+      o.rootRank = root;
+      work.push_back(impl_->run([&](auto& pg) { return pg.broadcast(one, o); }));
+    }
+    for (auto& w : work) w->wait();
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
+                      one_line(e.what()), ")");
+  }
+  comm_seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
+#else
+  (void)root;
+  (void)what;
+#endif
+}
+
+std::vector<double> Communicator::all_reduce_sum(const std::vector<double>& values, const std::string& what) {
+  if (size_ == 1 || values.empty()) return values;
+  auto t = torch::tensor(values, torch::kFloat64).to(device_);
+  std::vector<torch::Tensor> one{t};
+  all_reduce_sum(one, what);
+  const auto host = one[0].to(torch::kCPU).contiguous();
+  return std::vector<double>(host.data_ptr<double>(), host.data_ptr<double>() + host.numel());
+}
+
+void Communicator::barrier(const std::string& what) {
+  if (size_ == 1) return;
+  // An all-reduce of one number: a barrier that also fails when a rank is gone.
+  (void)all_reduce_sum(std::vector<double>{1.0}, what);
+}
+
+}  // namespace cvtocc
