@@ -94,6 +94,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     int frames = 24;
     std::string json;
     RankOptions ranks;
+    bool overlap = true;
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = bench->add_subcommand(
@@ -116,6 +117,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       ->check(CLI::Range(4, 1000));
   cmd->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
   opts->ranks.add_to(cmd, "time the step");
+  cmd->add_flag("!--no-overlap", opts->overlap,
+                "with --nproc: all-reduce the gradients after the backward instead of during it; default: during");
   cmd->callback([opts, &globals]() {
     RankSetup ranks = setup_ranks(globals, opts->ranks, "bench train");
     if (ranks.launcher) return;  // rank 0 printed the figures
@@ -176,6 +179,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     // With ranks, rank r takes every world-th sample from position r (as the trainer's batch of one per rank),
     // and each step all-reduces the gradients as training does.
     GradientAllReduce gradients(fast_mode->optimizer->parameters());
+    if (opts->overlap) gradients.enable_overlap(comm, "the gradient all-reduce");
     StepSync sync;
     sync.comm = &comm;
     sync.gradients = comm.size() > 1 ? &gradients : nullptr;
@@ -276,9 +280,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       j_ratio = {{"all_steps", all.step / plain->all.step}, {"per_sample_mean", mean}, {"per_sample_sd", std::sqrt(var)}};
     }
     if (comm.size() > 1) {
-      std::printf("  communication: %.1f %% of the step (the gradients' and losses' all-reduce, the buffers' "
-                  "broadcast); %.2f samples/s over %d ranks\n",
-                  100.0 * all.communication / all.step, comm.size() * all.steps / all.step, comm.size());
+      std::printf("  communication: %.1f %% of the step waiting on collectives after the backward (the gradients' "
+                  "and losses' all-reduce, the buffers' broadcast); %lld of %lld gradient buckets launched during "
+                  "the backward at the last step; %.2f samples/s over %d ranks\n",
+                  100.0 * all.communication / all.step, (long long)gradients.overlapped_buckets(),
+                  (long long)gradients.buckets(), comm.size() * all.steps / all.step, comm.size());
     }
     std::printf("  peak memory: %.1f MiB (the process's peak RSS over the steps%s)\n",
                 static_cast<double>(peak) / (1 << 20), plain ? ", both networks held" : "");
@@ -287,7 +293,9 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                         {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit},
                         {"device", device_name(device)},
                         {"ranks", comm.size()},
-                        {"communication_share", all.step > 0 ? all.communication / all.step : 0.0}};
+                        {"communication_share", all.step > 0 ? all.communication / all.step : 0.0},
+                        {"gradient_buckets", gradients.buckets()},
+                        {"overlapped_buckets", gradients.overlapped_buckets()}};
     for (const auto& [h, s] : by_history) j["by_history_frames"][std::to_string(h)] = s.mean_json();
     if (plain) {
       j["plain_paths"] = plain->all.mean_json();

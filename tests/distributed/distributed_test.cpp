@@ -163,6 +163,88 @@ TEST(GradientAllReduce, BucketsEqualThePerParameterReference) {
   });
 }
 
+// The overlapped path (buckets launched by hooks during the backward) gives the gradients of the plain path,
+// bit for bit, also when the ranks finish different buckets during the backward: a parameter used on rank 0 only
+// and one used nowhere.
+TEST(GradientAllReduce, OverlapWithTheBackwardEqualsReducingAfterIt) {
+  struct Net {
+    torch::Tensor w1, b1, w2, branch, unused;
+    // Buckets are cut from the end (the backward finishes the last layers first): [w2] [b1] [branch] [w1]
+    // [unused]. The loss's graph does not reach `unused` (nor `branch` on rank 1): arm() counts them finished,
+    // so every bucket goes out during the backward, on each rank in the same order.
+    std::vector<torch::Tensor> params() const { return {unused, w1, branch, b1, w2}; }
+  };
+  const auto make = [] {
+    Net n;
+    n.w1 = torch::linspace(-1, 1, 24).view({6, 4}).requires_grad_();
+    n.b1 = torch::linspace(0, 0.5, 6).requires_grad_();
+    n.w2 = torch::linspace(1, -1, 18).view({3, 6}).requires_grad_();
+    n.branch = torch::linspace(0.2, 0.4, 3).requires_grad_();
+    n.unused = torch::ones({5}).requires_grad_();
+    return n;
+  };
+  const auto loss_of = [](const Net& n, int rank) {
+    const auto x = torch::linspace(-1, 1, 8).view({2, 4}) * static_cast<float>(rank + 1);
+    auto y = torch::relu(torch::matmul(x, n.w1.t()) + n.b1);
+    auto z = torch::matmul(y, n.w2.t());
+    if (rank == 0) z = z * n.branch;  // rank 1 gives `branch` no gradient; nobody gives `unused` one
+    return z.pow(2).sum();
+  };
+  with_group(2, [&](int rank, Communicator& comm) {
+    Net a = make(), b = make();
+    GradientAllReduce overlapped(a.params(), /*bucket_bytes=*/32);  // one or two parameters a bucket
+    GradientAllReduce plain(b.params(), 32);
+    overlapped.enable_overlap(comm, "test overlapped");
+    EXPECT_TRUE(overlapped.overlapping());
+    {
+      const auto loss = loss_of(a, rank);
+      overlapped.arm(loss);
+      loss.backward();
+    }
+    overlapped.reduce(comm, 2.0, "test overlapped");
+    EXPECT_EQ(overlapped.buckets(), 5);
+    EXPECT_EQ(overlapped.overlapped_buckets(), 5);  // all launched before reduce()
+    loss_of(b, rank).backward();
+    plain.reduce(comm, 2.0, "test plain");
+    const auto pa = a.params(), pb = b.params();
+    for (size_t i = 0; i < pa.size(); ++i) {
+      ASSERT_EQ(pa[i].grad().defined(), pb[i].grad().defined()) << i;
+      if (pa[i].grad().defined()) EXPECT_TRUE(torch::equal(pa[i].grad(), pb[i].grad())) << i;
+    }
+    EXPECT_TRUE(pa[2].grad().defined());   // branch: rank 0's gradient, zeros from rank 1
+    EXPECT_FALSE(pa[0].grad().defined());  // unused: none anywhere, none after
+    // A second step through the same hooks.
+    for (auto& p : pa) p.mutable_grad() = torch::Tensor();
+    {
+      const auto loss = loss_of(a, rank);
+      overlapped.arm(loss);
+      loss.backward();
+    }
+    overlapped.reduce(comm, 2.0, "test overlapped, step 2");
+    for (size_t i = 0; i < pa.size(); ++i) {
+      if (pa[i].grad().defined()) EXPECT_TRUE(torch::equal(pa[i].grad(), pb[i].grad())) << "step 2, " << i;
+    }
+    // A rank with no backward (its loss was not finite): reduce() launches all its buckets, zero-filled.
+    for (auto& p : pa) p.mutable_grad() = torch::Tensor();
+    for (auto& p : pb) p.mutable_grad() = torch::Tensor();
+    if (rank == 0) {
+      const auto loss = loss_of(a, rank);
+      overlapped.arm(loss);
+      loss.backward();
+      loss_of(b, rank).backward();
+    } else {
+      overlapped.arm(torch::Tensor());
+    }
+    overlapped.reduce(comm, 2.0, "test overlapped, step 3");
+    plain.reduce(comm, 2.0, "test plain, step 3");
+    EXPECT_EQ(overlapped.overlapped_buckets(), 5);
+    for (size_t i = 0; i < pa.size(); ++i) {
+      ASSERT_EQ(pa[i].grad().defined(), pb[i].grad().defined()) << "step 3, " << i;
+      if (pa[i].grad().defined()) EXPECT_TRUE(torch::equal(pa[i].grad(), pb[i].grad())) << "step 3, " << i;
+    }
+  });
+}
+
 TEST(Communicator, ADeadRankFailsTheOthersWithinTheTimeout) {
   if (!distributed_available()) GTEST_SKIP() << "built without c10d Gloo";
   const int port = free_local_port();

@@ -77,6 +77,21 @@ struct Communicator::Impl {
 #endif
 };
 
+struct PendingCollective::Impl {
+#if defined(CVTOCC_WITH_GLOO)
+  c10::intrusive_ptr<c10d::Work> work;
+#endif
+  std::vector<torch::Tensor> tensors;  // kept alive until the collective is done
+  std::string what;
+  int rank = 0, size = 1;
+  double* comm_seconds = nullptr;
+};
+
+PendingCollective::PendingCollective() = default;
+PendingCollective::~PendingCollective() = default;
+PendingCollective::PendingCollective(PendingCollective&&) noexcept = default;
+PendingCollective& PendingCollective::operator=(PendingCollective&&) noexcept = default;
+
 Communicator::Communicator() = default;
 Communicator::~Communicator() = default;
 
@@ -162,6 +177,45 @@ void Communicator::all_reduce_sum(std::vector<torch::Tensor>& tensors, const std
 #else
   (void)what;
 #endif
+}
+
+PendingCollective Communicator::all_reduce_sum_async(torch::Tensor& tensor, const std::string& what) {
+  PendingCollective p;
+  if (size_ == 1) return p;
+#if defined(CVTOCC_WITH_GLOO)
+  p.impl_ = std::make_unique<PendingCollective::Impl>();
+  p.impl_->tensors = {tensor};
+  p.impl_->what = what;
+  p.impl_->rank = rank_;
+  p.impl_->size = size_;
+  p.impl_->comm_seconds = &comm_seconds_;
+  try {
+    auto& ts = p.impl_->tensors;
+    p.impl_->work = impl_->run([&](auto& pg) { return pg.allreduce(ts, c10d::AllreduceOptions()); });
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
+                      one_line(e.what()), ")");
+  }
+#else
+  (void)tensor;
+  (void)what;
+#endif
+  return p;
+}
+
+void PendingCollective::wait() {
+  if (!impl_) return;
+#if defined(CVTOCC_WITH_GLOO)
+  const auto t0 = Clock::now();
+  try {
+    impl_->work->wait();
+  } catch (const std::exception& e) {
+    throw input_error("rank ", impl_->rank, " of ", impl_->size, ": ", impl_->what,
+                      " failed: another rank died or timed out (", one_line(e.what()), ")");
+  }
+  *impl_->comm_seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+#endif
+  impl_.reset();
 }
 
 void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, const std::string& what) {

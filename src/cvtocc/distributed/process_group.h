@@ -35,6 +35,22 @@ std::optional<DistributedEnv> distributed_env_from_environment();
 /// Whether this build can form a group of more than one rank (c10d with Gloo: USE_C10D_GLOO and gloo's headers).
 bool distributed_available();
 
+/// A collective launched and not yet waited for (Communicator::all_reduce_sum_async).
+class PendingCollective {
+ public:
+  PendingCollective();
+  ~PendingCollective();
+  PendingCollective(PendingCollective&&) noexcept;
+  PendingCollective& operator=(PendingCollective&&) noexcept;
+  /// Waits for it; a dead or timed-out rank is an input Error naming the collective.
+  void wait();
+
+ private:
+  friend class Communicator;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 /// One rank's view of the group. A world of one needs no store and no process group: every collective is the
 /// identity, so single-process code runs the same calls.
 class Communicator {
@@ -56,6 +72,9 @@ class Communicator {
   /// In-place sums over the ranks, all launched before any is waited for (so that they overlap). `what` names
   /// the collective in the error a dead or timed-out rank produces.
   void all_reduce_sum(std::vector<torch::Tensor>& tensors, const std::string& what);
+  /// One in-place sum launched now; its result is there after wait(). The ranks must launch their collectives
+  /// in the same order.
+  PendingCollective all_reduce_sum_async(torch::Tensor& tensor, const std::string& what);
   /// In-place copies of rank `root`'s tensors.
   void broadcast(std::vector<torch::Tensor>& tensors, int root, const std::string& what);
   /// A sum of doubles over the ranks (on the host).

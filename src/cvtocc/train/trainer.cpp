@@ -347,6 +347,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
     if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
   }
   GradientAllReduce gradients(optimizer.parameters());
+  gradients.enable_overlap(comm, "the gradient all-reduce");  // nothing in one process
   StepSync sync;
   sync.comm = &comm;
   sync.gradients = comm.size() > 1 ? &gradients : nullptr;

@@ -55,12 +55,22 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
 
     t = Clock::now();
     // Weight 1 / n: the step's loss is the mean over its n samples (exactly the sample's own loss when n = 1).
-    if (std::isfinite(loss)) (n == 1 ? total : total / static_cast<double>(n)).backward();
+    // The step's last backward launches the finished gradient buckets while it runs (overlap on).
+    const bool last = i + 1 == samples.size();
+    if (std::isfinite(loss)) {
+      const auto weighted = n == 1 ? total : total / static_cast<double>(n);
+      if (last && sync.gradients) sync.gradients->arm(weighted);
+      weighted.backward();
+    } else if (last && sync.gradients) {
+      sync.gradients->arm(torch::Tensor());  // no backward: reduce() launches every bucket
+    }
     synchronize(out.device);  // the device's queue, so that the seconds are the backward's
     out.seconds.backward += seconds_since(t);
   }
 
   auto t = Clock::now();
+  // The gradients first: buckets the backward launched come first in every rank's sequence of collectives.
+  if (sync.gradients && sync.comm) sync.gradients->reduce(*sync.comm, 1.0, "the gradient all-reduce");
   if (sync.comm && sync.comm->size() > 1) {
     std::vector<double> sums{loss_sum};
     for (const auto& [name, s] : term_sums) sums.push_back(s);
@@ -69,7 +79,6 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
     size_t k = 1;
     for (auto& [name, s] : term_sums) s = sums[k++];
   }
-  if (sync.gradients && sync.comm) sync.gradients->reduce(*sync.comm, 1.0, "the gradient all-reduce");
   out.seconds.communication = seconds_since(t);
   out.loss = n == 1 ? loss_sum : loss_sum / static_cast<double>(n);
   for (const auto& [name, s] : term_sums) out.terms[name] = n == 1 ? s : s / static_cast<double>(n);
