@@ -57,12 +57,19 @@ summary() {
 
 # ---- 0. the machine ------------------------------------------------------------------------------------------
 say "gpu-check of cvtocc $(git -C "$ROOT" describe --always --dirty 2>/dev/null || echo '?'), $(date -u +%Y-%m-%dT%H:%M:%SZ)"
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 | sed 's/^/  gpu: /' | tee -a "$LOG"
+if command -v nvidia-smi > /dev/null; then
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 | sed 's/^/  gpu: /' | tee -a "$LOG"
+else
+  say "  gpu: no nvidia-smi on this machine"
+fi
 PY=${PYTHON:-python3}
 if ! TORCH_INFO=$("$PY" -c 'import torch, sys
 print(torch.__version__, torch.version.cuda, int(torch.cuda.is_available()), int(torch._C._GLIBCXX_USE_CXX11_ABI), torch.utils.cmake_prefix_path)' 2>&1); then
-  fail "python3 has no PyTorch: $TORCH_INFO"
-  summary
+  if [[ $REHEARSAL -eq 0 ]]; then
+    fail "python3 has no PyTorch: $(echo "$TORCH_INFO" | tail -1)"
+    summary
+  fi
+  TORCH_INFO="none None 0 1 none"
 fi
 read -r TORCH_VERSION TORCH_CUDA TORCH_GPU TORCH_ABI TORCH_PREFIX <<< "$TORCH_INFO"
 say "  PyTorch $TORCH_VERSION, CUDA $TORCH_CUDA, GPU visible $TORCH_GPU, C++11 ABI $TORCH_ABI, LibTorch at $TORCH_PREFIX"
@@ -189,15 +196,15 @@ reports = {}
 for dev in (dut, "cpu"):
     with open(f"{w}/eval_{dev}/report.json") as f:
         reports[dev] = json.load(f)
-print(f"  eval of the CPU-trained weights: mIoU {dut} {reports[dut]['miou']:.4f} ({reports[dut].get('device')}), "
-      f"cpu {reports['cpu']['miou']:.4f} ({reports['cpu'].get('device')})")
+print(f"  eval of the CPU-trained weights: mIoU {dut} {100 * reports[dut]['miou']:.2f} ({reports[dut].get('device')}), "
+      f"cpu {100 * reports['cpu']['miou']:.2f} ({reports['cpu'].get('device')})")
 ok = (len(cuda) == steps and cuda_dev == {dev_name} and cpu_dev == {"cpu"} and all(map(math.isfinite, cuda))
       and abs(cuda[0] - cpu[0]) <= 1e-3 * abs(cpu[0])
       and sum(cuda[-4:]) / 4 < sum(cuda[:4]) / 4
-      and abs(reports[dut]["miou"] - reports["cpu"]["miou"]) < 0.5
+      and abs(reports[dut]["miou"] - reports["cpu"]["miou"]) < 0.005  # report.json holds fractions
       and reports[dut].get("device") == dev_name)
 print("  agreement:", "yes" if ok else "no",
-      "(first loss within 1e-3, the CUDA loss falls, the mIoU of the same weights within 0.5 points)")
+      f"(first loss within 1e-3, the {dut} loss falls, the mIoU of the same weights within 0.5 points)")
 sys.exit(0 if ok else 1)
 PYEOF
 then
