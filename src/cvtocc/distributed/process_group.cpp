@@ -156,24 +156,33 @@ std::string one_line(std::string s) {
   }
   return s.size() > 300 ? s.substr(0, 300) + " ..." : s;
 }
+
+// Runs `body` (a collective launched and waited for, or a wait), adds its wall time to `seconds`, and turns
+// c10d's failure into our one line naming the rank and the collective.
+template <class F>
+void timed_collective(int rank, int size, const std::string& what, double* seconds, F&& body) {
+  const auto t0 = Clock::now();
+  try {
+    body();
+  } catch (const std::exception& e) {
+    throw input_error("rank ", rank, " of ", size, ": ", what, " failed: another rank died or timed out (",
+                      one_line(e.what()), ")");
+  }
+  if (seconds) *seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+}
 }  // namespace
 
 void Communicator::all_reduce_sum(std::vector<torch::Tensor>& tensors, const std::string& what) {
   if (size_ == 1 || tensors.empty()) return;
 #if defined(CVTOCC_WITH_GLOO)
-  const auto t0 = Clock::now();
-  try {
+  timed_collective(rank_, size_, what, &comm_seconds_, [&] {
     std::vector<c10::intrusive_ptr<c10d::Work>> work;
     for (auto& t : tensors) {
       std::vector<torch::Tensor> one{t};
       work.push_back(impl_->run([&](auto& pg) { return pg.allreduce(one, c10d::AllreduceOptions()); }));
     }
     for (auto& w : work) w->wait();
-  } catch (const std::exception& e) {
-    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
-                      one_line(e.what()), ")");
-  }
-  comm_seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
+  });
 #else
   (void)what;
 #endif
@@ -189,13 +198,10 @@ PendingCollective Communicator::all_reduce_sum_async(torch::Tensor& tensor, cons
   p.impl_->rank = rank_;
   p.impl_->size = size_;
   p.impl_->comm_seconds = &comm_seconds_;
-  try {
+  timed_collective(rank_, size_, what, nullptr, [&] {
     auto& ts = p.impl_->tensors;
     p.impl_->work = impl_->run([&](auto& pg) { return pg.allreduce(ts, c10d::AllreduceOptions()); });
-  } catch (const std::exception& e) {
-    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
-                      one_line(e.what()), ")");
-  }
+  });
 #else
   (void)tensor;
   (void)what;
@@ -206,14 +212,7 @@ PendingCollective Communicator::all_reduce_sum_async(torch::Tensor& tensor, cons
 void PendingCollective::wait() {
   if (!impl_) return;
 #if defined(CVTOCC_WITH_GLOO)
-  const auto t0 = Clock::now();
-  try {
-    impl_->work->wait();
-  } catch (const std::exception& e) {
-    throw input_error("rank ", impl_->rank, " of ", impl_->size, ": ", impl_->what,
-                      " failed: another rank died or timed out (", one_line(e.what()), ")");
-  }
-  *impl_->comm_seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+  timed_collective(impl_->rank, impl_->size, impl_->what, impl_->comm_seconds, [&] { impl_->work->wait(); });
 #endif
   impl_.reset();
 }
@@ -221,8 +220,7 @@ void PendingCollective::wait() {
 void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, const std::string& what) {
   if (size_ == 1 || tensors.empty()) return;
 #if defined(CVTOCC_WITH_GLOO)
-  const auto t0 = Clock::now();
-  try {
+  timed_collective(rank_, size_, what, &comm_seconds_, [&] {
     std::vector<c10::intrusive_ptr<c10d::Work>> work;
     for (auto& t : tensors) {
       std::vector<torch::Tensor> one{t};
@@ -231,11 +229,7 @@ void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, cons
       work.push_back(impl_->run([&](auto& pg) { return pg.broadcast(one, o); }));
     }
     for (auto& w : work) w->wait();
-  } catch (const std::exception& e) {
-    throw input_error("rank ", rank_, " of ", size_, ": ", what, " failed: another rank died or timed out (",
-                      one_line(e.what()), ")");
-  }
-  comm_seconds_ += std::chrono::duration<double>(Clock::now() - t0).count();
+  });
 #else
   (void)root;
   (void)what;
