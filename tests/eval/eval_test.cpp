@@ -7,6 +7,8 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/data/npy.h"
+#include "cvtocc/data/occ_labels.h"
+#include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/eval/class_prior.h"
 #include "cvtocc/eval/confusion_matrix.h"
 #include "cvtocc/eval/evaluate.h"
@@ -171,6 +173,36 @@ TEST_F(EvalOnDisk, PerfectPredictionsAndTheSplits) {
   EXPECT_EQ(r_off["miou"], r["miou"]);
   EXPECT_NE(read_text_file(dir / "report_off" / "report.md").find("| mIoU | GENERAL_OBJECT | VEHICLE |"),
             std::string::npos);
+}
+
+// A split sharded by scene over ranks: each rank's evaluator sees its scenes; the sum of their counts, restored
+// into one evaluator, gives the report of one evaluator over every scene (what `eval --nproc` relies on).
+TEST_F(EvalOnDisk, ShardedCountsSummedGiveTheWholeReport) {
+  const VoxelGrid grid(manifest.grid);
+  OccupancyEvaluator whole(manifest, cfg.eval, cfg.data.masks), first(manifest, cfg.eval, cfg.data.masks),
+      second(manifest, cfg.eval, cfg.data.masks), merged(manifest, cfg.eval, cfg.data.masks);
+  for (const auto& s : manifest.scenes) {
+    for (const auto& f : s.frames) {
+      const auto labels = read_occ_labels(manifest.resolve(f.label), manifest.label_format, grid.dims(), 16, cfg.data.masks);
+      auto pred = frame_labels();
+      if (s.name == "slow") pred[0][0][0] = 15;
+      if (f.index == 1) pred[3][1][0] = 1;  // a second kind of error, in both scenes
+      whole.add(s.name, f.index, labels.semantics, labels.valid, pred, labels.infov);
+      (s.name == "fast" ? first : second).add(s.name, f.index, labels.semantics, labels.valid, pred, labels.infov);
+    }
+  }
+  auto sum = first.counts_state();
+  const auto other = second.counts_state();
+  ASSERT_EQ(sum.size(), other.size());
+  ASSERT_EQ(sum.size(), whole.counts_state().size());
+  for (size_t i = 0; i < sum.size(); ++i) sum[i] += other[i];
+  EXPECT_EQ(sum, whole.counts_state());
+  merged.restore_counts_state(sum);
+  const EvalProvenance from;
+  EXPECT_EQ(merged.report(from).dump(), whole.report(from).dump());
+  EXPECT_EQ(merged.frames(), 4);
+  EXPECT_NE(first.report(from)["miou"], whole.report(from)["miou"]);  // the shards alone differ
+  EXPECT_THROW(merged.restore_counts_state(std::vector<int64_t>(3, 0)), Error);
 }
 
 TEST_F(EvalOnDisk, BadPredictionFilesNameTheFile) {
