@@ -83,8 +83,8 @@ torch::Tensor viewing_camera_centres(const torch::Tensor& ego2img, double width,
               "viewing_camera_centres: expected ego2img (N, 4, 4), got ", ego2img.sizes());
   TORCH_CHECK(points.dim() == 2 && points.size(1) == 3, "viewing_camera_centres: expected points (P, 3), got ",
               points.sizes());
-  const auto P = ego2img.to(torch::kFloat64);
   const auto p = points.to(torch::kFloat64);
+  const auto P = ego2img.to(p.device(), torch::kFloat64);  // on the points' device, whichever that is
   const auto proj = project_points(P, p, width, height);  // uv (N, P, 2) normalised, mask (N, P)
   const auto dist = ((proj.uv - 0.5) * (proj.uv - 0.5)).sum(-1).masked_fill(~proj.mask, std::numeric_limits<double>::infinity());
   const auto best = std::get<1>(dist.min(0));               // (P)
@@ -92,7 +92,7 @@ torch::Tensor viewing_camera_centres(const torch::Tensor& ego2img, double width,
   const auto M = P.narrow(1, 0, 3).narrow(2, 0, 3), m = P.narrow(1, 0, 3).narrow(2, 3, 1);
   const auto centres = -at::linalg_solve(M, m).squeeze(-1);  // (N, 3)
   const auto chosen = centres.index_select(0, best);
-  const auto fb = torch::tensor({fallback.x, fallback.y, fallback.z}, torch::kFloat64).expand_as(chosen);
+  const auto fb = torch::tensor({fallback.x, fallback.y, fallback.z}, chosen.options()).expand_as(chosen);
   return torch::where(seen.unsqueeze(1), chosen, fb);
 }
 

@@ -55,7 +55,7 @@ torch::Tensor decide_classes_reference(const torch::Tensor& logits, const std::v
   const int64_t C = logits.size(-1);
   TORCH_CHECK(offsets.empty() || static_cast<int64_t>(offsets.size()) == C, "decide_classes_reference: ",
               offsets.size(), " offsets for ", C, " classes");
-  const auto flat = logits.reshape({-1, C}).contiguous();
+  const auto flat = logits.to(torch::kCPU).reshape({-1, C}).contiguous();  // read on the host
   auto out = torch::empty({flat.size(0)}, torch::kUInt8);
   if (flat.scalar_type() == torch::kFloat64) {
     decide_rows<double>(flat, offsets, out);

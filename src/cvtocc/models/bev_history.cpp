@@ -13,7 +13,7 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
   TORCH_CHECK(images.dim() == 5 && ego2img.size(0) == T && ego2global.size(0) == T && prev_bev_exists.numel() == T,
               "training_history: expected T frames of images, ego2img, ego2global and prev_bev_exists, got ",
               images.sizes(), ", ", ego2img.sizes(), ", ", ego2global.sizes(), ", ", prev_bev_exists.sizes());
-  const auto exists = prev_bev_exists.to(torch::kBool).contiguous();
+  const auto exists = prev_bev_exists.to(torch::kCPU, torch::kBool).contiguous();  // read on the host
   const bool* ex = exists.data_ptr<bool>();
   HistorySelection sel;
   sel.ego2global = ego2global.slice(0, T - 1, T);
