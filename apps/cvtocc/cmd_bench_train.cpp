@@ -189,10 +189,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(e));
       const int64_t n = static_cast<int64_t>(order->size()) / comm.size();
       if (n == 0) throw usage_error("bench train --nproc ", comm.size(), ": the split has fewer samples than ranks");
+      const auto mine = rank_epoch_positions(0, n, 1, comm.rank(), comm.size());
       return std::make_unique<OrderedPrefetcher<Sample>>(
           n,
-          [&loader, order, e, &comm](int64_t i) {
-            return loader.load((*order)[static_cast<size_t>(i * comm.size() + comm.rank())], static_cast<uint64_t>(e));
+          [&loader, order, e, mine](int64_t i) {
+            return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])], static_cast<uint64_t>(e));
           },
           static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
     };

@@ -1,8 +1,5 @@
 // cvtocc train: trains a config on a dataset folder (spec §4), with checkpoints and --resume.
-#include <algorithm>
 #include <cstdio>
-#include <cstdlib>
-#include <memory>
 
 #include <spdlog/spdlog.h>
 
@@ -48,17 +45,15 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
     if (ranks.comm && opts->train.abort_rank >= ranks.comm->size()) {
       throw usage_error("train --abort-rank ", opts->train.abort_rank, ": there are ", ranks.comm->size(), " ranks");
     }
-    std::unique_ptr<Communicator>& comm = ranks.comm;
-    const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
     spdlog::info("resolved config:\n{}", experiment_config_yaml(cfg, false));
     opts->train.data = opts->data;
     opts->train.work_dir = opts->work_dir;
     opts->train.seed = globals.seed;
-    opts->train.device = device;
-    opts->train.comm = comm.get();
+    opts->train.device = ranks.device;
+    opts->train.comm = ranks.comm.get();
     const TrainSummary s = train_model(cfg, opts->train);
-    if (comm && !comm->is_root()) return;
+    if (ranks.comm && !ranks.comm->is_root()) return;
     std::printf("trained %lld steps (%lld this run, %lld skipped) in %.1f s; last loss %.4f; peak memory %.0f MiB\n",
                 (long long)s.steps, (long long)s.steps_this_run, (long long)s.skipped_steps, s.seconds, s.last_loss,
                 static_cast<double>(s.peak_rss_bytes) / (1 << 20));

@@ -5,7 +5,6 @@
 #include <torch/csrc/autograd/variable.h>
 #include <torch/torch.h>
 
-#include <unordered_map>
 #include <unordered_set>
 
 namespace cvtocc {
@@ -100,8 +99,8 @@ void GradientAllReduce::enable_overlap(Communicator& comm, const std::string& wh
     if (!params_[i].requires_grad()) continue;
     auto acc = torch::autograd::impl::grad_accumulator(params_[i]);
     hook_keys_.push_back(acc->add_post_hook(std::make_unique<GradientReadyHook>([this, i] { on_gradient_ready(i); })));
+    param_of_accumulator_.emplace(acc.get(), i);
     accumulators_.push_back(std::move(acc));
-    accumulator_param_.push_back(i);
   }
 }
 
@@ -110,8 +109,6 @@ void GradientAllReduce::arm(const torch::Tensor& loss) {
   armed_ = true;
   // The parameters whose gradient accumulators the loss's graph reaches get their gradient from this backward;
   // the others are final now.
-  std::unordered_map<const torch::autograd::Node*, size_t> param_of;
-  for (size_t k = 0; k < accumulators_.size(); ++k) param_of.emplace(accumulators_[k].get(), accumulator_param_[k]);
   std::vector<bool> reached(params_.size(), false);
   if (loss.defined() && loss.grad_fn()) {
     std::vector<const torch::autograd::Node*> stack{loss.grad_fn().get()};
@@ -119,7 +116,7 @@ void GradientAllReduce::arm(const torch::Tensor& loss) {
     while (!stack.empty()) {
       const auto* node = stack.back();
       stack.pop_back();
-      if (const auto it = param_of.find(node); it != param_of.end()) reached[it->second] = true;
+      if (const auto it = param_of_accumulator_.find(node); it != param_of_accumulator_.end()) reached[it->second] = true;
       for (const auto& edge : node->next_edges()) {
         const auto* next = edge.function.get();
         if (next && seen.insert(next).second) stack.push_back(next);

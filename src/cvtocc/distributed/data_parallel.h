@@ -14,6 +14,7 @@
 
 #include <memory>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include <torch/types.h>
@@ -64,7 +65,7 @@ class GradientAllReduce {
   std::string what_;
   std::vector<std::shared_ptr<torch::autograd::Node>> accumulators_;  ///< held, so that the hooks stay
   std::vector<uintptr_t> hook_keys_;  ///< removed with this object (the hooks point at it)
-  std::vector<size_t> accumulator_param_;  ///< the parameter of accumulators_[k]
+  std::unordered_map<const torch::autograd::Node*, size_t> param_of_accumulator_;  ///< accumulators_ -> parameter
   bool armed_ = false;
   std::vector<bool> ready_;
   std::vector<bool> zero_filled_;  ///< gradients this rank did not have, filled with zeros for a bucket

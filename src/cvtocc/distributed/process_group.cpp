@@ -170,18 +170,29 @@ void timed_collective(int rank, int size, const std::string& what, double* secon
   }
   if (seconds) *seconds += std::chrono::duration<double>(Clock::now() - t0).count();
 }
+
+#if defined(CVTOCC_WITH_GLOO)
+// One collective per tensor, `launch(one)` with `one` holding that tensor as c10d takes them; all launched, then
+// all waited for.
+template <class Launch>
+void launch_each_then_wait(std::vector<torch::Tensor>& tensors, Launch&& launch) {
+  std::vector<c10::intrusive_ptr<c10d::Work>> work;
+  for (auto& t : tensors) {
+    std::vector<torch::Tensor> one{t};
+    work.push_back(launch(one));
+  }
+  for (auto& w : work) w->wait();
+}
+#endif
 }  // namespace
 
 void Communicator::all_reduce_sum(std::vector<torch::Tensor>& tensors, const std::string& what) {
   if (size_ == 1 || tensors.empty()) return;
 #if defined(CVTOCC_WITH_GLOO)
   timed_collective(rank_, size_, what, &comm_seconds_, [&] {
-    std::vector<c10::intrusive_ptr<c10d::Work>> work;
-    for (auto& t : tensors) {
-      std::vector<torch::Tensor> one{t};
-      work.push_back(impl_->run([&](auto& pg) { return pg.allreduce(one, c10d::AllreduceOptions()); }));
-    }
-    for (auto& w : work) w->wait();
+    launch_each_then_wait(tensors, [&](std::vector<torch::Tensor>& one) {
+      return impl_->run([&](auto& pg) { return pg.allreduce(one, c10d::AllreduceOptions()); });
+    });
   });
 #else
   (void)what;
@@ -220,15 +231,12 @@ void PendingCollective::wait() {
 void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, const std::string& what) {
   if (size_ == 1 || tensors.empty()) return;
 #if defined(CVTOCC_WITH_GLOO)
+  c10d::BroadcastOptions o;
+  o.rootRank = root;
   timed_collective(rank_, size_, what, &comm_seconds_, [&] {
-    std::vector<c10::intrusive_ptr<c10d::Work>> work;
-    for (auto& t : tensors) {
-      std::vector<torch::Tensor> one{t};
-      c10d::BroadcastOptions o;
-      o.rootRank = root;
-      work.push_back(impl_->run([&](auto& pg) { return pg.broadcast(one, o); }));
-    }
-    for (auto& w : work) w->wait();
+    launch_each_then_wait(tensors, [&](std::vector<torch::Tensor>& one) {
+      return impl_->run([&](auto& pg) { return pg.broadcast(one, o); });
+    });
   });
 #else
   (void)root;

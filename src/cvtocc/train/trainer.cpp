@@ -358,16 +358,12 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   ProgressBar bar("train", budget.total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
   bool done = progress.step >= budget.total_steps;
   while (!done && progress.epoch < cfg.train.epochs) {
-    // This rank's samples of the epoch's remaining steps: step k takes the global positions [k·B, (k + 1)·B) of
-    // the shuffled order, rank r the per_rank of them from k·B + r·per_rank, so that the global order is the
-    // same for any number of ranks.
+    // This rank's samples of the epoch's remaining steps (rank_epoch_positions).
     const int64_t epoch_index = progress.epoch;
     const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(epoch_index));
     const int64_t first_step = progress.epoch_position / budget.batch;
-    std::vector<int64_t> mine;
-    for (int64_t k = first_step; k < budget.iters_per_epoch; ++k) {
-      for (int64_t j = 0; j < per_rank; ++j) mine.push_back(k * budget.batch + comm.rank() * per_rank + j);
-    }
+    const std::vector<int64_t> mine =
+        rank_epoch_positions(first_step, budget.iters_per_epoch, per_rank, comm.rank(), comm.size());
     OrderedPrefetcher<Sample> fetch(
         static_cast<int64_t>(mine.size()),
         [&loader, order, mine, epoch_index](int64_t i) {

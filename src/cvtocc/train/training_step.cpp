@@ -15,6 +15,15 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
+std::vector<int64_t> rank_epoch_positions(int64_t first_step, int64_t steps, int64_t per_rank, int rank, int ranks) {
+  const int64_t batch = per_rank * ranks;
+  std::vector<int64_t> out;
+  for (int64_t k = first_step; k < steps; ++k) {
+    for (int64_t j = 0; j < per_rank; ++j) out.push_back(k * batch + rank * per_rank + j);
+  }
+  return out;
+}
+
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
                           const StepSync& sync) {

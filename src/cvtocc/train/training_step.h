@@ -37,6 +37,11 @@ struct StepOutcome {
 /// Seconds of wall time since `t` (the trainer's and the step's one clock).
 double seconds_since(std::chrono::steady_clock::time_point t);
 
+/// The positions of an epoch's shuffled order that one rank trains on in steps [first_step, steps), per_rank
+/// samples a rank and step: step k's batch is the positions [k·B, (k + 1)·B), B = per_rank · ranks, and rank r
+/// takes the per_rank of them from k·B + r·per_rank, so that the global order does not depend on the ranks.
+std::vector<int64_t> rank_epoch_positions(int64_t first_step, int64_t steps, int64_t per_rank, int rank, int ranks);
+
 /// How a step's gradients are combined: over `global_samples` samples in all (this rank's and the others'),
 /// summed over the ranks by `gradients` through `comm`. The default is one process, one sample.
 struct StepSync {
