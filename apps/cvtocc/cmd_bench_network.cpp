@@ -14,6 +14,7 @@
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/geometry/line_of_sight.h"
 #include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/ops/cost_volume_conv.h"
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/synth/camera_rig.h"
 
@@ -66,18 +67,27 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   struct CvOptions {
     std::string preset = "paper";
     int repeat = 0;
-    std::vector<std::string> parts = {"op", "reference", "module"};
+    std::vector<std::string> parts = {"op", "reference", "module", "fused"};
+    double block_mib = 0;
     std::string json;
   };
   auto cv = std::make_shared<CvOptions>();
-  auto* c = bench->add_subcommand("cost-volume", "time and peak memory of the cost-volume op, its grid_sample reference and the whole module");
+  auto* c = bench->add_subcommand("cost-volume", "time and peak memory of the cost-volume op, its grid_sample reference and the whole module, the volume written out or fused with conv_head");
   c->add_option("--preset", cv->preset, "paper (200x200x16, 7 frames x 9 scales, 16 channels) | tiny (50x50x8, 4 x 9, 8)")
       ->check(CLI::IsMember({"paper", "tiny"}));
   c->add_option("--repeat", cv->repeat, "runs of each part; the first and the fastest are reported; default: paper 2, tiny 3");
   c->add_option("--parts", cv->parts,
-                "which parts to run: op, reference, module, op-backward (the op's gradient pass, after a forward); "
-                "default: op, reference, module")
-      ->check(CLI::IsMember({"op", "reference", "module", "op-backward"}))->delimiter(',');
+                "which parts to run: op, reference, head (the op, then conv_head's convolution on the volume), "
+                "fused-head (the two fused: ops::cost_volume_conv), module (the volume written out), fused (the module "
+                "with the volume fused with conv_head), op-backward (the op's gradient pass, after a forward), module-train and "
+                "fused-train (the module's forward and backward with the current BEV and the parameters needing "
+                "gradients, the history not: a training step's fusion); default: op, reference, module, fused")
+      ->check(CLI::IsMember({"op", "reference", "head", "fused-head", "module", "fused", "op-backward", "module-train",
+                             "fused-train"}))
+      ->delimiter(',');
+  c->add_option("--block-mib", cv->block_mib,
+                "fused-head: the cost volume's block size in MiB (ops::CostVolumeConvOptions::block_bytes); default: the op's")
+      ->check(CLI::PositiveNumber);
   c->add_option("--json", cv->json, "also write the figures as JSON to this file; default: none");
   c->callback([cv, &globals]() {
     torch::manual_seed(globals.seed);
@@ -115,6 +125,29 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       return ops::cost_volume_sample(v, r, scales, grid, T); });
     if (has("reference")) ref = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
       return ops::cost_volume_sample_reference(v, r, scales, grid, T); });
+    // conv_head's convolution alone (1008 -> 16, 3x3x3 at paper scale) on the written-out volume and fused with
+    // the sampling: what the fused op saves, without the rest of TemporalNet.
+    const int64_t head_out = 16;
+    const auto head_weight = (torch::randn({head_out, T * S * C, 3, 3, 3}) * 0.01).to(dev);
+    std::optional<Measured> head, fused_head;
+    std::optional<double> head_diff;
+    if (has("head")) head = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+      return ops::cost_volume_conv_reference(v.unbind(0), r, scales, grid, T, {}, ops::SampleMask::StrictRange,
+                                             head_weight, {}); });
+    ops::CostVolumeConvOptions head_options;
+    if (cv->block_mib > 0) head_options.block_bytes = static_cast<int64_t>(cv->block_mib * 1024 * 1024);
+    if (has("fused-head")) fused_head = measure([&](const torch::Tensor& v, const torch::Tensor& r) {
+      return ops::cost_volume_conv(v.unbind(0), r, scales, grid, T, {}, ops::SampleMask::StrictRange, head_weight, {},
+                                   head_options); });
+    if (head && fused_head) {
+      const auto volumes = torch::randn({T, C, Z, H, W}).to(dev);
+      const auto rel = relative_transforms(driving_poses(T, 1.0));
+      const auto a = ops::cost_volume_conv_reference(volumes.unbind(0), rel, scales, grid, T, {},
+                                                     ops::SampleMask::StrictRange, head_weight, {});
+      const auto b = ops::cost_volume_conv(volumes.unbind(0), rel, scales, grid, T, {}, ops::SampleMask::StrictRange,
+                                           head_weight, {});
+      head_diff = ((a - b).abs().max() / a.abs().max()).item<double>();
+    }
     if (has("op-backward")) {
       // The gradient pass alone: a dense random output gradient back to the volumes, after an untimed forward.
       torch::AutoGradMode grad_mode(true);
@@ -141,15 +174,20 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       max_diff = (ops::cost_volume_sample(volumes, rel, scales, grid, T) -
                   ops::cost_volume_sample_reference(volumes, rel, scales, grid, T)).abs().max().item<double>();
     }
-    if (has("module")) {
-      CostVolumeOptions mo;
-      mo.grid = g;
-      mo.channels = C;
-      mo.slots = T;
-      CostVolumeFusion module(mo);
+    // The module (sampling, TemporalNet, gate) in inference, the volume written out or fused with conv_head,
+    // and a training step's fusion (forward + backward); one module, so both heads have the same weights.
+    CostVolumeOptions mopt;
+    mopt.grid = g;
+    mopt.channels = C;
+    mopt.slots = T;
+    CostVolumeFusion module(mopt);
+    module->to(dev);
+    std::optional<Measured> fused, mod_train, fused_train;
+    std::optional<double> fused_diff;
+    const auto run_module = [&](CostVolumeHead mode) {
       module->eval();
-      module->to(dev);
-      mod = Measured{};
+      module->set_head_mode(mode);
+      Measured m;
       for (int r = 0; r < repeat; ++r) {
         const int64_t base = current_rss_bytes();
         reset_peak_rss();
@@ -159,9 +197,46 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
         const auto t0 = Clock::now();
         const auto out = module->forward(bev, poses);
         synchronize(dev);
-        mod->add(seconds_since(t0), peak_rss_bytes() - base);
+        m.add(seconds_since(t0), peak_rss_bytes() - base);
       }
+      return m;
+    };
+    const auto run_training = [&](CostVolumeHead mode) {
+      module->train();
+      module->set_head_mode(mode);
+      torch::AutoGradMode grad_mode(true);
+      Measured m;
+      for (int r = 0; r < repeat; ++r) {
+        module->zero_grad();
+        const int64_t base = current_rss_bytes();
+        reset_peak_rss();
+        const auto history = torch::randn({T - 1, H * W, C * Z}).to(dev);
+        const auto current = torch::randn({H * W, C * Z}).to(dev).requires_grad_();
+        const auto poses = driving_poses(T, 1.0);
+        synchronize(dev);
+        const auto t0 = Clock::now();
+        const auto out = module->forward(history, current, poses, {});
+        (out.bev.sum() + out.refine_logits.sum()).backward();
+        synchronize(dev);
+        m.add(seconds_since(t0), peak_rss_bytes() - base);
+      }
+      return m;
+    };
+    if (has("module")) mod = run_module(CostVolumeHead::Materialised);
+    if (has("fused")) fused = run_module(CostVolumeHead::Fused);
+    if (has("module") && has("fused")) {
+      // Agreement of the two heads' refine logits on one input (relative to their largest value).
+      module->eval();
+      const auto bev = torch::randn({T, H * W, C * Z}).to(dev);
+      const auto poses = driving_poses(T, 1.0);
+      module->set_head_mode(CostVolumeHead::Materialised);
+      const auto a = module->forward(bev, poses).refine_logits;
+      module->set_head_mode(CostVolumeHead::Fused);
+      const auto b = module->forward(bev, poses).refine_logits;
+      fused_diff = ((a - b).abs().max() / a.abs().max()).item<double>();
     }
+    if (has("module-train")) mod_train = run_training(CostVolumeHead::Materialised);
+    if (has("fused-train")) fused_train = run_training(CostVolumeHead::Fused);
     const BuildInfo info = build_info();
     std::printf("bench cost-volume --preset %s: grid %lldx%lldx%lld, %lld frames x %lld scales x %lld channels; %d threads, on %s\n",
                 cv->preset.c_str(), (long long)W, (long long)H, (long long)Z, (long long)T, (long long)S, (long long)C,
@@ -174,12 +249,28 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     };
     row("op (cost_volume_sample)", op);
     row("reference (grid_sample per scale)", ref);
+    row("head (op + conv_head's conv)", head);
+    if (fused_head) std::printf("  (fused head: blocks of at most %.0f MiB)\n", mib(head_options.block_bytes));
+    row("head, fused (cost_volume_conv)", fused_head);
     row("module (op + TemporalNet + gate)", mod);
+    row("module, fused with conv_head", fused);
     row("op backward (after a forward)", back);
+    row("module training (fwd + bwd)", mod_train);
+    row("module training, fused (fwd + bwd)", fused_train);
     if (op && ref)
       std::printf("  op / reference time: first run %.3f, fastest %.3f\n", op->first_seconds / ref->first_seconds,
                   op->seconds / ref->seconds);
     if (max_diff) std::printf("  op max |diff| vs reference: %.3g\n", *max_diff);
+    const auto ratio = [](const char* what, const std::optional<Measured>& a, const std::optional<Measured>& b) {
+      if (a && b)
+        std::printf("  %s fused / written out: time (fastest) %.3f, peak %.3f\n", what, a->seconds / b->seconds,
+                    static_cast<double>(a->peak_bytes) / static_cast<double>(std::max<int64_t>(1, b->peak_bytes)));
+    };
+    ratio("head", fused_head, head);
+    if (head_diff) std::printf("  fused vs written-out head: max |diff| / max |output| = %.3g\n", *head_diff);
+    ratio("module", fused, mod);
+    ratio("training", fused_train, mod_train);
+    if (fused_diff) std::printf("  fused vs written-out refine logits: max |diff| / max |logit| = %.3g\n", *fused_diff);
     if (!cv->json.empty()) {
       nlohmann::json j = {{"bench", "cost-volume"}, {"preset", cv->preset}, {"threads", info.threads},
                           {"device", device_name(dev)},
@@ -192,7 +283,15 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       put("reference", ref);
       put("module", mod);
       put("op_backward", back);
+      put("head", head);
+      put("fused_head", fused_head);
+      if (head_diff) j["fused_head_relative_diff"] = *head_diff;
+      if (fused_head) j["fused_head_block_bytes"] = head_options.block_bytes;
+      put("fused", fused);
+      put("module_train", mod_train);
+      put("fused_train", fused_train);
       if (max_diff) j["max_abs_diff"] = *max_diff;
+      if (fused_diff) j["fused_relative_diff"] = *fused_diff;
       write_text_atomically(cv->json, j.dump(1) + "\n");
     }
   });

@@ -121,8 +121,9 @@ void expect_split_matches_one_volume(torch::ScalarType dtype, double tol, int64_
     torch::Tensor grad_current;
     std::vector<torch::Tensor> grad_params;
   };
-  const auto run = [&](bool split) {
+  const auto run = [&](bool split, CostVolumeHead head = CostVolumeHead::Materialised) {
     fusion->set_split_history(split);
+    fusion->set_head_mode(head);
     for (auto& p : fusion->parameters()) p.mutable_grad() = torch::Tensor();
     if (current.grad().defined()) current.mutable_grad() = torch::Tensor();
     Result r;
@@ -132,7 +133,7 @@ void expect_split_matches_one_volume(torch::ScalarType dtype, double tol, int64_
     for (const auto& p : fusion->parameters()) r.grad_params.push_back(p.grad().clone());
     return r;
   };
-  const Result split = run(true), whole = run(false);
+  const Result split = run(true), whole = run(false), fused = run(true, CostVolumeHead::Fused);
   const auto close = [&](const torch::Tensor& a, const torch::Tensor& b) {
     return (a - b).abs().max().item<double>() <= tol * std::max(1.0, b.abs().max().item<double>());
   };
@@ -141,8 +142,14 @@ void expect_split_matches_one_volume(torch::ScalarType dtype, double tol, int64_
   EXPECT_TRUE(close(split.grad_current, whole.grad_current));
   ASSERT_EQ(split.grad_params.size(), whole.grad_params.size());
   for (size_t i = 0; i < split.grad_params.size(); ++i) EXPECT_TRUE(close(split.grad_params[i], whole.grad_params[i])) << i;
+  // The volume fused with conv_head (recomputed per block in the backward) against the one volume.
+  EXPECT_TRUE(close(fused.out.bev, whole.out.bev));
+  EXPECT_TRUE(close(fused.out.refine_logits, whole.out.refine_logits));
+  EXPECT_TRUE(close(fused.grad_current, whole.grad_current));
+  for (size_t i = 0; i < fused.grad_params.size(); ++i) EXPECT_TRUE(close(fused.grad_params[i], whole.grad_params[i])) << i;
   // The one cost volume is what forward(bev, ...) computes, bit for bit.
   fusion->set_split_history(false);
+  fusion->set_head_mode(CostVolumeHead::Materialised);
   const auto direct = fusion->forward(torch::cat({history, current.detach().unsqueeze(0)}), ego2global, origins);
   EXPECT_TRUE(torch::equal(direct.bev, whole.out.bev.detach()));
 }
@@ -170,6 +177,42 @@ TEST(CostVolume, SplitOnlyWhereTheHistoryNeedsNoGradient) {
   const auto b = fusion->forward(torch::cat({history, current.unsqueeze(0)}), poses);
   EXPECT_TRUE(torch::equal(a.bev, b.bev));
   EXPECT_TRUE(torch::equal(a.refine_logits, b.refine_logits));
+}
+
+// Inference fuses the cost volume with conv_head by default (Auto): equal to the written-out volume to rounding,
+// with the BatchNorm folded or not, with zero-padded slots and with origins.
+TEST(CostVolume, InferenceFusesTheHeadAndMatchesTheWrittenOutVolume) {
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    torch::manual_seed(11);
+    CostVolumeFusion fusion(small_options());
+    fusion->to(dtype);
+    // Running statistics other than (0, 1), so that folding the norm matters.
+    fusion->train();
+    for (int i = 0; i < 3; ++i) fusion->forward(torch::randn({3, 63, 10}, dtype), torch::eye(4, torch::kFloat64).repeat({3, 1, 1}));
+    fusion->eval();
+    const auto origins = torch::rand({5, 7, 9, 3}, torch::kFloat64) * 2 - 1;
+    const double tol = dtype == torch::kFloat64 ? 1e-9 : 1e-5;
+    torch::NoGradGuard no_grad;
+    for (int64_t T : {2, 3}) {
+      const auto bev = torch::randn({T, 63, 10}, dtype);
+      std::vector<torch::Tensor> poses;
+      for (int64_t k = 0; k < T; ++k)
+        poses.push_back(RigidTransform::from_yaw(0.07 * static_cast<double>(T - 1 - k), {-0.6 * static_cast<double>(T - 1 - k), 0.2, 0}).to_tensor());
+      const auto ego2global = torch::stack(poses);
+      for (bool with_origins : {false, true}) {
+        const auto o = with_origins ? origins : torch::Tensor();
+        fusion->set_head_mode(CostVolumeHead::Auto);
+        const auto fused = fusion->forward(bev, ego2global, o);
+        const auto fused_split = fusion->forward(bev.narrow(0, 0, T - 1), bev[T - 1], ego2global, o);
+        fusion->set_head_mode(CostVolumeHead::Materialised);
+        const auto whole = fusion->forward(bev, ego2global, o);
+        const double scale = std::max(1.0, whole.refine_logits.abs().max().item<double>());
+        EXPECT_LT((fused.refine_logits - whole.refine_logits).abs().max().item<double>(), tol * scale) << dtype << " " << T;
+        EXPECT_LT((fused.bev - whole.bev).abs().max().item<double>(), tol * scale) << dtype << " " << T;
+        EXPECT_TRUE(torch::equal(fused.bev, fused_split.bev));
+      }
+    }
+  }
 }
 
 }  // namespace

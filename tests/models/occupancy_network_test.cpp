@@ -77,6 +77,46 @@ TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
   }
 }
 
+// The inference fast paths (BatchNorm folded in the backbone and the 3-D ConvModules, channels-last image
+// features, the cost volume fused with conv_head) against the plain paths, in float64 with trained-looking
+// BatchNorm statistics: the same prediction to rounding, for every fusion kind.
+TEST(OccupancyNetwork, InferenceFastPathsMatchThePlainPaths) {
+  for (auto kind : {FusionKind::CostVolume, FusionKind::WarpConcat, FusionKind::None}) {
+    torch::manual_seed(5);
+    OccupancyNetwork net(tiny_model(kind), tiny_grid());
+    net->to(torch::kFloat64);
+    {
+      torch::NoGradGuard no_grad;
+      for (const auto& m : net->modules(false)) {
+        if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
+          bn->running_mean.uniform_(-0.2, 0.2);
+          bn->running_var.uniform_(0.5, 2.0);
+        }
+        if (auto* bn = m->as<torch::nn::BatchNorm3d>()) {
+          bn->running_mean.uniform_(-0.2, 0.2);
+          bn->running_var.uniform_(0.5, 2.0);
+        }
+      }
+    }
+    net->eval();
+    torch::NoGradGuard no_grad;
+    auto [images, ego2img, history, poses] = tiny_inputs_with_history();
+    images = images.to(torch::kFloat64);
+    history = history.to(torch::kFloat64);
+    net->set_fast_paths(true);
+    const auto fast = net->forward(images, ego2img, 96, 160, history, poses);
+    net->set_fast_paths(false);
+    const auto plain = net->forward(images, ego2img, 96, 160, history, poses);
+    const std::string name = enum_name(kind, fusion_kind_names());
+    const double scale = std::max(1.0, plain.logits.abs().max().item<double>());
+    EXPECT_LT((fast.logits - plain.logits).abs().max().item<double>(), 1e-9 * scale) << name;
+    EXPECT_FALSE(torch::equal(fast.logits, plain.logits)) << name << ": the fast paths did not run";
+    if (kind == FusionKind::CostVolume) {
+      EXPECT_LT((fast.refine_logits - plain.refine_logits).abs().max().item<double>(), 1e-9 * scale);
+    }
+  }
+}
+
 // Stage timing (what `bench model` reports) is the forward pass itself: the same outputs, four stages in order.
 TEST(OccupancyNetwork, StageTimingTimesTheForwardPassWithoutChangingIt) {
   torch::manual_seed(3);
@@ -240,6 +280,50 @@ TEST(ResNet, FrozenStagesAndNormEval) {
   }
   EXPECT_TRUE(net->layers[2]->is_training());
   EXPECT_EQ(net->out_channels(), (std::vector<int64_t>{128, 256, 512}));
+}
+
+// Inference folds every BatchNorm into its convolution (the plain 3x3s, the DCNs, the 1x1s, the downsample and the
+// stem): equal to conv then norm to rounding, with running statistics and affine parameters away from (0, 1);
+// in train mode (the history pass of a training step runs without gradient) nothing folds: the same bits.
+TEST(ResNet, FoldedBatchNormInInferenceMatchesConvThenNorm) {
+  for (const int64_t depth : {18, 50}) {
+    BackboneConfig cfg;
+    cfg.depth = depth;
+    cfg.style = depth == 50 ? ResNetStyle::Pytorch : ResNetStyle::Caffe;
+    cfg.out_indices = {1, 2, 3};
+    cfg.dcn_stages = {0, 0, 1, 1};
+    torch::manual_seed(depth);
+    ResNet net(cfg);
+    net->to(torch::kFloat64);
+    {
+      torch::NoGradGuard no_grad;
+      for (const auto& m : net->modules(false)) {
+        if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
+          bn->running_mean.uniform_(-0.5, 0.5);
+          bn->running_var.uniform_(0.5, 2.0);
+          bn->weight.uniform_(0.5, 1.5);
+          bn->bias.uniform_(-0.3, 0.3);
+        }
+        if (auto* dcn = m->as<ModulatedDeformConv2dPackImpl>()) dcn->conv_offset->weight.normal_(0, 0.01);
+      }
+    }
+    const auto images = torch::randn({2, 3, 64, 96}, torch::kFloat64);
+    const auto run = [&](bool fold, bool train) {
+      net->train(train);
+      net->set_fold_norm(fold);
+      torch::NoGradGuard no_grad;
+      return net->forward(images);
+    };
+    const auto folded = run(true, false), apart = run(false, false);
+    ASSERT_EQ(folded.size(), apart.size());
+    for (size_t i = 0; i < folded.size(); ++i) {
+      const double scale = std::max(1.0, apart[i].abs().max().item<double>());
+      EXPECT_LT((folded[i] - apart[i]).abs().max().item<double>(), 1e-9 * scale) << depth << " level " << i;
+      EXPECT_FALSE(torch::equal(folded[i], apart[i])) << "the folded path did not run";
+    }
+    const auto train_fold = run(true, true), train_apart = run(false, true);
+    for (size_t i = 0; i < train_fold.size(); ++i) EXPECT_TRUE(torch::equal(train_fold[i], train_apart[i])) << i;
+  }
 }
 
 TEST(ResNet, MacsOfResNet50MatchTheKnownFigure) {

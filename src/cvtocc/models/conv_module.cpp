@@ -16,15 +16,19 @@ ConvModule3dImpl::ConvModule3dImpl(const ConvModuleOptions& o) : opts_(o), relu_
   if (o.norm) bn = register_module("bn", torch::nn::BatchNorm3d(torch::nn::BatchNormOptions(o.out).eps(1e-5).momentum(0.1)));
 }
 
-torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Tensor& weight,
-                                         const torch::Tensor& bias) const {
+bool ConvModule3dImpl::uses_depth_slices(int64_t voxels) const {
   // Stride-1, undilated kernels with depth > 1 on small volumes go through the depth-slice form: the same
   // result, and on this machine 10-40x faster on the tiny configs' 8 x 50 x 50 volumes, where oneDNN's direct 3-D
   // convolution is slow. On large volumes (paper scale, 16 x 200 x 200) oneDNN's conv3d is the faster one
   // (`cvtocc bench cost-volume --preset paper`: module 63 s with it, 126 s with slices), so it keeps them.
   constexpr int64_t kDepthSliceMaxVoxels = 1 << 17;
+  return opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1 && voxels <= kDepthSliceMaxVoxels;
+}
+
+torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Tensor& weight,
+                                         const torch::Tensor& bias) const {
   const int64_t voxels = x.dim() == 5 ? x.size(2) * x.size(3) * x.size(4) : 0;
-  if (opts_.kernel > 1 && opts_.stride == 1 && opts_.dilation == 1 && voxels <= kDepthSliceMaxVoxels) {
+  if (x.dim() == 5 && uses_depth_slices(voxels)) {
     return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding}, fused_depth_sum_);
   }
   return torch::conv3d(x, weight, bias, opts_.stride, opts_.padding, opts_.dilation);
@@ -51,6 +55,23 @@ torch::Tensor ConvModule3dImpl::forward(const torch::Tensor& x) { return forward
 
 torch::Tensor ConvModule3dImpl::forward_parts(const std::vector<torch::Tensor>& parts) {
   TORCH_CHECK(!parts.empty(), "ConvModule3d: forward_parts needs at least one part");
+  return forward_with([&](const torch::Tensor& weight, const torch::Tensor& bias) {
+    torch::Tensor y;
+    int64_t first = 0;
+    for (const auto& part : parts) {
+      TORCH_CHECK(part.dim() == 5 && first + part.size(1) <= opts_.in, "ConvModule3d: parts of ", part.sizes(),
+                  " exceed the ", opts_.in, " input channels");
+      const auto w = parts.size() == 1 ? weight : weight.narrow(1, first, part.size(1));
+      const auto yk = convolve(part, w, first == 0 ? bias : torch::Tensor());
+      y = y.defined() ? y + yk : yk;
+      first += part.size(1);
+    }
+    TORCH_CHECK(first == opts_.in, "ConvModule3d: parts have ", first, " channels, the convolution ", opts_.in);
+    return y;
+  });
+}
+
+torch::Tensor ConvModule3dImpl::forward_with(const Convolution& convolution) {
   // Inference (eval mode, no gradient): the BatchNorm folded into the convolution's weight and bias, so the
   // normalised tensor is never written apart from the convolution's output (equal up to rounding).
   const bool fold = bn && fold_norm_ && !bn->is_training() && !torch::GradMode::is_enabled();
@@ -61,17 +82,7 @@ torch::Tensor ConvModule3dImpl::forward_parts(const std::vector<torch::Tensor>& 
     weight = f.weight;
     bias = f.bias;
   }
-  torch::Tensor y;
-  int64_t first = 0;
-  for (const auto& part : parts) {
-    TORCH_CHECK(part.dim() == 5 && first + part.size(1) <= opts_.in, "ConvModule3d: parts of ", part.sizes(),
-                " exceed the ", opts_.in, " input channels");
-    const auto w = parts.size() == 1 ? weight : weight.narrow(1, first, part.size(1));
-    const auto yk = convolve(part, w, first == 0 ? bias : torch::Tensor());
-    y = y.defined() ? y + yk : yk;
-    first += part.size(1);
-  }
-  TORCH_CHECK(first == opts_.in, "ConvModule3d: parts have ", first, " channels, the convolution ", opts_.in);
+  auto y = convolution(weight, bias);
   if (bn && !fold) y = bn(y);
   return relu_ ? relu_for_inference(y) : y;
 }

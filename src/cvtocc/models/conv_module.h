@@ -2,6 +2,7 @@
 // parameter names equal the official state-dict keys. The conv has no bias when a norm follows (bias='auto').
 #pragma once
 
+#include <functional>
 #include <vector>
 
 #include <torch/nn/module.h>
@@ -37,6 +38,14 @@ class ConvModule3dImpl : public torch::nn::Module {
   /// slice of the weight (equal up to float summation order), so that backward computes input gradients only
   /// for the parts that require them: the cost volume's history slots come from a no-grad pass.
   torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
+  /// The convolution computed by the caller: `convolution(weight, bias)` returns the convolution of an input this
+  /// module never sees (the fused cost volume, ops::cost_volume_conv) with the weight and bias it is given (in
+  /// inference the BatchNorm folded into them, as forward does); the module adds its norm and activation.
+  using Convolution = std::function<torch::Tensor(const torch::Tensor& weight, const torch::Tensor& bias)>;
+  torch::Tensor forward_with(const Convolution& convolution);
+  /// Whether this module convolves an input of `voxels` voxels through the depth-slice form (see convolve).
+  bool uses_depth_slices(int64_t voxels) const;
+  bool fused_depth_sum() const { return fused_depth_sum_; }
   /// The depth-slice form's shifted sum through its own kernel (default) or ATen ops (ops::conv3d_depth_slices).
   void set_fused_depth_sum(bool on) { fused_depth_sum_ = on; }
   /// In inference (eval mode, no gradient) the BatchNorm folded into the convolution (default) or run apart.

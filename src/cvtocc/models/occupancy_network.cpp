@@ -167,7 +167,12 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
 }
 
 void OccupancyNetworkImpl::set_fast_paths(bool on) {
-  if (auto& cv = pts_bbox_head->transformer->costvolume) cv->set_split_history(on);
+  if (auto& cv = pts_bbox_head->transformer->costvolume) {
+    cv->set_split_history(on);
+    cv->set_head_mode(on ? CostVolumeHead::Auto : CostVolumeHead::Materialised);
+  }
+  img_backbone->set_fold_norm(on);
+  fast_paths_ = on;
   for (const auto& m : modules(false)) {
     if (auto* conv = m->as<ConvModule3dImpl>()) {
       conv->set_fused_depth_sum(on);
@@ -193,6 +198,14 @@ std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Ten
               images.sizes());
   TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
               " cameras, got ", images.size(0));
+  // Inference (eval mode, no gradient): backbone and neck in the channels-last layout, which oneDNN's convolutions
+  // run at 2-7x the speed of NCHW on this machine (docs/performance.md §2), the outputs back in NCHW for the
+  // encoder. The same values up to the convolutions' summation order; training keeps NCHW and its bits.
+  if (fast_paths_ && !is_training() && !torch::GradMode::is_enabled()) {
+    auto outs = img_neck->forward(img_backbone->forward(images.contiguous(at::MemoryFormat::ChannelsLast)));
+    for (auto& o : outs) o = o.contiguous();
+    return outs;
+  }
   return img_neck->forward(img_backbone->forward(images));
 }
 

@@ -157,8 +157,10 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
   void set_stage_timing(bool on) { stage_timing_ = on; }
   /// Fast paths on (default) or off, for measuring them against the plain paths they replace: the cost volume's
-  /// history split in training (CostVolumeFusion::set_split_history), the 3-D convolutions' shifted depth
-  /// sum (ConvModule3d::set_fused_depth_sum) and the ConvModules' BatchNorm folded in inference (set_fold_norm).
+  /// history split in training (CostVolumeFusion::set_split_history), the cost volume fused with conv_head
+  /// (set_head_mode: Auto on, Materialised off), the 3-D convolutions' shifted depth
+  /// sum (ConvModule3d::set_fused_depth_sum) and the BatchNorm folded in inference (the ConvModules' and the
+  /// backbone's set_fold_norm), and the backbone and neck in the channels-last layout in inference.
   void set_fast_paths(bool on);
 
   const ModelConfig& config() const { return cfg_; }
@@ -178,6 +180,7 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   torch::Tensor ref_2d_;   ///< (Q, 2) float32
   torch::Tensor bev_cells_;  ///< (Q, 4) float64 homogeneous BEV cell centres at z = 0 (aligned TSA)
   bool stage_timing_ = false;
+  bool fast_paths_ = true;  ///< set_fast_paths; here: the channels-last image features in inference
 };
 TORCH_MODULE(OccupancyNetwork);
 

@@ -26,11 +26,14 @@ void ModulatedDeformConv2dPackImpl::zero_offsets() {
   conv_offset->bias.zero_();
 }
 
-torch::Tensor ModulatedDeformConv2dPackImpl::forward(const torch::Tensor& x) {
+torch::Tensor ModulatedDeformConv2dPackImpl::forward(const torch::Tensor& x) { return forward_with_weight(x, weight, {}); }
+
+torch::Tensor ModulatedDeformConv2dPackImpl::forward_with_weight(const torch::Tensor& x, const torch::Tensor& w,
+                                                                 const torch::Tensor& bias) {
   auto out = conv_offset(x);
   auto offset = out.narrow(1, 0, 18);
   auto mask = torch::sigmoid(out.narrow(1, 18, 9));
-  return ops::modulated_deform_conv2d(x, offset, mask, weight, torch::Tensor(), opts_);
+  return ops::modulated_deform_conv2d(x, offset, mask, w, bias, opts_);
 }
 
 int64_t ModulatedDeformConv2dPackImpl::macs(int64_t H, int64_t W) const {

@@ -19,6 +19,8 @@ class ModulatedDeformConv2dPackImpl : public torch::nn::Module {
                                 int64_t dilation = 1);
   /// (N, in, H, W) -> (N, out, Ho, Wo)
   torch::Tensor forward(const torch::Tensor& x);
+  /// The same with another weight (out, in, 3, 3) and a bias (out) or none: a BatchNorm folded in.
+  torch::Tensor forward_with_weight(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
   /// Zero offsets and modulation logits: the layer acts as a plain convolution with masks 1/2.
   void zero_offsets();
   /// Multiply-accumulates of the offset conv and the deformable conv for an input of H x W.

@@ -47,6 +47,19 @@ std::vector<int64_t> blocks_of(int64_t depth) {
   }
 }
 
+/// conv then BatchNorm; with `fold` one convolution with the norm folded into its weight and bias.
+torch::Tensor conv_norm(torch::nn::Conv2dImpl& c, torch::nn::BatchNorm2dImpl& bn, const torch::Tensor& x,
+                        bool fold) {
+  if (!fold) return bn.forward(c.forward(x));
+  const auto f = fold_batch_norm(c.weight, c.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var,
+                                 bn.options.eps());
+  const auto& o = c.options;
+  // Every conv of the backbone pads by dilation · (kernel − 1) / 2 (conv2d_macs relies on it too).
+  const auto k = *o.kernel_size();
+  const auto d = *o.dilation();
+  return torch::conv2d(x, f.weight, f.bias, *o.stride(), {d[0] * (k[0] - 1) / 2, d[1] * (k[1] - 1) / 2}, d, o.groups());
+}
+
 }  // namespace
 
 ResNetBlockImpl::ResNetBlockImpl(bool bottleneck, int64_t in, int64_t planes, int64_t stride, bool caffe, bool dcn)
@@ -80,12 +93,24 @@ ResNetBlockImpl::ResNetBlockImpl(bool bottleneck, int64_t in, int64_t planes, in
   }
 }
 
-torch::Tensor ResNetBlockImpl::forward(const torch::Tensor& x) {
+torch::Tensor ResNetBlockImpl::forward_folded(const torch::Tensor& x, bool fold) {
   // Without a gradient (inference, the history pass) the ReLUs and the residual add run in place: same bits.
-  auto y = relu_for_inference(bn1(conv1(x)));
-  y = bn2(conv2_dcn ? conv2_dcn(y) : conv2(y));
-  if (bottleneck_) y = bn3(conv3(relu_for_inference(y)));
-  auto identity = downsample ? downsample->forward(x) : x;
+  auto y = relu_for_inference(conv_norm(*conv1, *bn1, x, fold));
+  if (conv2_dcn && fold) {
+    const auto f = fold_batch_norm(conv2_dcn->weight, {}, bn2->weight, bn2->bias, bn2->running_mean, bn2->running_var,
+                                   bn2->options.eps());
+    // The op computes in NCHW; its output goes back to the layout the block runs in (channels-last in inference).
+    const auto format = y.suggest_memory_format();
+    y = conv2_dcn->forward_with_weight(y, f.weight, f.bias).contiguous(format);
+  } else {
+    y = conv2_dcn ? bn2(conv2_dcn(y)) : conv_norm(*conv2, *bn2, y, fold);
+  }
+  if (bottleneck_) y = conv_norm(*conv3, *bn3, relu_for_inference(y), fold);
+  torch::Tensor identity = x;
+  if (downsample) {
+    identity = conv_norm(*downsample->ptr(0)->as<torch::nn::Conv2dImpl>(),
+                         *downsample->ptr(1)->as<torch::nn::BatchNorm2dImpl>(), x, fold);
+  }
   if (!torch::GradMode::is_enabled()) return y.add_(identity).relu_();
   return torch::relu(y + identity);
 }
@@ -183,11 +208,13 @@ void ResNetImpl::train(bool on) {
 }
 
 std::vector<torch::Tensor> ResNetImpl::forward(const torch::Tensor& images) {
-  auto x = relu_for_inference(bn1(conv1(images)));
+  // Inference only (see set_fold_norm); every BatchNorm is then in eval mode, as is the whole module.
+  const bool fold = fold_norm_ && !is_training() && !torch::GradMode::is_enabled();
+  auto x = relu_for_inference(conv_norm(*conv1, *bn1, images, fold));
   x = torch::nn::functional::max_pool2d(x, torch::nn::functional::MaxPool2dFuncOptions(3).stride(2).padding(1));
   std::vector<torch::Tensor> outs;
   for (int64_t s = 0; s < 4; ++s) {
-    x = layers[s]->forward(x);
+    for (const auto& child : layers[s]->children()) x = child->as<ResNetBlockImpl>()->forward_folded(x, fold);
     if (std::find(cfg_.out_indices.begin(), cfg_.out_indices.end(), s) != cfg_.out_indices.end()) outs.push_back(x);
     if (s == cfg_.out_indices.back()) break;
   }

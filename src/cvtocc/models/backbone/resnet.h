@@ -39,7 +39,10 @@ struct BackboneConfig {
 class ResNetBlockImpl : public torch::nn::Module {
  public:
   ResNetBlockImpl(bool bottleneck, int64_t in, int64_t planes, int64_t stride, bool caffe, bool dcn);
-  torch::Tensor forward(const torch::Tensor& x);
+  torch::Tensor forward(const torch::Tensor& x) { return forward_folded(x, false); }
+  /// fold_norm: every BatchNorm folded into the convolution before it (inference only: the caller checks that
+  /// no gradient is recorded and the norms use their running statistics). Equal up to rounding.
+  torch::Tensor forward_folded(const torch::Tensor& x, bool fold_norm);
   int64_t out_channels() const { return out_; }
   /// Multiply-accumulates for an H x W input; the output size goes to Ho, Wo.
   int64_t macs(int64_t H, int64_t W, int64_t* Ho, int64_t* Wo) const;
@@ -64,6 +67,10 @@ class ResNetImpl : public torch::nn::Module {
   std::vector<torch::Tensor> forward(const torch::Tensor& images);
   /// Keeps frozen stages and (with norm_eval) every BatchNorm in eval mode.
   void train(bool on = true) override;
+  /// In inference (the backbone in eval mode, no gradient recorded) every BatchNorm folded into the convolution
+  /// before it (default) or run apart. Training, and the no-grad history pass of a training step (the module
+  /// in train mode), never fold: their bits stay those of conv then norm.
+  void set_fold_norm(bool on) { fold_norm_ = on; }
   /// Channels of each returned map.
   std::vector<int64_t> out_channels() const;
   /// Multiply-accumulates of one image of H x W.
@@ -76,6 +83,7 @@ class ResNetImpl : public torch::nn::Module {
  private:
   BackboneConfig cfg_;
   std::vector<int64_t> stage_channels_;
+  bool fold_norm_ = true;
 };
 TORCH_MODULE(ResNet);
 

@@ -2,6 +2,7 @@
 
 #include "cvtocc/geometry/line_of_sight.h"
 #include "cvtocc/geometry/mat4.h"
+#include "cvtocc/ops/cost_volume_conv.h"
 #include "cvtocc/ops/cost_volume_sampling.h"
 
 namespace cvtocc {
@@ -49,12 +50,23 @@ FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& bev, const torch
     return out;
   }
   const auto volumes = bev_to_volume(bev, opts_.channels, Z, H, W);  // (T, C, Z, H, W)
+  if (fuse(volumes[0])) return forward_fused(volumes.unbind(0), relative_transforms(ego2global), origins);
   const auto cost = ops::cost_volume_sample(volumes, relative_transforms(ego2global), scales_, grid_, opts_.slots, origins);
   return gate(volumes[T - 1], resnet->forward(cost.unsqueeze(0)));
 }
 
 FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& history, const torch::Tensor& current,
                                            const torch::Tensor& ego2global, const torch::Tensor& origins) {
+  const int64_t Z = grid_.size_z(), H = grid_.size_y(), W = grid_.size_x();
+  const auto now = bev_to_volume(current.unsqueeze(0), opts_.channels, Z, H, W);
+  if (history.defined() && history.size(0) > 0 && fuse(now[0])) {
+    TORCH_CHECK(history.dim() == 3 && ego2global.size(0) == history.size(0) + 1,
+                "CostVolumeFusion: expected history (T - 1, H·W, E) and ego2global (T, 4, 4), got ", history.sizes(),
+                " and ", ego2global.sizes());
+    auto frames = bev_to_volume(history, opts_.channels, Z, H, W).unbind(0);
+    frames.push_back(now[0]);
+    return forward_fused(frames, relative_transforms(ego2global), origins);
+  }
   const bool split = split_history_ && history.defined() && history.size(0) > 0 && torch::GradMode::is_enabled() &&
                      current.requires_grad() && !history.requires_grad();
   if (!split) {
@@ -62,7 +74,7 @@ FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& history, const t
                                                             : current.unsqueeze(0),
                    ego2global, origins);
   }
-  const int64_t T = history.size(0) + 1, Z = grid_.size_z(), H = grid_.size_y(), W = grid_.size_x();
+  const int64_t T = history.size(0) + 1;
   TORCH_CHECK(history.dim() == 3 && current.dim() == 2 && ego2global.size(0) == T,
               "CostVolumeFusion: expected history (T - 1, H·W, E), current (H·W, E) and ego2global (T, 4, 4), got ",
               history.sizes(), ", ", current.sizes(), " and ", ego2global.sizes());
@@ -71,10 +83,34 @@ FusionOutput CostVolumeFusionImpl::forward(const torch::Tensor& history, const t
   // volume: the history's (slots − 1) · S · C first (zero-padded at the front), then the current frame's S · C.
   const auto rel = relative_transforms(ego2global);
   const auto past = bev_to_volume(history, opts_.channels, Z, H, W);
-  const auto now = bev_to_volume(current.unsqueeze(0), opts_.channels, Z, H, W);
   const auto past_cost = ops::cost_volume_sample(past, rel.slice(0, 0, T - 1), scales_, grid_, opts_.slots - 1, origins);
   const auto now_cost = ops::cost_volume_sample(now, rel.slice(0, T - 1, T), scales_, grid_, 1, origins);
   return gate(now[0], resnet->forward_parts({past_cost.unsqueeze(0), now_cost.unsqueeze(0)}));
+}
+
+bool CostVolumeFusionImpl::fuse(const torch::Tensor& frame) const {
+  switch (head_mode_) {
+    case CostVolumeHead::Fused: return true;
+    case CostVolumeHead::Materialised: return false;
+    case CostVolumeHead::Auto: break;
+  }
+  const int64_t volume_bytes = opts_.slots * static_cast<int64_t>(scales_.size()) * frame.numel() *
+                               static_cast<int64_t>(frame.element_size());
+  return !torch::GradMode::is_enabled() || volume_bytes > kFuseAboveBytes;
+}
+
+FusionOutput CostVolumeFusionImpl::forward_fused(const std::vector<torch::Tensor>& frames, const torch::Tensor& rel,
+                                                 const torch::Tensor& origins) {
+  TORCH_CHECK(static_cast<int64_t>(frames.size()) <= opts_.slots, "CostVolumeFusion: ", frames.size(),
+              " frames exceed the ", opts_.slots, " slots");
+  ops::CostVolumeConvOptions o;
+  o.depth_slices = resnet->conv_head->uses_depth_slices(frames[0].size(1) * frames[0].size(2) * frames[0].size(3));
+  o.fused_depth_sum = resnet->conv_head->fused_depth_sum();
+  const auto logits = resnet->forward_with_head([&](const torch::Tensor& weight, const torch::Tensor& bias) {
+    return ops::cost_volume_conv(frames, rel, scales_, grid_, opts_.slots, origins, ops::SampleMask::StrictRange, weight,
+                                 bias, o);
+  });
+  return gate(frames.back(), logits);
 }
 
 FusionOutput CostVolumeFusionImpl::gate(const torch::Tensor& current_volume, const torch::Tensor& logits) const {

@@ -22,6 +22,14 @@ struct CostVolumeOptions {
   std::vector<int64_t> plan{16, 128, 64, 32};  ///< TemporalNet widths
 };
 
+/// How TemporalNet's conv_head reads the cost volume.
+enum class CostVolumeHead {
+  Auto,          ///< Fused in inference (no gradient recorded) and wherever the one volume would exceed
+                 ///< CostVolumeFusionImpl::kFuseAboveBytes (paper scale); otherwise Materialised
+  Fused,         ///< sampling fused with conv_head (ops::cost_volume_conv): the volume never exists in memory
+  Materialised,  ///< the volume written out, then conv_head on it (in training split as forward(history, ...) says)
+};
+
 struct FusionOutput {
   torch::Tensor bev;            ///< (H·W, E) fused current BEV
   torch::Tensor refine_logits;  ///< (W, H, Z, 2) or undefined when no history was fused
@@ -43,6 +51,11 @@ class CostVolumeFusionImpl : public torch::nn::Module {
                        const torch::Tensor& origins);
   /// Whether forward(history, current, ...) may split (default true; false: always the one cost volume).
   void set_split_history(bool on) { split_history_ = on; }
+  /// Fused or materialised cost volume (default Auto). Both equal up to float summation order.
+  void set_head_mode(CostVolumeHead mode) { head_mode_ = mode; }
+  /// Auto fuses a recorded (training) pass when the one cost volume would be larger than this: 256 MiB, which
+  /// the paper's 2.4 GiB volume is and the tiny configs' 0.7-23 MiB volumes are not.
+  static constexpr int64_t kFuseAboveBytes = int64_t{256} << 20;
   const std::vector<double>& scales() const { return scales_; }
 
   TemporalNet resnet{nullptr};  ///< official key: pts_bbox_head.transformer.costvolume.resnet.*
@@ -50,10 +63,16 @@ class CostVolumeFusionImpl : public torch::nn::Module {
  private:
   /// The current volume (C, Z, H, W) gated by sigmoid(logit 1) of TemporalNet's (1, 2, Z, H, W) logits.
   FusionOutput gate(const torch::Tensor& current_volume, const torch::Tensor& logits) const;
+  /// Whether this pass fuses (head_mode_, and for Auto whether a gradient is recorded and the volume's size).
+  bool fuse(const torch::Tensor& frame) const;
+  /// The fused path: frames (C, Z, H, W) oldest -> current, rel their relative transforms.
+  FusionOutput forward_fused(const std::vector<torch::Tensor>& frames, const torch::Tensor& rel,
+                             const torch::Tensor& origins);
   CostVolumeOptions opts_;
   VoxelGrid grid_;
   std::vector<double> scales_;
   bool split_history_ = true;
+  CostVolumeHead head_mode_ = CostVolumeHead::Auto;
 };
 TORCH_MODULE(CostVolumeFusion);
 

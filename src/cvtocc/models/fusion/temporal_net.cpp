@@ -35,6 +35,10 @@ torch::Tensor TemporalNetImpl::forward_parts(const std::vector<torch::Tensor>& p
   return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head->forward_parts(parts)))));
 }
 
+torch::Tensor TemporalNetImpl::forward_with_head(const ConvModule3dImpl::Convolution& head_convolution) {
+  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head->forward_with(head_convolution)))));
+}
+
 ConcatFusionBlockImpl::ConcatFusionBlockImpl(int64_t in_channels, int64_t channels) {
   conv1 = register_module("conv1", ConvModule3d(ConvModuleOptions{in_channels, channels, 1, 1, 0, 1, true, true}));
   conv2 = register_module("conv2", ConvModule3d(ConvModuleOptions{channels, channels, 3, 1, 1, 1, true, true}));

@@ -29,6 +29,9 @@ class TemporalNetImpl : public torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& x);
   /// The same on the channel concatenation of `parts` (see ConvModule3d::forward_parts).
   torch::Tensor forward_parts(const std::vector<torch::Tensor>& parts);
+  /// The same with conv_head's convolution computed by the caller (see ConvModule3d::forward_with): the fused
+  /// cost volume, whose input never exists as a tensor.
+  torch::Tensor forward_with_head(const ConvModule3dImpl::Convolution& head_convolution);
   ConvModule3d conv_head{nullptr}, conv_back{nullptr};
   torch::nn::Sequential layer1{nullptr}, layer2{nullptr}, layer3{nullptr};
 };
