@@ -132,6 +132,38 @@ TEST(ConvModule3d, ForwardPartsEqualsTheConcatenationAndSkipsUnneededGradients) 
 // Inference folds each ConvModule's BatchNorm into its convolution: equal to the conv + BN (eval) path to
 // rounding, for 3-D (both convolution forms) and 2-D modules, with and without ReLU; training mode, or a
 // recorded gradient, keeps the BatchNorm apart (the same bits as with folding off).
+// In inference a 1x1x1 ConvModule is a matrix product (the BLAS) instead of conv3d: the same values to rounding,
+// with a bias (no norm) and with a folded norm, on a batch of two and on a non-contiguous input.
+TEST(ConvModule, PointwiseConvolutionInInferenceIsTheMatrixProduct) {
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-5;
+    for (bool norm : {false, true}) {
+      torch::manual_seed(norm ? 31 : 32);
+      ConvModule3d m(ConvModuleOptions{5, 7, 1, 1, 0, 1, norm, true});
+      m->to(dtype);
+      m->eval();
+      const auto x = torch::randn({2, 5, 3, 6, 4}, dtype);
+      const auto strided = torch::randn({2, 3, 6, 4, 5}, dtype).permute({0, 4, 1, 2, 3});
+      for (const auto& input : {x, strided}) {
+        torch::Tensor expected;
+        {
+          torch::AutoGradMode grad(true);  // the conv3d path
+          expected = m->forward(input).detach();
+        }
+        torch::NoGradGuard no_grad;
+        m->set_fold_norm(false);
+        const auto got = m->forward(input);
+        EXPECT_LT((got - expected).abs().max().item<double>(), tol * std::max(1.0, expected.abs().max().item<double>()))
+            << dtype << " norm " << norm;
+        const auto direct = torch::relu(norm ? m->bn(torch::conv3d(input, m->conv->weight))
+                                             : torch::conv3d(input, m->conv->weight, m->conv->bias));
+        EXPECT_LT((got - direct).abs().max().item<double>(), tol * std::max(1.0, direct.abs().max().item<double>()));
+        m->set_fold_norm(true);
+      }
+    }
+  }
+}
+
 TEST(ConvModule, FoldedBatchNormInInferenceMatchesConvThenNorm) {
   for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
     const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-5;
