@@ -1,7 +1,8 @@
 // Micro-benchmarks of the custom ops against their references (Google Benchmark), at the tiny configs' sizes,
 // where the training step spends its time, forward and backward:
 //   ./build/bench/ops_bench [--benchmark_filter=CostVolume] [--benchmark_repetitions=5]
-// The paper-scale figures come from `cvtocc bench cost-volume --preset paper` and `cvtocc bench model`.
+// The paper-scale figures come from `cvtocc bench cost-volume --preset paper` and `cvtocc bench model`; the
+// Layout items time ATen layers in the layouts the inference fast paths choose, at paper-scale layer shapes.
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -123,6 +124,72 @@ BENCHMARK(DeformConv<false, false>)->Name("DeformConv/op")->Unit(benchmark::kMil
 BENCHMARK(DeformConv<true, false>)->Name("DeformConv/reference")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<false, true>)->Name("DeformConv/op+backward")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<true, true>)->Name("DeformConv/reference+backward")->Unit(benchmark::kMillisecond);
+
+// The layouts the inference fast paths choose, on layer shapes of the paper-scale network (half its BEV for the
+// 3-D ones), no gradient: the backbone's convolutions in NCHW against channels-last (OccupancyNetwork's
+// image_features in inference), and TemporalNet's 1x1x1 convolutions through oneDNN's conv3d against the matrix
+// product ConvModule3d uses in inference. Items report GFLOP/s as a counter.
+//   ./build/bench/ops_bench --benchmark_filter=Layout
+template <bool ChannelsLast>
+void LayoutConv2d(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(4);
+  const int64_t c = state.range(0), o = state.range(1), k = state.range(2), h = state.range(3), w = state.range(4);
+  auto x = torch::randn({5, c, h, w}), weight = torch::randn({o, c, k, k}) * 0.02;
+  if (ChannelsLast) x = x.contiguous(at::MemoryFormat::ChannelsLast);
+  for (auto _ : state) {
+    auto y = torch::conv2d(x, weight, {}, 1, k / 2);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * 5 * o * c * k * k * h * w / 1e9,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+// ResNet-101 at 640 x 960: layer1's 3x3 (64 -> 64) and 1x1 (256 -> 64) at 160 x 240, layer3's 1x1 (1024 -> 256) at 40 x 60.
+BENCHMARK(LayoutConv2d<false>)->Name("Layout/conv2d_nchw")->Args({64, 64, 3, 160, 240})->Args({256, 64, 1, 160, 240})
+    ->Args({1024, 256, 1, 40, 60})->Unit(benchmark::kMillisecond);
+BENCHMARK(LayoutConv2d<true>)->Name("Layout/conv2d_channels_last")->Args({64, 64, 3, 160, 240})
+    ->Args({256, 64, 1, 160, 240})->Args({1024, 256, 1, 40, 60})->Unit(benchmark::kMillisecond);
+
+template <bool ChannelsLast>
+void LayoutConv3d(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(6);
+  const int64_t c = state.range(0), o = state.range(1), v = 16 * 100 * 100;
+  auto x = torch::randn({1, c, 16, 100, 100}), weight = torch::randn({o, c, 3, 3, 3}) * 0.02;
+  if (ChannelsLast) {
+    x = x.contiguous(at::MemoryFormat::ChannelsLast3d);
+    weight = weight.contiguous(at::MemoryFormat::ChannelsLast3d);
+  }
+  for (auto _ : state) {
+    auto y = torch::conv3d(x, weight, {}, 1, 1);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * o * c * 27 * v / 1e9, benchmark::Counter::kIsIterationInvariantRate);
+}
+// TemporalNet's 3x3x3 convolutions 128 -> 128 and 16 -> 128 (layer1) on a 16 x 100 x 100 volume.
+BENCHMARK(LayoutConv3d<false>)->Name("Layout/conv3d_ncdhw")->Args({128, 128})->Args({16, 128})
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(LayoutConv3d<true>)->Name("Layout/conv3d_channels_last")->Args({128, 128})->Args({16, 128})
+    ->Unit(benchmark::kMillisecond);
+
+template <bool Matmul>
+void LayoutPointwise3d(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(5);
+  const int64_t c = state.range(0), o = state.range(1), v = 16 * 100 * 100;
+  const auto x = torch::randn({1, c, 16, 100, 100}), weight = torch::randn({o, c, 1, 1, 1}) * 0.05;
+  for (auto _ : state) {
+    auto y = Matmul ? torch::matmul(weight.view({o, c}), x.view({1, c, v})).view({1, o, 16, 100, 100})
+                    : torch::conv3d(x, weight);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * o * c * v / 1e9, benchmark::Counter::kIsIterationInvariantRate);
+}
+// TemporalNet's downsamples 128 -> 64 and 16 -> 128 on a 16 x 100 x 100 volume.
+BENCHMARK(LayoutPointwise3d<false>)->Name("Layout/pointwise3d_conv3d")->Args({128, 64})->Args({16, 128})
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(LayoutPointwise3d<true>)->Name("Layout/pointwise3d_matmul")->Args({128, 64})->Args({16, 128})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
