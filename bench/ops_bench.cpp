@@ -179,7 +179,7 @@ void LayoutPointwise3d(benchmark::State& state) {
   const int64_t c = state.range(0), o = state.range(1), v = 16 * 100 * 100;
   const auto x = torch::randn({1, c, 16, 100, 100}), weight = torch::randn({o, c, 1, 1, 1}) * 0.05;
   for (auto _ : state) {
-    auto y = Matmul ? torch::matmul(weight.view({o, c}), x.view({1, c, v})).view({1, o, 16, 100, 100})
+    auto y = Matmul ? torch::mm(weight.view({o, c}), x.view({c, v})).view({1, o, 16, 100, 100})
                     : torch::conv3d(x, weight);
     benchmark::DoNotOptimize(y.data_ptr());
   }
@@ -196,6 +196,9 @@ BENCHMARK(LayoutPointwise3d<true>)->Name("Layout/pointwise3d_matmul")->Args({128
 int main(int argc, char** argv) {
   // Debian's LibTorch starts with one intra-op thread: use every core, as the CLI does.
   cvtocc::set_num_threads(0);
+  // And the CLI's heap setting: without it every output tensor above glibc's mmap threshold is fresh pages from
+  // the system, whose page faults on this VM cost more than a memory-bound layer itself.
+  cvtocc::keep_freed_memory_in_heap();
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

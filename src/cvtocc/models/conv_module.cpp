@@ -32,10 +32,16 @@ torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Te
     // Inference: a 1x1x1 convolution is the matrix product W (O, C) · x (C, D·H·W) per batch entry, which the
     // BLAS runs at GEMM speed where oneDNN's conv3d takes ~10 GFLOP/s (TemporalNet's downsamples, conv_back).
     // Equal to conv3d up to summation order; training keeps conv3d and its bits.
+    // One mm per batch entry: matmul's batched form of (O, C) · (N, C, V) is several times slower here.
     const int64_t N = x.size(0), O = weight.size(0);
-    auto y = torch::matmul(weight.view({O, -1}), x.reshape({N, x.size(1), voxels}));
-    if (bias.defined()) y.add_(bias.view({1, O, 1}));
-    return y.view({N, O, x.size(2), x.size(3), x.size(4)});
+    const auto w = weight.view({O, -1});
+    auto y = torch::empty({N, O, x.size(2), x.size(3), x.size(4)}, x.options());
+    for (int64_t n = 0; n < N; ++n) {
+      auto out = y[n].view({O, voxels});
+      torch::mm_out(out, w, x[n].reshape({x.size(1), voxels}));
+    }
+    if (bias.defined()) y.add_(bias.view({1, O, 1, 1, 1}));
+    return y;
   }
   if (x.dim() == 5 && uses_depth_slices(voxels)) {
     return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding}, fused_depth_sum_);
