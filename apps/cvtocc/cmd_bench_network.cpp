@@ -145,7 +145,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       const auto a = ops::cost_volume_conv_reference(volumes.unbind(0), rel, scales, grid, T, {},
                                                      ops::SampleMask::StrictRange, head_weight, {});
       const auto b = ops::cost_volume_conv(volumes.unbind(0), rel, scales, grid, T, {}, ops::SampleMask::StrictRange,
-                                           head_weight, {});
+                                           head_weight, {}, head_options);
       head_diff = ((a - b).abs().max() / a.abs().max()).item<double>();
     }
     if (has("op-backward")) {

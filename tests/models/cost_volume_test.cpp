@@ -90,7 +90,8 @@ TEST(CostVolume, UsesTheHistoryWhereItSeesTheVoxelAndNowhereElse) {
   torch::NoGradGuard no_grad;
   auto other = bev.detach().clone();
   other[0].normal_();
-  EXPECT_TRUE(torch::equal(fusion->forward(other, far).bev, out.bev.detach()));
+  // Without a gradient the same pass (the fused head in inference) on either history: the same bits.
+  EXPECT_TRUE(torch::equal(fusion->forward(other, far).bev, fusion->forward(bev.detach(), far).bev));
   const auto near = torch::stack({identity, identity, identity});
   const auto a = fusion->forward(other, near), b = fusion->forward(bev.detach(), near);
   EXPECT_FALSE(torch::equal(a.bev, b.bev));
@@ -169,6 +170,7 @@ TEST(CostVolume, SplitOnlyWhereTheHistoryNeedsNoGradient) {
   torch::manual_seed(3);
   CostVolumeFusion fusion(small_options());
   fusion->eval();
+  fusion->set_head_mode(CostVolumeHead::Materialised);  // the split's gating, not the fused head (tested below)
   const auto history = torch::randn({2, 63, 10}), current = torch::randn({63, 10});
   const auto poses = torch::stack({RigidTransform::from_yaw(0.1, {-1, 0, 0}).to_tensor(),
                                    RigidTransform::from_yaw(0.05, {-0.5, 0, 0}).to_tensor(), torch::eye(4, torch::kFloat64)});

@@ -129,9 +129,6 @@ TEST(ConvModule3d, ForwardPartsEqualsTheConcatenationAndSkipsUnneededGradients) 
   EXPECT_THROW(m->forward_parts({torch::randn({1, 2, 4, 4, 4}), torch::randn({1, 2, 4, 4, 4})}), c10::Error);
 }
 
-// Inference folds each ConvModule's BatchNorm into its convolution: equal to the conv + BN (eval) path to
-// rounding, for 3-D (both convolution forms) and 2-D modules, with and without ReLU; training mode, or a
-// recorded gradient, keeps the BatchNorm apart (the same bits as with folding off).
 // In inference a 1x1x1 ConvModule is a matrix product (the BLAS) instead of conv3d: the same values to rounding,
 // with a bias (no norm) and with a folded norm, on a batch of two and on a non-contiguous input.
 TEST(ConvModule, PointwiseConvolutionInInferenceIsTheMatrixProduct) {
@@ -151,19 +148,23 @@ TEST(ConvModule, PointwiseConvolutionInInferenceIsTheMatrixProduct) {
           expected = m->forward(input).detach();
         }
         torch::NoGradGuard no_grad;
-        m->set_fold_norm(false);
-        const auto got = m->forward(input);
-        EXPECT_LT((got - expected).abs().max().item<double>(), tol * std::max(1.0, expected.abs().max().item<double>()))
-            << dtype << " norm " << norm;
         const auto direct = torch::relu(norm ? m->bn(torch::conv3d(input, m->conv->weight))
                                              : torch::conv3d(input, m->conv->weight, m->conv->bias));
-        EXPECT_LT((got - direct).abs().max().item<double>(), tol * std::max(1.0, direct.abs().max().item<double>()));
-        m->set_fold_norm(true);
+        for (bool fold : {false, true}) {  // the product with the norm apart, and with it folded into w and b
+          m->set_fold_norm(fold);
+          const auto got = m->forward(input);
+          EXPECT_LT((got - expected).abs().max().item<double>(), tol * std::max(1.0, expected.abs().max().item<double>()))
+              << dtype << " norm " << norm << " fold " << fold;
+          EXPECT_LT((got - direct).abs().max().item<double>(), tol * std::max(1.0, direct.abs().max().item<double>()));
+        }
       }
     }
   }
 }
 
+// Inference folds each ConvModule's BatchNorm into its convolution: equal to the conv + BN (eval) path to
+// rounding, for 3-D (both convolution forms) and 2-D modules, with and without ReLU; training mode, or a
+// recorded gradient, keeps the BatchNorm apart (the same bits as with folding off).
 TEST(ConvModule, FoldedBatchNormInInferenceMatchesConvThenNorm) {
   for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
     const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-5;

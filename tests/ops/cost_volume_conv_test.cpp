@@ -205,6 +205,18 @@ TEST(CostVolumeConv, GradientsMatchFiniteDifferences) {
   }
 }
 
+// Differentiable once: a backward asked to build a graph (double backward) is refused, not answered with zeros.
+TEST(CostVolumeConv, RefusesDoubleBackward) {
+  const auto grid = small_grid();
+  const auto frames = torch::randn({kT, kC, 5, 7, 9}).unbind(0);
+  const auto weight = torch::randn({2, kSlots * 3 * kC, 3, 3, 3}).requires_grad_();
+  const auto y = cost_volume_conv(frames, random_poses(kT, 1), kScales, grid, kSlots, {}, SampleMask::StrictRange,
+                                  weight, {});
+  EXPECT_THROW(torch::autograd::grad({y.sum()}, {weight}, {}, /*retain_graph=*/true, /*create_graph=*/true),
+               c10::Error);
+  EXPECT_TRUE(torch::autograd::grad({y.sum()}, {weight})[0].defined());
+}
+
 TEST(CostVolumeConv, NoGraphWithoutGradients) {
   const auto grid = small_grid();
   const auto frames = torch::randn({kT, kC, 5, 7, 9}).unbind(0);

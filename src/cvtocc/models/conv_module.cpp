@@ -28,10 +28,11 @@ bool ConvModule3dImpl::uses_depth_slices(int64_t voxels) const {
 torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Tensor& weight,
                                          const torch::Tensor& bias) const {
   const int64_t voxels = x.dim() == 5 ? x.size(2) * x.size(3) * x.size(4) : 0;
-  if (x.dim() == 5 && opts_.kernel == 1 && opts_.stride == 1 && opts_.padding == 0 && !torch::GradMode::is_enabled()) {
+  if (x.dim() == 5 && opts_.kernel == 1 && opts_.stride == 1 && opts_.padding == 0 && !is_training() &&
+      !torch::GradMode::is_enabled()) {
     // Inference: a 1x1x1 convolution is the matrix product W (O, C) · x (C, D·H·W) per batch entry, which the
     // BLAS runs at GEMM speed where oneDNN's conv3d takes ~10 GFLOP/s (TemporalNet's downsamples, conv_back).
-    // Equal to conv3d up to summation order; training keeps conv3d and its bits.
+    // Equal to conv3d up to summation order; training (train mode or a recorded gradient) keeps conv3d and its bits.
     // One mm per batch entry: matmul's batched form of (O, C) · (N, C, V) is several times slower here.
     const int64_t N = x.size(0), O = weight.size(0);
     const auto w = weight.view({O, -1});

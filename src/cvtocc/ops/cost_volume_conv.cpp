@@ -112,6 +112,9 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
+    // The recomputation below builds graphs of its own and returns gradients without one.
+    TORCH_CHECK(!torch::GradMode::is_enabled(),
+                "cost_volume_conv: differentiable once; its backward cannot build a graph (create_graph)");
     const auto saved = ctx->get_saved_variables();
     const int64_t T = static_cast<int64_t>(saved.size()) - 3;
     const std::vector<torch::Tensor> frames(saved.begin(), saved.begin() + T);
@@ -140,12 +143,15 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
       if (!any_frame && !need_weight) continue;
       // Recompute the block with a graph of its own, then its gradients from the incoming one.
       torch::AutoGradMode grad_mode(true);
-      std::vector<torch::Tensor> leaves(frames.begin(), frames.end()), inputs;
+      // Every frame detached (a frame that needs no gradient here must not lead back into the outer graph).
+      std::vector<torch::Tensor> leaves(frames.size()), inputs;
       std::vector<int64_t> owner;  // which frame each input is (-1: the weight slice)
       for (int64_t i = b.frame_begin; i < b.frame_end; ++i) {
+        auto& leaf = leaves[static_cast<size_t>(i)];
+        leaf = frames[static_cast<size_t>(i)].detach();
         if (!need_frame[static_cast<size_t>(i)]) continue;
-        leaves[static_cast<size_t>(i)] = frames[static_cast<size_t>(i)].detach().requires_grad_();
-        inputs.push_back(leaves[static_cast<size_t>(i)]);
+        leaf.requires_grad_();
+        inputs.push_back(leaf);
         owner.push_back(i);
       }
       const auto cost = sample_block(leaves, b, mats, scales, grid, origins, mask);

@@ -103,6 +103,10 @@ FusionOutput CostVolumeFusionImpl::forward_fused(const std::vector<torch::Tensor
                                                  const torch::Tensor& origins) {
   TORCH_CHECK(static_cast<int64_t>(frames.size()) <= opts_.slots, "CostVolumeFusion: ", frames.size(),
               " frames exceed the ", opts_.slots, " slots");
+  const auto& head = resnet->conv_head->conv->options;
+  // The op convolves with stride 1, dilation 1 and padding k / 2: TemporalNet's conv_head (3x3x3, padding 1).
+  TORCH_CHECK((*head.stride())[0] == 1 && (*head.dilation())[0] == 1 && resnet->conv_head->conv->weight.size(2) == 3,
+              "CostVolumeFusion: the fused head needs conv_head with stride 1, dilation 1 and a 3x3x3 kernel");
   ops::CostVolumeConvOptions o;
   o.depth_slices = resnet->conv_head->uses_depth_slices(frames[0].size(1) * frames[0].size(2) * frames[0].size(3));
   o.fused_depth_sum = resnet->conv_head->fused_depth_sum();
