@@ -3,32 +3,13 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "cvtocc/geometry/rigid_transform.h"
+#include "cost_volume_fixtures.h"
 
 namespace cvtocc::ops {
 namespace {
 
-/// 9 x 7 x 5 voxels (odd sizes): x in [-4.5, 4.5] at 1 m, y in [-3.5, 3.5] at 1 m, z in [-1, 1.5] at 0.5 m.
-VoxelGrid small_grid() {
-  GridConfig g;
-  g.point_cloud_range = {-4.5, -3.5, -1.0, 4.5, 3.5, 1.5};
-  g.voxel_size = {1.0, 1.0, 0.5};
-  return VoxelGrid(g);
-}
-
-torch::Tensor random_poses(int64_t T, uint64_t seed) {
-  torch::manual_seed(seed);
-  std::vector<torch::Tensor> m;
-  for (int64_t t = 0; t + 1 < T; ++t) {
-    const auto r = torch::rand({4}, torch::kFloat64);
-    m.push_back(RigidTransform::from_yaw((r[0].item<double>() - 0.5) * 0.4,
-                                         {(r[1].item<double>() - 0.5) * 2.3, (r[2].item<double>() - 0.5) * 1.7,
-                                          (r[3].item<double>() - 0.5) * 0.3})
-                    .to_tensor());
-  }
-  m.push_back(torch::eye(4, torch::kFloat64));  // the current frame
-  return torch::stack(m);
-}
+using testing::random_poses;
+using testing::small_grid;
 
 TEST(CostVolumeSampling, MatchesTheGridSampleReference) {
   const auto grid = small_grid();
