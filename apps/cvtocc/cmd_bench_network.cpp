@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <optional>
 
 #include <nlohmann/json.hpp>
@@ -59,6 +60,45 @@ struct Measured {
     peak_bytes = std::max(peak_bytes, peak);
   }
 };
+
+/// Multiply-accumulates of each named layer range of the network's forward ("layer img_backbone.layer3", ...;
+/// the RECORD_USER_SCOPE names of resnet.cpp, fpn.cpp and temporal_net.cpp) at the config's input size.
+std::map<std::string, int64_t> layer_macs(OccupancyNetworkImpl& net, const ExperimentConfig& cfg) {
+  std::map<std::string, int64_t> m;
+  const int64_t N = cfg.model.num_cameras, H = cfg.model.input_size[0], W = cfg.model.input_size[1];
+  auto& bb = *net.img_backbone;
+  int64_t h = 0, w = 0;
+  m["layer img_backbone.stem"] = N * conv2d_macs(*bb.conv1, H, W, &h, &w);
+  h = conv_output_size(h, 3, 2, 1, 1);
+  w = conv_output_size(w, 3, 2, 1, 1);
+  std::vector<std::pair<int64_t, int64_t>> sizes;
+  const auto& out = cfg.model.backbone.out_indices;
+  for (int64_t s = 0; s <= out.back(); ++s) {
+    int64_t total = 0;
+    for (const auto& child : bb.layers[static_cast<size_t>(s)]->children())
+      total += child->as<ResNetBlockImpl>()->macs(h, w, &h, &w);
+    m["layer img_backbone.layer" + std::to_string(s + 1)] = N * total;
+    if (std::find(out.begin(), out.end(), s) != out.end()) sizes.emplace_back(h, w);
+  }
+  m["layer img_neck"] = N * net.img_neck->macs(sizes);
+  if (auto cv = net.pts_bbox_head->transformer->costvolume) {
+    // TemporalNet's convolutions are all stride 1 with "same" padding: weight elements x voxels each.
+    const int64_t voxels = net.grid().size_x() * net.grid().size_y() * net.grid().size_z();
+    auto& tn = *cv->resnet;
+    const auto convs = [&](torch::nn::Module& part) {
+      int64_t total = 0;
+      for (const auto& mod : part.modules(/*include_self=*/true))
+        if (auto* c = mod->as<ConvModule3dImpl>()) total += c->conv->weight.numel() * voxels;
+      return total;
+    };
+    m["layer temporal_net.conv_head"] = convs(*tn.conv_head);
+    m["layer temporal_net.layer1"] = convs(*tn.layer1);
+    m["layer temporal_net.layer2"] = convs(*tn.layer2);
+    m["layer temporal_net.layer3"] = convs(*tn.layer3);
+    m["layer temporal_net.conv_back"] = convs(*tn.conv_back);
+  }
+  return m;
+}
 
 }  // namespace
 
@@ -380,7 +420,37 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     std::printf("  peak memory: %.1f MiB above start (model and inputs %.1f MiB)\n", mib(peak), mib(model_bytes));
     j["peak_bytes"] = peak;
     j["model_and_inputs_bytes"] = model_bytes;
-    if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
+    if (!ops.empty()) {
+      print_op_profile(ops, 1, mo->profile, "pass", j);
+      // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
+      const auto macs = layer_macs(*net, cfg);
+      std::printf("  per layer (the profiled pass's named ranges; the profiler slows memory-bound ops):\n");
+      std::printf("  %-32s %6s %10s %9s %9s\n", "layer", "calls", "total s", "GMAC", "GFLOP/s");
+      // In the forward's order: the map's names, then any other range.
+      std::vector<const OpTime*> layers;
+      for (const auto& op : ops)
+        if (op.name.rfind("layer ", 0) == 0) layers.push_back(&op);
+      const std::vector<std::string> order = {"stem", "layer1", "layer2", "layer3", "layer4", "img_neck",
+                                              "conv_head", "net.layer1", "net.layer2", "net.layer3", "conv_back"};
+      const auto rank = [&](const OpTime* op) {
+        for (size_t i = 0; i < order.size(); ++i)
+          if (op->name.size() >= order[i].size() &&
+              op->name.compare(op->name.size() - order[i].size(), order[i].size(), order[i]) == 0 &&
+              (op->name.find("temporal_net") != std::string::npos) == (i >= 6))
+            return i;
+        return order.size();
+      };
+      std::stable_sort(layers.begin(), layers.end(), [&](const OpTime* a, const OpTime* b) { return rank(a) < rank(b); });
+      for (const OpTime* p : layers) {
+        const OpTime& op = *p;
+        const auto it = macs.find(op.name);
+        const double gmac = it == macs.end() ? 0.0 : static_cast<double>(it->second) / 1e9;
+        std::printf("  %-32s %6lld %10.3f %9.1f %9.1f\n", op.name.substr(6).c_str(), (long long)op.calls,
+                    op.total_seconds, gmac, gmac > 0 ? 2 * gmac / op.total_seconds : 0.0);
+        j["layers"][op.name.substr(6)] = {{"calls", op.calls}, {"total_seconds", op.total_seconds},
+                                          {"macs", it == macs.end() ? 0 : it->second}};
+      }
+    }
     if (!mo->json.empty()) write_text_atomically(mo->json, j.dump(1) + "\n");
   });
 }

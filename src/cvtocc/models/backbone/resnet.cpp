@@ -3,6 +3,9 @@
 #include "cvtocc/models/conv_module.h"
 
 #include <algorithm>
+#include <string>
+
+#include <ATen/record_function.h>
 
 #include <torch/nn/functional/pooling.h>
 #include <torch/nn/init.h>
@@ -210,11 +213,19 @@ void ResNetImpl::train(bool on) {
 std::vector<torch::Tensor> ResNetImpl::forward(const torch::Tensor& images) {
   // Inference only (see set_fold_norm); every BatchNorm is then in eval mode, as is the whole module.
   const bool fold = fold_norm_ && !is_training() && !torch::GradMode::is_enabled();
-  auto x = relu_for_inference(conv_norm(*conv1, *bn1, images, fold));
-  x = torch::nn::functional::max_pool2d(x, torch::nn::functional::MaxPool2dFuncOptions(3).stride(2).padding(1));
+  // Each stage is a named range for the op profiler (`bench model --profile`'s per-layer table; free when off).
+  torch::Tensor x;
+  {
+    RECORD_USER_SCOPE("layer img_backbone.stem");
+    x = relu_for_inference(conv_norm(*conv1, *bn1, images, fold));
+    x = torch::nn::functional::max_pool2d(x, torch::nn::functional::MaxPool2dFuncOptions(3).stride(2).padding(1));
+  }
   std::vector<torch::Tensor> outs;
   for (int64_t s = 0; s < 4; ++s) {
-    for (const auto& child : layers[s]->children()) x = child->as<ResNetBlockImpl>()->forward_folded(x, fold);
+    {
+      RECORD_USER_SCOPE("layer img_backbone.layer" + std::to_string(s + 1));
+      for (const auto& child : layers[s]->children()) x = child->as<ResNetBlockImpl>()->forward_folded(x, fold);
+    }
     if (std::find(cfg_.out_indices.begin(), cfg_.out_indices.end(), s) != cfg_.out_indices.end()) outs.push_back(x);
     if (s == cfg_.out_indices.back()) break;
   }

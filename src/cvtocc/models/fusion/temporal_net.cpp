@@ -1,5 +1,7 @@
 #include "cvtocc/models/fusion/temporal_net.h"
 
+#include <ATen/record_function.h>
+
 namespace cvtocc {
 
 ResidualBlock3dImpl::ResidualBlock3dImpl(int64_t in, int64_t out) {
@@ -29,14 +31,47 @@ TemporalNetImpl::TemporalNetImpl(int64_t in_channels, const std::vector<int64_t>
   conv_back = register_module("conv_back", ConvModule3d(ConvModuleOptions{plan[3], out_channels, 1, 1, 0, 1, true, false}));
 }
 
+namespace {
+
+/// layer1..3 and conv_back on conv_head's output.
+torch::Tensor after_head(TemporalNetImpl& net, torch::Tensor x) {
+  // Each layer is a named range for the op profiler (`bench model --profile`'s per-layer table; free when off).
+  {
+    RECORD_USER_SCOPE("layer temporal_net.layer1");
+    x = net.layer1->forward(x);
+  }
+  {
+    RECORD_USER_SCOPE("layer temporal_net.layer2");
+    x = net.layer2->forward(x);
+  }
+  {
+    RECORD_USER_SCOPE("layer temporal_net.layer3");
+    x = net.layer3->forward(x);
+  }
+  RECORD_USER_SCOPE("layer temporal_net.conv_back");
+  return net.conv_back(x);
+}
+
+}  // namespace
+
 torch::Tensor TemporalNetImpl::forward(const torch::Tensor& x) { return forward_parts({x}); }
 
 torch::Tensor TemporalNetImpl::forward_parts(const std::vector<torch::Tensor>& parts) {
-  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head->forward_parts(parts)))));
+  torch::Tensor x;
+  {
+    RECORD_USER_SCOPE("layer temporal_net.conv_head");
+    x = conv_head->forward_parts(parts);
+  }
+  return after_head(*this, x);
 }
 
 torch::Tensor TemporalNetImpl::forward_with_head(const ConvModule3dImpl::Convolution& head_convolution) {
-  return conv_back(layer3->forward(layer2->forward(layer1->forward(conv_head->forward_with(head_convolution)))));
+  torch::Tensor x;
+  {
+    RECORD_USER_SCOPE("layer temporal_net.conv_head");  // with the fused head: the sampling included
+    x = conv_head->forward_with(head_convolution);
+  }
+  return after_head(*this, x);
 }
 
 ConcatFusionBlockImpl::ConcatFusionBlockImpl(int64_t in_channels, int64_t channels) {
