@@ -425,7 +425,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
       const auto macs = layer_macs(*net, cfg);
       std::printf("  per layer (the profiled pass's named ranges; the profiler slows memory-bound ops):\n");
-      std::printf("  %-32s %6s %10s %9s %9s\n", "layer", "calls", "total s", "GMAC", "GFLOP/s");
+      std::printf("  %-32s %6s %10s %12s %9s\n", "layer", "calls", "total s", "MMAC", "GFLOP/s");
       // In the forward's order: the map's names, then any other range.
       std::vector<const OpTime*> layers;
       for (const auto& op : ops)
@@ -445,8 +445,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
         const OpTime& op = *p;
         const auto it = macs.find(op.name);
         const double gmac = it == macs.end() ? 0.0 : static_cast<double>(it->second) / 1e9;
-        std::printf("  %-32s %6lld %10.3f %9.1f %9.1f\n", op.name.substr(6).c_str(), (long long)op.calls,
-                    op.total_seconds, gmac, gmac > 0 ? 2 * gmac / op.total_seconds : 0.0);
+        std::printf("  %-32s %6lld %10.3f %12.1f %9.1f\n", op.name.substr(6).c_str(), (long long)op.calls,
+                    op.total_seconds, gmac * 1e3, gmac > 0 ? 2 * gmac / op.total_seconds : 0.0);
         j["layers"][op.name.substr(6)] = {{"calls", op.calls}, {"total_seconds", op.total_seconds},
                                           {"macs", it == macs.end() ? 0 : it->second}};
       }

@@ -237,6 +237,31 @@ TEST(Cli, BenchModelTimesEveryStageOfTheForwardPass) {
   EXPECT_NE(slurp(dir / "m.json").find("\"temporal_fusion\""), std::string::npos);
 }
 
+// --profile adds the per-layer table: every named range of the tiny CVT-Occ's forward, with its MACs.
+TEST(Cli, BenchModelProfileListsEveryLayerWithItsArithmetic) {
+  const Result r = run("bench model --config " + std::string(CVTOCC_SOURCE_DIR) +
+                       "/configs/tiny/cvtocc.yaml --iters 1 --profile 3");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto table = r.out.find("per layer");
+  ASSERT_NE(table, std::string::npos) << r.out;
+  size_t previous = table;
+  for (const char* name : {"img_backbone.stem", "img_backbone.layer1", "img_backbone.layer4", "img_neck",
+                           "temporal_net.conv_head", "temporal_net.layer1", "temporal_net.layer3",
+                           "temporal_net.conv_back"}) {
+    const auto at = r.out.find(std::string("  ") + name + " ", table);
+    ASSERT_NE(at, std::string::npos) << name << "\n" << r.out;
+    EXPECT_GT(at, previous) << name << ": not in the forward's order";
+    previous = at;
+    // calls, total s, MMAC, GFLOP/s: one call, and a positive MAC count
+    std::istringstream row(r.out.substr(at + 2 + std::string(name).size()));
+    double calls = 0, seconds = 0, mmac = 0;
+    row >> calls >> seconds >> mmac;
+    EXPECT_EQ(calls, 1.0) << name;
+    EXPECT_GE(seconds, 0.0) << name;
+    EXPECT_GT(mmac, 0.0) << name;
+  }
+}
+
 TEST(Cli, BenchTrainSplitsTheStepAndComparesThePlainPaths) {
   // A generated dataset of 3 short scenes; one profiled step per mode, the plain paths first.
   const auto dir = cvtocc::test::temp_dir();

@@ -6,6 +6,7 @@
 #include <torch/nn/functional.h>
 
 #include <cmath>
+#include <vector>
 
 #include "cvtocc/ops/bilinear_taps.h"
 #include "cvtocc/ops/op_dispatch.h"
@@ -50,22 +51,31 @@ void tap_position(const Geometry& g, const T* off, int64_t k, int64_t l, T& y, T
 template <class T>
 void im2col_kernel(const T* in, const T* offset, const T* mask, T* col, const Geometry& g) {
   const int64_t K = g.K(), L = g.L();
-  at::parallel_for(0, g.N * g.C, 1, [&](int64_t a, int64_t b) {
-    for (int64_t nc = a; nc < b; ++nc) {
-      const int64_t n = nc / g.C, c = nc % g.C;
-      const T* x = in + nc * g.H * g.W;
+  // One task per (n, k): the bilinear taps of kernel point k at every output position do not depend on the
+  // channel, so they are computed once and applied to all C channels (the same arithmetic per element as one
+  // tap computation per channel, C times fewer of them).
+  at::parallel_for(0, g.N * K, 1, [&](int64_t a, int64_t b) {
+    std::vector<BilinearTaps<T>> taps;
+    taps.reserve(static_cast<size_t>(L));
+    for (int64_t nk = a; nk < b; ++nk) {
+      const int64_t n = nk / K, k = nk % K;
       const T* off = offset + n * 2 * K * L;
-      const T* m = mask + n * K * L;
-      for (int64_t k = 0; k < K; ++k) {
+      const T* m = mask + n * K * L + k * L;
+      taps.clear();
+      for (int64_t l = 0; l < L; ++l) {
+        T y, xx;
+        tap_position(g, off, k, l, y, xx);
+        taps.emplace_back(y, xx, g.H, g.W);
+      }
+      for (int64_t c = 0; c < g.C; ++c) {
+        const T* x = in + (n * g.C + c) * g.H * g.W;
         T* out = col + ((n * g.C + c) * K + k) * L;
         for (int64_t l = 0; l < L; ++l) {
-          T y, xx;
-          tap_position(g, off, k, l, y, xx);
-          const BilinearTaps<T> t(y, xx, g.H, g.W);
+          const BilinearTaps<T>& t = taps[static_cast<size_t>(l)];
           T v = 0;
           for (int q = 0; q < 4; ++q)
             if (t.ok[q]) v += t.w[q] * x[t.idx[q]];
-          out[l] = m[k * L + l] * v;
+          out[l] = m[l] * v;
         }
       }
     }
