@@ -49,6 +49,23 @@ std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> tiny_inpu
   return {torch::rand({5, 3, 96, 160}) * 255, testing::waymo_rig_ego2img(160, 96), history, poses};
 }
 
+/// Every BatchNorm's running statistics away from (0, 1) as a trained network's: means in ±mean_range, variances
+/// in [0.5, 2]; with `affine` also γ in [0.5, 1.5] and β in ±0.3. So that folding a norm into its conv matters.
+void trained_looking_norms(torch::nn::Module& net, double mean_range, bool affine) {
+  torch::NoGradGuard no_grad;
+  const auto set = [&](torch::Tensor& mean, torch::Tensor& var, torch::Tensor& weight, torch::Tensor& bias) {
+    mean.uniform_(-mean_range, mean_range);
+    var.uniform_(0.5, 2.0);
+    if (!affine) return;
+    weight.uniform_(0.5, 1.5);
+    bias.uniform_(-0.3, 0.3);
+  };
+  for (const auto& m : net.modules(false)) {
+    if (auto* bn = m->as<torch::nn::BatchNorm2d>()) set(bn->running_mean, bn->running_var, bn->weight, bn->bias);
+    if (auto* bn = m->as<torch::nn::BatchNorm3d>()) set(bn->running_mean, bn->running_var, bn->weight, bn->bias);
+  }
+}
+
 TEST(OccupancyNetwork, FusionKindsRunWithHistory) {
   for (auto kind : {FusionKind::CostVolume, FusionKind::WarpConcat, FusionKind::TemporalSelfAttention}) {
     torch::manual_seed(1);
@@ -85,19 +102,7 @@ TEST(OccupancyNetwork, InferenceFastPathsMatchThePlainPaths) {
     torch::manual_seed(5);
     OccupancyNetwork net(tiny_model(kind), tiny_grid());
     net->to(torch::kFloat64);
-    {
-      torch::NoGradGuard no_grad;
-      for (const auto& m : net->modules(false)) {
-        if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
-          bn->running_mean.uniform_(-0.2, 0.2);
-          bn->running_var.uniform_(0.5, 2.0);
-        }
-        if (auto* bn = m->as<torch::nn::BatchNorm3d>()) {
-          bn->running_mean.uniform_(-0.2, 0.2);
-          bn->running_var.uniform_(0.5, 2.0);
-        }
-      }
-    }
+    trained_looking_norms(*net, 0.2, false);
     net->eval();
     torch::NoGradGuard no_grad;
     auto [images, ego2img, history, poses] = tiny_inputs_with_history();
@@ -295,17 +300,11 @@ TEST(ResNet, FoldedBatchNormInInferenceMatchesConvThenNorm) {
     torch::manual_seed(depth);
     ResNet net(cfg);
     net->to(torch::kFloat64);
+    trained_looking_norms(*net, 0.5, true);
     {
       torch::NoGradGuard no_grad;
-      for (const auto& m : net->modules(false)) {
-        if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
-          bn->running_mean.uniform_(-0.5, 0.5);
-          bn->running_var.uniform_(0.5, 2.0);
-          bn->weight.uniform_(0.5, 1.5);
-          bn->bias.uniform_(-0.3, 0.3);
-        }
+      for (const auto& m : net->modules(false))
         if (auto* dcn = m->as<ModulatedDeformConv2dPackImpl>()) dcn->conv_offset->weight.normal_(0, 0.01);
-      }
     }
     const auto images = torch::randn({2, 3, 64, 96}, torch::kFloat64);
     const auto run = [&](bool fold, bool train) {
