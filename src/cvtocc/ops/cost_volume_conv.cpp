@@ -5,6 +5,7 @@
 #include <torch/autograd.h>
 
 #include "cvtocc/ops/conv3d_depth_slices.h"
+#include "cvtocc/ops/grid_arguments.h"
 
 namespace cvtocc::ops {
 
@@ -77,13 +78,6 @@ torch::Tensor forward_blocks(const std::vector<torch::Tensor>& frames, const tor
   return y;
 }
 
-GridConfig grid_config(const std::vector<double>& range, const std::vector<double>& voxel) {
-  GridConfig gc;
-  std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
-  std::copy(voxel.begin(), voxel.end(), gc.voxel_size.begin());
-  return gc;
-}
-
 class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, at::TensorList frames, const torch::Tensor& weight,
@@ -91,7 +85,7 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
                                std::vector<double> range, std::vector<double> voxel, int64_t slots, bool strict_range,
                                int64_t block_bytes, bool depth_slices, bool fused_depth_sum) {
     const std::vector<torch::Tensor> f(frames.begin(), frames.end());
-    const VoxelGrid grid(grid_config(range, voxel));
+    const VoxelGrid grid = detail::grid_from_arguments(range, voxel);
     const CostVolumeConvOptions o{block_bytes, depth_slices, fused_depth_sum};
     const auto mask = strict_range ? SampleMask::StrictRange : SampleMask::PaddingOnly;
     auto saved = f;
@@ -122,7 +116,8 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
     const auto& mats = saved[static_cast<size_t>(T + 1)];
     const auto origins = saved[static_cast<size_t>(T + 2)].numel() > 0 ? saved[static_cast<size_t>(T + 2)] : torch::Tensor();
     const auto scales = ctx->saved_data["scales"].toDoubleVector();
-    const VoxelGrid grid(grid_config(ctx->saved_data["range"].toDoubleVector(), ctx->saved_data["voxel"].toDoubleVector()));
+    const VoxelGrid grid = detail::grid_from_arguments(ctx->saved_data["range"].toDoubleVector(),
+                                                       ctx->saved_data["voxel"].toDoubleVector());
     const int64_t slots = ctx->saved_data["slots"].toInt();
     const auto mask = ctx->saved_data["strict_range"].toBool() ? SampleMask::StrictRange : SampleMask::PaddingOnly;
     const int64_t block_bytes = ctx->saved_data["block_bytes"].toInt();
@@ -215,11 +210,10 @@ torch::Tensor cost_volume_conv(const std::vector<torch::Tensor>& frames, const t
   if (!grad) {
     y = forward_blocks(frames, curr_to_frame, scales, grid, slots, origins, mask, weight, options);
   } else {
-    std::vector<double> range(grid.range().begin(), grid.range().end());
-    std::vector<double> voxel(grid.voxel_size().begin(), grid.voxel_size().end());
+    const auto g = detail::grid_arguments(grid);
     // autograd::Function wants defined tensors: "no origins" travels as an empty one.
     const auto o = origins.defined() ? origins : torch::empty({0}, torch::kFloat64);
-    y = CostVolumeConvFunction::apply(at::TensorList(frames), weight, curr_to_frame, o, scales, range, voxel, slots,
+    y = CostVolumeConvFunction::apply(at::TensorList(frames), weight, curr_to_frame, o, scales, g.range, g.voxel, slots,
                                       mask == SampleMask::StrictRange, options.block_bytes, options.depth_slices,
                                       options.fused_depth_sum);
   }

@@ -1,6 +1,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 
 #include "cvtocc/core/large_tensor.h"
+#include "cvtocc/ops/grid_arguments.h"
 #include "cvtocc/ops/op_dispatch.h"
 
 #include <ATen/Dispatch.h>
@@ -313,10 +314,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
                                const torch::Tensor& mats, const torch::Tensor& origins, std::vector<double> scales,
                                std::vector<double> range, std::vector<double> voxel, int64_t slots,
                                bool strict_range) {
-    GridConfig gc;
-    std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
-    std::copy(voxel.begin(), voxel.end(), gc.voxel_size.begin());
-    const VoxelGrid grid(gc);
+    const VoxelGrid grid = detail::grid_from_arguments(range, voxel);
     const auto v = volumes.contiguous();
     Setup s = make_setup(v, mats, scales, grid, slots, strict_range);
     const auto o = origins.to(torch::kCPU, torch::kFloat64).contiguous();
@@ -346,10 +344,7 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
     const int64_t slots = ctx->saved_data["slots"].toInt();
     const bool strict_range = ctx->saved_data["strict_range"].toBool();
     const auto shape = ctx->saved_data["shape"].toIntVector();
-    GridConfig gc;
-    std::copy(range.begin(), range.end(), gc.point_cloud_range.begin());
-    std::copy(voxel.begin(), voxel.end(), gc.voxel_size.begin());
-    const VoxelGrid grid(gc);
+    const VoxelGrid grid = detail::grid_from_arguments(range, voxel);
     const auto g = grads[0].contiguous();
     auto gv = torch::zeros(shape, g.options());
     Setup s = make_setup(gv, mats, scales, grid, slots, strict_range);
@@ -377,11 +372,10 @@ torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tens
   if (dispatch_op("cost_volume_sample", volumes.device()) == OpPath::Reference) {
     return cost_volume_sample_reference(volumes, curr_to_frame, scales, grid, slots, origins, mask);
   }
-  std::vector<double> range(grid.range().begin(), grid.range().end());
-  std::vector<double> voxel(grid.voxel_size().begin(), grid.voxel_size().end());
+  const auto g = detail::grid_arguments(grid);
   // autograd::Function wants defined tensors: "no origins" travels as an empty one.
   const auto o = origins.defined() ? origins : torch::empty({0}, torch::kFloat64);
-  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, o, scales, range, voxel, slots,
+  return CostVolumeSampleFunction::apply(volumes, curr_to_frame, o, scales, g.range, g.voxel, slots,
                                          mask == SampleMask::StrictRange);
 }
 
