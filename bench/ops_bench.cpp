@@ -12,6 +12,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "cvtocc/ops/ms_deform_attn.h"
+#include "cvtocc/ops/voxel_pooling.h"
 
 namespace {
 
@@ -124,6 +125,37 @@ BENCHMARK(DeformConv<false, false>)->Name("DeformConv/op")->Unit(benchmark::kMil
 BENCHMARK(DeformConv<true, false>)->Name("DeformConv/reference")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<false, true>)->Name("DeformConv/op+backward")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<true, true>)->Name("DeformConv/reference+backward")->Unit(benchmark::kMillisecond);
+
+// The LSS view transformer's voxel pooling (SOLOFusion, spec §3.12). Args {N, D, H, W, C, voxels}: the paper's
+// 5 cameras × 112 depth bins × 40 × 60 feature pixels of 80 channels into 200 × 200 × 1 voxels, and the tiny
+// configs' 5 × 28 × 6 × 10 × 32 into 50 × 50. The voxel of each point is drawn at random, 60 % inside the grid
+// (the real frustum's points are spatially coherent, so these figures are the cache's worst case).
+template <bool Reference, bool Backward>
+void VoxelPooling(benchmark::State& state) {
+  torch::manual_seed(5);
+  const int64_t N = state.range(0), D = state.range(1), H = state.range(2), W = state.range(3);
+  const int64_t C = state.range(4), V = state.range(5);
+  const auto depth = torch::softmax(torch::randn({N, D, H, W}), 1).requires_grad_(Backward);
+  const auto features = torch::randn({N, H, W, C}).requires_grad_(Backward);
+  auto index = torch::randint(0, V, {N, D, H, W}, torch::kInt64);
+  index.masked_fill_(torch::rand({N, D, H, W}) < 0.4, -1);
+  for (auto _ : state) {
+    auto out = Reference ? ops::voxel_pooling_reference(depth, features, index, V)
+                         : ops::voxel_pooling(depth, features, index, V);
+    if (Backward) {
+      out.sum().backward();
+      depth.mutable_grad() = torch::Tensor();
+      features.mutable_grad() = torch::Tensor();
+    }
+    benchmark::DoNotOptimize(out.data_ptr());
+  }
+}
+#define CVTOCC_VOXEL_POOLING_SIZES ->Args({5, 28, 6, 10, 32, 2500})->Args({5, 112, 40, 60, 80, 40000})
+BENCHMARK(VoxelPooling<false, false>)->Name("VoxelPooling/op") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(VoxelPooling<true, false>)->Name("VoxelPooling/reference") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(VoxelPooling<false, true>)->Name("VoxelPooling/op+backward") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(VoxelPooling<true, true>)->Name("VoxelPooling/reference+backward") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
+#undef CVTOCC_VOXEL_POOLING_SIZES
 
 // The layouts the inference fast paths choose, on layer shapes of the paper-scale network (half its BEV for the
 // 3-D ones), no gradient: the backbone's convolutions in NCHW against channels-last (OccupancyNetwork's

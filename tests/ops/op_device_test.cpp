@@ -15,6 +15,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "cvtocc/ops/ms_deform_attn.h"
+#include "cvtocc/ops/voxel_pooling.h"
 
 namespace cvtocc::ops {
 namespace {
@@ -89,6 +90,19 @@ TEST(OpOnDevice, ModulatedDeformConvEqualsTheCpuKernel) {
   const auto bias = torch::randn({4}, f64);
   expect_same_on_device(dev, {x, offset, mask, weight, bias}, [](const std::vector<torch::Tensor>& t) {
     return modulated_deform_conv2d(t[0], t[1], t[2], t[3], t[4]);
+  }, 1e-9);
+}
+
+TEST(OpOnDevice, VoxelPoolingEqualsTheCpuKernel) {
+  CVTOCC_DEVICE_OR_SKIP(dev);
+  torch::manual_seed(5);
+  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
+  const auto depth = torch::softmax(torch::randn({2, 5, 3, 4}, f64), 1);
+  const auto features = torch::randn({2, 3, 4, 6}, f64);
+  auto index = torch::randint(0, 11, {2, 5, 3, 4}, torch::kInt64);
+  index.masked_fill_(torch::rand({2, 5, 3, 4}) < 0.3, -1);
+  expect_same_on_device(dev, {depth, features, index}, [](const std::vector<torch::Tensor>& t) {
+    return voxel_pooling(t[0], t[1], t[2], 11);
   }, 1e-9);
 }
 
