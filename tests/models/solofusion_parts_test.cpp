@@ -11,6 +11,7 @@
 #include "cvtocc/models/fusion/long_term_bev_fusion.h"
 #include "cvtocc/models/neck/second_fpn.h"
 #include "cvtocc/models/stereo/depth_hypotheses.h"
+#include "cvtocc/models/stereo/short_term_stereo.h"
 #include "cvtocc/models/view_transformer/lss_view_transformer.h"
 
 namespace cvtocc {
@@ -266,6 +267,75 @@ TEST(DepthHypotheses, AHandWorkedCase) {
   EXPECT_GE(std::abs(b3 - 7), 2);
   EXPECT_LT((b2 - 7) * (b3 - 7), 0);
   EXPECT_THROW(sample_depth_hypotheses(prob, 11, 1.0), c10::Error);
+}
+
+TEST(ShortTermStereo, InterpolatesTheHypothesisCostsOntoTheBins) {
+  // Hypotheses at bins 2, 6, 4 (drawn in that order) with costs 1, 3, 0: sorted (2: 1), (4: 0), (6: 3).
+  const auto costs = torch::tensor({1.0, 3.0, 0.0}, torch::kFloat64).view({1, 3, 1, 1});
+  const auto bins = torch::tensor({2, 6, 4}, torch::kInt64).view({1, 3, 1, 1});
+  const auto out = interpolate_onto_bins(costs, bins, 8).view(-1);
+  const std::vector<double> expected = {1.0, 1.0, 1.0, 0.5, 0.0, 1.5, 3.0, 3.0};
+  for (int64_t b = 0; b < 8; ++b) EXPECT_NEAR(out[b].item<double>(), expected[static_cast<size_t>(b)], 1e-12) << b;
+}
+
+TEST(ShortTermStereo, SamplingFollowsTheEgoMotion) {
+  const auto cam = forward_camera(20.0, 16.0, 12.0).unsqueeze(0);  // a 32 x 24 image, stride 4: 8 x 6
+  // Stereo pixel (row 1, col 2): centre (10, 6) at depth 5 is ego (5, (16 − 10)·5/20, 1.5 + (12 − 6)·5/20) =
+  // (5, 1.5, 3). The earlier ego stood 1 m behind: there the point is (6, 1.5, 3), seen at
+  // u = 16 − 20·1.5/6 = 11, v = 12 − 20·1.5/6 = 7.
+  auto depths = torch::full({1, 1, 6, 8}, 5.0, torch::kFloat64);
+  const auto cur2prev = RigidTransform::translation({1.0, 0.0, 0.0}).to_tensor();
+  const auto s = stereo_sampling(depths, cam, cam[0], cur2prev, 4, 24, 32);
+  ASSERT_EQ(s.grid.sizes(), (std::vector<int64_t>{6, 8, 2}));
+  EXPECT_NEAR(s.grid[1][2][0].item<float>(), 11.0 / 16.0 - 1.0, 1e-6);
+  EXPECT_NEAR(s.grid[1][2][1].item<float>(), 7.0 / 12.0 - 1.0, 1e-6);
+  EXPECT_TRUE(s.valid[0][0][1][2].item<bool>());
+  // No motion: every pixel samples its own centre.
+  const auto same = stereo_sampling(depths, cam, cam[0], torch::eye(4, torch::kFloat64), 4, 24, 32);
+  EXPECT_NEAR(same.grid[3][5][0].item<float>(), 22.0 / 16.0 - 1.0, 1e-6);
+  EXPECT_NEAR(same.grid[3][5][1].item<float>(), 14.0 / 12.0 - 1.0, 1e-6);
+  EXPECT_TRUE(same.valid.all().item<bool>());
+  // A camera looking backwards sees none of it.
+  const auto back = torch::matmul(forward_camera(20.0, 16.0, 12.0), RigidTransform::from_yaw(M_PI).to_tensor());
+  EXPECT_FALSE(stereo_sampling(depths, cam, back, torch::eye(4, torch::kFloat64), 4, 24, 32).valid.any().item<bool>());
+}
+
+TEST(ShortTermStereo, CorrelationOfAFrameWithItselfIsTheGroupNorms) {
+  StereoConfig cfg;
+  cfg.groups = 2;
+  cfg.channels = 6;
+  cfg.hypotheses = 3;
+  ShortTermStereo stereo(cfg);
+  const auto cam = forward_camera(20.0, 16.0, 12.0).unsqueeze(0);
+  const auto f = torch::nn::functional::normalize(torch::randn({1, 6, 6, 8}, torch::kFloat64),
+                                                  torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const auto depths = torch::rand({1, 3, 6, 8}, torch::kFloat64) * 20 + 2;
+  const auto corr = stereo->correlation(depths, f, cam, f, cam, torch::eye(4, torch::kFloat64), 24, 32);
+  ASSERT_EQ(corr.sizes(), (std::vector<int64_t>{1, 2, 3, 6, 8}));
+  const auto norms = f.view({1, 2, 3, 6, 8}).pow(2).sum(2).unsqueeze(2);  // (1, 2, 1, 6, 8)
+  EXPECT_LT((corr - norms).abs().max().item<double>(), 1e-6);
+}
+
+TEST(ShortTermStereo, ForwardGivesLogitsOverTheBinsAndGradientsToTheCurrentFeaturesOnly) {
+  StereoConfig cfg;
+  cfg.groups = 2;
+  cfg.channels = 6;
+  cfg.hypotheses = 3;
+  cfg.sigma_bins = 1.0;
+  ShortTermStereo stereo(cfg);
+  const auto cams = torch::stack({forward_camera(20.0, 16.0, 12.0), forward_camera(18.0, 15.0, 12.5)});
+  const auto mono = torch::randn({2, 8, 3, 4});  // 1/8 of a 24 x 32 image
+  auto cur = torch::randn({2, 6, 6, 8}).requires_grad_();
+  const auto prev = torch::randn({2, 6, 6, 8});
+  const auto bins = torch::arange(8, torch::kFloat64) + 1.0;
+  const auto cur2prev = RigidTransform::translation({0.5, 0.0, 0.0}).to_tensor();
+  const auto logits = stereo->forward(mono, bins, cur, cams, prev, cams, cur2prev, 24, 32);
+  ASSERT_EQ(logits.sizes(), mono.sizes());
+  logits.pow(2).sum().backward();
+  ASSERT_TRUE(cur.grad().defined());
+  EXPECT_GT(cur.grad().abs().sum().item<double>(), 0.0);
+  EXPECT_TRUE(stereo->named_parameters()["similarity_net.6.weight"].grad().defined());
+  EXPECT_EQ(stereo->named_parameters()["similarity_net.0.weight"].sizes(), (std::vector<int64_t>{16, 2, 1, 1, 1}));
 }
 
 }  // namespace
