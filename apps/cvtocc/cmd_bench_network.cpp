@@ -372,12 +372,41 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
     const auto images = (torch::rand({N, 3, H, W}) * 255).to(dev);
     const auto ego2img = rig_ego2img(N, H, W);
-    const int64_t hist = mo->history && cfg.model.fusion.kind != FusionKind::None ? cfg.model.fusion.slots - 1 : 0;
-    const auto history = (torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1).to(dev);
+    const bool streams = net->streams();
+    const int64_t hist = !mo->history || cfg.model.fusion.kind == FusionKind::None ? 0
+                         : streams ? cfg.model.solofusion.history_length
+                                   : cfg.model.fusion.slots - 1;
     const auto poses = driving_poses(hist + 1, 1.0);
+    torch::Tensor history;
+    SoloFusionHistory stream;  // SOLOFusion: a full history of random BEVs and stereo maps (or none: copies)
+    if (streams) {
+      const auto& sf = cfg.model.solofusion;
+      const int64_t C = sf.view_transformer.channels, s = sf.stereo.downsample;
+      for (int64_t i = 0; i < hist; ++i) {
+        // Newest first: entry i is frame hist − 1 − i of the poses (the current frame is the last).
+        stream.bevs.push_back((torch::randn({1, C, net->grid().size_y(), net->grid().size_x()}) * 0.1).to(dev));
+        stream.bev_ego2global.push_back(poses[hist - 1 - i]);
+        if (sf.stereo.enabled && i < sf.stereo.prev_step) {
+          stream.stereo_features.push_back(
+              torch::nn::functional::normalize(torch::randn({N, sf.stereo.channels, H / s, W / s}),
+                                               torch::nn::functional::NormalizeFuncOptions().dim(1))
+                  .to(dev));
+          stream.stereo_ego2img.push_back(ego2img);
+          stream.stereo_ego2global.push_back(poses[hist - 1 - i]);
+        }
+      }
+      stream.scene = "bench";
+    } else {
+      history = (torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1).to(dev);
+    }
+    const auto pass = [&] {
+      if (streams) return net->solofusion->forward(images, ego2img, H, W, poses[hist], stream).network;
+      return net->forward(images, ego2img, H, W, history, poses);
+    };
     const int64_t model_bytes = peak_rss_bytes() - base;
-    std::map<std::string, double> best{{"backbone+neck", 1e300}, {"encoder", 1e300}, {"temporal_fusion", 1e300},
-                                       {"decoder", 1e300}, {"total", 1e300}};
+    // The stages in the network's order (the BEVFormer family's four, SOLOFusion's own), then the total.
+    std::vector<std::string> stages;
+    std::map<std::string, double> best;
     int64_t peak = 0;
     // The network's own forward pass, timed per stage inside it (the path training and streaming run: the
     // aligned TSA input, the camera-centre line of sight and the copies control included).
@@ -385,21 +414,28 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     for (int it = 0; it <= mo->iters; ++it) {  // iteration 0 warms up
       synchronize(dev);
       const auto t0 = Clock::now();
-      const auto out = net->forward(images, ego2img, H, W, history, poses);
+      const auto out = pass();
       synchronize(dev);
       const double total = seconds_since(t0);
       if (it > 0) {
-        for (const auto& [name, s] : out.stage_seconds) best[name] = std::min(best[name], s);
-        best["total"] = std::min(best["total"], total);
+        for (const auto& [name, sec] : out.stage_seconds) {
+          if (!best.count(name)) {
+            stages.push_back(name);
+            best[name] = sec;
+          }
+          best[name] = std::min(best[name], sec);
+        }
+        best["total"] = best.count("total") ? std::min(best["total"], total) : total;
       }
       peak = std::max(peak, peak_rss_bytes() - base);
     }
+    stages.push_back("total");
     // The profile comes from one more pass, untimed: recording every op slows the memory-bound ones.
     std::vector<OpTime> ops;
     if (mo->profile > 0) {
       OpProfiler profiler;
       profiler.start(mo->profile_shapes);
-      (void)net->forward(images, ego2img, H, W, history, poses);
+      (void)pass();
       ops = profiler.stop();
     }
     const BuildInfo info = build_info();
@@ -413,15 +449,15 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
                         {"fast_paths", !mo->plain_paths},
                         {"input_size", cfg.model.input_size}, {"history_frames", hist},
                         {"cvtocc", info.version + " " + info.commit}};
-    for (const auto& name : {"backbone+neck", "encoder", "temporal_fusion", "decoder", "total"}) {
-      std::printf("  %-16s %9.3f s\n", name, best[name]);
+    for (const auto& name : stages) {
+      std::printf("  %-16s %9.3f s\n", name.c_str(), best[name]);
       j["seconds"][name] = best[name];
     }
     std::printf("  peak memory: %.1f MiB above start (model and inputs %.1f MiB)\n", mib(peak), mib(model_bytes));
     j["peak_bytes"] = peak;
     j["model_and_inputs_bytes"] = model_bytes;
-    if (!ops.empty()) {
-      print_op_profile(ops, 1, mo->profile, "pass", j);
+    if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
+    if (!ops.empty() && !streams) {
       // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
       const auto macs = layer_macs(*net, cfg);
       std::printf("  per layer (the profiled pass's named ranges; the profiler slows memory-bound ops):\n");

@@ -30,6 +30,19 @@ std::string group_of(const std::string& key) {
       {"pts_bbox_head.transformer.concatconv.", "temporal_fusion"},
       {"pts_bbox_head.transformer.decoder.", "decoder"},
       {"pts_bbox_head.transformer.predicter.", "decoder"},
+      // SOLOFusion (spec §3.12): the groups of its macs_per_stage.
+      {"stereo_neck.", "neck"},
+      {"img_view_transformer.", "view_transformer"},
+      {"pre_process_net.", "view_transformer"},
+      {"embed.", "view_transformer"},
+      {"stereo.", "stereo"},
+      {"history_fusion.", "temporal_fusion"},
+      {"img_bev_encoder_backbone.", "bev_encoder"},
+      {"img_bev_encoder_neck.", "bev_encoder"},
+      {"pts_bbox_head.conv_layers.", "decoder"},
+      {"pts_bbox_head.aspp_head.", "decoder"},
+      {"pts_bbox_head.deconv.", "decoder"},
+      {"pts_bbox_head.predicter.", "decoder"},
   };
   for (const auto& [prefix, name] : groups) {
     if (key.rfind(prefix, 0) == 0) return name;

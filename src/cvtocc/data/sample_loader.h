@@ -68,7 +68,8 @@ class SampleLoader {
   /// Deterministic: the same (idx, draw) gives the same sample; `draw` seeds the training queue.
   Sample load(int64_t idx, uint64_t draw = 0) const;
 
-  /// The visiting order of an epoch: a seeded permutation (seed + epoch) in training, 0..n-1 at test.
+  /// The visiting order of an epoch: a seeded permutation (seed + epoch) in training (policy streaming: of the
+  /// scenes, their frames in order; streaming_order), 0..n-1 at test.
   std::vector<int64_t> epoch_order(int64_t epoch) const;
 
   /// Iterates one epoch from `start` (a position in epoch_order, for resuming) with prefetch.

@@ -10,7 +10,8 @@ const std::vector<std::pair<const char*, QueuePolicy>>& queue_policy_names() {
   static const std::vector<std::pair<const char*, QueuePolicy>> names = {
       {"normal", QueuePolicy::Normal},
       {"large_interval", QueuePolicy::LargeInterval},
-      {"random_interval", QueuePolicy::RandomInterval}};
+      {"random_interval", QueuePolicy::RandomInterval},
+      {"streaming", QueuePolicy::Streaming}};
   return names;
 }
 
@@ -27,7 +28,8 @@ void TemporalConfig::visit(ConfigVisitor& v) {
   v.check(queue_length >= 1, "queue_length", "must be at least 1");
   v.check(interval >= 1, "interval", "must be at least 1");
   v.check(sampled_frames >= 1, "sampled_frames", "must be at least 1");
-  v.check(policy == QueuePolicy::Normal || sampled_frames <= queue_length, "sampled_frames",
+  v.check(policy == QueuePolicy::Normal || policy == QueuePolicy::Streaming || sampled_frames <= queue_length,
+          "sampled_frames",
           "cannot exceed queue_length");
   bool has_zero = false;
   for (int64_t o : test_offsets) {
@@ -49,6 +51,7 @@ SplitIndex::SplitIndex(const Manifest& manifest, const std::string& split) {
 
 std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg, Rng& rng) {
   CVTOCC_INTERNAL_CHECK(idx >= 0 && idx < index.size());
+  if (cfg.policy == QueuePolicy::Streaming) return {{idx, false}};  // the history is the network's state
   const int64_t q = cfg.queue_length;
   std::vector<int64_t> window;
   for (int64_t i = idx - q; i < idx; ++i) window.push_back(i);
@@ -81,6 +84,20 @@ std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, c
     prev_scene = scene;
   }
   return out;
+}
+
+std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng) {
+  std::vector<int64_t> scenes(static_cast<size_t>(index.num_scenes()));
+  for (size_t s = 0; s < scenes.size(); ++s) scenes[s] = static_cast<int64_t>(s);
+  rng.shuffle(scenes);
+  std::vector<int64_t> order;
+  order.reserve(static_cast<size_t>(index.size()));
+  for (int64_t s : scenes) {
+    const int64_t first = index.scene_start(s);
+    const int64_t n = static_cast<int64_t>(index.scenes()[static_cast<size_t>(s)]->frames.size());
+    for (int64_t f = 0; f < n; ++f) order.push_back(first + f);
+  }
+  return order;
 }
 
 std::vector<int64_t> test_history(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg) {

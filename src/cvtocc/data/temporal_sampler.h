@@ -17,6 +17,7 @@ enum class QueuePolicy {
   Normal,          ///< every frame of the drop-one window (single-frame configs, nuScenes)
   LargeInterval,   ///< positions max(q - 1 - interval·i, 0): BEVFormer, WarpConcat
   RandomInterval,  ///< interval r = choice([interval, U{0..interval-1}]) per sample: CVT-Occ
+  Streaming,       ///< the current frame alone, whole scenes played in order (SOLOFusion; streaming_order)
 };
 const std::vector<std::pair<const char*, QueuePolicy>>& queue_policy_names();
 
@@ -30,7 +31,9 @@ struct TemporalConfig {
 
   void visit(ConfigVisitor& v);
   /// The number of frames a training sample holds.
-  int64_t frames_per_sample() const { return policy == QueuePolicy::Normal ? queue_length : sampled_frames; }
+  int64_t frames_per_sample() const {
+    return policy == QueuePolicy::Streaming ? 1 : policy == QueuePolicy::Normal ? queue_length : sampled_frames;
+  }
 };
 
 /// Global frame numbering over the scenes of one split.
@@ -66,6 +69,10 @@ struct QueueElement {
 /// The official training queue for current frame `idx` (spec §2.1): shuffle range(idx − q, idx), drop the
 /// first, sort, append idx, apply the policy, clamp at 0, then mark scene changes. Oldest first, current last.
 std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg, Rng& rng);
+
+/// The streaming sampler's epoch (SOLOFusion, spec §3.12): the scenes in an order shuffled by `rng`, each
+/// scene's frames in order; global frame indices.
+std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng);
 
 /// Test time (spec §2.3): the global indices of the history frames t − s for the offsets s > 0 that stay inside
 /// the current scene (s ≤ position), oldest first.

@@ -105,6 +105,20 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   const auto start = std::chrono::steady_clock::now();
   torch::NoGradGuard no_grad;
   net_->eval();
+  PredictorOutput r;
+  if (net_->streams()) {
+    // SOLOFusion keeps its own history (30 BEVs, 5 stereo maps), refilled with the frame's copies at a new scene.
+    if (!stream_.continued_by(frame.scene)) stream_.clear();
+    r.history_frames =
+        stream_.empty() ? 0 : static_cast<int64_t>(net_->solofusion->config().history_indices.size());  // BEVs fused
+    auto out = net_->solofusion->forward(frame.images.to(net_->device()), frame.ego2img.to(torch::kCPU),
+                                         frame.image_height, frame.image_width, frame.ego2global, stream_);
+    stream_ = net_->solofusion->advance(stream_, out, frame.ego2img, frame.ego2global, frame.scene);
+    r.semantics = decide_classes(out.network.logits, offsets_).to(torch::kCPU);
+    r.logits = out.network.logits.to(torch::kCPU);
+    r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return r;
+  }
   history_.begin_frame(frame.scene);
   // Poses and camera matrices stay on the host (core/device.h); the images and the BEVs live on the device.
   const auto device = net_->device();
@@ -114,7 +128,6 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   const auto out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height,
                                  frame.image_width, sel.bevs, sel.ego2global);
   history_.push(out.bev, ego2global);
-  PredictorOutput r;
   r.semantics = decide_classes(out.logits, offsets_).to(torch::kCPU);
   r.logits = out.logits.to(torch::kCPU);
   r.history_frames = sel.size();

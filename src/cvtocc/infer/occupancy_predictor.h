@@ -56,7 +56,10 @@ class OccupancyPredictor {
   /// Wraps a network in memory (put in eval mode); it runs on the device its parameters are on.
   OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net);
 
-  void reset() { history_.reset(); }
+  void reset() {
+    history_.reset();
+    stream_.clear();
+  }
   /// Per-class offsets subtracted from the logits before the argmax (decision_offsets() of the config; empty:
   /// the plain argmax). The logits of the output stay as the network gives them.
   void set_decision_offsets(std::vector<double> offsets);
@@ -66,12 +69,15 @@ class OccupancyPredictor {
   c10::Device device() const { return net_->device(); }
 
   const BevHistory& history() const { return history_; }
+  /// A streaming network's (SOLOFusion's) history, which it keeps instead of the BEV history.
+  const SoloFusionHistory& stream() const { return stream_; }
   OccupancyNetwork network() const { return net_; }
 
  private:
   ExperimentConfig cfg_;
   OccupancyNetwork net_;
   BevHistory history_;
+  SoloFusionHistory stream_;
   std::vector<double> offsets_;
 };
 

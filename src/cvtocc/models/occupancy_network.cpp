@@ -11,6 +11,7 @@
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/geometry/line_of_sight.h"
+#include "cvtocc/models/stage_clock.h"
 
 namespace cvtocc {
 
@@ -19,7 +20,8 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
       {"none", FusionKind::None},
       {"cost_volume", FusionKind::CostVolume},
       {"warp_concat", FusionKind::WarpConcat},
-      {"temporal_self_attention", FusionKind::TemporalSelfAttention}};
+      {"temporal_self_attention", FusionKind::TemporalSelfAttention},
+      {"solofusion", FusionKind::SoloFusion}};
   return names;
 }
 
@@ -62,7 +64,8 @@ void ModelConfig::visit(ConfigVisitor& v) {
   field(v, "neck", neck, "FPN");
   field(v, "encoder", encoder, "BEV encoder");
   field(v, "fusion", fusion, "temporal fusion between encoder and decoder");
-  field(v, "decoder", decoder, "occupancy decoder and predicter");
+  field(v, "decoder", decoder, "occupancy decoder and predicter (fusion kind solofusion: its occupancy head)");
+  field(v, "solofusion", solofusion, "fusion kind solofusion: the SOLOFusion network's parts (spec §3.12)");
   field(v, "num_cameras", num_cameras, "cameras per frame, the rows of cams_embeds (Waymo 5, nuScenes 6)");
   field(v, "num_classes", num_classes, "classes incl. free, the last (Waymo 16, free = 15; nuScenes 18, free = 17)");
   enum_field(v, "positional_encoding", positional_encoding,
@@ -79,6 +82,28 @@ void ModelConfig::visit(ConfigVisitor& v) {
 void validate_model_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
   const VoxelGrid grid(grid_cfg);
   const int64_t E = cfg.encoder.embed_dims, Z = grid.size_z();
+  if (cfg.fusion.kind == FusionKind::SoloFusion) {
+    // Its own network: the neck, encoder and fusion keys of the BEVFormer family do not apply.
+    if (cfg.backbone.out_indices.size() != cfg.solofusion.neck_channels.size()) {
+      throw usage_error("model.backbone.out_indices (", cfg.backbone.out_indices.size(),
+                        " maps) must give one map per entry of model.solofusion.neck_channels (",
+                        cfg.solofusion.neck_channels.size(), ")");
+    }
+    if (cfg.decoder.kind != DecoderKind::Conv) throw usage_error("model.decoder.kind must be conv for solofusion");
+    int64_t head = 0;
+    for (int64_t c : cfg.solofusion.bev_neck_channels) head += c;
+    if ((head * cfg.decoder.pillar_h) % Z != 0) {
+      throw usage_error("model.decoder.pillar_h: the head's width ", head, " x pillar_h must be divisible by the grid's ",
+                        Z, " height voxels");
+    }
+    int64_t stride = 1;
+    for (int64_t s : cfg.solofusion.bev_encoder_strides) stride *= s;
+    if (grid.size_x() % stride != 0 || grid.size_y() % stride != 0) {
+      throw usage_error("model.solofusion.bev_encoder_strides: the BEV ", grid.size_x(), " x ", grid.size_y(),
+                        " is not divisible by their product ", stride);
+    }
+    return;
+  }
   if (cfg.neck.out_channels != E) {
     throw usage_error("model.neck.out_channels (", cfg.neck.out_channels, ") must equal model.encoder.embed_dims (", E, ")");
   }
@@ -156,6 +181,12 @@ OccupancyHeadImpl::OccupancyHeadImpl(const ModelConfig& cfg, const GridConfig& g
 
 OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid_cfg)
     : cfg_(cfg), grid_((validate_model_config(cfg, grid_cfg), grid_cfg)) {
+  if (cfg.fusion.kind == FusionKind::SoloFusion) {
+    solofusion = SoloFusionNetwork(cfg.solofusion, cfg.backbone, cfg.decoder, cfg.num_classes, grid_);
+    for (const auto& child : solofusion->named_children()) register_module(child.key(), child.value());
+    img_backbone = solofusion->img_backbone;
+    return;
+  }
   img_backbone = register_module("img_backbone", ResNet(cfg.backbone));
   img_neck = register_module("img_neck", FPN(img_backbone->out_channels(), cfg.neck));
   pts_bbox_head = register_module("pts_bbox_head", OccupancyHead(cfg, grid_cfg));
@@ -167,7 +198,7 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
 }
 
 void OccupancyNetworkImpl::set_fast_paths(bool on) {
-  if (auto& cv = pts_bbox_head->transformer->costvolume) {
+  if (auto* cv = pts_bbox_head ? pts_bbox_head->transformer->costvolume.get() : nullptr) {
     cv->set_split_history(on);
     cv->set_head_mode(on ? CostVolumeHead::Auto : CostVolumeHead::Materialised);
   }
@@ -183,6 +214,7 @@ void OccupancyNetworkImpl::set_fast_paths(bool on) {
 }
 
 void OccupancyNetworkImpl::reset_parameters() {
+  if (solofusion) return;  // its parts keep their constructors' initialisation (the backbone's is mmdet's)
   torch::NoGradGuard no_grad;
   auto& t = pts_bbox_head->transformer;
   for (auto& p : t->parameters()) {
@@ -194,6 +226,7 @@ void OccupancyNetworkImpl::reset_parameters() {
 }
 
 std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Tensor& images) {
+  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion streams; run it through `solofusion` with its history");
   TORCH_CHECK(images.dim() == 4 && images.size(1) == 3, "OccupancyNetwork: expected images (N_cam, 3, H, W), got ",
               images.sizes());
   TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
@@ -286,34 +319,6 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
   return out[0].permute({1, 2, 0}).reshape({H * W, E});
 }
 
-namespace {
-// The seconds since the last lap when timing is on (no clock reads when it is off); on a device that runs
-// asynchronously (CUDA) each lap first waits for the queued work.
-class StageClock {
- public:
-  StageClock(bool on, const c10::Device& device)
-      : on_(on), device_(device), last_(on ? now() : std::chrono::steady_clock::time_point()) {}
-  double lap() {
-    if (!on_) return 0.0;
-    const auto now = this->now();
-    const double s = std::chrono::duration<double>(now - last_).count();
-    last_ = now;
-    return s;
-  }
-  void lap(NetworkOutput& out, const char* name) {
-    if (on_) out.stage_seconds.emplace_back(name, lap());
-  }
-
- private:
-  std::chrono::steady_clock::time_point now() const {
-    synchronize(device_);
-    return std::chrono::steady_clock::now();
-  }
-  bool on_;
-  c10::Device device_;
-  std::chrono::steady_clock::time_point last_;
-};
-}  // namespace
 
 NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
                                             int64_t image_w, const torch::Tensor& history_bevs,
@@ -330,6 +335,7 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
                                                      const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
                                                      const torch::Tensor& history_bevs,
                                                      const torch::Tensor& ego2global) {
+  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion streams; run it through `solofusion` with its history");
   const bool has_history = history_bevs.defined() && history_bevs.size(0) > 0;
   if (has_history) {
     TORCH_CHECK(ego2global.defined() && ego2global.size(0) == history_bevs.size(0) + 1,
@@ -373,23 +379,13 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
 
 std::vector<std::pair<std::string, int64_t>> OccupancyNetworkImpl::macs_per_stage(int64_t image_h,
                                                                                   int64_t image_w) const {
+  if (solofusion) return solofusion->macs_per_stage(cfg_.num_cameras, image_h, image_w);
   std::vector<std::pair<std::string, int64_t>> out;
   const int64_t N = cfg_.num_cameras;
   out.emplace_back("backbone", N * img_backbone->macs(image_h, image_w));
-  // Feature-map sizes: stem /2, max-pool /2, then /2 per stage after layer1 (every stride-2 conv maps h to
-  // (h − 1)/2 + 1), and /2 per extra FPN level.
-  int64_t h = conv_output_size(conv_output_size(image_h, 7, 2, 3, 1), 3, 2, 1, 1);
-  int64_t w = conv_output_size(conv_output_size(image_w, 7, 2, 3, 1), 3, 2, 1, 1);
-  std::vector<std::pair<int64_t, int64_t>> sizes;
-  for (int64_t s = 0; s <= cfg_.backbone.out_indices.back(); ++s) {
-    if (s > 0) {
-      h = (h - 1) / 2 + 1;
-      w = (w - 1) / 2 + 1;
-    }
-    for (int64_t o : cfg_.backbone.out_indices) {
-      if (o == s) sizes.emplace_back(h, w);
-    }
-  }
+  // Feature-map sizes: the backbone's, then /2 per extra FPN level.
+  const auto sizes = img_backbone->out_sizes(image_h, image_w);
+  int64_t h = sizes.back().first, w = sizes.back().second;
   out.emplace_back("neck", N * img_neck->macs(sizes));
   int64_t S = 0;
   for (const auto& [a, b] : sizes) S += a * b;

@@ -26,7 +26,9 @@
 #include "cvtocc/models/encoder/positional_encoding.h"
 #include "cvtocc/models/fusion/cost_volume.h"
 #include "cvtocc/models/fusion/warp_concat.h"
+#include "cvtocc/models/network_output.h"
 #include "cvtocc/models/neck/fpn.h"
+#include "cvtocc/models/solofusion_network.h"
 
 namespace cvtocc {
 
@@ -41,6 +43,7 @@ enum class FusionKind {
   CostVolume,             ///< CVT-Occ
   WarpConcat,             ///< warp + concatenate + residual block
   TemporalSelfAttention,  ///< BEVFormer
+  SoloFusion,             ///< SOLOFusion: LSS + short-term stereo + long-term BEV fusion, streamed (its own network)
 };
 const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
 
@@ -72,6 +75,7 @@ struct ModelConfig {
   EncoderConfig encoder;
   FusionConfig fusion;
   DecoderConfig decoder;
+  SoloFusionConfig solofusion;  ///< fusion kind solofusion: the network's own parts (the decoder configures its head)
   int64_t num_cameras = 5;
   int64_t num_classes = 16;
   PositionalEncodingKind positional_encoding = PositionalEncodingKind::Learned3d;
@@ -103,19 +107,19 @@ class OccupancyHeadImpl : public torch::nn::Module {
 };
 TORCH_MODULE(OccupancyHead);
 
-struct NetworkOutput {
-  torch::Tensor bev;            ///< (Q, E) the encoder's BEV before fusion (what the history caches)
-  torch::Tensor fused_bev;      ///< (Q, E) after fusion
-  torch::Tensor logits;         ///< (X, Y, Z, classes)
-  torch::Tensor refine_logits;  ///< (X, Y, Z, 2) cost volume with history, else undefined
-  /// Wall seconds per stage ("backbone+neck", "encoder", "temporal_fusion", "decoder") when stage timing is on
-  /// (set_stage_timing; what `cvtocc bench model` reports); empty otherwise. On CPU the stages run synchronously.
-  std::vector<std::pair<std::string, double>> stage_seconds;
-};
 
+/// The network of a config. Fusion kind solofusion builds SoloFusionNetwork instead of the BEVFormer family's
+/// encoder, fusion and decoder: its parts are registered here under their official names (img_backbone,
+/// img_neck, img_view_transformer, ..., pts_bbox_head), `solofusion` runs them, and the BEVFormer-family
+/// members and methods (img_neck as FPN, pts_bbox_head as OccupancyHead, encode, fuse, decode, forward) are
+/// not available: SOLOFusion streams (streams()), its callers pass its history (SoloFusionHistory).
 class OccupancyNetworkImpl : public torch::nn::Module {
  public:
   OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid);
+
+  /// SOLOFusion: one frame through SoloFusionNetwork with the history before it (see solofusion_network.h).
+  bool streams() const { return static_cast<bool>(solofusion); }
+  SoloFusionNetwork solofusion{nullptr};  ///< not registered itself: its parts are, under their own names
 
   /// Backbone + neck: images (F·N_cam, 3, H, W) -> num_levels maps (F·N_cam, E, h_l, w_l) for F frames.
   std::vector<torch::Tensor> image_features(const torch::Tensor& images);
@@ -155,7 +159,10 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const;
 
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
-  void set_stage_timing(bool on) { stage_timing_ = on; }
+  void set_stage_timing(bool on) {
+    stage_timing_ = on;
+    if (solofusion) solofusion->set_stage_timing(on);
+  }
   /// Fast paths on (default) or off, for measuring them against the plain paths they replace: the cost volume's
   /// history split in training (CostVolumeFusion::set_split_history), the cost volume fused with conv_head
   /// (set_head_mode: Auto on, Materialised off), the 3-D convolutions' shifted depth
@@ -165,7 +172,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
 
   const ModelConfig& config() const { return cfg_; }
   /// The device of the parameters (after to(device)); tensors the forward makes go there.
-  c10::Device device() const { return pts_bbox_head->bev_embedding->weight.device(); }
+  c10::Device device() const {
+    return solofusion ? solofusion->device() : pts_bbox_head->bev_embedding->weight.device();
+  }
   const VoxelGrid& grid() const { return grid_; }
   int64_t num_queries() const { return grid_.num_bev_cells(); }
 

@@ -7,8 +7,29 @@
 
 namespace cvtocc {
 
+namespace {
+// The history's lists under stream/<list>/<i> (newest first).
+using HistoryList = std::vector<torch::Tensor> SoloFusionHistory::*;
+const std::vector<std::pair<const char*, HistoryList>>& stream_lists() {
+  static const std::vector<std::pair<const char*, HistoryList>> lists{
+      {"bevs", &SoloFusionHistory::bevs},
+      {"bev_ego2global", &SoloFusionHistory::bev_ego2global},
+      {"stereo_features", &SoloFusionHistory::stereo_features},
+      {"stereo_ego2img", &SoloFusionHistory::stereo_ego2img},
+      {"stereo_ego2global", &SoloFusionHistory::stereo_ego2global}};
+  return lists;
+}
+}  // namespace
+
 void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) {
   NamedTensors tensors;
+  for (const auto& [list, member] : stream_lists()) {
+    const auto& entries = ckpt.stream.*member;
+    for (size_t i = 0; i < entries.size(); ++i) {
+      tensors.emplace_back("stream/" + std::string(list) + "/" + std::to_string(i),
+                           entries[i].detach().to(torch::kCPU).contiguous());
+    }
+  }
   for (const auto& [name, t] : ckpt.model) tensors.emplace_back(name, t.detach().contiguous());
   for (const auto& [name, t] : ckpt.optimizer) tensors.emplace_back(name, t.detach().contiguous());
   if (ckpt.torch_rng.defined()) tensors.emplace_back("rng/torch", ckpt.torch_rng.contiguous());
@@ -18,7 +39,9 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
                                    {"epoch_position", ckpt.progress.epoch_position},
                                    {"nonfinite_steps", ckpt.progress.nonfinite_steps},
                                    {"seed", ckpt.progress.seed},
-                                   {"batch", ckpt.progress.batch}};
+                                   {"batch", ckpt.progress.batch},
+                                   {"stream_scene", ckpt.stream.scene},
+                                   {"stream_frame", ckpt.stream.frame_index}};
   save_safetensors(path, tensors,
                    {{"format", kCheckpointFormat},
                     {"version", std::to_string(kCheckpointVersion)},
@@ -44,6 +67,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
                       kCheckpointVersion, ")");
   }
   Checkpoint c;
+  NamedTensors stream_entries;
   try {
     const auto p = nlohmann::json::parse(get("progress"));
     c.progress.step = p.at("step").get<int64_t>();
@@ -52,6 +76,8 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
     c.progress.nonfinite_steps = p.at("nonfinite_steps").get<int64_t>();
     c.progress.seed = p.at("seed").get<uint64_t>();
     c.progress.batch = p.value("batch", int64_t{1});  // checkpoints before data parallelism: one sample a step
+    c.stream.scene = p.value("stream_scene", std::string());
+    c.stream.frame_index = p.value("stream_frame", int64_t{-1});
   } catch (const nlohmann::json::exception& e) {
     throw input_error(path.string(), ": malformed checkpoint progress: ", e.what());
   }
@@ -64,11 +90,39 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       c.torch_rng = t;
     } else if (name == "rng/cuda") {
       c.cuda_rng = t;
+    } else if (name.rfind("stream/", 0) == 0) {
+      stream_entries.emplace_back(name, t);
     } else if (name.find('/') == std::string::npos) {
       c.model.emplace_back(name, t);
     } else {
       throw input_error(path.string(), ": unexpected tensor '", name, "' in a checkpoint");
     }
+  }
+  // stream/<list>/<i>: each list complete from 0 (the safetensors order is by name, so index them).
+  for (const auto& [list, member] : stream_lists()) {
+    const std::string prefix = "stream/" + std::string(list) + "/";
+    std::vector<torch::Tensor> entries;
+    for (const auto& [name, t] : stream_entries) {
+      if (name.rfind(prefix, 0) != 0) continue;
+      size_t used = 0;
+      int64_t i = -1;
+      try {
+        i = std::stoll(name.substr(prefix.size()), &used);
+      } catch (const std::exception&) {
+      }
+      if (i < 0 || used != name.size() - prefix.size()) {
+        throw input_error(path.string(), ": malformed stream entry '", name, "'");
+      }
+      if (entries.size() <= static_cast<size_t>(i)) entries.resize(static_cast<size_t>(i) + 1);
+      entries[static_cast<size_t>(i)] = t;
+    }
+    for (size_t i = 0; i < entries.size(); ++i) {
+      if (!entries[i].defined()) throw input_error(path.string(), ": stream entry ", prefix, i, " is missing");
+    }
+    c.stream.*member = std::move(entries);
+  }
+  if (!c.stream.bevs.empty() && c.stream.scene.empty()) {
+    throw input_error(path.string(), ": a stream history without its scene");
   }
   return c;
 }

@@ -12,6 +12,7 @@
 
 #include "cvtocc/data/npy.h"
 #include "cvtocc/data/safetensors.h"  // load_model_weights: the model tensors of a checkpoint
+#include "cvtocc/models/solofusion_network.h"
 #include "cvtocc/models/state_dict.h"
 
 namespace cvtocc {
@@ -34,6 +35,9 @@ struct Checkpoint {
   torch::Tensor torch_rng;  ///< uint8 state of the default CPU generator
   torch::Tensor cuda_rng;   ///< uint8 state of the training device's default CUDA generator (rng/cuda); undefined on CPU
   TrainingProgress progress;
+  /// A streaming network's history (SOLOFusion) at the step, under stream/…, so that a resumed run continues the
+  /// scene it stopped in exactly; empty for the others.
+  SoloFusionHistory stream;
   std::string config_yaml;
   std::string cvtocc_version;
 };

@@ -166,13 +166,19 @@ StepBudget step_budget(const TrainConfig& train, int64_t split_size, int64_t bat
 
 // Weights, optimizer state, RNG and progress of a resumed run; frees the checkpoint's copy of the weights.
 void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetworkImpl& net, AdamW& optimizer,
-                             TrainingProgress& progress, const std::string& config_yaml, const fs::path& latest) {
+                             TrainingProgress& progress, SoloFusionHistory& stream, const std::string& config_yaml,
+                             const fs::path& latest) {
   auto& ckpt = *resumed;
   if (ckpt.config_yaml != config_yaml) {
     spdlog::warn("resuming {} with a config that differs from the one it was written with", latest.string());
   }
   load_state_dict_strict(net, ckpt.model, latest.string());
   optimizer.load_state(ckpt.optimizer, latest.string());
+  stream = std::move(ckpt.stream);
+  if (!stream.empty()) {
+    for (auto& t : stream.bevs) t = t.to(net.device());
+    for (auto& t : stream.stereo_features) t = t.to(net.device());
+  }
   if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
   const auto device = net.device();
   if (device.is_cuda() && ckpt.cuda_rng.defined()) {
@@ -210,9 +216,10 @@ void prepare_work_folder(const TrainOptions& opts, const RunStart& start,
 class CheckpointWriter {
  public:
   CheckpointWriter(OccupancyNetworkImpl& net, AdamW& optimizer, const TrainingProgress& progress,
-                   const std::string& config_yaml, const fs::path& work_dir, int64_t interval)
-      : net_(net), optimizer_(optimizer), progress_(progress), config_yaml_(config_yaml), work_dir_(work_dir),
-        latest_(latest_checkpoint_path(work_dir)), interval_(interval) {}
+                   const SoloFusionHistory& stream, const std::string& config_yaml, const fs::path& work_dir,
+                   int64_t interval)
+      : net_(net), optimizer_(optimizer), progress_(progress), stream_(stream), config_yaml_(config_yaml),
+        work_dir_(work_dir), latest_(latest_checkpoint_path(work_dir)), interval_(interval) {}
 
   const fs::path& latest() const { return latest_; }
 
@@ -223,6 +230,7 @@ class CheckpointWriter {
     c.torch_rng = torch_rng_state();
     c.cuda_rng = cuda_rng_state(net_.device());
     c.progress = progress_;
+    c.stream = stream_;
     c.config_yaml = config_yaml_;
     c.cvtocc_version = build_info().version;
     save_checkpoint(latest_, c);
@@ -247,6 +255,7 @@ class CheckpointWriter {
   OccupancyNetworkImpl& net_;
   AdamW& optimizer_;
   const TrainingProgress& progress_;
+  const SoloFusionHistory& stream_;
   const std::string& config_yaml_;
   fs::path work_dir_, latest_;
   int64_t interval_;
@@ -299,6 +308,14 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   OccupancyLossConfig loss_cfg = cfg.loss;
   const auto class_weights = fit_class_weights(cfg, *manifest, loss_cfg);
   const int64_t per_rank = cfg.train.samples_per_step;
+  const bool streaming = cfg.model.fusion.kind == FusionKind::SoloFusion;
+  if (streaming && (per_rank != 1 || comm.size() != 1)) {
+    throw usage_error("train: SOLOFusion streams whole scenes, one frame per step in one process (train.samples_per_step ",
+                      per_rank, ", ", comm.size(), " ranks)");
+  }
+  if (streaming != (cfg.data.temporal.policy == QueuePolicy::Streaming)) {
+    throw usage_error("data.temporal.policy: streaming goes with model.fusion.kind solofusion, and only with it");
+  }
   const StepBudget budget = step_budget(cfg.train, loader.size(), per_rank * comm.size());
   const std::string config_yaml = experiment_config_yaml(cfg);
 
@@ -311,9 +328,12 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   TrainingProgress progress;
   progress.seed = start.seed;
   progress.batch = budget.batch;
-  const CheckpointWriter checkpoints(*net, optimizer, progress, config_yaml, opts.work_dir,
+  SoloFusionHistory stream;  // a streaming network's history (SOLOFusion), checkpointed with the rest
+  const CheckpointWriter checkpoints(*net, optimizer, progress, stream, config_yaml, opts.work_dir,
                                      cfg.train.checkpoint_interval);
-  if (start.resumed) restore_from_checkpoint(start.resumed, *net, optimizer, progress, config_yaml, checkpoints.latest());
+  if (start.resumed) {
+    restore_from_checkpoint(start.resumed, *net, optimizer, progress, stream, config_yaml, checkpoints.latest());
+  }
   if (progress.batch != budget.batch) {
     throw input_error(checkpoints.latest().string(), ": written with steps of ", progress.batch,
                       " samples, and this run's are ", budget.batch, " (train.samples_per_step ", per_rank, " x ",
@@ -352,6 +372,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   sync.comm = &comm;
   sync.gradients = comm.size() > 1 ? &gradients : nullptr;
   sync.global_samples = budget.batch;
+  sync.stream = streaming ? &stream : nullptr;
 
   TrainSummary summary;
   const auto run_start = std::chrono::steady_clock::now();

@@ -45,15 +45,33 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
     const auto semantics = sample.semantics.to(out.device, torch::kLong);
     const auto valid = sample.valid.defined() ? sample.valid.to(out.device) : sample.valid;
     auto t = Clock::now();
-    const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
-                                          sample.image_height, sample.image_width);
-    if (i == 0) out.history_frames = history.size();
-    synchronize(out.device);
-    out.seconds.history += seconds_since(t);
-
-    t = Clock::now();
-    const auto result = net.forward(images[T - 1], sample.ego2img[T - 1], sample.image_height, sample.image_width,
-                                    history.bevs, history.ego2global);
+    NetworkOutput result;
+    if (net.streams()) {
+      // One frame, the history the network's own state (spec §3.12): the frames before it in its scene.
+      CVTOCC_INTERNAL_CHECK(sync.stream && samples.size() == 1 && T == 1,
+                            "training_step: a streaming network trains one frame per step with its history");
+      SoloFusionHistory& stream = *sync.stream;
+      if (!stream.continued_by(sample.scenes[0], sample.frame_indices[0])) stream.clear();
+      if (i == 0) {
+        out.history_frames =
+            stream.empty() ? 0 : static_cast<int64_t>(net.solofusion->config().history_indices.size());
+      }
+      t = Clock::now();
+      auto frame = net.solofusion->forward(images[0], sample.ego2img[0], sample.image_height, sample.image_width,
+                                           sample.ego2global[0], stream);
+      stream = net.solofusion->advance(stream, frame, sample.ego2img[0], sample.ego2global[0], sample.scenes[0],
+                                       sample.frame_indices[0]);
+      result = std::move(frame.network);
+    } else {
+      const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
+                                            sample.image_height, sample.image_width);
+      if (i == 0) out.history_frames = history.size();
+      synchronize(out.device);
+      out.seconds.history += seconds_since(t);
+      t = Clock::now();
+      result = net.forward(images[T - 1], sample.ego2img[T - 1], sample.image_height, sample.image_width,
+                           history.bevs, history.ego2global);
+    }
     const auto terms = occupancy_losses(loss_cfg, result.logits, semantics, valid, result.refine_logits);
     torch::Tensor total;
     for (const auto& [name, term] : terms) total = total.defined() ? total + term : term;

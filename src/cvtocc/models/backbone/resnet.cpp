@@ -232,6 +232,23 @@ std::vector<torch::Tensor> ResNetImpl::forward(const torch::Tensor& images) {
   return outs;
 }
 
+std::vector<std::pair<int64_t, int64_t>> ResNetImpl::out_sizes(int64_t H, int64_t W) const {
+  // Stem /2, max-pool /2, then /2 per stage after layer1 (every stride-2 conv maps h to (h − 1)/2 + 1).
+  int64_t h = conv_output_size(conv_output_size(H, 7, 2, 3, 1), 3, 2, 1, 1);
+  int64_t w = conv_output_size(conv_output_size(W, 7, 2, 3, 1), 3, 2, 1, 1);
+  std::vector<std::pair<int64_t, int64_t>> sizes;
+  for (int64_t s = 0; s <= cfg_.out_indices.back(); ++s) {
+    if (s > 0) {
+      h = (h - 1) / 2 + 1;
+      w = (w - 1) / 2 + 1;
+    }
+    for (int64_t o : cfg_.out_indices) {
+      if (o == s) sizes.emplace_back(h, w);
+    }
+  }
+  return sizes;
+}
+
 std::vector<int64_t> ResNetImpl::out_channels() const {
   std::vector<int64_t> c;
   for (int64_t s : cfg_.out_indices) c.push_back(stage_channels_[s]);

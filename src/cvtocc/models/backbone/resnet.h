@@ -6,6 +6,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <torch/nn/module.h>
@@ -75,6 +76,8 @@ class ResNetImpl : public torch::nn::Module {
   std::vector<int64_t> out_channels() const;
   /// Multiply-accumulates of one image of H x W.
   int64_t macs(int64_t H, int64_t W) const;
+  /// The size (h, w) of each returned map for an H x W image.
+  std::vector<std::pair<int64_t, int64_t>> out_sizes(int64_t H, int64_t W) const;
 
   torch::nn::Conv2d conv1{nullptr};
   torch::nn::BatchNorm2d bn1{nullptr};

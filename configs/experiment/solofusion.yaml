@@ -1,0 +1,33 @@
+# Experiment-family SOLOFusion: the image-space cost volume (short-term stereo against t - 5, 0.5 s) and the
+# long-term fusion of the BEVs at t - 5 ... t - 30 (the same 3 s span as CVT-Occ's 7 frames 0.5 s apart),
+# trained by streaming under the recipe and budget of experiment/bevformer_wotsa.yaml; the network is
+# tiny/solofusion.yaml's.
+_base_: bevformer_wotsa.yaml
+data:
+  temporal:
+    queue_length: 1
+    policy: streaming
+    sampled_frames: 1
+    test_offsets: [0]
+model:
+  backbone:
+    out_indices: [0, 1, 2, 3]
+  fusion:
+    kind: solofusion
+    slots: 1
+  solofusion:
+    neck_channels: [16, 16, 16, 16]
+    view_transformer:
+      depth_bins: [2.0, 58.0, 2.0]
+      channels: 16
+      depth_channels: 32
+      depth_blocks: 1
+    stereo:
+      channels: 16
+      groups: 4
+    pre_process_blocks: 1
+    fused_channels: 32
+    bev_encoder_blocks: [1, 1]
+    bev_encoder_channels: [32, 64]
+    bev_encoder_strides: [1, 2]
+    bev_neck_channels: [32, 32]

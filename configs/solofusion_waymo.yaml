@@ -1,0 +1,21 @@
+# SOLOFusion on Occ3D-Waymo at paper scale (the official solofusion_waymo config, spec §3.12): the image-space
+# cost-volume family of the paper's Table 1. ResNet-101-DCN with all four stages, SECONDFPN to 512 channels at
+# 1/16, the LSS view transformer (112 depth bins over [2, 58) m, 80 channels, a 200 x 200 BEV) with short-term
+# stereo against t - 5 (7 hypotheses, 8 groups), long-term fusion of the BEVs at t - 5 ... t - 30, the
+# ResNetForBEVDet + SECONDFPN BEV encoder (256 channels) and the z-major SOLO occupancy head; depth supervision
+# removed, the same CE-OHEM. Trained by streaming: one frame per step, whole scenes in order, the history in the
+# network's state. The SOLOFusion defaults (`cvtocc config --config configs/solofusion_waymo.yaml`) are the paper's.
+data:
+  temporal:
+    queue_length: 1
+    policy: streaming
+    sampled_frames: 1
+    test_offsets: [0]
+model:
+  backbone:
+    out_indices: [0, 1, 2, 3]
+  fusion:
+    kind: solofusion
+    slots: 1
+  decoder:
+    predicter_hidden: 32   # pts_bbox_head.predicter.0: [32, 64]

@@ -1,0 +1,33 @@
+# Tiny SOLOFusion: the tiny backbone (ResNet-18, from scratch), grid, data and recipe of the other tiny configs,
+# with SOLOFusion's own BEV path shrunk alike: 28 depth bins of 2 m, 16-wide BEV, stereo at 1/4 with 16
+# channels in 4 groups against t - 5, the 30-frame history fused at t - 5 ... t - 30, a two-stage BEV encoder
+# (the 50 x 50 BEV halves once) to 64 channels, and the tiny decoder as its head. Trained by streaming.
+_base_: bevformer_wotsa.yaml
+data:
+  temporal:
+    queue_length: 1
+    policy: streaming
+    sampled_frames: 1
+    test_offsets: [0]
+model:
+  backbone:
+    out_indices: [0, 1, 2, 3]
+  fusion:
+    kind: solofusion
+    slots: 1
+  solofusion:
+    neck_channels: [16, 16, 16, 16]
+    view_transformer:
+      depth_bins: [2.0, 58.0, 2.0]
+      channels: 16
+      depth_channels: 32
+      depth_blocks: 1
+    stereo:
+      channels: 16
+      groups: 4
+    pre_process_blocks: 1
+    fused_channels: 32
+    bev_encoder_blocks: [1, 1]
+    bev_encoder_channels: [32, 64]
+    bev_encoder_strides: [1, 2]
+    bev_neck_channels: [32, 32]

@@ -1,0 +1,237 @@
+#include "cvtocc/models/solofusion_network.h"
+
+#include <numeric>
+
+#include <torch/nn/functional/normalization.h>
+#include <torch/nn/modules/activation.h>
+#include <torch/nn/modules/batchnorm.h>
+#include <torch/nn/modules/conv.h>
+
+#include "cvtocc/models/stage_clock.h"
+
+namespace cvtocc {
+
+void SoloFusionConfig::visit(ConfigVisitor& v) {
+  field(v, "view_transformer", view_transformer, "the LSS view transformer (depth bins, BEV width, depth branch)");
+  field(v, "stereo", stereo, "the short-term stereo against t - prev_step");
+  field(v, "neck_channels", neck_channels, "img_neck (SECONDFPN): output width per backbone stage");
+  field(v, "neck_strides", neck_strides, "img_neck: upsample stride per backbone stage (0.25 = a stride-4 conv)");
+  field(v, "stereo_neck_strides", stereo_neck_strides,
+        "stereo_neck (SECONDFPN): upsample stride per backbone stage, to the stereo map's resolution");
+  field(v, "pre_process_blocks", pre_process_blocks, "BasicBlocks of pre_process_net on the splatted BEV");
+  field(v, "history_length", history_length, "BEVs the streaming history keeps (newest first)");
+  field(v, "history_indices", history_indices, "the history entries fused (0 = the previous frame)");
+  field(v, "time_step", time_step, "the time channel's step from one fused map to the next");
+  field(v, "fused_channels", fused_channels, "width of the fused BEV (history_keyframe_cat_conv)");
+  field(v, "bev_encoder_blocks", bev_encoder_blocks, "img_bev_encoder_backbone: BasicBlocks per stage");
+  field(v, "bev_encoder_channels", bev_encoder_channels, "img_bev_encoder_backbone: width per stage");
+  field(v, "bev_encoder_strides", bev_encoder_strides,
+        "img_bev_encoder_backbone: stride per stage (the spec gives only the widths; BEVDet's default)");
+  field(v, "bev_neck_channels", bev_neck_channels,
+        "img_bev_encoder_neck (SECONDFPN back to the BEV's resolution): width per stage; their sum is the head's "
+        "input (the spec gives only the sum, 256)");
+  v.check(!neck_channels.empty() && neck_channels.size() == neck_strides.size(), "neck_strides",
+          "needs one stride per entry of neck_channels");
+  v.check(stereo_neck_strides.size() == neck_channels.size(), "stereo_neck_strides",
+          "needs one stride per backbone stage");
+  v.check(stereo.channels % static_cast<int64_t>(stereo_neck_strides.size()) == 0, "stereo.channels",
+          "must split evenly over the stereo neck's stages");
+  v.check(pre_process_blocks >= 1, "pre_process_blocks", "must be at least 1");
+  v.check(history_length >= 1, "history_length", "must be at least 1");
+  for (int64_t i : history_indices) {
+    v.check(i >= 0 && i < history_length, "history_indices", "entries must lie in [0, history_length)");
+  }
+  v.check(stereo.prev_step <= history_length, "stereo.prev_step", "must not exceed history_length");
+  v.check(fused_channels >= 1, "fused_channels", "must be positive");
+  v.check(!bev_encoder_blocks.empty() && bev_encoder_blocks.size() == bev_encoder_channels.size() &&
+              bev_encoder_blocks.size() == bev_encoder_strides.size() &&
+              bev_encoder_blocks.size() == bev_neck_channels.size(),
+          "bev_encoder_blocks", "bev_encoder_blocks, _channels, _strides and bev_neck_channels need one entry per stage");
+}
+
+namespace {
+torch::nn::Sequential embed_net(int64_t c) {
+  auto conv = [c] { return torch::nn::Conv2d(torch::nn::Conv2dOptions(c, c, 1).bias(false)); };
+  auto bn = [c] { return torch::nn::BatchNorm2d(torch::nn::BatchNormOptions(c)); };
+  return torch::nn::Sequential(conv(), bn(), torch::nn::ReLU(), conv(), bn(), torch::nn::ReLU());
+}
+}  // namespace
+
+SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const BackboneConfig& backbone,
+                                             const DecoderConfig& decoder, int64_t num_classes, const VoxelGrid& grid)
+    : cfg_(cfg), grid_(grid) {
+  img_backbone = register_module("img_backbone", ResNet(backbone));
+  const auto stage_channels = img_backbone->out_channels();
+  TORCH_CHECK(stage_channels.size() == cfg.neck_channels.size(), "SoloFusion: model.backbone.out_indices gives ",
+              stage_channels.size(), " maps, model.solofusion.neck_channels has ", cfg.neck_channels.size(), " entries");
+  img_neck = register_module("img_neck", SecondFPN(stage_channels, cfg.neck_channels, cfg.neck_strides));
+  const int64_t per_stage = cfg.stereo.channels / static_cast<int64_t>(cfg.stereo_neck_strides.size());
+  if (cfg.stereo.enabled) {
+    stereo_neck = register_module(
+        "stereo_neck", SecondFPN(stage_channels, std::vector<int64_t>(stage_channels.size(), per_stage), cfg.stereo_neck_strides));
+    stereo = register_module("stereo", ShortTermStereo(cfg.stereo));
+  }
+  img_view_transformer =
+      register_module("img_view_transformer", LSSViewTransformer(img_neck->out_channels(), cfg.view_transformer, grid));
+  const int64_t C = cfg.view_transformer.channels;
+  pre_process_net = register_module("pre_process_net", BEVDetResNet(C, std::vector<int64_t>{cfg.pre_process_blocks},
+                                                                    std::vector<int64_t>{C}, std::vector<int64_t>{1}));
+  embed = register_module("embed", embed_net(C));
+  history_fusion = register_module(
+      "history_fusion", LongTermBevFusion(C, 1 + static_cast<int64_t>(cfg.history_indices.size()), cfg.fused_channels, cfg.time_step));
+  img_bev_encoder_backbone = register_module(
+      "img_bev_encoder_backbone",
+      BEVDetResNet(cfg.fused_channels, cfg.bev_encoder_blocks, cfg.bev_encoder_channels, cfg.bev_encoder_strides));
+  std::vector<double> up;
+  int64_t stride = 1;
+  for (int64_t s : cfg.bev_encoder_strides) {
+    stride *= s;
+    up.push_back(static_cast<double>(stride));
+  }
+  img_bev_encoder_neck =
+      register_module("img_bev_encoder_neck", SecondFPN(cfg.bev_encoder_channels, cfg.bev_neck_channels, up));
+  TORCH_CHECK(grid.size_x() % stride == 0 && grid.size_y() % stride == 0, "SoloFusion: the BEV ", grid.size_x(), " x ",
+              grid.size_y(), " is not divisible by the BEV encoder's total stride ", stride);
+  pts_bbox_head = register_module(
+      "pts_bbox_head", SoloOccupancyHead(img_bev_encoder_neck->out_channels(), grid.size_z(), num_classes, decoder));
+}
+
+torch::Tensor SoloFusionNetworkImpl::frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w) {
+  const auto e = ego2img.to(torch::kCPU, torch::kFloat64);
+  if (!cells_.defined() || cells_.device() != device() || cells_.size(2) != h || cells_.size(3) != w || !cells_ego2img_.defined() ||
+      cells_ego2img_.sizes() != e.sizes() || !torch::equal(cells_ego2img_, e)) {
+    cells_ = img_view_transformer->frustum_cells(e, h, w).to(device());
+    cells_ego2img_ = e.clone();
+  }
+  return cells_;
+}
+
+SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img,
+                                                int64_t image_h, int64_t image_w, const torch::Tensor& ego2global,
+                                                const SoloFusionHistory& history) {
+  namespace F = torch::nn::functional;
+  TORCH_CHECK(images.dim() == 4 && images.size(1) == 3, "SoloFusion: expected images (N_cam, 3, H, W), got ",
+              images.sizes());
+  TORCH_CHECK(ego2global.sizes() == torch::IntArrayRef({4, 4}), "SoloFusion: expected ego2global (4, 4), got ",
+              ego2global.sizes());
+  const int64_t L = cfg_.history_length, P = cfg_.stereo.prev_step;
+  if (!history.empty()) {
+    TORCH_CHECK(static_cast<int64_t>(history.bevs.size()) == L && history.bev_ego2global.size() == history.bevs.size(),
+                "SoloFusion: expected a history of ", L, " BEVs, got ", history.bevs.size());
+    TORCH_CHECK(!cfg_.stereo.enabled || static_cast<int64_t>(history.stereo_features.size()) == P,
+                "SoloFusion: expected a stereo history of ", P, " maps, got ", history.stereo_features.size());
+  }
+  SoloFusionOutput out;
+  StageClock clock(stage_timing_, device());
+  const auto host_pose = ego2global.to(torch::kCPU, torch::kFloat64);
+  const auto maps = img_backbone->forward(images);
+  const auto img = img_neck->forward(maps);  // (N, 512, h, w) at 1/16
+  if (cfg_.stereo.enabled) {
+    std::vector<torch::Tensor> detached;
+    for (const auto& m : maps) detached.push_back(m.detach());
+    out.stereo_features = F::normalize(stereo_neck->forward(detached), F::NormalizeFuncOptions().dim(1).eps(1e-5));
+  }
+  clock.lap(out.network, "backbone+neck");
+
+  const int64_t h = img.size(2), w = img.size(3);
+  const auto vt = img_view_transformer->forward(img, ego2img, image_h, image_w);
+  auto logits = vt.depth_logits;
+  if (cfg_.stereo.enabled) {
+    const bool fresh = history.empty();
+    const auto& prev_features = fresh ? out.stereo_features.detach() : history.stereo_features[static_cast<size_t>(P - 1)];
+    const auto prev_ego2img = fresh ? ego2img : history.stereo_ego2img[static_cast<size_t>(P - 1)];
+    const auto prev_pose = fresh ? host_pose : history.stereo_ego2global[static_cast<size_t>(P - 1)];
+    const auto cur2prev = torch::matmul(torch::inverse(prev_pose), host_pose);
+    logits = logits + stereo->forward(vt.depth_logits, img_view_transformer->bin_depths(), out.stereo_features, ego2img,
+                                      prev_features, prev_ego2img, cur2prev, image_h, image_w);
+  }
+  clock.lap(out.network, "depth+stereo");
+  out.depth = torch::softmax(logits, 1);
+  auto bev = img_view_transformer->splat(out.depth, vt.context, frustum_cells(ego2img, h, w)).unsqueeze(0);
+  bev = embed->forward(pre_process_net->forward(bev).back());  // (1, C, Y, X)
+  out.bev = bev;
+  clock.lap(out.network, "view_transformer");
+
+  const int64_t K = static_cast<int64_t>(cfg_.history_indices.size());
+  torch::Tensor hist, poses;
+  if (history.empty()) {
+    hist = bev.detach().expand({K, bev.size(1), bev.size(2), bev.size(3)});
+    poses = host_pose.unsqueeze(0).expand({K, 4, 4});
+  } else {
+    std::vector<torch::Tensor> b, p;
+    for (int64_t i : cfg_.history_indices) {
+      b.push_back(history.bevs[static_cast<size_t>(i)]);
+      p.push_back(history.bev_ego2global[static_cast<size_t>(i)]);
+    }
+    hist = torch::cat(b, 0);
+    poses = torch::stack(p);
+  }
+  const auto warped = warp_bev_history(hist.contiguous(), poses, host_pose, grid_);
+  const auto fused = history_fusion->forward(bev, warped);
+  clock.lap(out.network, "temporal_fusion");
+  const auto encoded = img_bev_encoder_neck->forward(img_bev_encoder_backbone->forward(fused));
+  clock.lap(out.network, "bev_encoder");
+  out.network.logits = pts_bbox_head->forward(encoded);
+  clock.lap(out.network, "decoder");
+  out.network.bev = bev[0].flatten(1).t();
+  out.network.fused_bev = fused[0].flatten(1).t();
+  return out;
+}
+
+SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before, const SoloFusionOutput& frame,
+                                                 const torch::Tensor& ego2img, const torch::Tensor& ego2global,
+                                                 const std::string& scene, int64_t frame_index) const {
+  const auto bev = frame.bev.detach();
+  const auto pose = ego2global.to(torch::kCPU, torch::kFloat64).clone();
+  const auto e = ego2img.to(torch::kCPU, torch::kFloat64).clone();
+  const auto L = static_cast<size_t>(cfg_.history_length), P = static_cast<size_t>(cfg_.stereo.prev_step);
+  SoloFusionHistory h;
+  h.scene = scene;
+  h.frame_index = frame_index;
+  const bool fresh = !before.continued_by(scene, frame_index);
+  auto push = [fresh](std::vector<torch::Tensor>& dst, const std::vector<torch::Tensor>& src, const torch::Tensor& x,
+                      size_t n) {
+    dst.push_back(x);
+    for (size_t i = 1; i < n; ++i) dst.push_back(fresh ? x : src[i - 1]);
+  };
+  push(h.bevs, before.bevs, bev, L);
+  push(h.bev_ego2global, before.bev_ego2global, pose, L);
+  if (cfg_.stereo.enabled) {
+    push(h.stereo_features, before.stereo_features, frame.stereo_features.detach(), P);
+    push(h.stereo_ego2img, before.stereo_ego2img, e, P);
+    push(h.stereo_ego2global, before.stereo_ego2global, pose, P);
+  }
+  return h;
+}
+
+std::vector<std::pair<std::string, int64_t>> SoloFusionNetworkImpl::macs_per_stage(int64_t N, int64_t image_h,
+                                                                                   int64_t image_w) const {
+  std::vector<std::pair<std::string, int64_t>> out;
+  const auto sizes = img_backbone->out_sizes(image_h, image_w);
+  out.emplace_back("backbone", N * img_backbone->macs(image_h, image_w));
+  out.emplace_back("neck", N * (img_neck->macs(sizes) + (stereo_neck ? stereo_neck->macs(sizes) : 0)));
+  const int64_t ds = cfg_.view_transformer.downsample;
+  const int64_t h = image_h / ds, w = image_w / ds, X = grid_.size_x(), Y = grid_.size_y();
+  int64_t vt = N * img_view_transformer->macs(h, w) + pre_process_net->macs(Y, X);
+  for (const auto& p : embed->parameters()) if (p.dim() == 4) vt += X * Y * p.numel();
+  out.emplace_back("view_transformer", vt);
+  if (stereo) {
+    const int64_t s = cfg_.stereo.downsample;
+    // The similarity net, and the correlation's multiply-adds: one per channel, hypothesis, pixel and camera pair.
+    out.emplace_back("stereo", stereo->macs(image_h / s, image_w / s, N) +
+                                   N * N * cfg_.stereo.hypotheses * (image_h / s) * (image_w / s) * cfg_.stereo.channels);
+  }
+  out.emplace_back("temporal_fusion", history_fusion->macs(Y, X));
+  std::vector<std::pair<int64_t, int64_t>> bev_sizes;
+  int64_t by = Y, bx = X;
+  for (int64_t s : cfg_.bev_encoder_strides) {
+    by /= s;
+    bx /= s;
+    bev_sizes.emplace_back(by, bx);
+  }
+  out.emplace_back("bev_encoder", img_bev_encoder_backbone->macs(Y, X) + img_bev_encoder_neck->macs(bev_sizes));
+  out.emplace_back("decoder", pts_bbox_head->macs(Y, X));
+  return out;
+}
+
+}  // namespace cvtocc

@@ -1,0 +1,124 @@
+// SOLOFusion as the paper reproduces it for occupancy (spec §3.12; the "image-space cost volume" family of
+// Figure 1): a BEVDet/LSS network with short-term stereo and long-term BEV fusion, depth supervision removed.
+//
+//   img_backbone (ResNet, every stage) -> img_neck (SECONDFPN, 1/16) -> img_view_transformer (LSS: depth
+//   distribution + context, the stereo term added to the depth logits, splat into the BEV) -> pre_process_net
+//   (ResNetForBEVDet) -> embed (2 x 1x1 conv, BN, ReLU): the frame's BEV, which the history keeps;
+//   stereo_neck (SECONDFPN on the detached backbone maps, 1/4, L2-normal) -> stereo (ShortTermStereo against
+//   t − 5); the BEV and the warped BEVs at t − 5 ... t − 30 -> history fusion (LongTermBevFusion) ->
+//   img_bev_encoder_backbone (ResNetForBEVDet) -> img_bev_encoder_neck (SECONDFPN) -> pts_bbox_head (the SOLO
+//   occupancy head, z-major) -> logits (X, Y, Z, classes).
+//
+// The network streams: the history (30 BEVs and 5 stereo maps, newest first, detached) is state that the caller
+// passes in and gets back updated (SoloFusionHistory), in training as in inference. An empty history (a new
+// scene) is filled with copies of the current frame before fusion (the official test-time rule, which the
+// streaming trainer also follows).
+//
+// Choices the spec leaves open are documented at their config keys: the BEV encoder's strides and its neck's
+// split of the 256 channels, the camera parameters of the depth branch (view_transformer/lss_view_transformer.h).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/sequential.h>
+
+#include "cvtocc/core/config.h"
+#include "cvtocc/geometry/voxel_grid.h"
+#include "cvtocc/models/backbone/bevdet_resnet.h"
+#include "cvtocc/models/backbone/resnet.h"
+#include "cvtocc/models/decoder/solo_occupancy_head.h"
+#include "cvtocc/models/fusion/long_term_bev_fusion.h"
+#include "cvtocc/models/network_output.h"
+#include "cvtocc/models/neck/second_fpn.h"
+#include "cvtocc/models/stereo/short_term_stereo.h"
+#include "cvtocc/models/view_transformer/lss_view_transformer.h"
+
+namespace cvtocc {
+
+struct SoloFusionConfig {
+  ViewTransformerConfig view_transformer;
+  StereoConfig stereo;
+  std::vector<int64_t> neck_channels{128, 128, 128, 128};  ///< per backbone stage, at 1/16 (4 x 128 = 512)
+  std::vector<double> neck_strides{0.25, 0.5, 1.0, 2.0};
+  std::vector<double> stereo_neck_strides{1.0, 2.0, 4.0, 8.0};  ///< each stage to 1/4; channels = stereo.channels / 4
+  int64_t pre_process_blocks = 2;
+  int64_t history_length = 30;                               ///< BEVs kept
+  std::vector<int64_t> history_indices{4, 9, 14, 19, 24, 29};  ///< the ones fused (0 = the previous frame)
+  double time_step = 0.5;                                    ///< the time channel per fused map
+  int64_t fused_channels = 160;
+  std::vector<int64_t> bev_encoder_blocks{2, 2, 2};
+  std::vector<int64_t> bev_encoder_channels{160, 320, 640};
+  std::vector<int64_t> bev_encoder_strides{2, 2, 2};
+  std::vector<int64_t> bev_neck_channels{128, 64, 64};  ///< back to the BEV's resolution, summed: the head's width
+  void visit(ConfigVisitor& v);
+};
+
+/// The streaming state: newest first (entry 0 is the previous frame). Empty: a new scene.
+struct SoloFusionHistory {
+  std::vector<torch::Tensor> bevs;              ///< (1, C, Y, X) each, detached
+  std::vector<torch::Tensor> bev_ego2global;    ///< (4, 4) float64 on the host
+  std::vector<torch::Tensor> stereo_features;   ///< (N, C_s, H/4, W/4) each, detached
+  std::vector<torch::Tensor> stereo_ego2img;    ///< (N, 4, 4) float64 on the host
+  std::vector<torch::Tensor> stereo_ego2global;  ///< (4, 4) float64 on the host
+  std::string scene;                            ///< the scene the entries belong to
+  int64_t frame_index = -1;                     ///< the newest entry's frame in its scene (-1: not known)
+  bool empty() const { return bevs.empty(); }
+  /// Whether a frame continues this history: the same scene and, where both are known, the next frame.
+  bool continued_by(const std::string& next_scene, int64_t next_frame = -1) const {
+    return !empty() && scene == next_scene && (frame_index < 0 || next_frame < 0 || next_frame == frame_index + 1);
+  }
+  void clear() { *this = SoloFusionHistory(); }
+};
+
+struct SoloFusionOutput {
+  NetworkOutput network;          ///< logits (X, Y, Z, classes); bev (Q, C) the frame's BEV, fused_bev (Q, fused)
+  torch::Tensor bev;              ///< (1, C, Y, X) the frame's BEV (what the history keeps)
+  torch::Tensor stereo_features;  ///< (N, C_s, H/4, W/4)
+  torch::Tensor depth;            ///< (N, D, h, w) the depth distribution (mono + stereo)
+};
+
+class SoloFusionNetworkImpl : public torch::nn::Module {
+ public:
+  SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const BackboneConfig& backbone, const DecoderConfig& decoder,
+                        int64_t num_classes, const VoxelGrid& grid);
+
+  /// One frame: images (N, 3, H, W), ego2img (N, 4, 4) float64 (resize included), the padded image size, the
+  /// frame's ego2global (4, 4) float64, and the history before it (empty: copies of this frame).
+  SoloFusionOutput forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
+                           const torch::Tensor& ego2global, const SoloFusionHistory& history);
+  /// The history after `frame` (frame_index of `scene`): filled with its copies when `before` does not
+  /// continue into it (continued_by), else the frame put in front and the oldest entries dropped. Detached.
+  SoloFusionHistory advance(const SoloFusionHistory& before, const SoloFusionOutput& frame,
+                            const torch::Tensor& ego2img, const torch::Tensor& ego2global, const std::string& scene,
+                            int64_t frame_index = -1) const;
+
+  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t num_cameras, int64_t image_h,
+                                                              int64_t image_w) const;
+  void set_stage_timing(bool on) { stage_timing_ = on; }
+  const SoloFusionConfig& config() const { return cfg_; }
+  c10::Device device() const { return img_view_transformer->featnet->weight.device(); }
+
+  ResNet img_backbone{nullptr};
+  SecondFPN img_neck{nullptr};
+  SecondFPN stereo_neck{nullptr};
+  LSSViewTransformer img_view_transformer{nullptr};
+  ShortTermStereo stereo{nullptr};
+  BEVDetResNet pre_process_net{nullptr};
+  torch::nn::Sequential embed{nullptr};
+  LongTermBevFusion history_fusion{nullptr};
+  BEVDetResNet img_bev_encoder_backbone{nullptr};
+  SecondFPN img_bev_encoder_neck{nullptr};
+  SoloOccupancyHead pts_bbox_head{nullptr};
+
+ private:
+  SoloFusionConfig cfg_;
+  VoxelGrid grid_;
+  bool stage_timing_ = false;
+  mutable torch::Tensor cells_, cells_ego2img_;  ///< the frustum's cells for the last ego2img seen
+  torch::Tensor frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w);
+};
+TORCH_MODULE(SoloFusionNetwork);
+
+}  // namespace cvtocc
