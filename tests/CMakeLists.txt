@@ -71,7 +71,7 @@ cvtocc_add_test_suite(ops_paper_scale_tests
 cvtocc_add_test_suite(models_tests
   SOURCES models/temporal_net_test.cpp models/cost_volume_test.cpp models/warp_concat_test.cpp
           models/occupancy_network_test.cpp models/tiny_training_test.cpp models/bev_history_test.cpp
-          models/solofusion_parts_test.cpp
+          models/solofusion_parts_test.cpp models/solofusion_network_test.cpp
   DEPENDS cvtocc::models cvtocc::losses cvtocc::synth LABELS unit)
 
 cvtocc_add_test_suite(losses_tests

@@ -237,6 +237,27 @@ TEST(Cli, BenchModelTimesEveryStageOfTheForwardPass) {
   EXPECT_NE(slurp(dir / "m.json").find("\"temporal_fusion\""), std::string::npos);
 }
 
+// SOLOFusion (spec §3.12): the paper config builds with its parameter count (docs/solofusion.md), and bench model
+// times its own stages with a full streaming history.
+TEST(Cli, SoloFusionPaperConfigBuildsWithItsParameterCount) {
+  const Result r = run("inspect-model --config " + std::string(CVTOCC_SOURCE_DIR) + "/configs/solofusion_waymo.yaml");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("parameters: 85013866 (84686122 trainable)"), std::string::npos) << r.out;
+  for (const char* stage : {"view_transformer", "stereo", "temporal_fusion", "bev_encoder", "decoder"}) {
+    EXPECT_NE(r.out.find(std::string("\n") + stage + " "), std::string::npos) << stage;
+  }
+}
+
+TEST(Cli, BenchModelTimesSoloFusionsStages) {
+  const Result r = run("bench model --config " + std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/solofusion.yaml --iters 1");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("fusion solofusion, 30 history frames"), std::string::npos) << r.out;
+  for (const char* name : {"backbone+neck", "depth+stereo", "view_transformer", "temporal_fusion", "bev_encoder",
+                           "decoder", "total"}) {
+    EXPECT_NE(r.out.find(std::string("  ") + name + " "), std::string::npos) << name << "\n" << r.out;
+  }
+}
+
 // --profile adds the per-layer table: every named range of the tiny CVT-Occ's forward, with its MACs.
 TEST(Cli, BenchModelProfileListsEveryLayerWithItsArithmetic) {
   const Result r = run("bench model --config " + std::string(CVTOCC_SOURCE_DIR) +

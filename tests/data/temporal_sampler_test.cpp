@@ -1,5 +1,7 @@
 #include "cvtocc/data/temporal_sampler.h"
 
+#include <set>
+
 #include <gtest/gtest.h>
 
 namespace cvtocc {
@@ -120,6 +122,42 @@ TEST(TemporalSampler, SceneBoundariesAndClamping) {
     EXPECT_EQ(c.front().index, 0);
     EXPECT_TRUE(c.back().prev_bev_exists);  // all in scene 0
   }
+}
+
+TEST(TemporalSampler, StreamingPlaysWholeScenesInAShuffledSceneOrder) {
+  // Scenes of different lengths, so that a frame's scene is told by its index.
+  Manifest m = structure(5, 4);
+  m.scenes[2].frames.resize(7);
+  for (size_t f = 0; f < 7; ++f) m.scenes[2].frames[f].index = static_cast<int64_t>(f);
+  const SplitIndex index(m, "train");
+  TemporalConfig cfg;
+  cfg.policy = QueuePolicy::Streaming;
+  EXPECT_EQ(cfg.frames_per_sample(), 1);
+  std::set<std::vector<int64_t>> scene_orders;
+  for (uint64_t seed = 0; seed < 12; ++seed) {
+    Rng rng(seed);
+    const auto order = streaming_order(index, rng);
+    ASSERT_EQ(static_cast<int64_t>(order.size()), index.size());
+    EXPECT_EQ(std::set<int64_t>(order.begin(), order.end()).size(), order.size());  // every frame once
+    std::vector<int64_t> scenes;
+    for (size_t i = 0; i < order.size(); ++i) {
+      const int64_t s = index.scene_ordinal(order[i]);
+      if (i == 0 || s != index.scene_ordinal(order[i - 1])) {
+        scenes.push_back(s);
+        EXPECT_EQ(index.position(order[i]), 0) << "a scene starts at its first frame";
+      } else {
+        EXPECT_EQ(order[i], order[i - 1] + 1) << "frames in order";
+      }
+    }
+    EXPECT_EQ(scenes.size(), 5u) << "each scene played once, whole";
+    scene_orders.insert(scenes);
+  }
+  EXPECT_GT(scene_orders.size(), 6u) << "the scene order is shuffled";
+  // A streaming sample is the current frame alone: the history is the network's state.
+  Rng rng(1);
+  const auto q = training_queue(index, 9, cfg, rng);
+  ASSERT_EQ(q.size(), 1u);
+  EXPECT_EQ(q[0].index, 9);
 }
 
 TEST(TemporalSampler, TestHistoryOffsets) {

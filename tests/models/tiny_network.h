@@ -42,6 +42,28 @@ inline ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
   return m;
 }
 
+/// configs/tiny/solofusion.yaml's network: the tiny backbone and head with SOLOFusion's BEV path shrunk alike.
+inline ModelConfig tiny_solofusion_model() {
+  ModelConfig m = tiny_model(FusionKind::SoloFusion);
+  m.fusion.slots = 1;
+  m.backbone.out_indices = {0, 1, 2, 3};
+  auto& s = m.solofusion;
+  s.neck_channels = {16, 16, 16, 16};
+  s.view_transformer.depth_bins = {2.0, 58.0, 2.0};
+  s.view_transformer.channels = 16;
+  s.view_transformer.depth_channels = 32;
+  s.view_transformer.depth_blocks = 1;
+  s.stereo.channels = 16;
+  s.stereo.groups = 4;
+  s.pre_process_blocks = 1;
+  s.fused_channels = 32;
+  s.bev_encoder_blocks = {1, 1};
+  s.bev_encoder_channels = {32, 64};
+  s.bev_encoder_strides = {1, 2};
+  s.bev_neck_channels = {32, 32};
+  return m;
+}
+
 /// ego2img (5, 4, 4) float64 of the synthetic Waymo-like rig for a front image of width x height.
 inline torch::Tensor waymo_rig_ego2img(int64_t width, int64_t height) {
   return stack_ego2img(synth::make_rig(synth::RigKind::Waymo5, width, height));

@@ -21,6 +21,7 @@ import unittest
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG = os.path.join(ROOT, "configs", "tiny", "cvtocc.yaml")
 WOTSA = os.path.join(ROOT, "configs", "tiny", "bevformer_wotsa.yaml")
+SOLO = os.path.join(ROOT, "configs", "tiny", "solofusion.yaml")
 BIN = None
 STEPS = 24
 # Epochs of 10 steps, so that the killed run of test_2 (after step 19, last checkpoint at step 16, mid-epoch 2)
@@ -251,6 +252,41 @@ class Pipeline(unittest.TestCase):
                 self.assertIn(f"--device {spec}: this cvtocc is built against LibTorch", p.stderr)
                 self.assertIn("for the CPU only", p.stderr)
                 self.assertFalse(os.path.exists(never))
+
+    def test_8_solofusion_streams_resumes_mid_scene_and_evaluates(self):
+        # Streaming: each epoch the first 10 frames of the scene-shuffled order, one frame per step, the history in
+        # the network's state. The killed run's last checkpoint (step 16) is mid-scene: the resumed run continues
+        # the scene from the checkpointed history and gives the uninterrupted run's losses exactly.
+        straight = os.path.join(self.tmp, "solo")
+        run("train", "--config", SOLO, "--data", self.data, "--work-dir", straight, *TRAIN_SET)
+        with open(os.path.join(straight, "train.jsonl")) as f:
+            lines = [json.loads(l) for l in f]
+        self.assertEqual([l["step"] for l in lines], list(range(1, STEPS + 1)))
+        # Frames in order within an epoch; the history fused from the second frame of a scene on.
+        for a, b in zip(lines, lines[1:]):
+            if a["epoch"] == b["epoch"]:
+                self.assertEqual((b["scene"], b["frame"]), (a["scene"], a["frame"] + 1))
+        self.assertEqual(lines[0]["history_frames"], 0)
+        self.assertEqual(lines[1]["history_frames"], 6)
+        killed = os.path.join(self.tmp, "solo_killed")
+        p = run("train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET,
+                "--abort-after-step", "19", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        run("train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET, "--resume")
+        resumed, want = losses(killed), losses(straight)
+        self.assertEqual(sorted(resumed), list(range(1, STEPS + 1)))
+        for s in range(1, STEPS + 1):
+            self.assertEqual(resumed[s], want[s], f"step {s}")
+        out = os.path.join(self.tmp, "solo_eval")
+        run("eval", "--config", SOLO, "--data", self.data, "--ckpt", os.path.join(straight, "model.safetensors"),
+            "--out", out, "--no-rayiou")
+        with open(os.path.join(out, "report.json")) as f:
+            self.assertEqual(len(json.load(f)["confusion_matrix"]), 16)
+        infer = os.path.join(self.tmp, "solo_infer")
+        run("infer", "--config", SOLO, "--data", self.data, "--ckpt", os.path.join(straight, "model.safetensors"),
+            "--out", infer)
+        with open(os.path.join(infer, "latency.jsonl")) as f:
+            self.assertGreaterEqual(len(f.readlines()), 12)
 
 
 if __name__ == "__main__":

@@ -186,6 +186,49 @@ TEST(LrSchedule, OfficialEpochMultipliersAndWarmup) {
   EXPECT_LT(it.lr(12), it.lr(11));
 }
 
+TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
+  const auto dir = test::temp_dir();
+  Checkpoint c;
+  c.model = {{"a.weight", torch::randn({2, 3})}};
+  c.progress = {5, 0, 5, 0, 9};
+  c.config_yaml = "grid: {}\n";
+  c.cvtocc_version = "0.1.0";
+  // 12 BEV entries (more than 10: the files' name order is 0, 1, 10, 11, 2, ...), 2 stereo maps.
+  for (int i = 0; i < 12; ++i) {
+    c.stream.bevs.push_back(torch::randn({1, 3, 4, 5}));
+    c.stream.bev_ego2global.push_back(torch::eye(4, torch::kFloat64) * (i + 1));
+  }
+  for (int i = 0; i < 2; ++i) {
+    c.stream.stereo_features.push_back(torch::randn({5, 4, 2, 3}));
+    c.stream.stereo_ego2img.push_back(torch::randn({5, 4, 4}, torch::kFloat64));
+    c.stream.stereo_ego2global.push_back(torch::randn({4, 4}, torch::kFloat64));
+  }
+  c.stream.scene = "scene-7";
+  c.stream.frame_index = 4;
+  save_checkpoint(dir / "c.safetensors", c);
+  const auto back = load_checkpoint(dir / "c.safetensors");
+  EXPECT_EQ(back.stream.scene, "scene-7");
+  EXPECT_EQ(back.stream.frame_index, 4);
+  ASSERT_EQ(back.stream.bevs.size(), 12u);
+  for (size_t i = 0; i < 12; ++i) {
+    EXPECT_TRUE(torch::equal(back.stream.bevs[i], c.stream.bevs[i])) << i;
+    EXPECT_TRUE(torch::equal(back.stream.bev_ego2global[i], c.stream.bev_ego2global[i])) << i;
+  }
+  ASSERT_EQ(back.stream.stereo_features.size(), 2u);
+  EXPECT_TRUE(torch::equal(back.stream.stereo_ego2img[1], c.stream.stereo_ego2img[1]));
+  EXPECT_EQ(back.model.size(), 1u);  // the stream is not a model tensor
+  EXPECT_EQ(load_model_weights(dir / "c.safetensors").size(), 1u);
+  // A hole in a list is named.
+  NamedTensors holed = {{"a.weight", torch::zeros({1})}, {"stream/bevs/1", torch::zeros({1})},
+                        {"stream/bev_ego2global/0", torch::zeros({1})}, {"stream/bev_ego2global/1", torch::zeros({1})}};
+  save_safetensors(dir / "h.safetensors", holed,
+                   {{"format", kCheckpointFormat}, {"version", std::to_string(kCheckpointVersion)},
+                    {"progress", R"({"step":1,"epoch":0,"epoch_position":1,"nonfinite_steps":0,"seed":1,"stream_scene":"s"})"},
+                    {"config", ""}, {"cvtocc_version", "0"}});
+  EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "h.safetensors"); }).find("stream entry stream/bevs/0 is missing"),
+            std::string::npos);
+}
+
 TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
   const auto dir = test::temp_dir();
   Checkpoint c;
@@ -209,6 +252,7 @@ TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
   EXPECT_TRUE(torch::equal(back.model[0].second, c.model[0].second));
   EXPECT_EQ(back.optimizer.size(), 3u);
   EXPECT_TRUE(torch::equal(back.torch_rng, c.torch_rng));
+  EXPECT_TRUE(back.stream.empty());
   // The model part is also a weights file.
   const auto weights = load_model_weights(dir / "c.safetensors");
   EXPECT_EQ(weights.size(), 2u);

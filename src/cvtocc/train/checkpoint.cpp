@@ -121,9 +121,13 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
     }
     c.stream.*member = std::move(entries);
   }
-  if (!c.stream.bevs.empty() && c.stream.scene.empty()) {
-    throw input_error(path.string(), ": a stream history without its scene");
+  const auto& st = c.stream;
+  if (st.bev_ego2global.size() != st.bevs.size() || st.stereo_ego2img.size() != st.stereo_features.size() ||
+      st.stereo_ego2global.size() != st.stereo_features.size()) {
+    throw input_error(path.string(), ": the stream history's lists differ in length (", st.bevs.size(), " BEVs, ",
+                      st.bev_ego2global.size(), " of their poses, ", st.stereo_features.size(), " stereo maps)");
   }
+  if (!st.bevs.empty() && st.scene.empty()) throw input_error(path.string(), ": a stream history without its scene");
   return c;
 }
 

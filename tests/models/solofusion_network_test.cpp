@@ -1,0 +1,190 @@
+// SOLOFusion as a whole (spec §3.12): it trains, it streams (the history the stream keeps is the one a fresh
+// forward would be given), it restarts at a new scene from copies of the frame, and the paper config builds.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "cvtocc/losses/occupancy_losses.h"
+#include "cvtocc/models/occupancy_network.h"
+#include "tiny_network.h"
+
+namespace cvtocc {
+namespace {
+
+// A 25 x 25 x 4 grid and 64 x 96 images (1/16: 4 x 6, 1/4: 16 x 24), a short history (6 BEVs, 2 fused; stereo
+// against t − 2) so that a few frames fill it.
+GridConfig small_grid() {
+  GridConfig g;
+  g.voxel_size = {3.2, 3.2, 1.6};
+  return g;
+}
+
+ModelConfig small_model() {
+  ModelConfig m = testing::tiny_solofusion_model();
+  m.solofusion.history_length = 6;
+  m.solofusion.history_indices = {1, 4};
+  m.solofusion.stereo.prev_step = 2;
+  m.solofusion.bev_encoder_strides = {1, 1};  // 25 is odd
+  return m;
+}
+
+struct Frame {
+  torch::Tensor images, ego2img, ego2global;
+};
+
+// A drive forward at 1.5 m per frame with a slight turn; the images are random.
+std::vector<Frame> drive(int n, uint64_t seed) {
+  torch::manual_seed(static_cast<int64_t>(seed));
+  std::vector<Frame> frames;
+  for (int k = 0; k < n; ++k) {
+    Frame f;
+    f.images = torch::rand({5, 3, 64, 96}) * 255;
+    f.ego2img = testing::waymo_rig_ego2img(96, 64);
+    f.ego2global = torch::eye(4, torch::kFloat64);
+    const double yaw = 0.03 * k;
+    f.ego2global[0][0] = std::cos(yaw);
+    f.ego2global[0][1] = -std::sin(yaw);
+    f.ego2global[1][0] = std::sin(yaw);
+    f.ego2global[1][1] = std::cos(yaw);
+    f.ego2global[0][3] = 1.5 * k;
+    f.ego2global[1][3] = 0.1 * k;
+    frames.push_back(f);
+  }
+  return frames;
+}
+
+SoloFusionOutput run(OccupancyNetworkImpl& net, const Frame& f, const SoloFusionHistory& h) {
+  return net.solofusion->forward(f.images, f.ego2img, 64, 96, f.ego2global, h);
+}
+
+TEST(SoloFusion, BuildsAsItsOwnNetworkUnderTheOfficialNames) {
+  OccupancyNetwork net(small_model(), small_grid());
+  ASSERT_TRUE(net->streams());
+  const auto params = net->named_parameters();
+  for (const char* key : {"img_backbone.conv1.weight", "img_neck.deblocks.0.0.weight", "stereo_neck.deblocks.3.0.weight",
+                          "img_view_transformer.depthnet.weight", "stereo.similarity_net.0.weight",
+                          "pre_process_net.layers.0.0.conv1.weight", "embed.0.weight",
+                          "history_fusion.history_keyframe_cat_conv.0.weight",
+                          "img_bev_encoder_backbone.layers.1.0.downsample.weight",
+                          "img_bev_encoder_neck.deblocks.1.0.weight", "pts_bbox_head.predicter.0.weight"}) {
+    EXPECT_TRUE(params.contains(key)) << key;
+  }
+  EXPECT_FALSE(params.contains("pts_bbox_head.bev_embedding.weight"));
+  // The BEVFormer-family path is refused with a message, not a crash.
+  const auto f = drive(1, 1)[0];
+  EXPECT_THROW(net->forward(f.images, f.ego2img, 64, 96, {}, f.ego2global.unsqueeze(0)), c10::Error);
+}
+
+TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
+  torch::manual_seed(7);
+  OccupancyNetwork net(small_model(), small_grid());
+  net->train();
+  OccupancyLossConfig loss_cfg;
+  torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0.01));
+  // Labels: ground (class 10) at z = 0, free (15) above, a "car" block (class 1) near the ego.
+  auto labels = torch::full({25, 25, 4}, 15, torch::kInt64);
+  labels.select(2, 0).fill_(10);
+  labels.slice(0, 13, 16).slice(1, 11, 14).slice(2, 1, 3).fill_(1);
+  const auto valid = torch::ones({25, 25, 4}, torch::kBool);
+  // The same frame again and again, streamed: the history fills with it as in a parked car.
+  const auto frame = drive(1, 2)[0];
+  SoloFusionHistory history;
+  std::vector<double> losses;
+  for (int step = 0; step < 8; ++step) {
+    auto out = run(*net, frame, history);
+    history = net->solofusion->advance(history, out, frame.ego2img, frame.ego2global, "parked", step);
+    const auto terms = occupancy_losses(loss_cfg, out.network.logits, labels, valid, {});
+    auto total = torch::zeros({});
+    for (const auto& [k, v] : terms) total = total + v;
+    opt.zero_grad();
+    total.backward();
+    opt.step();
+    losses.push_back(total.item<double>());
+    ASSERT_TRUE(std::isfinite(losses.back()));
+  }
+  EXPECT_LT(losses.back(), 0.7 * losses.front()) << losses.front() << " -> " << losses.back();
+  // The history is detached: nothing in it holds a graph.
+  for (const auto& b : history.bevs) EXPECT_FALSE(b.requires_grad());
+  for (const auto& s : history.stereo_features) EXPECT_FALSE(s.requires_grad());
+}
+
+TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
+  torch::manual_seed(3);
+  OccupancyNetwork net(small_model(), small_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto frames = drive(5, 4);
+  // Stream frames 0..3 and keep what each gave.
+  SoloFusionHistory h;
+  std::vector<SoloFusionOutput> outs;
+  for (int k = 0; k < 4; ++k) {
+    outs.push_back(run(*net, frames[static_cast<size_t>(k)], h));
+    h = net->solofusion->advance(h, outs.back(), frames[static_cast<size_t>(k)].ego2img,
+                                 frames[static_cast<size_t>(k)].ego2global, "drive", k);
+  }
+  const auto streamed = run(*net, frames[4], h);
+  // The history of frame 4 by hand: entry i is frame 3 − i, and the slots before the scene's first frame hold
+  // copies of frame 0 (6 BEVs: frames 3, 2, 1, 0, 0, 0; stereo 2 maps: frames 3, 2).
+  SoloFusionHistory byhand;
+  byhand.scene = "drive";
+  for (int i = 0; i < 6; ++i) {
+    const int k = std::max(3 - i, 0);
+    byhand.bevs.push_back(outs[static_cast<size_t>(k)].bev.clone());
+    byhand.bev_ego2global.push_back(frames[static_cast<size_t>(k)].ego2global.clone());
+  }
+  for (int i = 0; i < 2; ++i) {
+    const int k = 3 - i;
+    byhand.stereo_features.push_back(outs[static_cast<size_t>(k)].stereo_features.clone());
+    byhand.stereo_ego2img.push_back(frames[static_cast<size_t>(k)].ego2img.clone());
+    byhand.stereo_ego2global.push_back(frames[static_cast<size_t>(k)].ego2global.clone());
+  }
+  OccupancyNetwork fresh(small_model(), small_grid());
+  {
+    auto dst = fresh->named_parameters(), src = net->named_parameters();
+    for (const auto& p : src) dst[p.key()].copy_(p.value());
+    auto dbuf = fresh->named_buffers(), sbuf = net->named_buffers();
+    for (const auto& b : sbuf) dbuf[b.key()].copy_(b.value());
+  }
+  fresh->eval();
+  const auto direct = run(*fresh, frames[4], byhand);
+  EXPECT_TRUE(torch::equal(direct.network.logits, streamed.network.logits));
+  // And the history matters: without it (a new scene) frame 4 comes out otherwise.
+  EXPECT_FALSE(torch::allclose(run(*fresh, frames[4], {}).network.logits, streamed.network.logits));
+}
+
+TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
+  torch::manual_seed(5);
+  OccupancyNetwork net(small_model(), small_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto a = drive(3, 6), b = drive(1, 7);
+  SoloFusionHistory h;
+  for (int k = 0; k < 3; ++k) {
+    const auto out = run(*net, a[static_cast<size_t>(k)], h);
+    h = net->solofusion->advance(h, out, a[static_cast<size_t>(k)].ego2img, a[static_cast<size_t>(k)].ego2global, "A", k);
+  }
+  ASSERT_TRUE(h.continued_by("A", 3));
+  EXPECT_FALSE(h.continued_by("B", 0));
+  EXPECT_FALSE(h.continued_by("A", 7));  // a jump inside the scene starts afresh too
+  // Frame 0 of scene B after scene A = frame 0 of B on its own, = B with a history of its own copies.
+  const auto first = run(*net, b[0], {});
+  const auto copies = net->solofusion->advance(h, first, b[0].ego2img, b[0].ego2global, "B", 0);
+  ASSERT_EQ(copies.bevs.size(), 6u);
+  for (const auto& x : copies.bevs) EXPECT_TRUE(torch::equal(x, first.bev));
+  EXPECT_EQ(copies.scene, "B");
+  const auto again = run(*net, b[0], copies);
+  EXPECT_LT((again.network.logits - first.network.logits).abs().max().item<double>(), 1e-4);
+}
+
+TEST(SoloFusion, RejectsAHistoryOfTheWrongLength) {
+  OccupancyNetwork net(small_model(), small_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto f = drive(1, 8)[0];
+  auto out = run(*net, f, {});
+  auto h = net->solofusion->advance({}, out, f.ego2img, f.ego2global, "s", 0);
+  h.bevs.pop_back();
+  EXPECT_THROW(run(*net, f, h), c10::Error);
+}
+
+}  // namespace
+}  // namespace cvtocc
