@@ -23,6 +23,8 @@ cells:
                 attrs: {frames: "7", interval_s: "0.5", span_s: "3.0"}}
   warp_concat: {label: BEVFormer-WarpConcat, config: ../configs/experiment/warp_concat.yaml,
                 attrs: {frames: "7", interval_s: "0.5", span_s: "3.0"}}
+  solofusion:  {label: SOLOFusion, config: ../configs/experiment/solofusion.yaml,
+                attrs: {frames: "7", interval_s: "0.5", span_s: "3.0", history: "streamed: stereo t - 0.5 s, BEVs to t - 3 s"}}
   cvtocc:      {label: CVT-Occ, config: ../configs/experiment/cvtocc.yaml,
                 attrs: {exp: "(e)", frames: "7", interval_s: "0.5", span_s: "3.0", cvt_supervision: "yes",
                         history: frames, line_of_sight: ego origin}}
@@ -67,7 +69,7 @@ tables:
   table1:
     title: "Table 1: temporal fusion methods (7 frames, 0.5 s apart)"
     kind: classes
-    cells: [wotsa, bevformer, warp_concat, cvtocc]
+    cells: [wotsa, bevformer, solofusion, warp_concat, cvtocc]
     paper:
       wotsa: {miou: 23.87, class:GENERAL_OBJECT: 7.50, class:VEHICLE: 34.54, class:PEDESTRIAN: 21.07, class:SIGN: 9.69,
               class:BICYCLIST: 20.96, class:TRAFFIC_LIGHT: 11.48, class:POLE: 11.48, class:CONSTRUCTION_CONE: 14.06,
@@ -77,6 +79,10 @@ tables:
                   class:BICYCLIST: 20.23, class:TRAFFIC_LIGHT: 12.61, class:POLE: 14.52, class:CONSTRUCTION_CONE: 14.70,
                   class:BICYCLE: 16.06, class:BUILDING: 23.98, class:VEGETATION: 22.50, class:TREE_TRUNK: 9.39,
                   class:ROAD: 79.11, class:WALKABLE: 57.04}
+      solofusion: {miou: 24.73, class:GENERAL_OBJECT: 4.97, class:VEHICLE: 32.45, class:PEDESTRIAN: 18.28, class:SIGN: 10.33,
+                   class:BICYCLIST: 17.14, class:TRAFFIC_LIGHT: 8.07, class:POLE: 17.83, class:CONSTRUCTION_CONE: 16.23,
+                   class:BICYCLE: 19.3, class:BUILDING: 31.49, class:VEGETATION: 28.98, class:TREE_TRUNK: 16.93,
+                   class:ROAD: 70.95, class:WALKABLE: 53.28}
       warp_concat: {miou: 25.07, class:GENERAL_OBJECT: 6.2, class:VEHICLE: 36.17, class:PEDESTRIAN: 20.95, class:SIGN: 9.56,
                     class:BICYCLIST: 20.58, class:TRAFFIC_LIGHT: 12.82, class:POLE: 16.24, class:CONSTRUCTION_CONE: 14.31,
                     class:BICYCLE: 16.78, class:BUILDING: 25.14, class:VEGETATION: 23.56, class:TREE_TRUNK: 12.81,
@@ -143,6 +149,10 @@ claims:
   - {text: WarpConcat beats BEVFormer, table: table1, terms: [[1, warp_concat, miou], [-1, bevformer, miou]]}
   - {text: CVT-Occ beats BEVFormer, table: table1, terms: [[1, cvtocc, miou], [-1, bevformer, miou]]}
   - {text: CVT-Occ beats WarpConcat, table: table1, terms: [[1, cvtocc, miou], [-1, warp_concat, miou]]}
+  # Added 2026-12-18 with the SOLOFusion baseline (issue 14), before its runs: the paper's Table 1 order around it.
+  - {text: SOLOFusion beats BEVFormer w/o TSA, table: table1, terms: [[1, solofusion, miou], [-1, wotsa, miou]]}
+  - {text: CVT-Occ beats SOLOFusion, table: table1, terms: [[1, cvtocc, miou], [-1, solofusion, miou]]}
+  - {text: WarpConcat beats SOLOFusion, table: table1, terms: [[1, warp_concat, miou], [-1, solofusion, miou]]}
   - {text: "More frames help: (c) 7 x 0.1 s beats (a) 3 x 0.1 s", table: table2, terms: [[1, cvtocc_7f_01, miou], [-1, cvtocc_3f_01, miou]]}
   - {text: "A longer interval helps at 3 frames: (b) beats (a)", table: table2, terms: [[1, cvtocc_3f_03, miou], [-1, cvtocc_3f_01, miou]]}
   - {text: "A longer interval helps at 7 frames: (d) 0.3 s beats (c) 0.1 s", table: table2, terms: [[1, cvtocc_7f_03, miou], [-1, cvtocc_7f_01, miou]]}

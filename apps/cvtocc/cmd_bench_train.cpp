@@ -127,6 +127,9 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     Communicator& comm = ranks.comm ? *ranks.comm : solo;
     const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
+    if (ranks.comm && cfg.model.fusion.kind == FusionKind::SoloFusion) {
+      throw usage_error("bench train: SOLOFusion streams whole scenes in one process (no --nproc), as train does");
+    }
     std::unique_ptr<ScratchDataset> scratch;
     fs::path data = opts->data;
     if (data.empty()) {
@@ -154,6 +157,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     struct Mode {
       OccupancyNetwork net{nullptr};
       std::unique_ptr<AdamW> optimizer;
+      SoloFusionHistory stream;  // a streaming network's (SOLOFusion's) history, as the trainer keeps it
       Measured m;
     };
     const auto make_mode = [&](bool fast_paths) {
@@ -221,8 +225,10 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         const auto s0 = Clock::now();
         const double comm_before = comm.communication_seconds();
         if (comm.size() > 1) broadcast_from_root(comm, mode->net->buffers(), "the buffers' broadcast from rank 0");
+        StepSync mode_sync = sync;
+        mode_sync.stream = &mode->stream;
         StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, std::vector<const Sample*>{&*sample},
-                                         cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip, sync);
+                                         cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip, mode_sync);
         step.seconds.communication = comm.communication_seconds() - comm_before;  // the buffers' broadcast too
         const double compute_seconds = seconds_since(s0);
         if (timed) {

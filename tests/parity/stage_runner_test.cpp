@@ -25,6 +25,16 @@ NamedTensors run(const ExperimentConfig& cfg, const std::string& stage, const Na
   return run_stage(cfg, stage, in, "inputs.safetensors", {}, "", o);
 }
 
+template <class F>
+std::string test_message(F&& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return {};
+}
+
 torch::Tensor cameras() { return stack_ego2img(synth::make_rig(synth::RigKind::Waymo5, 160, 96)); }
 
 TEST(StageRunner, StagesComposeToTheModel) {
@@ -47,6 +57,36 @@ TEST(StageRunner, StagesComposeToTheModel) {
   EXPECT_TRUE(torch::allclose(logits, model.at("logits"), 1e-4, 1e-4));
   const auto head = as_map(run(cfg, "head", levels));
   EXPECT_TRUE(torch::allclose(head.at("logits"), model.at("logits"), 1e-4, 1e-4));
+}
+
+TEST(StageRunner, SoloFusionStagesComposeToTheModel) {
+  const auto cfg = tiny("solofusion");
+  torch::manual_seed(0);
+  const auto images = torch::rand({5, 3, 96, 160}) * 255;
+  const auto size = torch::tensor({96, 160}, torch::kInt64);
+  const auto eye = torch::eye(4, torch::kFloat64);
+  const auto model = as_map(run(cfg, "model", {{"images", images}, {"ego2img", cameras()}, {"image_size", size}}));
+  const auto feats = run(cfg, "backbone", {{"images", images}});
+  ASSERT_EQ(feats.size(), 4u);
+  const auto neck = as_map(run(cfg, "neck", feats));
+  ASSERT_EQ(neck.at("level0").sizes(), (std::vector<int64_t>{5, 64, 6, 10}));
+  ASSERT_EQ(neck.at("stereo_features").sizes(), (std::vector<int64_t>{5, 16, 24, 40}));
+  const auto vt = as_map(run(cfg, "view_transformer", {{"level0", neck.at("level0")}, {"ego2img", cameras()}, {"image_size", size}}));
+  // A scene's first frame: the stereo matches the frame against itself.
+  const auto stereo = as_map(run(cfg, "stereo_depth", {{"depth_logits", vt.at("depth_logits")},
+                                                       {"stereo_features", neck.at("stereo_features")},
+                                                       {"prev_stereo_features", neck.at("stereo_features")},
+                                                       {"ego2img", cameras()}, {"prev_ego2img", cameras()},
+                                                       {"cur2prev", eye}, {"image_size", size}}));
+  const auto fused = as_map(run(cfg, "bev_fusion", {{"depth_logits", vt.at("depth_logits") + stereo.at("stereo_logits")},
+                                                    {"context", vt.at("context")}, {"ego2img", cameras()},
+                                                    {"ego2global", eye}}));
+  EXPECT_TRUE(torch::allclose(fused.at("bev"), model.at("bev").t().reshape({1, 16, 50, 50}), 1e-4, 1e-4));
+  const auto logits = as_map(run(cfg, "head", {{"bev_fused", fused.at("bev_fused")}})).at("logits");
+  EXPECT_TRUE(torch::allclose(logits, model.at("logits"), 1e-4, 1e-4));
+  // The BEVFormer family's stages are refused by name.
+  EXPECT_NE(test_message([&] { run(cfg, "encoder", {}); }).find("not one of SOLOFusion's"), std::string::npos);
+  EXPECT_NE(test_message([&] { run(tiny(), "stereo_depth", {}); }).find("belongs to SOLOFusion"), std::string::npos);
 }
 
 TEST(StageRunner, TemporalFusionForEveryKind) {

@@ -198,7 +198,8 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
 }
 
 void OccupancyNetworkImpl::set_fast_paths(bool on) {
-  if (auto* cv = pts_bbox_head ? pts_bbox_head->transformer->costvolume.get() : nullptr) {
+  if (pts_bbox_head && pts_bbox_head->transformer->costvolume) {  // (SOLOFusion has no pts_bbox_head of this kind)
+    auto& cv = pts_bbox_head->transformer->costvolume;
     cv->set_split_history(on);
     cv->set_head_mode(on ? CostVolumeHead::Auto : CostVolumeHead::Materialised);
   }

@@ -4,6 +4,8 @@
 #include <functional>
 #include <map>
 
+#include <torch/nn/functional/normalization.h>
+
 #include "cvtocc/core/error.h"
 #include "cvtocc/losses/occupancy_losses.h"
 #include "cvtocc/models/occupancy_network.h"
@@ -12,8 +14,10 @@
 namespace cvtocc {
 
 const std::vector<std::string>& stage_names() {
-  static const std::vector<std::string> names{"backbone", "neck",    "encoder", "temporal_fusion",
-                                              "decoder",  "head",    "loss",    "model"};
+  static const std::vector<std::string> names{"backbone", "neck", "encoder", "temporal_fusion", "decoder", "head",
+                                              "loss", "model",
+                                              // SOLOFusion's own (fusion kind solofusion)
+                                              "view_transformer", "stereo_depth", "bev_fusion"};
   return names;
 }
 
@@ -25,7 +29,25 @@ struct Stage {
   bool parameterless = false;    ///< the stage owns no parameters
 };
 
+// SOLOFusion's stages: their parameters keep their full names (the prefix is empty).
+Stage solofusion_stage_of(const std::string& stage) {
+  if (stage == "backbone") return {"img_backbone.", {}};
+  if (stage == "neck") return {"", {"img_neck.", "stereo_neck."}};
+  if (stage == "view_transformer") return {"", {"img_view_transformer."}};
+  if (stage == "stereo_depth") return {"", {"stereo."}};
+  if (stage == "bev_fusion") return {"", {"pre_process_net.", "embed.", "history_fusion."}};
+  if (stage == "head") return {"", {"img_bev_encoder_backbone.", "img_bev_encoder_neck.", "pts_bbox_head."}};
+  if (stage == "loss") return {"", {}, /*parameterless=*/true};
+  if (stage == "model") return {"", {}};
+  throw usage_error("stage '", stage, "' is not one of SOLOFusion's (backbone, neck, view_transformer, stereo_depth, "
+                    "bev_fusion, head, loss, model)");
+}
+
 Stage stage_of(const ExperimentConfig& cfg, const std::string& stage) {
+  if (cfg.model.fusion.kind == FusionKind::SoloFusion) return solofusion_stage_of(stage);
+  if (stage == "view_transformer" || stage == "stereo_depth" || stage == "bev_fusion") {
+    throw usage_error("stage '", stage, "' belongs to SOLOFusion (model.fusion.kind solofusion)");
+  }
   if (stage == "backbone") return {"img_backbone.", {}};
   if (stage == "neck") return {"img_neck.", {}};
   if (stage == "encoder") {
@@ -101,6 +123,76 @@ class Inputs {
   NamedTensors tracked_;  ///< float inputs that take gradients
 };
 
+
+// SOLOFusion's stages (docs/parity.md): one frame; `model` and `bev_fusion` without a history input fuse copies of
+// the frame (a scene's first frame).
+void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, const std::string& stage, Inputs& in,
+                          const std::string& source, NamedTensors& out) {
+  namespace F = torch::nn::functional;
+  if (stage == "backbone") {
+    const auto feats = net.img_backbone->forward(in.floats("images", 4));
+    for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
+  } else if (stage == "neck") {
+    const auto feats = in.levels("feat");
+    out.emplace_back("level0", net.img_neck->forward(feats));
+    if (net.stereo_neck) {
+      std::vector<torch::Tensor> detached;
+      for (const auto& f : feats) detached.push_back(f.detach());
+      out.emplace_back("stereo_features",
+                       F::normalize(net.stereo_neck->forward(detached), F::NormalizeFuncOptions().dim(1).eps(1e-5)));
+    }
+  } else if (stage == "view_transformer") {
+    const auto [h, w] = in.image_size();
+    const auto vt = net.img_view_transformer->forward(in.floats("level0", 4), in.f64("ego2img", 3), h, w);
+    out.emplace_back("depth_logits", vt.depth_logits);
+    out.emplace_back("context", vt.context);
+  } else if (stage == "stereo_depth") {
+    if (!net.stereo) throw input_error(source, ": the config's stereo is off (model.solofusion.stereo.enabled)");
+    const auto [h, w] = in.image_size();
+    out.emplace_back("stereo_logits",
+                     net.stereo->forward(in.floats("depth_logits", 4), net.img_view_transformer->bin_depths(),
+                                         in.floats("stereo_features", 4), in.f64("ego2img", 3),
+                                         in.floats("prev_stereo_features", 4), in.f64("prev_ego2img", 3),
+                                         in.f64("cur2prev", 2), h, w));
+  } else if (stage == "bev_fusion") {
+    const auto logits = in.floats("depth_logits", 4);
+    const auto context = in.floats("context", 4);
+    const auto ego2img = in.f64("ego2img", 3);
+    const auto pose = in.f64("ego2global", 2);
+    auto bev = net.img_view_transformer->splat(torch::softmax(logits, 1), context,
+                                               net.img_view_transformer->frustum_cells(ego2img, logits.size(2), logits.size(3)))
+                   .unsqueeze(0);
+    bev = net.embed->forward(net.pre_process_net->forward(bev).back());
+    const int64_t K = net.history_fusion->frames() - 1;
+    torch::Tensor hist, poses;
+    if (in.has("bev_history")) {
+      hist = in.floats("bev_history", 4);
+      poses = in.f64("history_ego2global", 3);
+      if (hist.size(0) != K || poses.size(0) != K) {
+        throw input_error(source, ": 'bev_history' and 'history_ego2global' must hold the ", K, " fused history BEVs");
+      }
+    } else {
+      hist = bev.detach().expand({K, bev.size(1), bev.size(2), bev.size(3)}).contiguous();
+      poses = pose.unsqueeze(0).expand({K, 4, 4});
+    }
+    out.emplace_back("bev", bev);
+    out.emplace_back("bev_fused", net.history_fusion->forward(bev, warp_bev_history(hist, poses, pose, grid)));
+  } else if (stage == "head") {
+    const auto fused = in.floats("bev_fused", 4);
+    out.emplace_back("logits", net.pts_bbox_head->forward(
+                                   net.img_bev_encoder_neck->forward(net.img_bev_encoder_backbone->forward(fused))));
+  } else if (stage == "model") {
+    const auto [h, w] = in.image_size();
+    const auto pose = in.has("ego2global") ? in.f64("ego2global", 2) : torch::eye(4, torch::kFloat64);
+    const auto o = net.forward(in.floats("images", 4), in.f64("ego2img", 3), h, w, pose, {});
+    out.emplace_back("bev", o.network.bev);  // (Q, C)
+    out.emplace_back("depth", o.depth);
+    if (o.stereo_features.defined()) out.emplace_back("stereo_features", o.stereo_features);
+    out.emplace_back("logits", o.network.logits);
+  } else if (stage == "loss") {
+    throw input_error(source, ": internal: the loss stage runs for every network alike");
+  }
+}
 }  // namespace
 
 NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, const NamedTensors& inputs,
@@ -122,7 +214,9 @@ NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, co
   NamedTensors out;
   const int64_t Q = net->num_queries();
 
-  if (stage == "backbone") {
+  if (net->streams() && stage != "loss") {
+    run_solofusion_stage(*net->solofusion, net->grid(), stage, in, inputs_source, out);
+  } else if (stage == "backbone") {
     const auto feats = net->img_backbone->forward(in.floats("images", 4));
     for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
   } else if (stage == "neck") {

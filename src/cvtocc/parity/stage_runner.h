@@ -13,7 +13,8 @@
 
 namespace cvtocc {
 
-/// backbone, neck, encoder, temporal_fusion, decoder, head, loss, model
+/// backbone, neck, encoder, temporal_fusion, decoder, head, loss, model; SOLOFusion's view_transformer,
+/// stereo_depth, bev_fusion (its backbone, neck, head, loss and model are its own: docs/parity.md)
 const std::vector<std::string>& stage_names();
 
 struct StageRunOptions {
