@@ -56,7 +56,7 @@ cvtocc_add_test_suite(synth_tests
 
 cvtocc_add_test_suite(ops_tests
   SOURCES ops/ms_deform_attn_test.cpp ops/modulated_deform_conv_test.cpp ops/cost_volume_sampling_test.cpp
-          ops/cost_volume_conv_test.cpp ops/voxel_pooling_test.cpp
+          ops/cost_volume_conv_test.cpp ops/voxel_pooling_test.cpp ops/stereo_correlation_test.cpp
           ops/conv3d_depth_slices_test.cpp ops/op_dispatch_test.cpp ops/op_device_test.cpp
   DEPENDS cvtocc::ops LABELS op
   # OpOnDevice.*: the ops on a device of their own, LibTorch's lazy-tensor device (TorchScript backend, which

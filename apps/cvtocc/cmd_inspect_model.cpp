@@ -11,6 +11,7 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/models/state_dict.h"
+#include "cvtocc/synth/camera_rig.h"
 
 namespace cvtocc::cli {
 
@@ -107,6 +108,23 @@ void register_inspect_model_command(CLI::App& app, const GlobalOptions& /*global
       sum += n;
     }
     std::printf("%-20s %10.2f GMAC\n", "total", sum / 1e9);
+    if (net->streams() && (cfg.model.num_cameras == 5 || cfg.model.num_cameras == 6)) {
+      // How densely the LSS splat fills the BEV: its frustum points for the synthetic rig at the input size.
+      const auto ego2img = stack_ego2img(
+          synth::make_rig(cfg.model.num_cameras == 5 ? synth::RigKind::Waymo5 : synth::RigKind::Nuscenes6, W, H));
+      const int64_t ds = cfg.model.solofusion.view_transformer.downsample;
+      const auto cells = net->solofusion->img_view_transformer->frustum_cells(ego2img, H / ds, W / ds);
+      const auto inside = cells.ge(0);
+      const int64_t points = cells.numel(), in_bev = inside.sum().item<int64_t>();
+      const int64_t reached = in_bev > 0 ? std::get<0>(torch::_unique(cells.masked_select(inside))).numel() : 0;
+      const int64_t Q = net->grid().num_bev_cells();
+      std::printf("\nfrustum (the synthetic rig at %lld x %lld): %lld points, %lld inside the BEV, reaching %lld of its "
+                  "%lld cells (%.1f %%)\n",
+                  static_cast<long long>(H), static_cast<long long>(W), static_cast<long long>(points),
+                  static_cast<long long>(in_bev), static_cast<long long>(reached), static_cast<long long>(Q),
+                  100.0 * static_cast<double>(reached) / static_cast<double>(Q));
+      j["frustum"] = {{"points", points}, {"inside_bev", in_bev}, {"cells_reached", reached}, {"bev_cells", Q}};
+    }
     j["parameters_total"] = total;
     j["parameters_trainable"] = trainable;
     j["input_size"] = cfg.model.input_size;

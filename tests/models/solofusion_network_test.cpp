@@ -186,5 +186,31 @@ TEST(SoloFusion, RejectsAHistoryOfTheWrongLength) {
   EXPECT_THROW(run(*net, f, h), c10::Error);
 }
 
+TEST(SoloFusion, InferenceFastPathsMatchThePlainPaths) {
+  // Float64, eval mode, no gradient: the backbone's folded BatchNorm and channels-last layout, the head's folded
+  // ConvModules, against the plain paths.
+  torch::manual_seed(9);
+  OccupancyNetwork net(small_model(), small_grid());
+  net->to(torch::kFloat64);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto frames = drive(2, 10);
+  for (auto& f : frames) f.images = f.images.to(torch::kFloat64);
+  auto stream = [&](bool fast) {
+    net->set_fast_paths(fast);
+    SoloFusionHistory h;
+    torch::Tensor last;
+    for (int k = 0; k < 2; ++k) {
+      const auto out = run(*net, frames[static_cast<size_t>(k)], h);
+      h = net->solofusion->advance(h, out, frames[static_cast<size_t>(k)].ego2img, frames[static_cast<size_t>(k)].ego2global, "s", k);
+      last = out.network.logits;
+    }
+    return last;
+  };
+  const auto fast = stream(true), plain = stream(false);
+  EXPECT_EQ(fast.scalar_type(), torch::kFloat64);
+  EXPECT_LT((fast - plain).abs().max().item<double>(), 1e-9 * std::max(1.0, plain.abs().max().item<double>()));
+}
+
 }  // namespace
 }  // namespace cvtocc

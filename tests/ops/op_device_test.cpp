@@ -15,6 +15,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "cvtocc/ops/ms_deform_attn.h"
+#include "cvtocc/ops/stereo_correlation.h"
 #include "cvtocc/ops/voxel_pooling.h"
 
 namespace cvtocc::ops {
@@ -104,6 +105,25 @@ TEST(OpOnDevice, VoxelPoolingEqualsTheCpuKernel) {
   expect_same_on_device(dev, {depth, features, index}, [](const std::vector<torch::Tensor>& t) {
     return voxel_pooling(t[0], t[1], t[2], 11);
   }, 1e-9);
+}
+
+TEST(OpOnDevice, StereoCorrelationEqualsTheCpuKernel) {
+  CVTOCC_DEVICE_OR_SKIP(dev);
+  torch::manual_seed(6);
+  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
+  const auto cur = torch::randn({2, 4, 3, 5}, f64), prev = torch::randn({2, 4, 4, 6}, f64);
+  const auto grid = torch::rand({2, 2, 3, 3, 5, 2}, f64) * 2.2 - 1.1;
+  const auto valid = torch::rand({2, 2, 3, 3, 5}) > 0.3;
+  // Gradients to cur only: the earlier features and the grid go in as they are (integer-like: not tracked).
+  std::vector<torch::Tensor> host{cur.clone().requires_grad_()}, there{cur.to(dev).requires_grad_()};
+  const auto a = stereo_correlation(host[0], prev, grid, valid, 2);
+  const auto b = stereo_correlation(there[0], prev.to(dev), grid.to(dev), valid.to(dev), 2);
+  ASSERT_EQ(b.device().type(), dev.type());
+  const auto r = torch::randn(a.sizes(), f64);
+  (a * r).sum().backward();
+  (b * r.to(dev)).sum().backward();
+  EXPECT_LT((b.cpu() - a).abs().max().item<double>(), 1e-9);
+  EXPECT_LT((there[0].grad().cpu() - host[0].grad()).abs().max().item<double>(), 1e-9);
 }
 
 TEST(OpOnDevice, CostVolumeSampleEqualsTheCpuKernel) {

@@ -204,6 +204,7 @@ void OccupancyNetworkImpl::set_fast_paths(bool on) {
     cv->set_head_mode(on ? CostVolumeHead::Auto : CostVolumeHead::Materialised);
   }
   img_backbone->set_fold_norm(on);
+  if (solofusion) solofusion->set_fast_paths(on);
   fast_paths_ = on;
   for (const auto& m : modules(false)) {
     if (auto* conv = m->as<ConvModule3dImpl>()) {

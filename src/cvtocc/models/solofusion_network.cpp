@@ -124,7 +124,13 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
   SoloFusionOutput out;
   StageClock clock(stage_timing_, device());
   const auto host_pose = ego2global.to(torch::kCPU, torch::kFloat64);
-  const auto maps = img_backbone->forward(images);
+  // Inference: the backbone in channels-last (oneDNN's fast layout here, docs/performance.md §2), its maps back
+  // in NCHW for the necks; the same values up to the convolutions' summation order.
+  const bool channels_last = fast_paths_ && !img_backbone->is_training() && !torch::GradMode::is_enabled();
+  auto maps = img_backbone->forward(channels_last ? images.contiguous(at::MemoryFormat::ChannelsLast) : images);
+  if (channels_last) {
+    for (auto& m : maps) m = m.contiguous();
+  }
   const auto img = img_neck->forward(maps);  // (N, 512, h, w) at 1/16
   if (cfg_.stereo.enabled) {
     std::vector<torch::Tensor> detached;

@@ -97,6 +97,9 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t num_cameras, int64_t image_h,
                                                               int64_t image_w) const;
   void set_stage_timing(bool on) { stage_timing_ = on; }
+  /// In inference (eval mode, no gradient) the backbone in the channels-last layout (default), as the BEVFormer
+  /// family's (OccupancyNetwork::set_fast_paths); off: NCHW.
+  void set_fast_paths(bool on) { fast_paths_ = on; }
   const SoloFusionConfig& config() const { return cfg_; }
   c10::Device device() const { return img_view_transformer->featnet->weight.device(); }
 
@@ -116,6 +119,7 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   SoloFusionConfig cfg_;
   VoxelGrid grid_;
   bool stage_timing_ = false;
+  bool fast_paths_ = true;
   mutable torch::Tensor cells_, cells_ego2img_;  ///< the frustum's cells for the last ego2img seen
   torch::Tensor frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w);
 };

@@ -7,6 +7,7 @@
 #include <torch/nn/modules/conv.h>
 
 #include "cvtocc/models/stereo/depth_hypotheses.h"
+#include "cvtocc/ops/stereo_correlation.h"
 
 namespace cvtocc {
 
@@ -88,28 +89,22 @@ torch::Tensor ShortTermStereoImpl::correlation(const torch::Tensor& depths, cons
                                                const torch::Tensor& cur_ego2img, const torch::Tensor& prev_features,
                                                const torch::Tensor& prev_ego2img, const torch::Tensor& cur2prev,
                                                int64_t image_h, int64_t image_w) const {
-  namespace F = torch::nn::functional;
   const int64_t N = cur_features.size(0), C = cur_features.size(1), H = cur_features.size(2), W = cur_features.size(3);
   const int64_t k = depths.size(1), G = cfg_.groups, M = prev_features.size(0);
   TORCH_CHECK(C % G == 0 && depths.size(0) == N && depths.size(2) == H && depths.size(3) == W &&
                   prev_features.size(1) == C && prev_ego2img.size(0) == M,
               "ShortTermStereo: expected depths (", N, ", k, ", H, ", ", W, "), features of ", C,
               " channels in groups of ", G, " and one ego2img per earlier camera");
-  const auto cur = cur_features.view({N, G, C / G, 1, H, W});
-  torch::Tensor sum, count;
+  std::vector<torch::Tensor> grids, valid;
   for (int64_t m = 0; m < M; ++m) {
-    const auto smp = stereo_sampling(depths, cur_ego2img, prev_ego2img[m], cur2prev, cfg_.downsample, image_h, image_w);
-    const auto grid = smp.grid.to(prev_features.device(), prev_features.scalar_type()).unsqueeze(0);  // (1, N·k·H, W, 2)
-    const auto sampled = F::grid_sample(prev_features[m].unsqueeze(0), grid,
-                                        F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));
-    // (1, C, N·k·H, W) -> (N, G, C / G, k, H, W)
-    const auto prev = sampled.view({C, N, k, H, W}).permute({1, 0, 2, 3, 4}).reshape({N, G, C / G, k, H, W});
-    const auto valid = smp.valid.to(cur_features.device(), cur_features.scalar_type()).unsqueeze(1);  // (N, 1, k, H, W)
-    const auto corr = (cur * prev).sum(2) * valid;                                                     // (N, G, k, H, W)
-    sum = sum.defined() ? sum + corr : corr;
-    count = count.defined() ? count + valid : valid;
+    auto smp = stereo_sampling(depths, cur_ego2img, prev_ego2img[m], cur2prev, cfg_.downsample, image_h, image_w);
+    grids.push_back(smp.grid.view({N, k, H, W, 2}));
+    valid.push_back(smp.valid);
   }
-  return sum / count.clamp_min(1.0);
+  const auto grid = torch::stack(grids).to(cur_features.device(), cur_features.scalar_type());
+  const auto seen = torch::stack(valid).to(cur_features.device());
+  // The earlier features come from the history: detached, as the spec has them.
+  return ops::stereo_correlation(cur_features, prev_features.detach(), grid, seen, G);
 }
 
 torch::Tensor ShortTermStereoImpl::forward(const torch::Tensor& mono_logits, const torch::Tensor& bin_depths,

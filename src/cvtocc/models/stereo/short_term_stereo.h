@@ -9,7 +9,7 @@
 //      (valid: in front of the camera and inside its image);
 //   3. matching: the earlier features sampled there (bilinear, zeros outside) and correlated with the current
 //      ones in `groups` groups of channels (dot products), averaged over the cameras m where the point is valid
-//      (0 where none is);
+//      (0 where none is): ops::stereo_correlation, which never writes the sampled features out;
 //   4. similarity_net (Conv3d 1x1x1 groups -> 16 -> groups with BN and ReLU, then groups -> 1) gives one cost per
 //      hypothesis and 1/4 pixel; average-pooled to 1/16; interpolated onto the D bins (piecewise-linear between
 //      the hypotheses sorted by depth, constant beyond the nearest and the farthest).
