@@ -12,6 +12,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "cvtocc/ops/ms_deform_attn.h"
+#include "cvtocc/ops/stereo_correlation.h"
 #include "cvtocc/ops/voxel_pooling.h"
 
 namespace {
@@ -156,6 +157,30 @@ BENCHMARK(VoxelPooling<true, false>)->Name("VoxelPooling/reference") CVTOCC_VOXE
 BENCHMARK(VoxelPooling<false, true>)->Name("VoxelPooling/op+backward") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
 BENCHMARK(VoxelPooling<true, true>)->Name("VoxelPooling/reference+backward") CVTOCC_VOXEL_POOLING_SIZES->Unit(benchmark::kMillisecond);
 #undef CVTOCC_VOXEL_POOLING_SIZES
+
+// SOLOFusion's stereo matching cost (spec §3.12). Args {N = M cameras, C, H, W, K hypotheses, G groups}: the
+// paper's 5 cameras' 64-channel maps at 160 x 240 with 7 hypotheses in 8 groups, and the tiny configs' 16
+// channels at 24 x 40 in 4 groups. The points land anywhere in the earlier maps, 60 % of them valid.
+template <bool Reference, bool Backward>
+void StereoCorrelation(benchmark::State& state) {
+  torch::manual_seed(6);
+  const int64_t N = state.range(0), C = state.range(1), H = state.range(2), W = state.range(3);
+  const int64_t K = state.range(4), G = state.range(5);
+  const auto cur = torch::randn({N, C, H, W}).requires_grad_(Backward);
+  const auto prev = torch::randn({N, C, H, W});
+  const auto grid = torch::rand({N, N, K, H, W, 2}) * 2.2 - 1.1;
+  const auto valid = torch::rand({N, N, K, H, W}) < 0.6;
+  time_op(state, Backward, cur, [&] {
+    return Reference ? ops::stereo_correlation_reference(cur, prev, grid, valid, G)
+                     : ops::stereo_correlation(cur, prev, grid, valid, G);
+  });
+}
+#define CVTOCC_STEREO_SIZES ->Args({5, 16, 24, 40, 7, 4})->Args({5, 64, 160, 240, 7, 8})
+BENCHMARK(StereoCorrelation<false, false>)->Name("StereoCorrelation/op") CVTOCC_STEREO_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(StereoCorrelation<true, false>)->Name("StereoCorrelation/reference") CVTOCC_STEREO_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(StereoCorrelation<false, true>)->Name("StereoCorrelation/op+backward") CVTOCC_STEREO_SIZES->Unit(benchmark::kMillisecond);
+BENCHMARK(StereoCorrelation<true, true>)->Name("StereoCorrelation/reference+backward") CVTOCC_STEREO_SIZES->Unit(benchmark::kMillisecond);
+#undef CVTOCC_STEREO_SIZES
 
 // The layouts the inference fast paths choose, on layer shapes of the paper-scale network (half its BEV for the
 // 3-D ones), no gradient: the backbone's convolutions in NCHW against channels-last (OccupancyNetwork's
