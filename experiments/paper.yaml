@@ -133,7 +133,7 @@ tables:
   volume:
     title: "Beyond the paper: how much each method predicts occupied (a diagnostic)"
     kind: volume
-    cells: [wotsa, bevformer, warp_concat, cvtocc, cvtocc_copies, cvtocc_no_cvt_loss, cvtocc_camera_centre]
+    cells: [wotsa, bevformer, solofusion, warp_concat, cvtocc, cvtocc_copies, cvtocc_no_cvt_loss, cvtocc_camera_centre]
     note: >-
       From each run's confusion matrix over the evaluated voxels: the voxels a method predicts occupied (any
       class) as a percentage of the voxels occupied in the ground truth (100 = as many), the share of free voxels
