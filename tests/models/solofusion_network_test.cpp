@@ -80,11 +80,7 @@ TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
   net->train();
   OccupancyLossConfig loss_cfg;
   torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0.01));
-  // Labels: ground (class 10) at z = 0, free (15) above, a "car" block (class 1) near the ego.
-  auto labels = torch::full({25, 25, 4}, 15, torch::kInt64);
-  labels.select(2, 0).fill_(10);
-  labels.slice(0, 13, 16).slice(1, 11, 14).slice(2, 1, 3).fill_(1);
-  const auto valid = torch::ones({25, 25, 4}, torch::kBool);
+  const auto labels = testing::toy_labels();
   // The same frame again and again, streamed: the history fills with it as in a parked car.
   const auto frame = drive(1, 2)[0];
   SoloFusionHistory history;
@@ -92,13 +88,7 @@ TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
   for (int step = 0; step < 8; ++step) {
     auto out = run(*net, frame, history);
     history = net->solofusion->advance(history, out, frame.ego2img, frame.ego2global, "parked", step);
-    const auto terms = occupancy_losses(loss_cfg, out.network.logits, labels, valid, {});
-    auto total = torch::zeros({});
-    for (const auto& [k, v] : terms) total = total + v;
-    opt.zero_grad();
-    total.backward();
-    opt.step();
-    losses.push_back(total.item<double>());
+    losses.push_back(testing::overfit_step(opt, loss_cfg, out.network, labels));
     ASSERT_TRUE(std::isfinite(losses.back()));
   }
   EXPECT_LT(losses.back(), 0.7 * losses.front()) << losses.front() << " -> " << losses.back();
@@ -164,7 +154,9 @@ TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
   }
   ASSERT_TRUE(h.continued_by("A", 3));
   EXPECT_FALSE(h.continued_by("B", 0));
-  EXPECT_FALSE(h.continued_by("A", 7));  // a jump inside the scene starts afresh too
+  EXPECT_TRUE(h.continued_by("A", 7));   // a gap in the frame numbers continues (as at test time)
+  EXPECT_FALSE(h.continued_by("A", 0));  // an epoch that starts over in the same scene starts afresh
+  EXPECT_FALSE(h.continued_by("A", 2));
   // Frame 0 of scene B after scene A = frame 0 of B on its own, = B with a history of its own copies.
   const auto first = run(*net, b[0], {});
   const auto copies = net->solofusion->advance(h, first, b[0].ego2img, b[0].ego2global, "B", 0);
@@ -175,7 +167,7 @@ TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
   EXPECT_LT((again.network.logits - first.network.logits).abs().max().item<double>(), 1e-4);
 }
 
-TEST(SoloFusion, RejectsAHistoryOfTheWrongLength) {
+TEST(SoloFusion, RejectsAHistoryOfTheWrongLengthAndAnImageOffTheStrides) {
   OccupancyNetwork net(small_model(), small_grid());
   net->eval();
   torch::NoGradGuard no_grad;
@@ -184,6 +176,8 @@ TEST(SoloFusion, RejectsAHistoryOfTheWrongLength) {
   auto h = net->solofusion->advance({}, out, f.ego2img, f.ego2global, "s", 0);
   h.bevs.pop_back();
   EXPECT_THROW(run(*net, f, h), c10::Error);
+  // An image size the necks' maps are not 1/16 and 1/4 of (the frustum would sit off the pixels).
+  EXPECT_THROW(net->solofusion->forward(f.images, f.ego2img, 60, 96, f.ego2global, {}), c10::Error);
 }
 
 TEST(SoloFusion, InferenceFastPathsMatchThePlainPaths) {

@@ -2,9 +2,13 @@
 // as C++ for the suites below the config layer) and the synthetic Waymo-like camera rig.
 #pragma once
 
+#include <cmath>
+
+#include <torch/optim/optimizer.h>
 #include <torch/types.h>
 
 #include "cvtocc/geometry/camera.h"
+#include "cvtocc/losses/occupancy_losses.h"
 #include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/synth/camera_rig.h"
 
@@ -62,6 +66,27 @@ inline ModelConfig tiny_solofusion_model() {
   s.bev_encoder_strides = {1, 2};
   s.bev_neck_channels = {32, 32};
   return m;
+}
+
+/// The scene the tiny-training tests overfit, on a 25 x 25 x 4 grid: ground (class 10) at z = 0, free (15)
+/// above, a "car" block (class 1) near the ego.
+inline torch::Tensor toy_labels() {
+  auto labels = torch::full({25, 25, 4}, 15, torch::kInt64);
+  labels.select(2, 0).fill_(10);
+  labels.slice(0, 13, 16).slice(1, 11, 14).slice(2, 1, 3).fill_(1);
+  return labels;
+}
+
+/// One optimiser step on the losses of `out` against `labels` (every voxel valid); the loss before the step.
+inline double overfit_step(torch::optim::Optimizer& opt, const OccupancyLossConfig& cfg, const NetworkOutput& out,
+                           const torch::Tensor& labels) {
+  const auto valid = torch::ones(labels.sizes(), torch::kBool);
+  auto total = torch::zeros({});
+  for (const auto& [k, v] : occupancy_losses(cfg, out.logits, labels, valid, out.refine_logits)) total = total + v;
+  opt.zero_grad();
+  total.backward();
+  opt.step();
+  return total.item<double>();
 }
 
 /// ego2img (5, 4, 4) float64 of the synthetic Waymo-like rig for a front image of width x height.

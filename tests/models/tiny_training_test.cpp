@@ -32,11 +32,7 @@ void expect_falling_loss(FusionKind kind) {
   torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0.01));
   const auto images = torch::rand({5, 3, 64, 96}) * 255;
   const auto ego2img = testing::waymo_rig_ego2img(96, 64);
-  // Labels: ground (class 10) at z = 0, free (15) above, a "car" block (class 1) near the ego.
-  auto labels = torch::full({25, 25, 4}, 15, torch::kInt64);
-  labels.select(2, 0).fill_(10);
-  labels.slice(0, 13, 16).slice(1, 11, 14).slice(2, 1, 3).fill_(1);
-  const auto valid = torch::ones({25, 25, 4}, torch::kBool);
+  const auto labels = testing::toy_labels();
   torch::Tensor history, poses;
   if (kind != FusionKind::None) {
     history = torch::randn({1, 625, 32});
@@ -45,14 +41,7 @@ void expect_falling_loss(FusionKind kind) {
   }
   std::vector<double> losses;
   for (int step = 0; step < 8; ++step) {
-    const auto out = net->forward(images, ego2img, 64, 96, history, poses);
-    const auto terms = occupancy_losses(loss_cfg, out.logits, labels, valid, out.refine_logits);
-    auto total = torch::zeros({});
-    for (const auto& [k, v] : terms) total = total + v;
-    opt.zero_grad();
-    total.backward();
-    opt.step();
-    losses.push_back(total.item<double>());
+    losses.push_back(testing::overfit_step(opt, loss_cfg, net->forward(images, ego2img, 64, 96, history, poses), labels));
     ASSERT_TRUE(std::isfinite(losses.back()));
   }
   EXPECT_LT(losses.back(), 0.7 * losses.front()) << losses.front() << " -> " << losses.back();

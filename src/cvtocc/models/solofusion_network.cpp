@@ -140,6 +140,17 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
   clock.lap(out.network, "backbone+neck");
 
   const int64_t h = img.size(2), w = img.size(3);
+  // The frustum and the stereo geometry place pixel centres by the configured strides: they must be the necks'.
+  const int64_t ds = cfg_.view_transformer.downsample;
+  TORCH_CHECK(h * ds == image_h && w * ds == image_w, "SoloFusion: the image neck's ", h, " x ", w, " map is not 1/",
+              ds, " (model.solofusion.view_transformer.downsample) of the ", image_h, " x ", image_w, " image");
+  if (cfg_.stereo.enabled) {
+    const int64_t sd = cfg_.stereo.downsample;
+    TORCH_CHECK(out.stereo_features.size(2) * sd == image_h && out.stereo_features.size(3) * sd == image_w,
+                "SoloFusion: the stereo neck's ", out.stereo_features.size(2), " x ", out.stereo_features.size(3),
+                " map is not 1/", sd, " (model.solofusion.stereo.downsample) of the ", image_h, " x ", image_w,
+                " image");
+  }
   const auto vt = img_view_transformer->forward(img, ego2img, image_h, image_w);
   auto logits = vt.depth_logits;
   if (cfg_.stereo.enabled) {

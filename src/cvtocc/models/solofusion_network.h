@@ -65,9 +65,11 @@ struct SoloFusionHistory {
   std::string scene;                            ///< the scene the entries belong to
   int64_t frame_index = -1;                     ///< the newest entry's frame in its scene (-1: not known)
   bool empty() const { return bevs.empty(); }
-  /// Whether a frame continues this history: the same scene and, where both are known, the next frame.
+  /// Whether a frame continues this history: the same scene and, where both are known, a later frame (an epoch
+  /// that starts in the scene the last one ended in starts afresh; a gap in a scene's frame numbers does not, as
+  /// at test time, where only the scene is known).
   bool continued_by(const std::string& next_scene, int64_t next_frame = -1) const {
-    return !empty() && scene == next_scene && (frame_index < 0 || next_frame < 0 || next_frame == frame_index + 1);
+    return !empty() && scene == next_scene && (frame_index < 0 || next_frame < 0 || next_frame > frame_index);
   }
   void clear() { *this = SoloFusionHistory(); }
 };

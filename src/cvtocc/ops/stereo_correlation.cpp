@@ -59,6 +59,22 @@ void sample_point(const T* prev_m, T gx, T gy, const Dims& d, T* s) {
   }
 }
 
+// For current pixel (n, h, w) and hypothesis k: every earlier camera m that sees the point, its sample into s
+// (C values) and then use(s); returns how many cameras saw it.
+template <class T, class Use>
+int64_t for_each_view(const T* prev, const T* grid, const bool* valid, const Dims& d, int64_t n, int64_t k, int64_t h,
+                      int64_t w, T* s, Use&& use) {
+  int64_t count = 0;
+  for (int64_t m = 0; m < d.M; ++m) {
+    const int64_t i = (((m * d.N + n) * d.K + k) * d.H + h) * d.W + w;
+    if (!valid[i]) continue;
+    ++count;
+    sample_point(prev + m * d.Hp * d.Wp * d.C, grid[2 * i], grid[2 * i + 1], d, s);
+    use(static_cast<const T*>(s));
+  }
+  return count;
+}
+
 // cur (N, H, W, C) and prev (M, Hp, Wp, C) channels-last; out (N, G, K, H, W). Each (n, h) row is one thread's.
 template <class T>
 void forward_kernel(const T* cur, const T* prev, const T* grid, const bool* valid, T* out, const Dims& d) {
@@ -71,18 +87,13 @@ void forward_kernel(const T* cur, const T* prev, const T* grid, const bool* vali
         const T* c = cur + (nh * d.W + w) * d.C;
         for (int64_t k = 0; k < d.K; ++k) {
           for (auto& v : acc) v = 0;
-          int64_t count = 0;
-          for (int64_t m = 0; m < d.M; ++m) {
-            const int64_t i = (((m * d.N + n) * d.K + k) * d.H + h) * d.W + w;
-            if (!valid[i]) continue;
-            ++count;
-            sample_point(prev + m * d.Hp * d.Wp * d.C, grid[2 * i], grid[2 * i + 1], d, s.data());
+          const int64_t count = for_each_view(prev, grid, valid, d, n, k, h, w, s.data(), [&](const T* sm) {
             for (int64_t g = 0; g < d.G; ++g) {
               T dot = 0;
-              for (int64_t j = g * cg; j < (g + 1) * cg; ++j) dot += c[j] * s[static_cast<size_t>(j)];
+              for (int64_t j = g * cg; j < (g + 1) * cg; ++j) dot += c[j] * sm[j];
               acc[static_cast<size_t>(g)] += dot;
             }
-          }
+          });
           const T norm = count > 0 ? static_cast<T>(count) : T(1);
           for (int64_t g = 0; g < d.G; ++g) {
             out[(((n * d.G + g) * d.K + k) * d.H + h) * d.W + w] = acc[static_cast<size_t>(g)] / norm;
@@ -106,14 +117,9 @@ void backward_kernel(const T* prev, const T* grid, const bool* valid, const T* g
         for (int64_t c = 0; c < d.C; ++c) gc[c] = 0;
         for (int64_t k = 0; k < d.K; ++k) {
           for (auto& v : sum) v = 0;
-          int64_t count = 0;
-          for (int64_t m = 0; m < d.M; ++m) {
-            const int64_t i = (((m * d.N + n) * d.K + k) * d.H + h) * d.W + w;
-            if (!valid[i]) continue;
-            ++count;
-            sample_point(prev + m * d.Hp * d.Wp * d.C, grid[2 * i], grid[2 * i + 1], d, s.data());
-            for (int64_t c = 0; c < d.C; ++c) sum[static_cast<size_t>(c)] += s[static_cast<size_t>(c)];
-          }
+          const int64_t count = for_each_view(prev, grid, valid, d, n, k, h, w, s.data(), [&](const T* sm) {
+            for (int64_t c = 0; c < d.C; ++c) sum[static_cast<size_t>(c)] += sm[c];
+          });
           if (count == 0) continue;
           for (int64_t g = 0; g < d.G; ++g) {
             const T go = grad_out[(((n * d.G + g) * d.K + k) * d.H + h) * d.W + w] / static_cast<T>(count);
