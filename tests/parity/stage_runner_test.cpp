@@ -8,6 +8,7 @@
 
 #include "cvtocc/core/error.h"
 #include "cvtocc/synth/camera_rig.h"
+#include "../test_util.h"
 
 namespace cvtocc {
 namespace {
@@ -23,16 +24,6 @@ NamedTensors run(const ExperimentConfig& cfg, const std::string& stage, const Na
   StageRunOptions o;
   o.grad = grad;
   return run_stage(cfg, stage, in, "inputs.safetensors", {}, "", o);
-}
-
-template <class F>
-std::string test_message(F&& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return {};
 }
 
 torch::Tensor cameras() { return stack_ego2img(synth::make_rig(synth::RigKind::Waymo5, 160, 96)); }
@@ -85,8 +76,8 @@ TEST(StageRunner, SoloFusionStagesComposeToTheModel) {
   const auto logits = as_map(run(cfg, "head", {{"bev_fused", fused.at("bev_fused")}})).at("logits");
   EXPECT_TRUE(torch::allclose(logits, model.at("logits"), 1e-4, 1e-4));
   // The BEVFormer family's stages are refused by name.
-  EXPECT_NE(test_message([&] { run(cfg, "encoder", {}); }).find("not one of SOLOFusion's"), std::string::npos);
-  EXPECT_NE(test_message([&] { run(tiny(), "stereo_depth", {}); }).find("belongs to SOLOFusion"), std::string::npos);
+  EXPECT_NE(test::error_message([&] { run(cfg, "encoder", {}); }).find("not one of SOLOFusion's"), std::string::npos);
+  EXPECT_NE(test::error_message([&] { run(tiny(), "stereo_depth", {}); }).find("belongs to SOLOFusion"), std::string::npos);
 }
 
 TEST(StageRunner, TemporalFusionForEveryKind) {

@@ -1,7 +1,6 @@
 #include "cvtocc/models/stereo/short_term_stereo.h"
 
 #include <torch/nn/functional/pooling.h>
-#include <torch/nn/functional/vision.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
@@ -112,7 +111,7 @@ torch::Tensor ShortTermStereoImpl::forward(const torch::Tensor& mono_logits, con
                                            const torch::Tensor& prev_features, const torch::Tensor& prev_ego2img,
                                            const torch::Tensor& cur2prev, int64_t image_h, int64_t image_w) {
   namespace F = torch::nn::functional;
-  const int64_t N = mono_logits.size(0), D = mono_logits.size(1), h = mono_logits.size(2), w = mono_logits.size(3);
+  const int64_t D = mono_logits.size(1), h = mono_logits.size(2), w = mono_logits.size(3);
   const int64_t H = cur_features.size(2), W = cur_features.size(3);
   TORCH_CHECK(H % h == 0 && W % w == 0 && H / h == W / w,
               "ShortTermStereo: the stereo map ", H, " x ", W, " is not an integer refinement of the depth map ", h,
@@ -125,7 +124,6 @@ torch::Tensor ShortTermStereoImpl::forward(const torch::Tensor& mono_logits, con
   const auto corr = correlation(depths, cur_features, cur_ego2img, prev_features, prev_ego2img, cur2prev, image_h, image_w);
   const auto cost = similarity_net->forward(corr).squeeze(1);  // (N, k, H, W)
   const auto pooled = F::avg_pool2d(cost, F::AvgPool2dFuncOptions(r).stride(r));  // (N, k, h, w)
-  (void)N;
   return interpolate_onto_bins(pooled, bins.to(pooled.device()), D);
 }
 
