@@ -97,7 +97,28 @@ std::map<std::string, int64_t> layer_macs(OccupancyNetworkImpl& net, const Exper
     m["layer temporal_net.layer3"] = convs(*tn.layer3);
     m["layer temporal_net.conv_back"] = convs(*tn.conv_back);
   }
+  // The encoder's layers are alike: each a share of the stage's count; the decoder's range holds the predicter.
+  const auto stages = net.macs_per_stage(H, W);
+  const auto stage = [&](const char* name) {
+    for (const auto& [n, macs] : stages)
+      if (n == name) return macs;
+    return int64_t{0};
+  };
+  const int64_t layers = cfg.model.encoder.num_layers;
+  for (int64_t i = 0; i < layers; ++i) m["layer encoder.layers." + std::to_string(i)] = stage("encoder") / layers;
+  m["layer decoder"] = stage("decoder");
   return m;
+}
+
+/// The per-layer table's rows in the forward's order (the names of layer_macs without "layer ").
+std::vector<std::string> layer_order(const ExperimentConfig& cfg) {
+  std::vector<std::string> order = {"img_backbone.stem", "img_backbone.layer1", "img_backbone.layer2",
+                                    "img_backbone.layer3", "img_backbone.layer4", "img_neck"};
+  for (int64_t i = 0; i < cfg.model.encoder.num_layers; ++i) order.push_back("encoder.layers." + std::to_string(i));
+  for (const char* n : {"temporal_net.conv_head", "temporal_net.layer1", "temporal_net.layer2", "temporal_net.layer3",
+                        "temporal_net.conv_back", "decoder"})
+    order.emplace_back(n);
+  return order;
 }
 
 }  // namespace
@@ -466,15 +487,9 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       std::vector<const OpTime*> layers;
       for (const auto& op : ops)
         if (op.name.rfind("layer ", 0) == 0) layers.push_back(&op);
-      const std::vector<std::string> order = {"stem", "layer1", "layer2", "layer3", "layer4", "img_neck",
-                                              "conv_head", "net.layer1", "net.layer2", "net.layer3", "conv_back"};
+      const auto order = layer_order(cfg);
       const auto rank = [&](const OpTime* op) {
-        for (size_t i = 0; i < order.size(); ++i)
-          if (op->name.size() >= order[i].size() &&
-              op->name.compare(op->name.size() - order[i].size(), order[i].size(), order[i]) == 0 &&
-              (op->name.find("temporal_net") != std::string::npos) == (i >= 6))
-            return i;
-        return order.size();
+        return static_cast<size_t>(std::find(order.begin(), order.end(), op->name.substr(6)) - order.begin());
       };
       std::stable_sort(layers.begin(), layers.end(), [&](const OpTime* a, const OpTime* b) { return rank(a) < rank(b); });
       for (const OpTime* p : layers) {

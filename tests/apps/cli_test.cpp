@@ -267,8 +267,8 @@ TEST(Cli, BenchModelProfileListsEveryLayerWithItsArithmetic) {
   ASSERT_NE(table, std::string::npos) << r.out;
   size_t previous = table;
   for (const char* name : {"img_backbone.stem", "img_backbone.layer1", "img_backbone.layer4", "img_neck",
-                           "temporal_net.conv_head", "temporal_net.layer1", "temporal_net.layer3",
-                           "temporal_net.conv_back"}) {
+                           "encoder.layers.0", "encoder.layers.1", "temporal_net.conv_head", "temporal_net.layer1",
+                           "temporal_net.layer3", "temporal_net.conv_back", "decoder"}) {
     const auto at = r.out.find(std::string("  ") + name + " ", table);
     ASSERT_NE(at, std::string::npos) << name << "\n" << r.out;
     EXPECT_GT(at, previous) << name << ": not in the forward's order";

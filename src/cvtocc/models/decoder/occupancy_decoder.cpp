@@ -1,5 +1,6 @@
 #include "cvtocc/models/decoder/occupancy_decoder.h"
 
+#include <ATen/record_function.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/linear.h>
 
@@ -90,6 +91,7 @@ OccupancyDecoderImpl::OccupancyDecoderImpl(int64_t E, int64_t Z, int64_t num_cla
 torch::Tensor OccupancyDecoderImpl::forward(const torch::Tensor& bev, int64_t H, int64_t W) {
   const int64_t E = bev.size(1);
   torch::Tensor voxels;  // (W, H, Z, F)
+  RECORD_USER_SCOPE("layer decoder");  // a named range for the op profiler: the decoder and the predicter
   if (conv_decoder) {
     const auto x = bev.view({H, W, E}).permute({2, 0, 1}).unsqueeze(0);  // (1, E, H, W)
     const auto y = conv_decoder(x);                                      // (1, F·Z, H, W), k = c·Z + z

@@ -1,5 +1,6 @@
 #include "cvtocc/models/encoder/bev_encoder.h"
 
+#include <ATen/record_function.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/dropout.h>
 #include <torch/nn/modules/linear.h>
@@ -129,7 +130,10 @@ BEVEncoderImpl::BEVEncoderImpl(const EncoderConfig& cfg, int64_t num_cams, bool 
 
 torch::Tensor BEVEncoderImpl::forward(const torch::Tensor& bev_query, const EncoderInputs& in) {
   auto q = bev_query;
-  for (const auto& layer : *layers) q = layer->as<BEVEncoderLayerImpl>()->forward(q, in);
+  for (size_t i = 0; i < layers->size(); ++i) {
+    RECORD_USER_SCOPE("layer encoder.layers." + std::to_string(i));  // a named range for the op profiler
+    q = layers[i]->as<BEVEncoderLayerImpl>()->forward(q, in);
+  }
   return q;
 }
 
