@@ -1,7 +1,5 @@
 #include "cvtocc/models/solofusion_network.h"
 
-#include <numeric>
-
 #include <torch/nn/functional/normalization.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/batchnorm.h>
@@ -98,7 +96,7 @@ SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const 
 
 torch::Tensor SoloFusionNetworkImpl::frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w) {
   const auto e = ego2img.to(torch::kCPU, torch::kFloat64);
-  if (!cells_.defined() || cells_.device() != device() || cells_.size(2) != h || cells_.size(3) != w || !cells_ego2img_.defined() ||
+  if (!cells_.defined() || cells_.device() != device() || cells_.size(2) != h || cells_.size(3) != w ||
       cells_ego2img_.sizes() != e.sizes() || !torch::equal(cells_ego2img_, e)) {
     cells_ = img_view_transformer->frustum_cells(e, h, w).to(device());
     cells_ego2img_ = e.clone();

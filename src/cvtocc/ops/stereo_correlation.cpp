@@ -173,12 +173,12 @@ class StereoCorrelationFunction : public torch::autograd::Function<StereoCorrela
 
 torch::Tensor stereo_correlation(const torch::Tensor& cur, const torch::Tensor& prev, const torch::Tensor& grid,
                                  const torch::Tensor& valid, int64_t groups) {
-  check_inputs(cur, prev, grid, valid, groups);
   TORCH_CHECK(!prev.requires_grad() && !grid.requires_grad(),
               "stereo_correlation: differentiable in cur only (the earlier features and the grid are detached)");
   if (dispatch_op("stereo_correlation", cur.device()) == OpPath::Reference) {
-    return stereo_correlation_reference(cur, prev, grid, valid, groups);
+    return stereo_correlation_reference(cur, prev, grid, valid, groups);  // it checks its inputs
   }
+  check_inputs(cur, prev, grid, valid, groups);
   return StereoCorrelationFunction::apply(cur, prev, grid, valid, groups);
 }
 

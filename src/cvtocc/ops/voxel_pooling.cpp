@@ -148,10 +148,10 @@ class VoxelPoolingFunction : public torch::autograd::Function<VoxelPoolingFuncti
 
 torch::Tensor voxel_pooling(const torch::Tensor& depth, const torch::Tensor& features, const torch::Tensor& voxel_index,
                             int64_t num_voxels) {
-  check_inputs(depth, features, voxel_index, num_voxels);
   if (dispatch_op("voxel_pooling", depth.device()) == OpPath::Reference) {
-    return voxel_pooling_reference(depth, features, voxel_index, num_voxels);
+    return voxel_pooling_reference(depth, features, voxel_index, num_voxels);  // it checks its inputs
   }
+  check_inputs(depth, features, voxel_index, num_voxels);
   return VoxelPoolingFunction::apply(depth, features, voxel_index, num_voxels);
 }
 
@@ -159,12 +159,11 @@ torch::Tensor voxel_pooling_reference(const torch::Tensor& depth, const torch::T
                                       const torch::Tensor& voxel_index, int64_t num_voxels) {
   check_inputs(depth, features, voxel_index, num_voxels);
   const int64_t C = features.size(3);
-  // (N, D, H, W, 1) · (N, 1, H, W, C): every frustum point's weighted feature, then summed per voxel.
-  const auto points = (depth.unsqueeze(-1) * features.unsqueeze(1)).reshape({-1, C});
-  const auto index = voxel_index.reshape({-1});
-  // Points outside the grid add an exact zero to voxel 0 (no data-dependent shapes: runs on any device).
-  const auto inside = (index >= 0).unsqueeze(1).to(points.scalar_type());
-  return torch::zeros({num_voxels, C}, points.options()).index_add(0, index.clamp_min(0), points * inside);
+  // Points outside the grid get weight 0 and add an exact zero to voxel 0 (no data-dependent shapes: runs on any
+  // device); then (N, D, H, W, 1) · (N, 1, H, W, C): every frustum point's weighted feature, summed per voxel.
+  const auto weight = depth * (voxel_index >= 0).to(depth.scalar_type());
+  const auto points = (weight.unsqueeze(-1) * features.unsqueeze(1)).reshape({-1, C});
+  return torch::zeros({num_voxels, C}, points.options()).index_add(0, voxel_index.reshape({-1}).clamp_min(0), points);
 }
 
 }  // namespace cvtocc::ops

@@ -189,8 +189,6 @@ void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, con
     out.emplace_back("depth", o.depth);
     if (o.stereo_features.defined()) out.emplace_back("stereo_features", o.stereo_features);
     out.emplace_back("logits", o.network.logits);
-  } else if (stage == "loss") {
-    throw input_error(source, ": internal: the loss stage runs for every network alike");
   }
 }
 }  // namespace

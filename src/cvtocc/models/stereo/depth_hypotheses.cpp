@@ -10,7 +10,7 @@ torch::Tensor sample_depth_hypotheses(const torch::Tensor& prob, int64_t k, doub
               k);
   TORCH_CHECK(sigma_bins > 0, "sample_depth_hypotheses: sigma must be positive, got ", sigma_bins);
   torch::NoGradGuard no_grad;  // the hypotheses are indices: nothing to differentiate
-  auto p = prob.detach().to(torch::kFloat64).clone();
+  auto p = prob.to(torch::kFloat64);  // a new tensor for float32 input; never written in place
   const int64_t D = p.size(1);
   const auto bins = torch::arange(D, p.options()).view({1, D, 1, 1});
   std::vector<torch::Tensor> drawn;

@@ -5,6 +5,7 @@
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
 
+#include "cvtocc/geometry/camera.h"
 #include "cvtocc/models/stereo/depth_hypotheses.h"
 #include "cvtocc/ops/stereo_correlation.h"
 
@@ -43,9 +44,9 @@ StereoSampling stereo_sampling(const torch::Tensor& depths, const torch::Tensor&
                                      torch::inverse(cur_ego2img.to(torch::kCPU, torch::kFloat64)));  // (N, 4, 4)
   const auto q = torch::einsum("nij,nkhwj->nkhwi", {to_prev, img});
   const auto z = q.select(-1, 2);
-  const auto zs = z.clamp_min(1e-5);
+  const auto zs = z.clamp_min(kMinProjectionDepth);
   const auto px = q.select(-1, 0) / zs, py = q.select(-1, 1) / zs;
-  const auto valid = (z > 1e-5) & (px >= 0) & (px < static_cast<double>(image_w)) & (py >= 0) &
+  const auto valid = (z > kMinProjectionDepth) & (px >= 0) & (px < static_cast<double>(image_w)) & (py >= 0) &
                      (py < static_cast<double>(image_h));
   const auto gx = px * (2.0 / static_cast<double>(image_w)) - 1.0, gy = py * (2.0 / static_cast<double>(image_h)) - 1.0;
   // Points behind the camera are sent far outside (zeros), whatever their projection.
