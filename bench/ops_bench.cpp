@@ -127,6 +127,29 @@ BENCHMARK(DeformConv<true, false>)->Name("DeformConv/reference")->Unit(benchmark
 BENCHMARK(DeformConv<false, true>)->Name("DeformConv/op+backward")->Unit(benchmark::kMillisecond);
 BENCHMARK(DeformConv<true, true>)->Name("DeformConv/reference+backward")->Unit(benchmark::kMillisecond);
 
+// ResNet-101-DCN's layer3 deformable conv at the paper's input (5 cameras, 256 -> 256 at 40 x 60, 3 x 3), no
+// gradient, as the inference paths run it: the NCHW op (columns by channel, the backbone's layout converted
+// around it) against the channels-last op (columns by position, output channels-last). GFLOP/s of the GEMM.
+//   ./build/bench/ops_bench --benchmark_filter=DeformConvPaper
+template <bool ChannelsLast>
+void DeformConvPaper(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(11);
+  auto input = torch::randn({5, 256, 40, 60}).contiguous(at::MemoryFormat::ChannelsLast);
+  const auto offset = torch::randn({5, 18, 40, 60}), mask = torch::sigmoid(torch::randn({5, 9, 40, 60}));
+  const auto weight = torch::randn({256, 256, 3, 3}) * 0.02, bias = torch::randn({256});
+  for (auto _ : state) {
+    auto y = ChannelsLast ? ops::modulated_deform_conv2d(input, offset, mask, weight, bias)
+                          : ops::modulated_deform_conv2d(input.contiguous(), offset, mask, weight, bias)
+                                .contiguous(at::MemoryFormat::ChannelsLast);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * 5 * 256 * 256 * 9 * 40 * 60 / 1e9,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(DeformConvPaper<false>)->Name("DeformConvPaper/nchw")->Unit(benchmark::kMillisecond);
+BENCHMARK(DeformConvPaper<true>)->Name("DeformConvPaper/channels_last")->Unit(benchmark::kMillisecond);
+
 // The LSS view transformer's voxel pooling (SOLOFusion, spec §3.12). Args {N, D, H, W, C, voxels}: the paper's
 // 5 cameras × 112 depth bins × 40 × 60 feature pixels of 80 channels into 200 × 200 × 1 voxels, and the tiny
 // configs' 5 × 28 × 6 × 10 × 32 into 50 × 50. The voxel of each point is drawn at random, 60 % inside the grid
@@ -228,6 +251,33 @@ BENCHMARK(LayoutConv3d<false>)->Name("Layout/conv3d_ncdhw")->Args({128, 128})->A
     ->Unit(benchmark::kMillisecond);
 BENCHMARK(LayoutConv3d<true>)->Name("Layout/conv3d_channels_last")->Args({128, 128})->Args({16, 128})
     ->Unit(benchmark::kMillisecond);
+
+// conv_head's convolution of one cost-volume block at paper scale (4 scales x 16 channels = 64 -> 16, 3x3x3, on
+// 16 x 200 x 200), as ops::cost_volume_conv runs it per block: oneDNN's conv3d against the depth-slice form
+// (ops::conv3d_depth_slices: one conv2d 64 -> 48 over the 16 slices, then the shifted sum).
+template <int Variant>
+void LayoutHeadBlock(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(7);
+  const int64_t c = 64, o = 16, v = 16 * 200 * 200;
+  const auto x = torch::randn({1, c, 16, 200, 200}), weight = torch::randn({o, c, 3, 3, 3}) * 0.02;
+  const auto w2 = weight.permute({2, 0, 1, 3, 4}).reshape({3 * o, c, 3, 3});
+  for (auto _ : state) {
+    torch::Tensor y;
+    if (Variant == 0) y = torch::conv3d(x, weight, {}, 1, 1);
+    if (Variant == 1) y = ops::conv3d_depth_slices(x, weight, {}, {1, 1, 1});
+    if (Variant == 2) {
+      const auto slices = x[0].permute({1, 0, 2, 3}).contiguous(at::MemoryFormat::ChannelsLast);
+      const auto partial = torch::conv2d(slices, w2, {}, 1, 1).contiguous();
+      y = ops::depth_shift_sum(partial, 1, 16, 3, o, 1, 16);
+    }
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * o * c * 27 * v / 1e9, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(LayoutHeadBlock<0>)->Name("Layout/head_block_conv3d")->Unit(benchmark::kMillisecond);
+BENCHMARK(LayoutHeadBlock<1>)->Name("Layout/head_block_depth_slices")->Unit(benchmark::kMillisecond);
+BENCHMARK(LayoutHeadBlock<2>)->Name("Layout/head_block_depth_slices_channels_last")->Unit(benchmark::kMillisecond);
 
 template <bool Matmul>
 void LayoutPointwise3d(benchmark::State& state) {

@@ -89,6 +89,43 @@ TEST(ModulatedDeformConv, BackwardAgreesWithFiniteDifferences) {
   }
 }
 
+// Inference on a channels-last input takes its own path (columns by position, output channels-last): the same
+// values as the grid_sample reference and as the NCHW path, with and without bias, for every stride and dilation.
+TEST(ModulatedDeformConv, ChannelsLastInferenceMatchesTheReference) {
+  torch::NoGradGuard no_grad;
+  for (const DeformConvOptions opts : {DeformConvOptions{1, 1, 1}, DeformConvOptions{2, 1, 1}, DeformConvOptions{1, 2, 2}}) {
+    for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+      for (const bool with_bias : {true, false}) {
+        auto c = random_case(dtype, 8, opts);
+        torch::manual_seed(9);
+        c.x = torch::randn({2, 19, 9, 11}, c.x.options());  // more channels than the vector width
+        c.weight = torch::randn({7, 19, 3, 3}, c.x.options());
+        const auto bias = with_bias ? torch::randn({7}, c.x.options()) : torch::Tensor();
+        const auto x_cl = c.x.contiguous(at::MemoryFormat::ChannelsLast);
+        const auto fast = modulated_deform_conv2d(x_cl, c.offset, c.mask, c.weight, bias, opts);
+        const auto nchw = modulated_deform_conv2d(c.x, c.offset, c.mask, c.weight, bias, opts);
+        const auto ref = modulated_deform_conv2d_reference(c.x, c.offset, c.mask, c.weight, bias, opts);
+        ASSERT_EQ(fast.sizes(), ref.sizes());
+        EXPECT_TRUE(fast.is_contiguous(at::MemoryFormat::ChannelsLast));
+        EXPECT_TRUE(nchw.is_contiguous());
+        const double scale = ref.abs().max().item<double>(), tol = dtype == torch::kFloat64 ? 1e-12 : 1e-6;
+        EXPECT_LT((fast - ref).abs().max().item<double>(), tol * scale) << "stride " << opts.stride;
+        EXPECT_LT((fast - nchw).abs().max().item<double>(), tol * scale) << "stride " << opts.stride;
+      }
+    }
+  }
+}
+
+// With a gradient recorded a channels-last input goes through the differentiable NCHW path.
+TEST(ModulatedDeformConv, ChannelsLastWithGradientKeepsTheBackward) {
+  const auto c = random_case(torch::kFloat64, 10, {});
+  auto x = c.x.contiguous(at::MemoryFormat::ChannelsLast).requires_grad_();
+  auto y = c.x.clone().requires_grad_();
+  modulated_deform_conv2d(x, c.offset, c.mask, c.weight, c.bias).pow(2).sum().backward();
+  modulated_deform_conv2d_reference(y, c.offset, c.mask, c.weight, c.bias).pow(2).sum().backward();
+  EXPECT_LT((x.grad() - y.grad()).abs().max().item<double>(), 1e-9);
+}
+
 TEST(ModulatedDeformConv, RejectsMismatchedShapes) {
   const auto c = random_case(torch::kFloat32, 6, {});
   EXPECT_THROW(modulated_deform_conv2d(c.x, c.offset.narrow(1, 0, 16), c.mask, c.weight, c.bias), c10::Error);

@@ -5,6 +5,7 @@
 #include <torch/autograd.h>
 #include <torch/nn/functional.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -77,6 +78,47 @@ void im2col_kernel(const T* in, const T* offset, const T* mask, T* col, const Ge
             if (t.ok[q]) v += t.w[q] * x[t.idx[q]];
           out[l] = m[l] * v;
         }
+      }
+    }
+  });
+}
+
+// The inference path's columns, for a channels-last input (N, H, W, C in memory): one row per output position
+// (n, l) and column k·C + c, so that a position's kernel point reads each bilinear corner as one contiguous run
+// of C channels and the GEMM's output (N·L, C_out) is the channels-last output itself. Each element is the same
+// arithmetic as im2col_kernel's (the corners summed in order, then the mask; w0·x0 for 0 + w0·x0).
+template <class T>
+void im2col_channels_last_kernel(const T* in, const T* offset, const T* mask, T* col, const Geometry& g,
+                                 int64_t begin, int64_t end) {
+  const int64_t K = g.K(), L = g.L(), C = g.C;
+  col -= begin * K * C;  // col holds the rows [begin, end)
+  at::parallel_for(begin, end, 16, [&](int64_t a, int64_t b) {
+    for (int64_t nl = a; nl < b; ++nl) {
+      const int64_t n = nl / L, l = nl % L;
+      const T* off = offset + n * 2 * K * L;
+      const T* m = mask + n * K * L;
+      const T* x = in + n * g.H * g.W * C;
+      for (int64_t k = 0; k < K; ++k) {
+        T y, xx;
+        tap_position(g, off, k, l, y, xx);
+        const BilinearTaps<T> t(y, xx, g.H, g.W);
+        T* __restrict__ out = col + (nl * K + k) * C;
+        const T mk = m[k * L + l];
+        if (t.ok[0] && t.ok[1] && t.ok[2] && t.ok[3]) {  // inside the image: one pass over the channels
+          const T *__restrict__ c0 = x + t.idx[0] * C, *__restrict__ c1 = x + t.idx[1] * C;
+          const T *__restrict__ c2 = x + t.idx[2] * C, *__restrict__ c3 = x + t.idx[3] * C;
+          const T w0 = t.w[0], w1 = t.w[1], w2 = t.w[2], w3 = t.w[3];
+          for (int64_t c = 0; c < C; ++c) out[c] = mk * (w0 * c0[c] + w1 * c1[c] + w2 * c2[c] + w3 * c3[c]);
+          continue;
+        }
+        std::fill(out, out + C, T(0));
+        for (int q = 0; q < 4; ++q) {
+          if (!t.ok[q]) continue;
+          const T w = t.w[q];
+          const T* __restrict__ corner = x + t.idx[q] * C;
+          for (int64_t c = 0; c < C; ++c) out[c] += w * corner[c];
+        }
+        for (int64_t c = 0; c < C; ++c) out[c] = mk * out[c];
       }
     }
   });
@@ -179,6 +221,38 @@ torch::Tensor columns_to_output(const torch::Tensor& col, const torch::Tensor& w
   return out.view({N, weight.size(0), Ho, Wo});
 }
 
+/// Inference on a channels-last input: columns by position (im2col_channels_last_kernel), one GEMM against the
+/// weight reordered to (C_out, kh, kw, C), the output channels-last. No autograd node: only without a gradient.
+torch::Tensor channels_last_forward(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
+                                    const torch::Tensor& weight, const torch::Tensor& bias, const Geometry& g) {
+  const auto x = input.contiguous(at::MemoryFormat::ChannelsLast), o = offset.contiguous(), m = mask.contiguous();
+  const int64_t rows = g.N * g.L(), row_elems = g.K() * g.C, c_out = weight.size(0);
+  // The columns a block of positions at a time, so that the GEMM reads them from the cache they were written to.
+  const int64_t block = std::max<int64_t>(64, (int64_t{16} << 20) / (row_elems * x.element_size()));
+  auto col = torch::empty({std::min(block, rows), row_elems}, x.options());
+  const auto w = weight.permute({0, 2, 3, 1}).reshape({c_out, -1}).t();  // (K·C, C_out)
+  auto out = torch::empty({rows, c_out}, x.options());
+  for (int64_t r = 0; r < rows; r += block) {
+    const int64_t n = std::min(block, rows - r);
+    auto cols = col.narrow(0, 0, n);
+    AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "deform_im2col_channels_last", [&] {
+      im2col_channels_last_kernel<scalar_t>(x.data_ptr<scalar_t>(), o.data_ptr<scalar_t>(), m.data_ptr<scalar_t>(),
+                                            cols.data_ptr<scalar_t>(), g, r, r + n);
+    });
+    auto dst = out.narrow(0, r, n);
+    if (bias.defined()) {
+      torch::addmm_out(dst, bias, cols, w);
+    } else {
+      torch::mm_out(dst, cols, w);
+    }
+  }
+  return out.view({g.N, g.Ho, g.Wo, c_out}).permute({0, 3, 1, 2});
+}
+
+bool channels_last_input(const torch::Tensor& input) {
+  return input.is_contiguous(at::MemoryFormat::ChannelsLast) && !input.is_contiguous();
+}
+
 }  // namespace
 
 torch::Tensor modulated_deform_im2col(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
@@ -198,8 +272,12 @@ torch::Tensor modulated_deform_conv2d(const torch::Tensor& input, const torch::T
   if (dispatch_op("modulated_deform_conv2d", input.device()) == OpPath::Reference) {
     return modulated_deform_conv2d_reference(input, offset, mask, weight, bias, opts);
   }
-  const auto col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
   const Geometry g = geometry_of(input, weight.size(2), weight.size(3), opts);
+  if (!torch::GradMode::is_enabled() && channels_last_input(input) && input.device().is_cpu()) {
+    check(input, offset, mask, g);
+    return channels_last_forward(input, offset, mask, weight, bias, g);
+  }
+  const auto col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
   return columns_to_output(col, weight, bias, g.N, g.Ho, g.Wo);
 }
 

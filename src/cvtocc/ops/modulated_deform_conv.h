@@ -11,6 +11,9 @@
 // coordinates (pixel centres on integers), zero outside the image, and multiplies it by the mask.
 // modulated_deform_conv2d is im2col by a direct kernel (custom backward) followed by a GEMM;
 // modulated_deform_conv2d_reference builds the same columns with grid_sample, as the reference.
+// Without a gradient and on a channels-last CPU input (the backbone's layout in inference) it builds its columns
+// by output position instead, each bilinear corner a contiguous run of channels, and returns a channels-last
+// output straight from the GEMM (the same values up to the GEMM's summation order).
 #pragma once
 
 #include <torch/types.h>
