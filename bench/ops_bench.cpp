@@ -6,6 +6,7 @@
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
+#include "cvtocc/core/large_tensor.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/geometry/rigid_transform.h"
 #include "cvtocc/ops/conv3d_depth_slices.h"
@@ -226,9 +227,9 @@ void LayoutConv2d(benchmark::State& state) {
 }
 // ResNet-101 at 640 x 960: layer1's 3x3 (64 -> 64) and 1x1 (256 -> 64) at 160 x 240, layer3's 1x1 (1024 -> 256) at 40 x 60.
 BENCHMARK(LayoutConv2d<false>)->Name("Layout/conv2d_nchw")->Args({64, 64, 3, 160, 240})->Args({256, 64, 1, 160, 240})
-    ->Args({1024, 256, 1, 40, 60})->Unit(benchmark::kMillisecond);
+    ->Args({1024, 256, 1, 40, 60})->Args({256, 256, 3, 200, 200})->Unit(benchmark::kMillisecond);
 BENCHMARK(LayoutConv2d<true>)->Name("Layout/conv2d_channels_last")->Args({64, 64, 3, 160, 240})
-    ->Args({256, 64, 1, 160, 240})->Args({1024, 256, 1, 40, 60})->Unit(benchmark::kMillisecond);
+    ->Args({256, 64, 1, 160, 240})->Args({1024, 256, 1, 40, 60})->Args({256, 256, 3, 200, 200})->Unit(benchmark::kMillisecond);
 
 template <bool ChannelsLast>
 void LayoutConv3d(benchmark::State& state) {
@@ -306,6 +307,7 @@ int main(int argc, char** argv) {
   // And the CLI's heap setting: without it every output tensor above glibc's mmap threshold is fresh pages from
   // the system, whose page faults on this VM cost more than a memory-bound layer itself.
   cvtocc::keep_freed_memory_in_heap();
+  cvtocc::install_large_block_allocator();
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

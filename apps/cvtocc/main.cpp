@@ -11,6 +11,7 @@
 #include "cli_common.h"
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/large_tensor.h"
 #include "cvtocc/core/log.h"
 #include "cvtocc/core/runtime.h"
 
@@ -68,8 +69,19 @@ int run(int argc, char** argv) {
   app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
       ->capture_default_str();
 
+  int64_t block_cache_mib = LargeBlockAllocatorOptions{}.cache_bytes >> 20;
+  app.add_option("--cpu-block-cache", block_cache_mib,
+                 "MiB of freed CPU blocks of 32 MiB and more kept for reuse, on huge pages (core/large_tensor.h); 0 = "
+                 "LibTorch's own allocator for every tensor, as before")
+      ->check(cli::non_negative());
+
   // Global state is set up before any subcommand callback runs.
-  app.parse_complete_callback([&globals]() {
+  app.parse_complete_callback([&globals, &block_cache_mib]() {
+    if (block_cache_mib > 0) {
+      LargeBlockAllocatorOptions o;
+      o.cache_bytes = block_cache_mib << 20;
+      install_large_block_allocator(o);
+    }
     init_logging(globals.log_level);
     set_num_threads(globals.threads);
     torch::manual_seed(globals.seed);
