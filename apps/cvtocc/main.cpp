@@ -66,14 +66,13 @@ int run(int argc, char** argv) {
   app.add_option("--device", globals.device,
                  "where train, eval, infer, bench and run-module compute: cpu | cuda | cuda:N | auto (CUDA when the "
                  "build and the machine have it)");
-  app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
-      ->capture_default_str();
-
   int64_t block_cache_mib = LargeBlockAllocatorOptions{}.cache_bytes >> 20;
   app.add_option("--cpu-block-cache", block_cache_mib,
                  "MiB of freed CPU blocks of 32 MiB and more kept for reuse, on huge pages (core/large_tensor.h); 0 = "
                  "LibTorch's own allocator for every tensor, as before")
-      ->check(cli::non_negative());
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 20));
+  app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
+      ->capture_default_str();
 
   // Global state is set up before any subcommand callback runs.
   app.parse_complete_callback([&globals, &block_cache_mib]() {

@@ -67,12 +67,12 @@ int64_t count_equal(const torch::Tensor& t, float v) {
 }
 
 TEST(LargeBlockAllocator, InstallsOnce) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   EXPECT_FALSE(install_large_block_allocator());
 }
 
 TEST(LargeBlockAllocator, ServesLargeTensorsAndReusesFreedBlocks) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   release_cached_large_blocks();
   const auto before = large_block_allocator_stats();
   auto t = floats_of(40);
@@ -100,7 +100,7 @@ TEST(LargeBlockAllocator, ServesLargeTensorsAndReusesFreedBlocks) {
 
 // LibTorch's raw interface (raw_allocate / raw_deallocate, used by some kernels) for large and small blocks.
 TEST(LargeBlockAllocator, RawAllocateAndDeallocate) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   release_cached_large_blocks();
   auto* a = c10::GetAllocator(c10::DeviceType::CPU);
   ASSERT_NE(a->raw_deleter(), nullptr);
@@ -117,7 +117,7 @@ TEST(LargeBlockAllocator, RawAllocateAndDeallocate) {
 }
 
 TEST(LargeBlockAllocator, SmallTensorsAreNotItsOwn) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   const auto before = large_block_allocator_stats();
   auto t = torch::ones({4 * kMiB / 4});
   EXPECT_EQ(t.sum().item<float>(), static_cast<float>(kMiB));
@@ -127,7 +127,7 @@ TEST(LargeBlockAllocator, SmallTensorsAreNotItsOwn) {
 }
 
 TEST(LargeBlockAllocator, CacheStaysWithinItsCapOldestOut) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   release_cached_large_blocks();
   const auto before = large_block_allocator_stats();
   // Five blocks of different sizes (no reuse between them), 40 + 42 + 44 + 46 + 48 MiB freed in turn: the cap of
@@ -149,7 +149,7 @@ TEST(LargeBlockAllocator, CacheStaysWithinItsCapOldestOut) {
 }
 
 TEST(LargeBlockAllocator, ManyThreadsAllocateAndFree) {
-  ensure_allocator();
+  ASSERT_NO_FATAL_FAILURE(ensure_allocator());
   const auto before = large_block_allocator_stats();
   std::vector<std::thread> threads;
   std::vector<int> bad(4, 0);
@@ -164,7 +164,10 @@ TEST(LargeBlockAllocator, ManyThreadsAllocateAndFree) {
   }
   for (auto& t : threads) t.join();
   for (int b : bad) EXPECT_EQ(b, 0);
-  EXPECT_EQ(large_block_allocator_stats().live_bytes, before.live_bytes);
+  const auto after = large_block_allocator_stats();
+  EXPECT_EQ(after.live_bytes, before.live_bytes);
+  EXPECT_EQ((after.maps - before.maps) + (after.reuses - before.reuses), 40);  // every request served once
+  EXPECT_LE(after.cached_bytes, 160 * kMiB);
 }
 #endif
 

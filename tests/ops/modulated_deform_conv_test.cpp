@@ -3,6 +3,9 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <array>
+#include <vector>
+
 namespace cvtocc::ops {
 namespace {
 
@@ -113,6 +116,25 @@ TEST(ModulatedDeformConv, ChannelsLastInferenceMatchesTheReference) {
         EXPECT_LT((fast - nchw).abs().max().item<double>(), tol * scale) << "stride " << opts.stride;
       }
     }
+  }
+}
+
+// More output positions than one block of columns (16 MiB: 7,281 rows of 64 channels x 9 taps in float32), so
+// the blocks, the reused column buffer and a partial last block all run; and a non-square kernel (3 x 2).
+TEST(ModulatedDeformConv, ChannelsLastInferenceOverSeveralBlocksAndNonSquareKernels) {
+  torch::NoGradGuard no_grad;
+  for (const auto& [kh, kw, c, h, w] : std::vector<std::array<int64_t, 5>>{{3, 3, 64, 64, 64}, {3, 2, 5, 9, 11}}) {
+    torch::manual_seed(12);
+    const DeformConvOptions opts{1, 1, 1};
+    const int64_t ho = h + 2 - (kh - 1), wo = w + 2 - (kw - 1), K = kh * kw;
+    const auto x = torch::randn({2, c, h, w});
+    const auto offset = torch::randn({2, 2 * K, ho, wo}) * 1.5, mask = torch::sigmoid(torch::randn({2, K, ho, wo}));
+    const auto weight = torch::randn({6, c, kh, kw}) * 0.1, bias = torch::randn({6});
+    const auto fast = modulated_deform_conv2d(x.contiguous(at::MemoryFormat::ChannelsLast), offset, mask, weight, bias, opts);
+    const auto ref = modulated_deform_conv2d_reference(x, offset, mask, weight, bias, opts);
+    ASSERT_EQ(fast.sizes(), ref.sizes());
+    EXPECT_TRUE(fast.is_contiguous(at::MemoryFormat::ChannelsLast));
+    EXPECT_LT((fast - ref).abs().max().item<double>(), 1e-5 * ref.abs().max().item<double>()) << kh << "x" << kw;
   }
 }
 

@@ -85,14 +85,18 @@ class LargeBlockAllocator final : public c10::Allocator {
     if (static_cast<int64_t>(n) < options_.min_bytes) return fallback_->allocate(n);
     const size_t length = huge_page_length(static_cast<int64_t>(n));
     char* data = take_cached(length);
-    if (data == nullptr) {
+    const bool mapped = data == nullptr;
+    if (mapped) {
       data = map_huge_aligned(length);
+      if (data == nullptr) {  // the system refuses: give the cache's blocks of other sizes back and try once more
+        release_cache();
+        data = map_huge_aligned(length);
+      }
       TORCH_CHECK(data != nullptr, "cvtocc large-block allocator: cannot map ", n, " bytes (out of memory?)");
-      std::lock_guard<std::mutex> lock(mutex_);
-      ++stats_.maps;
     }
     {
       std::lock_guard<std::mutex> lock(mutex_);
+      if (mapped) ++stats_.maps;
       live_[data] = length;
       stats_.live_bytes += static_cast<int64_t>(length);
     }
@@ -203,9 +207,17 @@ bool install_large_block_allocator(const LargeBlockAllocatorOptions& options) {
               "install_large_block_allocator: min_bytes must be at least 2 MiB and cache_bytes non-negative");
   std::lock_guard<std::mutex> lock(g_install_mutex);
   if (g_large_block_allocator != nullptr) return false;
+  c10::Allocator* current = c10::GetAllocator(c10::DeviceType::CPU);
+  // Pointers raw_allocate handed out may be the replaced allocator's: its raw deleter must exist to free them.
+  if (current == nullptr || current->raw_deleter() == nullptr) return false;
   // Static lifetime, as LibTorch requires of an allocator: never deleted.
-  g_large_block_allocator = new LargeBlockAllocator(c10::GetAllocator(c10::DeviceType::CPU), options);
-  c10::SetAllocator(c10::DeviceType::CPU, g_large_block_allocator, /*priority=*/1);
+  auto* allocator = new LargeBlockAllocator(current, options);
+  g_large_block_allocator = allocator;
+  c10::SetAllocator(c10::DeviceType::CPU, allocator, /*priority=*/1);
+  if (c10::GetAllocator(c10::DeviceType::CPU) != allocator) {  // an allocator of higher priority stays
+    g_large_block_allocator = nullptr;
+    return false;
+  }
   return true;
 #else
   (void)options;

@@ -12,9 +12,9 @@
 // `min_bytes` (default 32 MiB: glibc's largest mmap threshold, above which every malloc is a fresh mapping whose
 // pages the kernel faults in and zeroes one by one, each time; at paper scale TemporalNet's 328 MB activations
 // paid that on every layer). Such blocks are mapped 2 MiB-aligned with MADV_HUGEPAGE and, when freed, kept in a
-// cache of at most `cache_bytes` (oldest out first) from which a request of the same rounded size is served
-// without any fault. Smaller blocks go to the allocator it replaced. Memory contents are not touched: the same
-// bits as before, only the cost of getting memory changes.
+// cache of at most `cache_bytes` (default 256 MiB; oldest out first) from which a request of the same rounded
+// size is served without any fault. Smaller blocks go to the allocator it replaced. Memory contents are not
+// touched: the same bits as before, only the cost of getting memory changes.
 #pragma once
 
 #include <cstdint>
@@ -35,7 +35,7 @@ bool large_tensor_uses_own_mapping(int64_t bytes);
 
 struct LargeBlockAllocatorOptions {
   int64_t min_bytes = int64_t{32} << 20;   ///< requests from this size on are the allocator's own
-  int64_t cache_bytes = int64_t{1} << 30;  ///< freed blocks kept for reuse, at most this many bytes
+  int64_t cache_bytes = int64_t{256} << 20;  ///< freed blocks kept for reuse, at most this many bytes
 };
 
 /// Counters of the allocator since it was installed.
@@ -47,8 +47,8 @@ struct LargeBlockAllocatorStats {
   int64_t cached_bytes = 0;  ///< bytes in freed blocks kept for reuse
 };
 
-/// Makes the large-block allocator LibTorch's CPU allocator (Linux; elsewhere, or when called again, it does
-/// nothing and returns false). Call it before any large tensor exists; tensors allocated before keep their own
+/// Makes the large-block allocator LibTorch's CPU allocator and returns true (Linux; elsewhere, when called
+/// again, or when LibTorch keeps another allocator of higher priority, it does nothing and returns false). Call it before any large tensor exists; tensors allocated before keep their own
 /// allocator's deleter. The options cannot change once installed.
 bool install_large_block_allocator(const LargeBlockAllocatorOptions& options = {});
 

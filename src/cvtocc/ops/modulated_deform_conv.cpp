@@ -91,7 +91,7 @@ template <class T>
 void im2col_channels_last_kernel(const T* in, const T* offset, const T* mask, T* col, const Geometry& g,
                                  int64_t begin, int64_t end) {
   const int64_t K = g.K(), L = g.L(), C = g.C;
-  col -= begin * K * C;  // col holds the rows [begin, end)
+  // col holds the rows [begin, end).
   at::parallel_for(begin, end, 16, [&](int64_t a, int64_t b) {
     for (int64_t nl = a; nl < b; ++nl) {
       const int64_t n = nl / L, l = nl % L;
@@ -102,7 +102,7 @@ void im2col_channels_last_kernel(const T* in, const T* offset, const T* mask, T*
         T y, xx;
         tap_position(g, off, k, l, y, xx);
         const BilinearTaps<T> t(y, xx, g.H, g.W);
-        T* __restrict__ out = col + (nl * K + k) * C;
+        T* __restrict__ out = col + ((nl - begin) * K + k) * C;
         const T mk = m[k * L + l];
         if (t.ok[0] && t.ok[1] && t.ok[2] && t.ok[3]) {  // inside the image: one pass over the channels
           const T *__restrict__ c0 = x + t.idx[0] * C, *__restrict__ c1 = x + t.idx[1] * C;
@@ -227,6 +227,7 @@ torch::Tensor channels_last_forward(const torch::Tensor& input, const torch::Ten
                                     const torch::Tensor& weight, const torch::Tensor& bias, const Geometry& g) {
   const auto x = input.contiguous(at::MemoryFormat::ChannelsLast), o = offset.contiguous(), m = mask.contiguous();
   const int64_t rows = g.N * g.L(), row_elems = g.K() * g.C, c_out = weight.size(0);
+  TORCH_CHECK(row_elems > 0, "modulated_deform_conv2d: empty kernel or no input channels: weight ", weight.sizes());
   // The columns a block of positions at a time, so that the GEMM reads them from the cache they were written to.
   const int64_t block = std::max<int64_t>(64, (int64_t{16} << 20) / (row_elems * x.element_size()));
   auto col = torch::empty({std::min(block, rows), row_elems}, x.options());
