@@ -30,7 +30,13 @@
 namespace cvtocc::ops {
 
 struct CostVolumeConvOptions {
-  int64_t block_bytes = int64_t{192} << 20;  ///< samples per block at most (one scale of one frame at least)
+  /// Samples per block at most (one scale of one frame at least). 48 MiB is one scale of a paper-scale frame
+  /// (41 MB): with the large-block allocator the smallest blocks are the fastest in inference and hold the fused
+  /// head under 0.5 GB (`bench cost-volume --preset paper --parts fused-head --block-mib N`, docs/performance.md).
+  int64_t block_bytes = kInferenceBlockBytes;
+  static constexpr int64_t kInferenceBlockBytes = int64_t{48} << 20;
+  /// What CostVolumeFusion uses where a gradient is recorded (paper-scale training; measured at this size).
+  static constexpr int64_t kTrainingBlockBytes = int64_t{192} << 20;
   /// How each block is convolved: through conv3d_depth_slices (small volumes, where oneDNN's 3-D convolution is
   /// slow) or torch::conv3d; `fused_depth_sum` as in conv3d_depth_slices.
   bool depth_slices = false;

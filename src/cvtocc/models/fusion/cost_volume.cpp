@@ -108,6 +108,8 @@ FusionOutput CostVolumeFusionImpl::forward_fused(const std::vector<torch::Tensor
   TORCH_CHECK((*head.stride())[0] == 1 && (*head.dilation())[0] == 1 && resnet->conv_head->conv->weight.size(2) == 3,
               "CostVolumeFusion: the fused head needs conv_head with stride 1, dilation 1 and a 3x3x3 kernel");
   ops::CostVolumeConvOptions o;
+  // Training recomputes every block in the backward: it keeps the block size its figures were measured with.
+  if (torch::GradMode::is_enabled()) o.block_bytes = ops::CostVolumeConvOptions::kTrainingBlockBytes;
   o.depth_slices = resnet->conv_head->uses_depth_slices(frames[0].size(1) * frames[0].size(2) * frames[0].size(3));
   o.fused_depth_sum = resnet->conv_head->fused_depth_sum();
   const auto logits = resnet->forward_with_head([&](const torch::Tensor& weight, const torch::Tensor& bias) {
