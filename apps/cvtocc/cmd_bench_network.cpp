@@ -12,6 +12,7 @@
 #include "cli_common.h"
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/device.h"
+#include "cvtocc/core/large_tensor.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/geometry/line_of_sight.h"
 #include "cvtocc/models/occupancy_network.h"
@@ -477,6 +478,13 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     std::printf("  peak memory: %.1f MiB above start (model and inputs %.1f MiB)\n", mib(peak), mib(model_bytes));
     j["peak_bytes"] = peak;
     j["model_and_inputs_bytes"] = model_bytes;
+    if (large_block_allocator_installed()) {
+      // The cached blocks are resident, so they count in the peak (--cpu-block-cache sets their bound).
+      const auto a = large_block_allocator_stats();
+      std::printf("  CPU block allocator (--cpu-block-cache): %lld blocks mapped, %lld requests served from the cache, "
+                  "%.1f MiB cached at the end\n", (long long)a.maps, (long long)a.reuses, mib(a.cached_bytes));
+      j["block_allocator"] = {{"maps", a.maps}, {"reuses", a.reuses}, {"cached_bytes", a.cached_bytes}};
+    }
     if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
     if (!ops.empty() && !streams) {
       // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
