@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <cstring>
 #include <deque>
+#include <iterator>
 #include <mutex>
 #include <unordered_map>
 #include <vector>
@@ -48,8 +49,8 @@ char* map_huge_aligned(size_t keep) {
   return data;
 }
 
-/// The large-block allocator (see the header). One mutex guards the cache and the counters; mapping, unmapping
-/// and the fallback allocator run outside it.
+/// The large-block allocator (see the header). One mutex guards the cache, the live blocks and the counters;
+/// mapping, unmapping and the fallback allocator run outside it.
 class LargeBlockAllocator final : public c10::Allocator {
  public:
   LargeBlockAllocator(c10::Allocator* fallback, LargeBlockAllocatorOptions options)
@@ -61,6 +62,9 @@ class LargeBlockAllocator final : public c10::Allocator {
   c10::DataPtr allocate(size_t n) const { return const_cast<LargeBlockAllocator*>(this)->allocate_block(n); }
   c10::DataPtr allocate(size_t n) { return allocate_block(n); }
   void copy_data(void* dest, const void* src, std::size_t count) const { std::memcpy(dest, src, count); }
+  c10::DeleterFnPtr raw_deleter() const { return &LargeBlockAllocator::raw_free; }
+
+  c10::Allocator* fallback() const { return fallback_; }
 
   LargeBlockAllocatorStats stats() {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -68,19 +72,40 @@ class LargeBlockAllocator final : public c10::Allocator {
   }
 
   void release_cache() {
-    std::vector<std::pair<char*, size_t>> out;
+    std::deque<Block> out;
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      for (const auto& [data, length] : order_) out.emplace_back(data, length);
-      order_.clear();
-      free_.clear();
+      out.swap(cache_);
       stats_.cached_bytes = 0;
       stats_.unmaps += static_cast<int64_t>(out.size());
     }
-    for (const auto& [data, length] : out) munmap(data, length);
+    for (const Block& b : out) munmap(b.data, b.length);
+  }
+
+  /// Gives `ptr` back when it is one of this allocator's blocks; false otherwise.
+  bool release_if_own(void* ptr) {
+    size_t length = 0;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      auto it = live_.find(static_cast<char*>(ptr));
+      if (it == live_.end()) return false;
+      length = it->second;
+      live_.erase(it);
+    }
+    give_back({static_cast<char*>(ptr), length});
+    return true;
   }
 
  private:
+  struct Block {
+    char* data;
+    size_t length;
+  };
+
+  /// The one deleter of every pointer this allocator hands out, its own blocks and the fallback's (raw_allocate
+  /// may return either): a block it does not know is the fallback's.
+  static void raw_free(void* ptr);
+
   c10::DataPtr allocate_block(size_t n) {
     if (static_cast<int64_t>(n) < options_.min_bytes) return fallback_->allocate(n);
     const size_t length = huge_page_length(static_cast<int64_t>(n));
@@ -104,85 +129,47 @@ class LargeBlockAllocator final : public c10::Allocator {
     return {data, data, &LargeBlockAllocator::raw_free, c10::Device(c10::DeviceType::CPU)};
   }
 
+  /// The most recently freed cached block of exactly `length` bytes, taken out of the cache, or nullptr.
   char* take_cached(size_t length) {
     std::lock_guard<std::mutex> lock(mutex_);
-    auto it = free_.find(length);
-    if (it == free_.end() || it->second.empty()) return nullptr;
-    char* data = it->second.back();
-    it->second.pop_back();
-    for (auto o = order_.begin(); o != order_.end(); ++o) {
-      if (o->first == data) {
-        order_.erase(o);
-        break;
-      }
+    for (auto b = cache_.rbegin(); b != cache_.rend(); ++b) {
+      if (b->length != length) continue;
+      char* data = b->data;
+      cache_.erase(std::next(b).base());
+      ++stats_.reuses;
+      stats_.cached_bytes -= static_cast<int64_t>(length);
+      return data;
     }
-    ++stats_.reuses;
-    stats_.cached_bytes -= static_cast<int64_t>(length);
-    return data;
+    return nullptr;
   }
 
-  /// The one deleter of every pointer this allocator hands out, its own blocks and the fallback's (raw_allocate
-  /// may return either): a block it does not know is the fallback's.
-  static void raw_free(void* ptr);
-
- public:
-  c10::DeleterFnPtr raw_deleter() const { return &LargeBlockAllocator::raw_free; }
-
-  /// Gives `ptr` back when it is one of this allocator's blocks; false otherwise.
-  bool release_if_own(void* ptr) {
-    size_t length = 0;
+  void give_back(Block block) {
+    std::vector<Block> out;
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      auto it = live_.find(static_cast<char*>(ptr));
-      if (it == live_.end()) return false;
-      length = it->second;
-      live_.erase(it);
-    }
-    give_back(static_cast<char*>(ptr), length);
-    return true;
-  }
-
-  c10::Allocator* fallback() const { return fallback_; }
-
- private:
-
-  void give_back(char* data, size_t length) {
-    std::vector<std::pair<char*, size_t>> out;
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stats_.live_bytes -= static_cast<int64_t>(length);
-      if (static_cast<int64_t>(length) > options_.cache_bytes) {
-        out.emplace_back(data, length);
+      const auto length = static_cast<int64_t>(block.length);
+      stats_.live_bytes -= length;
+      if (length > options_.cache_bytes) {
+        out.push_back(block);
       } else {
-        // Oldest out first until the block fits.
-        while (stats_.cached_bytes + static_cast<int64_t>(length) > options_.cache_bytes && !order_.empty()) {
-          const auto oldest = order_.front();
-          order_.pop_front();
-          auto& bin = free_[oldest.second];
-          for (auto b = bin.begin(); b != bin.end(); ++b) {
-            if (*b == oldest.first) {
-              bin.erase(b);
-              break;
-            }
-          }
-          stats_.cached_bytes -= static_cast<int64_t>(oldest.second);
-          out.push_back(oldest);
+        while (stats_.cached_bytes + length > options_.cache_bytes) {  // oldest out first until the block fits
+          out.push_back(cache_.front());
+          stats_.cached_bytes -= static_cast<int64_t>(cache_.front().length);
+          cache_.pop_front();
         }
-        free_[length].push_back(data);
-        order_.emplace_back(data, length);
-        stats_.cached_bytes += static_cast<int64_t>(length);
+        cache_.push_back(block);
+        stats_.cached_bytes += length;
       }
       stats_.unmaps += static_cast<int64_t>(out.size());
     }
-    for (const auto& [p, len] : out) munmap(p, len);
+    for (const Block& b : out) munmap(b.data, b.length);
   }
 
   c10::Allocator* fallback_;
   const LargeBlockAllocatorOptions options_;
   std::mutex mutex_;
-  std::unordered_map<char*, size_t> live_;                // blocks held by tensors, with their lengths
-  std::unordered_map<size_t, std::vector<char*>> free_;  // cached blocks by length
-  std::deque<std::pair<char*, size_t>> order_;           // cached blocks, oldest first
+  std::unordered_map<char*, size_t> live_;  // blocks held by tensors, with their lengths
+  std::deque<Block> cache_;                 // freed blocks kept for reuse, oldest first
   LargeBlockAllocatorStats stats_;
 };
 
