@@ -103,7 +103,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
   cmd->add_option("-d,--data", opts->data,
                   "dataset folder; default: a synthetic one of 3 scenes (2 train) of --frames frames, made for the run");
   cmd->add_option("--preset", opts->preset, "synthetic preset of the generated dataset; default: tiny")
-      ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
+      ->check(CLI::IsMember({"tiny", "experiment", "parallax", "waymo", "nuscenes"}));
   cmd->add_option("--steps", opts->steps, "timed steps after the warm-up; default: 12")->check(positive());
   cmd->add_option("--warmup", opts->warmup, "untimed steps first; default: 2")->check(non_negative());
   cmd->add_option("--profile", opts->profile,

@@ -14,6 +14,7 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
     bool save_predictions = false;
     bool no_rayiou = false;
     std::vector<double> decision_sweep;
+    std::string history;
     RankOptions ranks;
   };
   auto opts = std::make_shared<Options>();
@@ -34,6 +35,11 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
                   "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
                   "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
       ->delimiter(',');
+  cmd->add_option("--history", opts->history,
+                  "with --ckpt, the history the model sees (eval.history): frames (the protocol) | copies (the current "
+                  "frame in every slot) | shuffled (another scene's frames, this scene's poses) | none (no history); "
+                  "default: the config's, frames")
+      ->check(CLI::IsMember({"frames", "copies", "shuffled", "none"}));
   opts->ranks.add_to(cmd, "with --ckpt, stream the split's scenes");
   cmd->callback([opts, &globals]() {
     RankSetup ranks = setup_ranks(globals, opts->ranks, "eval");
@@ -46,6 +52,12 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
     }
     ExperimentConfig cfg = opts->config.resolve();
     if (opts->no_rayiou) cfg.eval.ray_iou.enabled = false;
+    if (!opts->history.empty()) {
+      if (opts->ckpt.empty()) throw usage_error("eval --history: needs --ckpt (prediction files have no history)");
+      for (const auto& [name, value] : history_ablation_names()) {
+        if (opts->history == name) cfg.eval.history = value;
+      }
+    }
     EvalOptions e;
     e.data = opts->data;
     e.out = opts->out;

@@ -3,8 +3,10 @@
 //   experiment report GRID [--tier T] [--update FILE]   tables, claims and charts from the run records
 //   experiment refresh GRID [--tier T]                   re-derive finished records from their runs' reports
 //   experiment parallax --config C --preset P            the parallax budget of a temporal configuration
+#include <algorithm>
 #include <cstdio>
 #include <iostream>
+#include <set>
 
 #include "cli_common.h"
 #include "cvtocc/core/atomic_file.h"
@@ -47,6 +49,12 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     run->add_flag("--dry-run", opts->runner.dry_run, "list the runs and their state; default: run them");
     run->add_flag("--rerun-changed", opts->runner.rerun_changed,
                   "replace records whose config, seed or world changed; default: stop with an error");
+    run->add_option("--ablations", opts->runner.ablations,
+                    "history ablations every temporal run is also evaluated under (eval --history), comma-separated; "
+                    "'' for none; finished records lacking one take it where their run kept its weights; default: "
+                    "copies,shuffled,none")
+        ->delimiter(',')
+        ->check(CLI::IsMember({"copies", "shuffled", "none", ""}));
     run->add_option("--abort-after-step", opts->runner.abort_after_step,
                     "testing: kill the first training after this step, as a crash would; default: 0 (never)");
     run->callback([opts, &globals]() {
@@ -55,11 +63,16 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
       o.cvtocc = current_executable();
       o.threads = globals.threads;
       o.device = globals.device;
+      o.ablations.erase(std::remove(o.ablations.begin(), o.ablations.end(), std::string()), o.ablations.end());
       const auto s = experiments::run_grid(grid, o);
       const std::string work = o.dry_run ? std::to_string(s.planned - s.skipped) + " to run"
                                          : std::to_string(s.ran) + " run now (" + std::to_string(s.resumed) + " resumed)";
       std::printf("%s tier %s: %d runs, %d already done, %s; records in %s\n", grid.name.c_str(), o.tier.c_str(),
                   s.planned, s.skipped, work.c_str(), experiments::records_dir(grid, o).string().c_str());
+      if (!o.dry_run && !o.ablations.empty()) {
+        std::printf("history ablations: %d runs evaluated under them now; %d finished temporal records lack them and "
+                    "kept no weights here\n", s.ablated, s.no_weights);
+      }
     });
   }
   {
@@ -79,8 +92,18 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     rep->callback([opts]() {
       const auto grid = experiments::load_grid_spec(opts->grid);
       grid.tier(opts->runner.tier);
-      const auto records = experiments::read_run_records(
-          experiments::records_dir(grid, opts->runner) / opts->runner.tier);
+      auto records = experiments::read_run_records(experiments::records_dir(grid, opts->runner) / opts->runner.tier);
+      // A claim across worlds reads the other grid's records of the same tier from that grid's own folder.
+      std::set<std::string> others;
+      for (const auto& c : grid.claims) {
+        for (const auto& t : c.terms) {
+          if (t.grid_file.empty() || !others.insert(t.grid_file.string()).second) continue;
+          const auto other = experiments::load_grid_spec(t.grid_file);
+          const auto more = experiments::read_run_records(
+              experiments::records_dir(other, experiments::RunnerOptions{}) / opts->runner.tier);
+          records.insert(records.end(), more.begin(), more.end());
+        }
+      }
       experiments::ReportOptions ro;
       ro.tier = opts->runner.tier;
       ro.charts_dir = opts->charts;
@@ -138,8 +161,8 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     auto opts = std::make_shared<Options>();
     auto* par = cmd->add_subcommand("parallax", "feature cells the line-of-sight sweep spans in the oldest history frame");
     opts->config.add_to(par, true);
-    par->add_option("--preset", opts->preset, "synthetic rig and image size: tiny | experiment | waymo")
-        ->check(CLI::IsMember({"tiny", "experiment", "waymo"}));
+    par->add_option("--preset", opts->preset, "synthetic rig and image size: tiny | experiment | parallax | waymo")
+        ->check(CLI::IsMember({"tiny", "experiment", "parallax", "waymo"}));
     par->add_option("--ranges", opts->ranges, "voxel ranges abeam, metres")->delimiter(',');
     par->add_option("--speeds", opts->speeds, "ego speeds, m/s")->delimiter(',');
     par->callback([opts]() {

@@ -21,17 +21,17 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand("synth", "generate a synthetic Occ3D-Waymo-style dataset (images, labels, masks)");
   cmd->add_option("--preset", opts->preset,
-                  "tiny (demo data) | experiment (the world of docs/results.md) | waymo (paper scale) | nuscenes "
-                  "(6-camera 360° rig)")
-      ->check(CLI::IsMember({"tiny", "experiment", "waymo", "nuscenes"}));
+                  "tiny (demo data) | experiment (the world of docs/results.md) | parallax (floating objects: depth "
+                  "from motion, docs/results.md §4) | waymo (paper scale) | nuscenes (6-camera 360° rig)")
+      ->check(CLI::IsMember({"tiny", "experiment", "parallax", "waymo", "nuscenes"}));
   cmd->add_option("--out,-o", opts->out, "dataset folder to write")->required();
-  cmd->add_option("--scenes", opts->scenes, "number of scenes; default (or 0): the preset's (tiny 32, experiment 32, waymo 4)")
+  cmd->add_option("--scenes", opts->scenes, "number of scenes; default (or 0): the preset's (tiny 32, experiment and parallax 32, waymo 4)")
       ->check(non_negative());
-  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default (or 0): the preset's (40; experiment 80)")
+  cmd->add_option("--frames", opts->frames, "frames per scene at 10 Hz; default (or 0): the preset's (40; experiment and parallax 80)")
       ->check(non_negative());
   cmd->add_option("--val-scenes", opts->val_scenes,
-                  "the last N scenes are val; default: the preset's with its own scene count (tiny 8, experiment 8, others a "
-                  "third), a third of the scenes with any other --scenes")
+                  "the last N scenes are val; default: the preset's with its own scene count (tiny 8, experiment and parallax 8, "
+                  "others a third), a third of the scenes with any other --scenes")
       ->check(non_negative());
   cmd->add_flag("--preview", opts->preview, "also write preview/<scene>_<frame>.png for every frame; default: off");
   cmd->add_flag("--force", opts->force, "replace an existing non-empty output folder; default: refuse");

@@ -317,6 +317,101 @@ tables:
   EXPECT_EQ(md.find("POLE volume"), std::string::npos) << md;
 }
 
+// A record's history_ablations become metrics on reading: each ablation's own (history:<a>:<m>) and the drop
+// run by run (reliance:<a>:<m> = the protocol's metric minus the ablation's); a skipped ablation gives none.
+TEST(RunRecord, HistoryAblationsGiveTheirMetricsAndTheDropsRunByRun) {
+  const auto dir = test::temp_dir();
+  nlohmann::json rec = {{"schema", kRunRecordSchema}, {"grid", "g"}, {"tier", "full"}, {"cell", "a"}, {"seed", 1},
+                        {"fingerprint", "f"}, {"metrics", {{"miou", 20.0}, {"occupied_iou", 40.0}}},
+                        {"history_ablations",
+                         {{"copies", {{"metrics", {{"miou", 18.5}, {"occupied_iou", 41.0}}}}},
+                          {"shuffled", {{"skipped", "the evaluation split has 1 scene"}}},
+                          {"none", {{"metrics", {{"miou", nullptr}, {"occupied_iou", 30.0}}}}}}}};
+  write(dir / "r.json", rec.dump());
+  const RunRecord r = read_run_record(dir / "r.json");
+  EXPECT_DOUBLE_EQ(r.metrics.at("history:copies:miou"), 18.5);
+  EXPECT_DOUBLE_EQ(r.metrics.at("reliance:copies:miou"), 1.5);
+  EXPECT_DOUBLE_EQ(r.metrics.at("reliance:copies:occupied_iou"), -1.0);
+  EXPECT_DOUBLE_EQ(r.metrics.at("reliance:none:occupied_iou"), 10.0);
+  EXPECT_TRUE(std::isnan(r.metrics.at("reliance:none:miou")));
+  EXPECT_EQ(r.metrics.count("history:shuffled:miou"), 0u);
+  EXPECT_TRUE(is_known_metric("reliance:copies:miou"));
+  EXPECT_TRUE(is_known_metric("history:shuffled:rayiou@2"));
+  EXPECT_TRUE(is_known_metric("reliance:none:class:ROAD"));
+  EXPECT_FALSE(is_known_metric("reliance:mirror:miou"));
+  EXPECT_FALSE(is_known_metric("reliance:copies:accuracy"));
+  EXPECT_FALSE(is_known_metric("reliance:copies:reliance:copies:miou"));
+  EXPECT_FALSE(is_known_metric("history:copies"));
+}
+
+// The reliance table: the metric with the protocol's history, under each ablation, and the paired drops with
+// their spread over seeds; a claim on a drop takes the sd of the per-run drops (not the two cells' spreads).
+TEST(ResultsReport, RelianceTableShowsTheDropsWithTheirSpread) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1, 2]}}
+cells:
+  a: {label: Method A, config: c.yaml}
+tables:
+  r: {title: Reliance, kind: reliance, cells: [a]}
+claims:
+  - {text: a leans on its history, table: r, terms: [[1, a, "reliance:copies:miou"]]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  EXPECT_EQ(g.table("r").kind, TableKind::Reliance);
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 3; ++k) {
+    RunRecord r = record("a", k, 20 + 2.0 * k);            // 20, 22, 24: sd 2
+    r.metrics["history:copies:miou"] = 19 + 2.0 * k;       // the drop is 1 in every run: sd 0
+    r.metrics["reliance:copies:miou"] = 1.0 + 0.1 * k;     // 1.0, 1.1, 1.2: mean 1.1, sd 0.1
+    recs.push_back(r);
+  }
+  ReportOptions o;
+  o.tier = "full";
+  o.charts_dir = dir / "charts";
+  const std::string md = results_markdown(g, recs, o);
+  EXPECT_NE(md.find("| Method | runs | mIoU | mIoU, copies | mIoU, shuffled | mIoU, none | mIoU − copies |"),
+            std::string::npos) << md;
+  EXPECT_NE(md.find("| Method A | 3 | 22.00 ± 2.00 | 21.00 ± 2.00 | – | – | 1.10 ± 0.10 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| a leans on its history | r | 1.10 | 0.20 | 3 | **reproduced** |"), std::string::npos) << md;
+  EXPECT_TRUE(fs::exists(dir / "charts" / "g_full_r.png"));
+}
+
+// A claim across worlds: a term's fourth element names another grid file, whose records (the same tier) count
+// for that term only, by that grid's name.
+TEST(Aggregate, ClaimAcrossGridsTakesEachTermFromItsGrid) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "other.yaml", "name: other\ntiers: {full: {seeds: [0, 1]}}\ncells: {a: {config: c.yaml}, b: {config: c.yaml}}\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1]}}
+cells: {a: {config: c.yaml}, b: {config: c.yaml}}
+claims:
+  - {text: "a's gain is larger here", terms: [[1, a, miou], [-1, b, miou], [-1, a, miou, other.yaml], [1, b, miou, other.yaml]]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  ASSERT_EQ(g.claims[0].terms.size(), 4u);
+  EXPECT_EQ(g.claims[0].terms[2].grid, "other");
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 2; ++k) {
+    recs.push_back(record("a", k, 30 + k));  // here: a − b = 10
+    recs.push_back(record("b", k, 20 + k));
+    RunRecord oa = record("a", k, 22 + k), ob = record("b", k, 20 + k);  // there: a − b = 2
+    oa.grid = ob.grid = "other";
+    recs.push_back(oa);
+    recs.push_back(ob);
+  }
+  const ClaimResult r = evaluate_claim(g.claims[0], recs, "g");
+  EXPECT_DOUBLE_EQ(r.value, 8.0);
+  EXPECT_NEAR(r.pooled_std, std::sqrt(0.5), 1e-12);  // four groups of two runs, each sd sqrt(0.5)
+  EXPECT_EQ(r.verdict, Verdict::Reproduced);
+  write(dir / "bad.yaml", "name: g\ntiers: {full: {seeds: [0]}}\ncells: {a: {config: c.yaml}}\n"
+                          "claims: [{text: t, terms: [[1, zz, miou, other.yaml]]}]\n");
+  const auto msg = test::error_message([&] { load_grid_spec(dir / "bad.yaml"); });
+  EXPECT_NE(msg.find("has no cell 'zz'"), std::string::npos) << msg;
+}
+
 TEST(ResultsReport, GeneratedBlockIsReplacedOrAppended) {
   const auto dir = test::temp_dir();
   const auto f = dir / "results.md";

@@ -106,6 +106,22 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   }
   const auto& first = recs[0].cell == "single" ? recs[0] : recs[1];
   EXPECT_EQ(first.json["train"]["sessions"].size(), 2u);  // killed, then resumed
+  // The temporal run was also evaluated with its history ablated (shuffled needs a second val scene, and says
+  // so); the single-frame run has no history to ablate.
+  const auto& temporal = recs[0].cell == "warp" ? recs[0] : recs[1];
+  EXPECT_EQ(s.ablated, 1);
+  EXPECT_FALSE(first.json.contains("history_ablations"));
+  ASSERT_TRUE(temporal.json.contains("history_ablations"));
+  const auto& ablations = temporal.json["history_ablations"];
+  for (const char* a : {"copies", "none"}) {
+    ASSERT_TRUE(ablations.contains(a)) << a;
+    EXPECT_EQ(ablations[a]["history"]["ablation"], a);
+    EXPECT_TRUE(std::isfinite(temporal.metrics.at(std::string("reliance:") + a + ":miou"))) << a;
+    EXPECT_DOUBLE_EQ(temporal.metrics.at(std::string("reliance:") + a + ":miou"),
+                     temporal.metrics.at("miou") - temporal.metrics.at(std::string("history:") + a + ":miou"));
+    EXPECT_TRUE(fs::exists(temporal.json["run_dir"].get<std::string>() + "/eval_" + a + "/report.json")) << a;
+  }
+  EXPECT_EQ(ablations["shuffled"]["skipped"], "the evaluation split has 1 scene");
   // The resumed log holds each step once.
   EXPECT_EQ(first.json["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
 
@@ -118,6 +134,29 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   s = run_grid(g, o);
   EXPECT_EQ(s.skipped, 2);
   EXPECT_EQ(s.ran, 0);
+  EXPECT_EQ(s.ablated, 0);
+
+  // A finished record from before the ablations takes them from its run's final weights (the same numbers);
+  // one whose run kept no weights is counted and left as it is.
+  {
+    nlohmann::json bare = temporal.json;
+    bare.erase("history_ablations");
+    write(temporal.file, bare.dump(2));
+    s = run_grid(g, o);
+    EXPECT_EQ(s.ran, 0);
+    EXPECT_EQ(s.ablated, 1);
+    const auto redone = read_run_record(temporal.file).json["history_ablations"];
+    for (const char* a : {"copies", "none"}) EXPECT_EQ(redone[a]["metrics"], ablations[a]["metrics"]) << a;
+    write(temporal.file, bare.dump(2));
+    const fs::path weights = fs::path(temporal.json["run_dir"].get<std::string>()) / "train" / "model.safetensors";
+    fs::rename(weights, weights.string() + ".away");
+    s = run_grid(g, o);
+    EXPECT_EQ(s.ablated, 0);
+    EXPECT_EQ(s.no_weights, 1);
+    EXPECT_EQ(read_run_record(temporal.file).json, bare);
+    fs::rename(weights.string() + ".away", weights);
+    write(temporal.file, temporal.json.dump(2));
+  }
 
   // Records carry the confusion matrix and the prediction volume derived from it.
   for (const auto& r : recs) {

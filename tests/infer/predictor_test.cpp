@@ -74,6 +74,120 @@ TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
   }
 }
 
+// A donor scene's frame: other images at the same position (the poses are never used by the ablation).
+PredictorFrame donor_frame(int64_t t) {
+  auto f = frame(t, "donor");
+  torch::manual_seed(900 + t);
+  f.images = torch::rand({5, 3, 96, 160}) * 255;
+  f.ego2global[1][3] = 5.0;
+  return f;
+}
+
+// The test-time history ablations (eval.history) against the history built by hand for one forward pass each:
+// copies (every selected slot the current frame's BEV and pose; TSA's previous BEV the frame's own BEV encoded
+// without one), none (the first-frame rule at every frame: nothing is kept), shuffled (the donor frames' BEVs,
+// TSA's chain running through them, at this scene's poses). The network's own history source is left as it was.
+TEST(OccupancyPredictor, HistoryAblationsEqualAForwardWithTheHistoryByHand) {
+  for (auto kind : {FusionKind::CostVolume, FusionKind::TemporalSelfAttention, FusionKind::WarpConcat}) {
+    for (auto ablation : {HistoryAblation::Copies, HistoryAblation::None, HistoryAblation::Shuffled}) {
+      auto cfg = tiny_experiment(kind);
+      cfg.eval.history = ablation;
+      torch::manual_seed(0);
+      OccupancyNetwork net(cfg.model, cfg.grid);
+      net->eval();
+      OccupancyPredictor predictor(cfg, net);
+      EXPECT_EQ(predictor.needs_donor(), ablation == HistoryAblation::Shuffled);
+      torch::NoGradGuard no_grad;
+      std::vector<torch::Tensor> donor_bevs;
+      const std::string what =
+          std::string(enum_name(kind, fusion_kind_names())) + " " + enum_name(ablation, history_ablation_names());
+      for (int64_t t = 0; t < 6; ++t) {
+        const auto f = frame(t, "a"), d = donor_frame(t);
+        const auto out = predictor.push(f, ablation == HistoryAblation::Shuffled ? &d : nullptr);
+        std::vector<torch::Tensor> hist, poses;
+        int64_t real = 0;  // history frames the protocol would select
+        for (int64_t s : {4, 2}) {
+          if (s > t) continue;
+          ++real;
+          if (ablation == HistoryAblation::Shuffled) {
+            hist.push_back(donor_bevs[t - s]);
+            poses.push_back(frame(t - s, "a").ego2global);
+          }
+        }
+        if (ablation == HistoryAblation::Copies) {
+          const auto own = net->history_bev(f.images, f.ego2img, 96, 160);  // the frame's BEV without a previous one
+          for (int64_t i = 0; i < std::max<int64_t>(real, 1); ++i) {
+            hist.push_back(own);
+            poses.push_back(f.ego2global);
+          }
+        }
+        if (hist.empty()) {  // the first-frame rule: one zero BEV at the current pose
+          hist.push_back(torch::zeros({2500, 64}));
+          poses.push_back(f.ego2global);
+        }
+        poses.push_back(f.ego2global);
+        const auto h = torch::stack(hist), p = torch::stack(poses);
+        const auto ref = net->forward(f.images, f.ego2img, 96, 160, h, p);
+        if (ablation == HistoryAblation::Shuffled) donor_bevs.push_back(net->history_bev(d.images, d.ego2img, 96, 160, h, p));
+        EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << what << ", frame " << t;
+      }
+      EXPECT_EQ(predictor.history().size(), ablation == HistoryAblation::None ? 0 : 4) << what;
+      EXPECT_EQ(net->config().fusion.history_source, HistorySource::Frames) << what;
+    }
+  }
+}
+
+// Shuffled needs a donor frame for every frame; the single-frame model has no history to ablate.
+TEST(OccupancyPredictor, HistoryAblationsRefuseAMissingDonorAndSkipTheSingleFrameModel) {
+  auto cfg = tiny_experiment(FusionKind::CostVolume);
+  cfg.eval.history = HistoryAblation::Shuffled;
+  torch::manual_seed(0);
+  OccupancyNetwork net(cfg.model, cfg.grid);
+  OccupancyPredictor predictor(cfg, net);
+  EXPECT_THROW(predictor.push(frame(0, "a")), Error);
+  auto single = tiny_experiment(FusionKind::None);
+  single.eval.history = HistoryAblation::Shuffled;
+  OccupancyNetwork net1(single.model, single.grid);
+  OccupancyPredictor p1(single, net1);
+  EXPECT_FALSE(p1.needs_donor());
+  EXPECT_EQ(p1.history_ablation(), HistoryAblation::Frames);
+}
+
+// SOLOFusion: its first-frame rule is copies of the frame, so none and copies both give every frame as a first
+// frame; shuffled starts as the protocol does (copies at the first frame) and then fuses the donor's stream.
+TEST(OccupancyPredictor, SoloFusionHistoryAblations) {
+  ExperimentConfig cfg;
+  cfg.grid = testing::tiny_grid();
+  cfg.model = testing::tiny_solofusion_model();
+  torch::manual_seed(0);
+  OccupancyNetwork net(cfg.model, cfg.grid);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto run = [&](HistoryAblation a) {
+    auto c = cfg;
+    c.eval.history = a;
+    OccupancyPredictor p(c, net);
+    std::vector<torch::Tensor> logits;
+    for (int64_t t = 0; t < 3; ++t) {
+      const auto d = donor_frame(t);
+      logits.push_back(p.push(frame(t, "a"), a == HistoryAblation::Shuffled ? &d : nullptr).logits);
+    }
+    return logits;
+  };
+  const auto frames = run(HistoryAblation::Frames), copies = run(HistoryAblation::Copies),
+             none = run(HistoryAblation::None), shuffled = run(HistoryAblation::Shuffled);
+  OccupancyPredictor first(cfg, net);
+  for (int64_t t = 0; t < 3; ++t) {
+    first.reset();
+    const auto alone = first.push(frame(t, "a")).logits;
+    EXPECT_TRUE(torch::equal(copies[t], alone)) << t;
+    EXPECT_TRUE(torch::equal(none[t], alone)) << t;
+  }
+  EXPECT_TRUE(torch::equal(shuffled[0], frames[0]));
+  EXPECT_FALSE(torch::equal(shuffled[2], frames[2]));
+  EXPECT_FALSE(torch::equal(shuffled[2], copies[2]));
+}
+
 // The decision with per-class offsets (eval.logit_adjustment): the fused subtract-and-argmax equals the class
 // by class reference on random logits and offsets, in float32 and float64; no offsets is the plain argmax.
 TEST(DecideClasses, FastPathEqualsTheReferenceOnRandomLogits) {

@@ -4,6 +4,9 @@
 #include <torch/torch.h>
 
 #include "cvtocc/geometry/rigid_transform.h"
+#include "cvtocc/ops/cost_volume_sampling.h"
+#include "cvtocc/synth/occupancy_labels.h"
+#include "cvtocc/synth/scene_generator.h"
 
 namespace cvtocc {
 namespace {
@@ -96,6 +99,58 @@ TEST(CostVolume, UsesTheHistoryWhereItSeesTheVoxelAndNowhereElse) {
   const auto a = fusion->forward(other, near), b = fusion->forward(bev.detach(), near);
   EXPECT_FALSE(torch::equal(a.bev, b.bev));
   EXPECT_GT((a.refine_logits - b.refine_logits).abs().max().item<float>(), 1e-4f);
+}
+
+// The convention the whole temporal path rests on, end to end on a generated street: the labels of a frame one
+// second back, as a one-hot volume in the cost volume's layout ((C, Z, Y, X), as bev_to_volume lays a BEV out),
+// sampled by the op at the current frame's voxels (scale 1, inv(P_k) · P_t from the two ego2global poses), agree
+// with the current frame's labels on the static classes; the same volume without the warp agrees far less. A
+// transposed axis, an inverted pose or a flipped grid would fail it (the learnt models could not).
+TEST(CostVolume, WarpsAGeneratedStreetsPastLabelsOntoTheCurrentFrame) {
+  GridConfig g;
+  g.voxel_size = {1.6, 1.6, 0.8};  // the tiny and experiment grid: 50 x 50 x 8 over ±40 m
+  const VoxelGrid grid(g);
+  const std::vector<uint8_t> statics = {synth::kBuilding, synth::kVegetation, synth::kTreeTrunk, synth::kRoad,
+                                        synth::kWalkable};
+  for (auto profile : {synth::SpeedProfile::Urban, synth::SpeedProfile::Fast}) {
+    synth::SceneSpec spec;
+    spec.seed = 11;
+    spec.frames = 11;
+    spec.profile = profile;
+    const auto scene = synth::generate_scene(spec);
+    const auto one_hot = [&](int k) {  // (C, Z, Y, X) float32 of the static classes
+      const auto sem = synth::voxelize(scene.world.primitives_at(k / 10.0), scene.world.ground,
+                                       scene.ego2world[static_cast<size_t>(k)], grid);  // [X, Y, Z]
+      std::vector<torch::Tensor> channels;
+      for (uint8_t c : statics) channels.push_back((sem == c).to(torch::kFloat32).permute({2, 1, 0}));
+      return torch::stack(channels);
+    };
+    const auto past = one_hot(0), now = one_hot(10);
+    const auto rel = relative_transforms(
+        torch::stack({scene.ego2world[0].to_tensor(), scene.ego2world[10].to_tensor()}));
+    const auto sampled = ops::cost_volume_sample(torch::stack({past, now}), rel, {1.0}, grid, 2);
+    const int64_t C = static_cast<int64_t>(statics.size());
+    const auto warped = sampled.slice(0, 0, C);
+    // Scale 1 in the current frame: the voxels themselves (to float32 rounding of the normalised coordinates).
+    EXPECT_LT((sampled.slice(0, C, 2 * C) - now).abs().max().item<float>(), 1e-5f);
+    // Where the current voxel holds a static class and the warped past is decided (some class at >= 0.5).
+    const auto current = now.argmax(0);
+    const auto mask = (now.sum(0) > 0.5) & (std::get<0>(warped.max(0)) >= 0.5);
+    const auto agree = [&](const torch::Tensor& v) {
+      return (v.argmax(0) == current).masked_select(mask).to(torch::kFloat64).mean().item<double>();
+    };
+    // The pose the wrong way round (inv(P_t) · P_k): what a swapped convention would sample.
+    const auto inverted = torch::stack({torch::inverse(rel[0]), rel[1]});
+    const auto wrong = ops::cost_volume_sample(torch::stack({past, now}), inverted, {1.0}, grid, 2).slice(0, 0, C);
+    const double with_warp = agree(warped), without = agree(past), swapped = agree(wrong);
+    ASSERT_GT(mask.sum().item<int64_t>(), 2000);
+    const double travelled = (scene.ego2world[10].translation() - scene.ego2world[0].translation()).norm();
+    std::printf("warp check (%s, %.1f m in 1 s): agreement %.4f with the warp, %.4f without, %.4f inverted\n",
+                profile == synth::SpeedProfile::Fast ? "fast" : "urban", travelled, with_warp, without, swapped);
+    EXPECT_GT(with_warp, 0.95) << "travelled " << travelled << " m";
+    EXPECT_LT(without, with_warp - 0.05) << "travelled " << travelled << " m";
+    EXPECT_LT(swapped, with_warp - 0.05) << "travelled " << travelled << " m";
+  }
 }
 
 // Training's split (history sampled and convolved apart from the current frame) against the one cost volume:

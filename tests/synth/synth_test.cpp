@@ -1,5 +1,6 @@
 #include <ATen/Parallel.h>
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 
@@ -132,6 +133,94 @@ TEST(SceneGenerator, EgoPosesFollowThePlannedSpeeds) {
     net = (scene.ego2world.back().translation() - scene.ego2world.front().translation()).norm() / 30.0;
     if (profile == SpeedProfile::Fast) { EXPECT_GT(net, 1.0); }  // the paper's fast half: > 1 m per frame
     if (profile != SpeedProfile::Fast) { EXPECT_LT(net, 1.0); }
+  }
+}
+
+// The parallax world (docs/results.md §4): no primitive touches the ground or leaves the labelled band, there
+// is no traffic, the classes are the six of FloatingObjects, an object's size grows with its lateral distance
+// (its angular size does not: near and far objects have the same median size / distance) and so does its
+// texture scale; the world's other worlds are untouched (the same scene without the flag has buildings).
+TEST(SceneGenerator, ParallaxWorldFloatsObjectsOfDistanceFreeAngularSize) {
+  SceneSpec spec;
+  spec.seed = 5;
+  spec.frames = 40;
+  spec.floating_world = true;
+  const auto scene = generate_scene(spec);
+  EXPECT_TRUE(scene.world.agents.empty());
+  ASSERT_GT(scene.world.statics.size(), 100u);
+  const std::set<uint8_t> allowed = {kVehicle, kBuilding, kVegetation, kTreeTrunk, kConstructionCone, kGeneralObject};
+  std::vector<double> near_ratio, far_ratio, texture_per_metre;
+  const Street& main = scene.world.streets[0];
+  for (const auto& p : scene.world.statics) {
+    EXPECT_GE(p.z_min(), spec.floating.low - 1e-9);
+    EXPECT_LE(p.z_max(), spec.floating.high + 1e-9);
+    EXPECT_TRUE(allowed.count(p.cls)) << int(p.cls);
+    // Lateral distance from the ego's lane: the nearest street sample's offset.
+    double best = 1e18, lateral = 0;
+    for (size_t i = 0; i < main.x.size(); ++i) {
+      const double dx = p.centre.x - main.x[i], dy = p.centre.y - main.y[i], d2 = dx * dx + dy * dy;
+      if (d2 < best) {
+        best = d2;
+        lateral = -std::sin(main.heading[i]) * dx + std::cos(main.heading[i]) * dy;
+      }
+    }
+    const double range = std::abs(lateral + main.lane_width / 2);
+    const double size = std::max(p.half.x, p.half.y);
+    if (range < 15 && size > 0.1) near_ratio.push_back(size / range);
+    if (range > 25 && size < spec.floating.max_half_xy) far_ratio.push_back(size / range);
+    texture_per_metre.push_back(p.texture_scale / range);
+  }
+  const auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  ASSERT_GT(near_ratio.size(), 20u);
+  ASSERT_GT(far_ratio.size(), 20u);
+  EXPECT_NEAR(median(near_ratio) / median(far_ratio), 1.0, 0.3);
+  for (double t : texture_per_metre) {
+    EXPECT_GT(t, 0.1 * 0.7 - 0.02);
+    EXPECT_LT(t, 0.1 * 1.4 + 0.02);
+  }
+  // Its labels: objects occupy only the band's layers, the layer under the band stays free, the ground layer
+  // keeps its ground classes.
+  GridConfig g;
+  g.voxel_size = {1.6, 1.6, 0.8};
+  const VoxelGrid grid(g);
+  const auto sem = voxelize(scene.world.primitives_at(0), scene.world.ground, scene.ego2world[0], grid);
+  const auto below_band = sem.select(2, 2);  // [0.6, 1.4] m
+  EXPECT_TRUE(torch::all(below_band == kFree).item<bool>());
+  const auto ground = sem.select(2, 1);      // [-0.2, 0.6] m
+  EXPECT_TRUE(torch::all((ground == kRoad) | (ground == kWalkable) | (ground == kVegetation)).item<bool>());
+  int64_t objects = 0;
+  for (uint8_t c : allowed) objects += (sem.slice(2, 3) == c).sum().item<int64_t>();
+  EXPECT_GT(objects, 100);
+  spec.floating_world = false;
+  bool buildings = false;
+  for (const auto& p : generate_scene(spec).world.statics) buildings = buildings || p.cls == kBuilding;
+  EXPECT_TRUE(buildings);
+}
+
+// A texture scaled by 2 is the default texture at twice the size, bit for bit (the parallax world's objects
+// keep an angular texture frequency; texture_scale 1 is exactly the default texture of the other worlds).
+TEST(Renderer, TextureScaleStretchesTheTextureExactly) {
+  for (auto m : {Material::Plain, Material::Metal, Material::Foliage, Material::Facade, Material::Bark,
+                 Material::Cone}) {
+    Primitive p = make_box({0, 0, 0}, {1.5, 1.25, 2.0}, 0, kBuilding);
+    p.material = m;
+    p.color = {0.6, 0.4, 0.3};
+    p.seed = 1234;
+    Primitive q = p;
+    q.half = {3.0, 2.5, 4.0};
+    q.texture_scale = 2.0;
+    for (int i = 0; i < 200; ++i) {
+      // Points on the x faces and the y faces (the facade tells the faces apart).
+      const double a = std::fmod(i * 0.37, 2.5) - 1.25, b = std::fmod(i * 0.61, 4.0) - 2.0;
+      const Vec3 on_x{i % 2 ? 1.5 : -1.5, a, b}, on_y{std::fmod(i * 0.53, 3.0) - 1.5, i % 2 ? 1.25 : -1.25, b};
+      for (const Vec3& l : {on_x, on_y}) {
+        const Vec3 x1 = material_albedo(p, l), x2 = material_albedo(q, {2 * l.x, 2 * l.y, 2 * l.z});
+        EXPECT_TRUE(x1 == x2) << static_cast<int>(m) << " at " << l;
+      }
+    }
   }
 }
 

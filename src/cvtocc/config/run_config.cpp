@@ -68,6 +68,13 @@ const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names() {
   return names;
 }
 
+const std::vector<std::pair<const char*, HistoryAblation>>& history_ablation_names() {
+  static const std::vector<std::pair<const char*, HistoryAblation>> names = {
+      {"frames", HistoryAblation::Frames}, {"copies", HistoryAblation::Copies},
+      {"shuffled", HistoryAblation::Shuffled}, {"none", HistoryAblation::None}};
+  return names;
+}
+
 const std::vector<std::pair<const char*, RaySensor>>& ray_sensor_names() {
   static const std::vector<std::pair<const char*, RaySensor>> names = {
       {"auto", RaySensor::Auto}, {"waymo", RaySensor::Waymo}, {"nuscenes", RaySensor::Nuscenes},
@@ -122,6 +129,11 @@ void EvalConfig::visit(ConfigVisitor& v) {
         "decision of eval and infer: argmax over c of logit_c - tau * log(w_c), w the loss's class weights "
         "(fitted ones as the trainer fits them); 0 = plain argmax (the official code), 1 = undo the class "
         "weighting of the loss: the argmax of the posterior it skews (logit adjustment, Menon et al., ICLR 2021)");
+  enum_field(v, "history", history, history_ablation_names(),
+             "the history a temporal model sees in eval and infer: frames (the test-time protocol) | copies (every "
+             "slot the current frame's BEV and pose: zero parallax) | shuffled (another scene's BEVs at the same "
+             "frame positions, this scene's poses: right motion, wrong content) | none (each frame its method's "
+             "first-frame rule); the ablations run on the same weights (docs/results.md, history reliance)");
   field(v, "ray_iou", ray_iou, "RayIoU: first-hit depth and class along LiDAR-like query rays");
   v.check(std::isfinite(logit_adjustment) && logit_adjustment >= 0 && logit_adjustment <= 10, "logit_adjustment",
           "must be in [0, 10]");

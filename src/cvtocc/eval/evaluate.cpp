@@ -1,6 +1,7 @@
 #include "cvtocc/eval/evaluate.h"
 
 #include <cmath>
+#include <map>
 #include <optional>
 
 #include <torch/torch.h>
@@ -149,6 +150,15 @@ nlohmann::json evaluate(const ExperimentConfig& cfg, const EvalOptions& opts) {
                           {"peak_rss_mib", stats.peak_rss_bytes / double(1 << 20)},
                           {"history_peak_mib", stats.history_peak_bytes / double(1 << 20)}};
     if (opts.save_predictions) extra["predictions"] = pred_out.string();
+    // Which history the model saw (eval.history): the protocol or an ablation, and for `shuffled` from where.
+    nlohmann::json history = {{"ablation", enum_name(predictor.history_ablation(), history_ablation_names())},
+                              {"configured", enum_name(cfg.eval.history, history_ablation_names())}};
+    if (!stats.donors.empty()) {
+      std::map<std::string, int64_t> donors;
+      for (const auto& d : stats.donors) ++donors[d];
+      history["donor_frames"] = donors;
+    }
+    extra["history"] = history;
   } else {
     from.method = opts.method.empty() ? "prediction files" : opts.method;
     from.pred_dir = opts.pred_dir.string();

@@ -1,5 +1,7 @@
 #include "cvtocc/experiments/aggregate.h"
 
+#include <tuple>
+
 #include <cmath>
 #include <limits>
 #include <set>
@@ -66,17 +68,22 @@ const char* verdict_name(Verdict v) {
   return "?";
 }
 
-ClaimResult evaluate_claim(const ClaimSpec& claim, const std::vector<RunRecord>& records) {
+ClaimResult evaluate_claim(const ClaimSpec& claim, const std::vector<RunRecord>& records, const std::string& own_grid) {
   ClaimResult out;
-  std::set<std::pair<std::string, std::string>> seen;
+  std::set<std::tuple<std::string, std::string, std::string>> seen;
   std::vector<Stats> groups;
   out.value = 0;
   out.min_runs = std::numeric_limits<int>::max();
   for (const auto& t : claim.terms) {
-    const Stats s = cell_stats(records, t.cell, t.metric);
+    const std::string grid = t.grid.empty() ? own_grid : t.grid;
+    std::vector<RunRecord> of_grid;
+    for (const auto& r : records) {
+      if (grid.empty() || r.grid == grid) of_grid.push_back(r);
+    }
+    const Stats s = cell_stats(of_grid, t.cell, t.metric);
     out.value += t.coef * s.mean;  // NaN propagates when a cell has no run
     out.min_runs = std::min(out.min_runs, s.n);
-    if (seen.insert({t.cell, t.metric}).second) groups.push_back(s);
+    if (seen.insert({grid, t.cell, t.metric}).second) groups.push_back(s);
   }
   out.pooled_std = pooled_std(groups);
   if (std::isnan(out.value) || std::isnan(out.pooled_std)) {

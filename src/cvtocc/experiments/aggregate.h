@@ -44,6 +44,9 @@ struct ClaimResult {
   int min_runs = 0;         ///< the fewest runs of any group
 };
 
-ClaimResult evaluate_claim(const ClaimSpec& claim, const std::vector<RunRecord>& records);
+/// own_grid: the grid the claim belongs to; a term's records are those of its grid (ClaimTerm::grid, or own_grid
+/// when it names none). Empty own_grid: the records are taken as they are, whatever their grid.
+ClaimResult evaluate_claim(const ClaimSpec& claim, const std::vector<RunRecord>& records,
+                           const std::string& own_grid = "");
 
 }  // namespace cvtocc::experiments

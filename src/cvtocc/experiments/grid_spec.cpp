@@ -68,12 +68,23 @@ TableKind table_kind(const Reader& r, const std::string& s, const std::string& k
   if (s == "splits") return TableKind::Splits;
   if (s == "curve") return TableKind::Curve;
   if (s == "volume") return TableKind::Volume;
-  r.fail(key, "expected classes, summary, splits, curve or volume, got '" + s + "'");
+  if (s == "reliance") return TableKind::Reliance;
+  r.fail(key, "expected classes, summary, splits, curve, volume or reliance, got '" + s + "'");
 }
 
 }  // namespace
 
 bool is_known_metric(const std::string& m) {
+  for (const char* prefix : {"history:", "reliance:"}) {
+    const std::string p = prefix;
+    if (m.rfind(p, 0) != 0) continue;
+    const auto colon = m.find(':', p.size());
+    if (colon == std::string::npos) return false;
+    const std::string ablation = m.substr(p.size(), colon - p.size());
+    if (ablation != "copies" && ablation != "shuffled" && ablation != "none") return false;
+    const std::string base = m.substr(colon + 1);
+    return base.rfind("history:", 0) != 0 && base.rfind("reliance:", 0) != 0 && is_known_metric(base);
+  }
   static const std::set<std::string> known = {
       "miou",      "miou_nonfree", "occupied_iou",    "free_iou",         "near_miou",       "far_miou",
       "fast_miou", "slow_miou",    "occupied_volume", "free_as_occupied", "occupied_as_free", "rayiou"};
@@ -245,10 +256,20 @@ GridSpec load_grid_spec(const fs::path& file) {
       for (size_t k = 0; k < n["terms"].size(); ++k) {
         const auto& t = n["terms"][k];
         const std::string tk = key + ".terms[" + std::to_string(k) + "]";
-        if (!t.IsSequence() || t.size() != 3) r.fail(tk, "expected [coef, cell, metric]");
+        if (!t.IsSequence() || (t.size() != 3 && t.size() != 4)) r.fail(tk, "expected [coef, cell, metric] or [coef, cell, metric, grid file]");
         ClaimTerm term{r.scalar<double>(t[0], tk + "[0]"), r.scalar<std::string>(t[1], tk + "[1]"),
-                       r.scalar<std::string>(t[2], tk + "[2]")};
-        check_cell(term.cell, tk + "[1]");
+                       r.scalar<std::string>(t[2], tk + "[2]"), "", ""};
+        if (t.size() == 4) {
+          term.grid_file = dir / r.scalar<std::string>(t[3], tk + "[3]");
+          const GridSpec other = load_grid_spec(term.grid_file);
+          if (other.name == g.name) r.fail(tk + "[3]", "names this grid itself");
+          bool found = false;
+          for (const auto& c : other.cells) found = found || c.name == term.cell;
+          if (!found) r.fail(tk + "[1]", "grid " + term.grid_file.string() + " has no cell '" + term.cell + "'");
+          term.grid = other.name;
+        } else {
+          check_cell(term.cell, tk + "[1]");
+        }
         if (!is_known_metric(term.metric)) r.fail(tk + "[2]", "unknown metric '" + term.metric + "'");
         c.terms.push_back(term);
       }

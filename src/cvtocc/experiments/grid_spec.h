@@ -57,6 +57,7 @@ enum class TableKind {
   Splits,      ///< the paper's Table 3: mIoU, Non-Free, Free, near, far, fast, slow
   Curve,       ///< a line chart of mIoU against the numeric attr `x` for each series (Fig. 4)
   Volume,      ///< a diagnostic beyond the paper: how much each cell predicts occupied against the ground truth
+  Reliance,    ///< beyond the paper: each cell's metrics with its history ablated at test time, and the drops
 };
 
 struct TableSpec {
@@ -77,6 +78,11 @@ struct ClaimTerm {
   double coef = 1.0;
   std::string cell;
   std::string metric;
+  /// A cell of another grid (a claim across worlds, e.g. "a larger gain here than on the experiment world"):
+  /// the grid's name and file (the optional fourth element of a term, relative to this grid's file); empty:
+  /// this grid. Its records are those of the same tier in its own records folder.
+  std::string grid;
+  std::filesystem::path grid_file;
 };
 
 /// A claim of the paper: the sum of the terms is positive. It counts as reproduced when the sum exceeds twice
@@ -110,7 +116,10 @@ GridSpec load_grid_spec(const std::filesystem::path& file);
 
 /// Metric names a table or claim may use: miou, miou_nonfree, occupied_iou, free_iou, near_miou, far_miou,
 /// fast_miou, slow_miou, class:<CLASS NAME> (a class IoU), and the prediction volume of run_record.h
-/// (occupied_volume, free_as_occupied, occupied_as_free, volume:<CLASS NAME>).
+/// (occupied_volume, free_as_occupied, occupied_as_free, volume:<CLASS NAME>); for the history ablations
+/// (runner.h) history:<ABLATION>:<METRIC> (the metric under the ablation) and reliance:<ABLATION>:<METRIC>
+/// (the metric with the protocol's history minus under the ablation, run by run), ABLATION copies, shuffled or
+/// none.
 bool is_known_metric(const std::string& metric);
 
 }  // namespace cvtocc::experiments

@@ -250,6 +250,43 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       }
       write_chart(opts, stem + t.name + ".png",
                   render_bar_chart(t.title, "predicted / true voxels (%)", groups, series, 900, 400), md, t.title);
+    } else if (t.kind == TableKind::Reliance) {
+      // Each metric with the protocol's history, under each ablation, and the drop run by run (mean ± sd of the
+      // paired differences over seeds): how much of the score the history's content and motion carry.
+      std::vector<Column> cols = {{"mIoU", "miou"},
+                                  {"mIoU, copies", "history:copies:miou"},
+                                  {"mIoU, shuffled", "history:shuffled:miou"},
+                                  {"mIoU, none", "history:none:miou"},
+                                  {"mIoU − copies", "reliance:copies:miou"},
+                                  {"mIoU − shuffled", "reliance:shuffled:miou"},
+                                  {"mIoU − none", "reliance:none:miou"},
+                                  {"Non-Free − copies", "reliance:copies:occupied_iou"},
+                                  {"Non-Free − shuffled", "reliance:shuffled:occupied_iou"}};
+      if (rays) {
+        cols.push_back({"RayIoU − copies", "reliance:copies:rayiou"});
+        cols.push_back({"RayIoU − shuffled", "reliance:shuffled:rayiou"});
+      }
+      const auto is_drop = [](const Column& c) {
+        return c.metric == "reliance:copies:miou" || c.metric == "reliance:shuffled:miou" ||
+               c.metric == "reliance:none:miou";
+      };
+      const auto series = metric_rows(md, g, recs, t.cells, cols, "miou", is_drop);
+      md << "\n" << per_seed_line(g, recs, t.cells, "reliance:copies:miou")
+         << per_seed_line(g, recs, t.cells, "reliance:shuffled:miou");
+      std::vector<ChartSeries> by_ablation;
+      const std::vector<std::string> names = {"copies", "shuffled", "none"};
+      for (size_t k = 0; k < names.size(); ++k) {
+        ChartSeries a{"mIoU(frames) − mIoU(" + names[k] + ")", {}, {}, {}};
+        for (const auto& cs : series) {
+          a.value.push_back(cs.value[k]);
+          a.error.push_back(cs.error[k]);
+        }
+        by_ablation.push_back(a);
+      }
+      std::vector<std::string> groups;
+      for (const auto& c : t.cells) groups.push_back(g.cell(c).label);
+      write_chart(opts, stem + t.name + ".png",
+                  render_bar_chart(t.title, "mIoU drop (points)", groups, by_ablation, 900, 400), md, t.title);
     } else {  // Curve
       std::set<double> xs_set;
       for (const auto& c : t.cells) xs_set.insert(numeric_attr(g.cell(c), t.x, g.file.string()));
@@ -290,7 +327,11 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
           "significant; with one run per cell there is no σ_p and no verdict.\n\n";
     md << "| claim | table | value | 2 σ_p | fewest runs | verdict |\n|---|---|---|---|---|---|\n";
     for (const auto& c : g.claims) {
-      const ClaimResult r = evaluate_claim(c, recs);
+      std::vector<RunRecord> of_tier;  // this grid's and any other grid's a term names (the caller's records)
+      for (const auto& x : all) {
+        if (x.tier == opts.tier) of_tier.push_back(x);
+      }
+      const ClaimResult r = evaluate_claim(c, of_tier, g.name);
       md << "| " << c.text << " | " << c.table << " | " << num(r.value) << " | " << num(2 * r.pooled_std) << " | "
          << r.min_runs << " | **" << verdict_name(r.verdict) << "** |\n";
     }

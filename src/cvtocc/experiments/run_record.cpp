@@ -105,6 +105,19 @@ RunRecord read_run_record(const fs::path& file) {
     for (const auto& [k, v] : rec.json.at("metrics").items()) {
       rec.metrics[k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
     }
+    // The history ablations (runner.h): each one's metrics, and the protocol's minus them, run by run.
+    if (rec.json.contains("history_ablations")) {
+      for (const auto& [ablation, result] : rec.json.at("history_ablations").items()) {
+        if (!result.contains("metrics")) continue;  // an ablation the run could not take (its reason is kept)
+        for (const auto& [k, v] : result.at("metrics").items()) {
+          const double x = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+          rec.metrics["history:" + ablation + ":" + k] = x;
+          const auto own = rec.metrics.find(k);
+          rec.metrics["reliance:" + ablation + ":" + k] =
+              own == rec.metrics.end() ? std::numeric_limits<double>::quiet_NaN() : own->second - x;
+        }
+      }
+    }
   } catch (const nlohmann::json::exception& e) {
     throw input_error(file.string(), ": not a run record (", e.what(), ")");
   }

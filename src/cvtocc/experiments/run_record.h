@@ -21,7 +21,9 @@ struct RunRecord {
   std::string grid, tier, cell;
   uint64_t seed = 0;
   std::string fingerprint;               ///< of the resolved config, the seed and the world (runner.h)
-  std::map<std::string, double> metrics; ///< metric name (grid_spec.h) -> value in % (NaN when undefined)
+  /// metric name (grid_spec.h) -> value in % (NaN when undefined); with the record's history_ablations also
+  /// history:<ablation>:<metric> and reliance:<ablation>:<metric> (the record's metric minus the ablation's)
+  std::map<std::string, double> metrics;
   nlohmann::json json;                   ///< the whole record
 };
 

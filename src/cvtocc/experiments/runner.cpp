@@ -16,6 +16,7 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/core/subprocess.h"
+#include "cvtocc/data/manifest.h"
 #include "cvtocc/experiments/run_record.h"
 
 namespace cvtocc::experiments {
@@ -218,6 +219,60 @@ std::vector<std::string> eval_args(const RunnerOptions& opts, const PlannedRun& 
 }
 }  // namespace
 
+namespace {
+// Whether a run's config fuses a history (every method but the single-frame model).
+bool is_temporal(const PlannedRun& r) {
+  return parse_experiment_config(r.config_yaml, r.run_dir.string() + "/config.yaml").model.fusion.kind !=
+         FusionKind::None;
+}
+
+// The scenes of the evaluation split of the world (`shuffled` takes a second one).
+int64_t eval_scenes(const fs::path& world, const std::string& config_yaml, const std::string& origin) {
+  const auto cfg = parse_experiment_config(config_yaml, origin);
+  const Manifest m = load_manifest(world);
+  int64_t n = 0;
+  for (const auto& s : m.scenes) n += s.split == cfg.eval.split ? 1 : 0;
+  return n;
+}
+
+// Evaluates a run's final weights under each history ablation of opts (RUN/eval_<ablation>/), for the record's
+// history_ablations block: each ablation's metrics, wall time, peak memory and report.json's history entry, or
+// why it was skipped. A failing evaluation is an input Error naming its log.
+nlohmann::json history_ablations(const RunnerOptions& opts, const PlannedRun& r, const CellSpec& cell,
+                                 const fs::path& world, const std::string& tag) {
+  nlohmann::json out = nlohmann::json::object();
+  const int64_t scenes = eval_scenes(world, r.config_yaml, r.run_dir.string() + "/config.yaml");
+  for (const auto& ablation : opts.ablations) {
+    if (ablation == "shuffled" && scenes < 2) {
+      out[ablation] = {{"skipped", "the evaluation split has " + std::to_string(scenes) + " scene"}};
+      continue;
+    }
+    say(opts, tag + ": evaluating with history " + ablation);
+    const fs::path dir = r.run_dir / ("eval_" + ablation), log = r.run_dir / ("eval_" + ablation + ".log");
+    auto argv = eval_args(opts, r, cell, world, dir);
+    argv.insert(argv.end(), {"--history", ablation});
+    const auto ev = run_process(argv, log);
+    if (!ev.ok()) throw input_error(log.string(), ": evaluating with history ", ablation, " failed (", ev.describe(), ")");
+    const auto report = read_eval_report(dir / "report.json");
+    nlohmann::json block = {{"metrics", metrics_from_report(report, (dir / "report.json").string())},
+                            {"wall_seconds", ev.wall_seconds},
+                            {"peak_rss_mib", ev.peak_rss_mib},
+                            {"history", report.value("history", nlohmann::json())}};
+    null_nan_metrics(block);
+    out[ablation] = block;
+  }
+  return out;
+}
+
+// Whether a finished record lacks one of opts' ablations that it could take.
+bool lacks_ablations(const RunRecord& rec, const RunnerOptions& opts) {
+  for (const auto& a : opts.ablations) {
+    if (!rec.json.contains("history_ablations") || !rec.json["history_ablations"].contains(a)) return true;
+  }
+  return false;
+}
+}  // namespace
+
 RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   const TierSpec& tier = grid.tier(opts.tier);
   const auto runs = plan_runs(grid, opts);
@@ -263,6 +318,19 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     if (r.state == PlannedRun::State::Done) {
       ++summary.skipped;
       say(opts, tag + ": done (" + r.record.string() + ")");
+      // A record made before the ablations (or with fewer) takes them from its run's final weights, if it kept them.
+      RunRecord rec = read_run_record(r.record);
+      if (opts.ablations.empty() || !is_temporal(r) || !lacks_ablations(rec, opts)) continue;
+      const fs::path weights = r.run_dir / "train" / "model.safetensors";
+      if (!fs::exists(weights) || !fs::exists(r.run_dir / "fingerprint") ||
+          read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
+        ++summary.no_weights;
+        say(opts, tag + ": no history ablations: the run kept no final weights here (" + weights.string() + ")");
+        continue;
+      }
+      rec.json["history_ablations"] = history_ablations(opts, r, grid.cell(r.cell), world, tag);
+      write_text_atomically(r.record, rec.json.dump(2) + "\n");
+      ++summary.ablated;
       continue;
     }
     const CellSpec& cell = grid.cell(r.cell);
@@ -355,6 +423,10 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
         {"run_dir", r.run_dir.string()},
     };
     null_nan_metrics(rec);
+    if (!opts.ablations.empty() && is_temporal(r)) {
+      rec["history_ablations"] = history_ablations(opts, r, cell, world, tag);
+      ++summary.ablated;
+    }
     fs::create_directories(r.record.parent_path());
     write_text_atomically(r.record, rec.dump(2) + "\n");
     ++summary.ran;
@@ -378,6 +450,7 @@ std::string refresh_refusal(const RunRecord& rec, const nlohmann::json& report,
     return "the report scored another number of frames";
   }
   for (const auto& [k, old] : rec.metrics) {
+    if (k.rfind("history:", 0) == 0 || k.rfind("reliance:", 0) == 0) continue;  // the ablations' own reports
     const auto it = metrics.find(k);
     if (it == metrics.end()) return "the report has no " + k;
     const double now = it->second;

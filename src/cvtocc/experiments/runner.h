@@ -41,6 +41,10 @@ struct RunnerOptions {
   bool rerun_changed = false;          ///< replace records whose fingerprint changed instead of failing
   bool reevaluate = false;             ///< refresh: first evaluate each finished run's weights again (this binary)
   int64_t abort_after_step = 0;        ///< testing: the first training started is killed after this step
+  /// The history ablations (eval --history) every temporal run is evaluated under besides the protocol, each
+  /// one more streaming pass (RUN/eval_<ablation>/), kept in the record's history_ablations; finished records
+  /// that lack one take it from their run's final weights where the run folder kept them. Empty: none.
+  std::vector<std::string> ablations{"copies", "shuffled", "none"};
   std::function<void(const std::string&)> log;  ///< progress lines (default: stdout)
 };
 
@@ -58,6 +62,8 @@ struct PlannedRun {
 
 struct RunnerSummary {
   int planned = 0, skipped = 0, ran = 0, resumed = 0;
+  int ablated = 0;     ///< runs evaluated under the history ablations (new runs and finished records)
+  int no_weights = 0;  ///< finished temporal records that lack an ablation and kept no weights to take it
 };
 
 /// The runs of the tier and tables, with their state, without running anything.

@@ -89,9 +89,30 @@ OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, const std::f
     : OccupancyPredictor(cfg, load_network(cfg, weights, device)) {}
 
 OccupancyPredictor::OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net)
-    : cfg_(cfg), net_(std::move(net)), history_(history_options(cfg)) {
+    : cfg_(cfg), net_(std::move(net)), history_(history_options(cfg)), ablation_(cfg.eval.history) {
   net_->eval();
+  if (cfg.model.fusion.kind == FusionKind::None) ablation_ = HistoryAblation::Frames;  // nothing to ablate
 }
+
+bool OccupancyPredictor::needs_donor() const { return ablation_ == HistoryAblation::Shuffled; }
+
+namespace {
+// SOLOFusion's `shuffled` history: the donor stream's BEVs and stereo features with this scene's poses.
+SoloFusionHistory posed_like(const SoloFusionHistory& content, const SoloFusionHistory& poses) {
+  CVTOCC_INTERNAL_CHECK(content.bevs.size() == poses.bevs.size() &&
+                            content.stereo_features.size() == poses.stereo_features.size(),
+                        "OccupancyPredictor: the donor stream holds ", content.bevs.size(), " BEVs and ",
+                        content.stereo_features.size(), " stereo maps against ", poses.bevs.size(), " and ",
+                        poses.stereo_features.size());
+  SoloFusionHistory out = content;
+  out.bev_ego2global = poses.bev_ego2global;
+  out.stereo_ego2global = poses.stereo_ego2global;
+  out.stereo_ego2img = poses.stereo_ego2img;
+  out.scene = poses.scene;
+  out.frame_index = poses.frame_index;
+  return out;
+}
+}  // namespace
 
 void OccupancyPredictor::set_decision_offsets(std::vector<double> offsets) {
   if (!offsets.empty() && static_cast<int64_t>(offsets.size()) != cfg_.model.num_classes) {
@@ -101,19 +122,36 @@ void OccupancyPredictor::set_decision_offsets(std::vector<double> offsets) {
   offsets_ = std::move(offsets);
 }
 
-PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
+PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame, const PredictorFrame* donor) {
   const auto start = std::chrono::steady_clock::now();
   torch::NoGradGuard no_grad;
   net_->eval();
   PredictorOutput r;
+  const bool shuffled = needs_donor();
+  if (shuffled && donor == nullptr) {
+    throw usage_error("OccupancyPredictor: eval.history=shuffled needs a frame of another scene for every frame");
+  }
+  const auto device = net_->device();
   if (net_->streams()) {
     // SOLOFusion keeps its own history (30 BEVs, 5 stereo maps), refilled with the frame's copies at a new scene.
-    if (!stream_.continued_by(frame.scene)) stream_.clear();
+    if (!stream_.continued_by(frame.scene) || ablation_ == HistoryAblation::Copies ||
+        ablation_ == HistoryAblation::None) {
+      stream_.clear();  // copies and none: every frame is a first frame (its rule: copies of the frame)
+      donor_stream_.clear();
+    }
     r.history_frames =
         stream_.empty() ? 0 : static_cast<int64_t>(net_->solofusion->config().history_indices.size());  // BEVs fused
-    auto out = net_->solofusion->forward(frame.images.to(net_->device()), frame.ego2img.to(torch::kCPU),
-                                         frame.image_height, frame.image_width, frame.ego2global, stream_);
+    const auto seen = shuffled ? posed_like(donor_stream_, stream_) : stream_;
+    auto out = net_->solofusion->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height,
+                                         frame.image_width, frame.ego2global, seen);
     stream_ = net_->solofusion->advance(stream_, out, frame.ego2img, frame.ego2global, frame.scene);
+    if (shuffled) {
+      // The donor scene streams on its own frames and poses (its BEVs are right for its own scene), under this
+      // scene's name so that both streams restart together.
+      auto own = net_->solofusion->forward(donor->images.to(device), donor->ego2img.to(torch::kCPU),
+                                           donor->image_height, donor->image_width, donor->ego2global, donor_stream_);
+      donor_stream_ = net_->solofusion->advance(donor_stream_, own, donor->ego2img, donor->ego2global, frame.scene);
+    }
     r.semantics = decide_classes(out.network.logits, offsets_).to(torch::kCPU);
     r.logits = out.network.logits.to(torch::kCPU);
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -121,13 +159,30 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame) {
   }
   history_.begin_frame(frame.scene);
   // Poses and camera matrices stay on the host (core/device.h); the images and the BEVs live on the device.
-  const auto device = net_->device();
   const auto ego2global = frame.ego2global.to(torch::kCPU, torch::kFloat64);
   const auto sel = history_.select(ego2global, {net_->num_queries(), cfg_.model.encoder.embed_dims},
                                    torch::TensorOptions().dtype(torch::kFloat32).device(device));
-  const auto out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height,
-                                 frame.image_width, sel.bevs, sel.ego2global);
-  history_.push(out.bev, ego2global);
+  // `copies`: the network fills the slots with the current frame for this pass (its own setting restored after).
+  const HistorySource source = net_->config().fusion.history_source;
+  if (ablation_ == HistoryAblation::Copies) net_->set_history_source(HistorySource::CurrentCopies);
+  NetworkOutput out;
+  try {
+    out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height, frame.image_width,
+                        sel.bevs, sel.ego2global);
+  } catch (...) {
+    net_->set_history_source(source);
+    throw;
+  }
+  net_->set_history_source(source);
+  if (shuffled) {
+    // The history keeps the donor's BEVs at this scene's poses; temporal self-attention's chain runs through
+    // them (the donor frame's previous BEV is the one this frame was given).
+    history_.push(net_->history_bev(donor->images.to(device), donor->ego2img.to(torch::kCPU), donor->image_height,
+                                    donor->image_width, sel.bevs, sel.ego2global),
+                  ego2global);
+  } else if (ablation_ != HistoryAblation::None) {
+    history_.push(out.bev, ego2global);
+  }
   r.semantics = decide_classes(out.logits, offsets_).to(torch::kCPU);
   r.logits = out.logits.to(torch::kCPU);
   r.history_frames = sel.size();

@@ -59,13 +59,22 @@ class OccupancyPredictor {
   void reset() {
     history_.reset();
     stream_.clear();
+    donor_stream_.clear();
   }
   /// Per-class offsets subtracted from the logits before the argmax (decision_offsets() of the config; empty:
   /// the plain argmax). The logits of the output stay as the network gives them.
   void set_decision_offsets(std::vector<double> offsets);
   /// One frame: its images go to the network's device (the frame may be on the host), the history stays there,
   /// and the output's logits and semantics come back on the host.
-  PredictorOutput push(const PredictorFrame& frame);
+  ///
+  /// The history is eval.history of the config: `frames` the protocol; `copies` the current frame in every slot;
+  /// `none` no history (each frame its method's first-frame rule; SOLOFusion's is copies of the frame, so for it
+  /// `none` equals `copies`); `shuffled` the BEVs (SOLOFusion: BEVs and stereo features) of `donor`, a frame of
+  /// another scene at the same position, streamed beside this one and posed with this scene's poses.
+  PredictorOutput push(const PredictorFrame& frame, const PredictorFrame* donor = nullptr);
+  /// Whether push() needs a donor frame: the ablation `shuffled` on a temporal network.
+  bool needs_donor() const;
+  HistoryAblation history_ablation() const { return ablation_; }
   c10::Device device() const { return net_->device(); }
 
   const BevHistory& history() const { return history_; }
@@ -78,6 +87,8 @@ class OccupancyPredictor {
   OccupancyNetwork net_;
   BevHistory history_;
   SoloFusionHistory stream_;
+  SoloFusionHistory donor_stream_;  ///< `shuffled` on SOLOFusion: the donor scene's own stream
+  HistoryAblation ablation_ = HistoryAblation::Frames;
   std::vector<double> offsets_;
 };
 

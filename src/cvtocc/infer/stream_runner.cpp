@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <fstream>
 #include <map>
+#include <optional>
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -15,6 +16,14 @@
 #include "cvtocc/infer/prediction_files.h"
 
 namespace cvtocc {
+
+int64_t donor_frame_index(const SplitIndex& index, int64_t idx) {
+  const int64_t n = index.num_scenes();
+  CVTOCC_INTERNAL_CHECK(n >= 2, "donor_frame_index: a split of ", n, " scenes");
+  const int64_t s = (index.scene_ordinal(idx) + 1) % n;
+  const int64_t length = static_cast<int64_t>(index.scene(index.scene_start(s)).frames.size());
+  return index.scene_start(s) + std::min(index.position(idx), length - 1);
+}
 
 StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<const Manifest>& manifest,
                          const std::string& split, const std::string& scene, OccupancyPredictor& predictor,
@@ -35,13 +44,25 @@ StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<cons
   }
   if (indices.empty() && shard.count > 1) return StreamStats{};  // more ranks than scenes: this one has none
   if (indices.empty()) throw input_error(manifest->root.string(), ": split '", split, "' has no frames");
+  const bool shuffled = predictor.needs_donor();
+  if (shuffled && loader.index().num_scenes() < 2) {
+    throw usage_error("eval.history=shuffled: split '", split, "' of ", manifest->root.string(), " has ",
+                      loader.index().num_scenes(), " scene; the ablation takes the history from another scene");
+  }
   predictor.reset();
   StreamStats stats;
   std::vector<double> times;
   ProgressBar bar("stream", static_cast<int64_t>(indices.size()), "frame", progress_bar ? nullptr : stderr);
   const auto start = std::chrono::steady_clock::now();
   auto run = [&](const Sample& sample) {
-    const auto out = predictor.push(predictor_frame(sample));
+    std::optional<PredictorFrame> donor;
+    if (shuffled) {
+      const int64_t idx = sample.indices.back();
+      const int64_t d = donor_frame_index(loader.index(), idx);
+      donor = predictor_frame(loader.load(d));
+      stats.donors.emplace_back(loader.index().scene(d).name);
+    }
+    const auto out = predictor.push(predictor_frame(sample), donor ? &*donor : nullptr);
     times.push_back(out.seconds);
     on_frame(sample, out);
     bar.advance();

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include <c10/core/Device.h>
 
@@ -20,7 +21,12 @@ struct StreamStats {
   double total_seconds = 0.0;
   int64_t peak_rss_bytes = 0;
   int64_t history_peak_bytes = 0;  ///< the BEV cache at its largest
+  std::vector<std::string> donors;  ///< eval.history=shuffled: the scene each frame's history came from
 };
+
+/// The ablation `shuffled`'s donor for frame idx of a split: the frame at the same position (the last, where it
+/// is shorter) of the next scene of the split (the first after the last), never a frame of the same scene.
+int64_t donor_frame_index(const SplitIndex& index, int64_t idx);
 
 using FrameCallback = std::function<void(const Sample& sample, const PredictorOutput& out)>;
 

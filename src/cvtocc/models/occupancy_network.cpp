@@ -52,8 +52,9 @@ void FusionConfig::visit(ConfigVisitor& v) {
              "centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego "
              "origin)");
   enum_field(v, "history_source", history_source, history_source_names(),
-             "cost volume / warp_concat: fuse the history frames (default), or copies of the current frame's BEV "
-             "and pose in their place (a zero-parallax control with the same parameters and slots)");
+             "fuse the history frames (default), or copies of the current frame's BEV and pose in their place (a "
+             "zero-parallax control with the same parameters and slots; temporal self-attention: the previous BEV is "
+             "the frame's own BEV encoded without one)");
   v.check(slots >= 1, "slots", "must be at least 1");
   v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
   for (double s : scales) v.check(s > 0, "scales", "must be positive");
@@ -322,6 +323,30 @@ torch::Tensor OccupancyNetworkImpl::previous_bev_for_tsa(const torch::Tensor& pr
 }
 
 
+torch::Tensor OccupancyNetworkImpl::previous_bev(const std::vector<torch::Tensor>& features,
+                                                 const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
+                                                 const torch::Tensor& history_bevs, const torch::Tensor& ego2global) {
+  const bool has_history = history_bevs.defined() && history_bevs.size(0) > 0;
+  if (!has_history || cfg_.fusion.kind != FusionKind::TemporalSelfAttention) return {};
+  if (cfg_.fusion.history_source == HistorySource::CurrentCopies) {
+    // The control: the previous BEV is this frame's own BEV encoded without one, at this frame's pose (no warp),
+    // detached as the real previous BEV is.
+    torch::NoGradGuard no_grad;
+    return encode(features, ego2img, image_h, image_w, {});
+  }
+  const int64_t T = ego2global.size(0);
+  return previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);
+}
+
+torch::Tensor OccupancyNetworkImpl::history_bev(const torch::Tensor& images, const torch::Tensor& ego2img,
+                                                int64_t image_h, int64_t image_w, const torch::Tensor& history_bevs,
+                                                const torch::Tensor& ego2global) {
+  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion keeps its own history (SoloFusionNetwork::advance)");
+  const auto features = image_features(images);
+  return encode(features, ego2img, image_h, image_w,
+                previous_bev(features, ego2img, image_h, image_w, history_bevs, ego2global));
+}
+
 NetworkOutput OccupancyNetworkImpl::forward(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h,
                                             int64_t image_w, const torch::Tensor& history_bevs,
                                             const torch::Tensor& ego2global) {
@@ -346,11 +371,7 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
   }
   NetworkOutput out;
   StageClock clock(stage_timing_, device());
-  torch::Tensor prev;
-  if (has_history && cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
-    const int64_t T = ego2global.size(0);
-    prev = previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);
-  }
+  const auto prev = previous_bev(features, ego2img, image_h, image_w, history_bevs, ego2global);
   out.bev = encode(features, ego2img, image_h, image_w, prev);
   clock.lap(out, "encoder");
   if (has_history && (cfg_.fusion.kind == FusionKind::CostVolume || cfg_.fusion.kind == FusionKind::WarpConcat)) {

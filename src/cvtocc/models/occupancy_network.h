@@ -50,10 +50,11 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
 enum class LineOfSight { EgoOrigin, CameraCentre };
 const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names();
 
-/// What the cost volume and warp-concat fuse in the history slots.
+/// What the temporal fusion sees in the history slots.
 enum class HistorySource {
   Frames,         ///< the history frames' BEVs and poses (every method of the paper)
-  CurrentCopies,  ///< copies of the current BEV and pose: a control with no parallax (docs/results.md)
+  CurrentCopies,  ///< copies of the current BEV and pose: a control with no parallax (docs/results.md); for
+                  ///< temporal self-attention the previous BEV is the current frame's own BEV without one
 };
 const std::vector<std::pair<const char*, HistorySource>>& history_source_names();
 
@@ -127,6 +128,11 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   /// image_h, image_w the padded image size; prev_bev (Q, E) for temporal self-attention (undefined: none).
   torch::Tensor encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img, int64_t image_h,
                        int64_t image_w, const torch::Tensor& prev_bev = {});
+  /// The BEV a frame adds to the history (Q, E): the encoder's output on the frame's images, with temporal
+  /// self-attention's previous BEV taken from history_bevs / ego2global as forward takes it. The test-time
+  /// ablation `shuffled` encodes another scene's frames with it.
+  torch::Tensor history_bev(const torch::Tensor& images, const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
+                            const torch::Tensor& history_bevs = {}, const torch::Tensor& ego2global = {});
   /// Temporal fusion: bevs (T, Q, E) oldest -> current, ego2global (T, 4, 4) float64. Identity for kinds
   /// None and TemporalSelfAttention (whose fusion happens inside the encoder).
   /// origins: the cost volume's per-voxel line-of-sight origins (Z, H, W, 3), undefined = the ego origin.
@@ -171,6 +177,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   void set_fast_paths(bool on);
 
   const ModelConfig& config() const { return cfg_; }
+  /// What fills the history slots from now on (model.fusion.history_source): the test-time ablation `copies` sets
+  /// CurrentCopies on weights trained with Frames. No parameter depends on it.
+  void set_history_source(HistorySource source) { cfg_.fusion.history_source = source; }
   /// The device of the parameters (after to(device)); tensors the forward makes go there.
   c10::Device device() const {
     return solofusion ? solofusion->device() : pts_bbox_head->bev_embedding->weight.device();
@@ -183,6 +192,9 @@ class OccupancyNetworkImpl : public torch::nn::Module {
   OccupancyHead pts_bbox_head{nullptr};
 
  private:
+  /// Temporal self-attention's previous BEV for a frame (undefined: none), from its selected history.
+  torch::Tensor previous_bev(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img, int64_t image_h,
+                             int64_t image_w, const torch::Tensor& history_bevs, const torch::Tensor& ego2global);
   ModelConfig cfg_;
   VoxelGrid grid_;
   torch::Tensor anchors_;  ///< (A, Q, 3) float32 pillar reference points

@@ -18,23 +18,26 @@ Vec3 facade(const Primitive& p, const Vec3& l) {
   const bool x_face = std::abs(std::abs(l.x) - p.half.x) < 1e-3;
   const double u = x_face ? l.y + p.half.y : l.x + p.half.x;  // horizontal coordinate on the face
   const double z = l.z + p.half.z;                              // height above the building's base
-  const double n = detail_noise(l.x, l.y, l.z, 3.0, p.seed);
+  const double n = detail_noise(l.x, l.y, l.z, 3.0 / p.texture_scale, p.seed);
   const bool roof = std::abs(l.z - p.half.z) < 1e-3;
   if (roof) return mul(Vec3{0.35, 0.33, 0.32}, 0.8 + 0.4 * n);
-  const double bay = 2.0 + (p.seed % 3) * 0.5, storey = 3.2;
+  // Bays, storeys, windows and mortar in metres of the default texture (texture_scale 1: exactly as designed).
+  const double ts = p.texture_scale;
+  const double bay = (2.0 + (p.seed % 3) * 0.5) * ts, storey = 3.2 * ts;
   const double fu = std::fmod(u, bay), fz = std::fmod(z, storey);
-  if (z > 1.2 && z < 2 * p.half.z - 0.6 && fu > 0.5 && fu < bay - 0.5 && fz > 0.9 && fz < 2.6) {
-    const double r = value_noise(u * 0.7, z * 0.7, p.seed, p.seed + 3);
+  if (z > 1.2 * ts && z < 2 * p.half.z - 0.6 * ts && fu > 0.5 * ts && fu < bay - 0.5 * ts && fz > 0.9 * ts &&
+      fz < 2.6 * ts) {
+    const double r = value_noise(u * 0.7 / ts, z * 0.7 / ts, p.seed, p.seed + 3);
     return {0.12 + 0.25 * r, 0.16 + 0.25 * r, 0.22 + 0.3 * r};  // glass with reflections
   }
-  const double mortar = std::fmod(z, 0.25) < 0.03 ? 0.8 : 1.0;
+  const double mortar = std::fmod(z, 0.25 * ts) < 0.03 * ts ? 0.8 : 1.0;
   return mul(p.color, (0.75 + 0.45 * n) * mortar);
 }
 
 }  // namespace
 
 Vec3 material_albedo(const Primitive& p, const Vec3& l) {
-  const double n = detail_noise(l.x, l.y, l.z, 4.0, p.seed);
+  const double n = detail_noise(l.x, l.y, l.z, 4.0 / p.texture_scale, p.seed);
   switch (p.material) {
     case Material::Facade:
       return facade(p, l);
@@ -45,10 +48,10 @@ Vec3 material_albedo(const Primitive& p, const Vec3& l) {
     }
     case Material::Bark: {
       const double a = std::atan2(l.y, l.x);
-      return mul(Vec3{0.3, 0.2, 0.12}, 0.6 + 0.6 * value_noise(a * 4, l.z * 3, 0, p.seed));
+      return mul(Vec3{0.3, 0.2, 0.12}, 0.6 + 0.6 * value_noise(a * 4, l.z * 3 / p.texture_scale, 0, p.seed));
     }
     case Material::Foliage:
-      return mul(p.color, 0.5 + 0.8 * detail_noise(l.x, l.y, l.z, 3.0, p.seed));
+      return mul(p.color, 0.5 + 0.8 * detail_noise(l.x, l.y, l.z, 3.0 / p.texture_scale, p.seed));
     case Material::Metal:
       return mul(p.color, 0.85 + 0.25 * n);
     case Material::SignFace: {
@@ -112,7 +115,7 @@ RenderResult render(const World& world, const SceneIndex& index, const RenderVie
           const double diffuse = std::max(0.0, hit.normal.dot(sun));
           const double light = 0.38 + 0.72 * diffuse;
           // Distance haze towards the horizon colour keeps far pixels from aliasing into noise.
-          const double haze = std::min(0.6, hit.t / (view.max_range * 1.6));
+          const double haze = view.haze * std::min(0.6, hit.t / (view.max_range * 1.6));
           c = albedo * (light * (1 - haze)) + world.sky_horizon * haze;
           if (drow) drow[x] = static_cast<float>(hit.t * dc.z);
         }

@@ -14,6 +14,7 @@ struct RenderView {
   RigidTransform sensor2world;
   int width = 0, height = 0;
   double max_range = 120.0;   ///< metres: beyond it the sky (distance haze hides the cut)
+  double haze = 1.0;          ///< the distance haze's strength (0: none, the parallax world: no depth cue)
 };
 
 struct RenderResult {

@@ -348,6 +348,50 @@ void add_moving_agents(const Layout& lay, Builder& b) {
   }
 }
 
+// ---- the parallax world: floating objects on both sides of the main street (FloatingObjects).
+void scatter_floating_objects(const SceneSpec& spec, const Layout& lay, Builder& b) {
+  const FloatingObjects& f = spec.floating;
+  const Street& main = b.w.streets[0];
+  Rng& rng = b.rng;
+  static const uint8_t kClasses[] = {kVehicle, kBuilding, kVegetation, kTreeTrunk, kConstructionCone, kGeneralObject};
+  static const Vec3 kNeutral[] = {{0.55, 0.5, 0.42}, {0.3, 0.3, 0.33}, {0.62, 0.6, 0.58}, {0.42, 0.36, 0.3}};
+  const auto log_uniform = [&](double lo, double hi) { return std::exp(rng.uniform(std::log(lo), std::log(hi))); };
+  for (int side : {-1, 1}) {
+    for (double ss = rng.uniform(0, f.spacing_max); ss < lay.length; ss += rng.uniform(f.spacing_min, f.spacing_max)) {
+      const double d = side * rng.uniform(f.lateral_min, f.lateral_max);
+      const double range = std::abs(d - lay.ego_d);  // lateral distance from the ego's lane
+      const double base = log_uniform(f.alpha_min, f.alpha_max) * range;
+      const Vec3 half{std::clamp(base * rng.uniform(0.6, 1.6), 0.1, f.max_half_xy),
+                      std::clamp(base * rng.uniform(0.6, 1.6), 0.1, f.max_half_xy),
+                      std::clamp(base * rng.uniform(0.6, 1.6), 0.1, std::min(f.max_half_z, (f.high - f.low) / 2))};
+      const double bottom = rng.uniform(f.low, f.high - 2 * half.z);
+      const uint8_t cls = kClasses[rng.below(6)];
+      const double yaw = rng.uniform(0, 2 * M_PI);
+      const double texture = range * f.texture_per_metre * log_uniform(0.7, 1.4);
+      const Vec3 at = main.at(ss, d);
+      const Vec3 centre{at.x, at.y, bottom + half.z}, foot{at.x, at.y, bottom};
+      Primitive p;
+      switch (cls) {
+        case kVehicle: p = box(cls, Material::Metal, centre, half, yaw, kPaint[rng.below(8)], b.seed()); break;
+        case kBuilding: p = box(cls, Material::Facade, centre, half, yaw, kFacade[rng.below(6)], b.seed()); break;
+        case kVegetation:
+          p = ellipsoid(cls, Material::Foliage, centre, half, {0.15 + rng.uniform(0, 0.1), 0.4 + rng.uniform(0, 0.15), 0.1},
+                        b.seed());
+          break;
+        case kTreeTrunk:
+          p = cylinder(cls, Material::Bark, foot, std::min(half.x, half.y), 2 * half.z, {0.3, 0.2, 0.1}, b.seed());
+          break;
+        case kConstructionCone:
+          p = cylinder(cls, Material::Cone, foot, std::min(half.x, half.y), 2 * half.z, {0.95, 0.4, 0.05}, b.seed());
+          break;
+        default: p = box(cls, Material::Plain, centre, half, yaw, kNeutral[rng.below(4)], b.seed()); break;
+      }
+      p.texture_scale = texture;
+      b.w.statics.push_back(p);
+    }
+  }
+}
+
 // ---- the ground map over every street, with a 60 m margin.
 void lay_ground(Rng& rng, World& w) {
   double x0 = 1e9, y0 = 1e9, x1 = -1e9, y1 = -1e9;
@@ -379,11 +423,15 @@ GeneratedScene generate_scene(const SceneSpec& spec) {
   drive_ego(spec, lay, out);
   place_sun(rng, out.world);
   Builder b{out.world, rng};
-  line_main_street(spec, lay, b);
-  place_traffic_lights(lay, b);
-  line_cross_street(lay, b);
-  place_construction_zone(lay, b);
-  add_moving_agents(lay, b);
+  if (spec.floating_world) {
+    scatter_floating_objects(spec, lay, b);
+  } else {
+    line_main_street(spec, lay, b);
+    place_traffic_lights(lay, b);
+    line_cross_street(lay, b);
+    place_construction_zone(lay, b);
+    add_moving_agents(lay, b);
+  }
   lay_ground(rng, out.world);
   return out;
 }

@@ -47,6 +47,13 @@ SynthPreset synth_preset(const std::string& name) {
     p.frames = 80;
     p.val_scenes = 8;
     p.parked_probability = 0.8;
+  } else if (name == "parallax") {
+    // The world of docs/results.md §4, where depth must come from motion: the experiment world's rig, grid,
+    // scenes, streets and drives, with floating objects only (scene_generator.h: FloatingObjects) and no haze.
+    p = synth_preset("experiment");
+    p.name = name;
+    p.floating_world = true;
+    p.haze = 0.0;
   } else if (name == "waymo") {
     p.image_width = 1920;
     p.image_height = 1280;
@@ -63,7 +70,7 @@ SynthPreset synth_preset(const std::string& name) {
     p.frames = 40;
     p.camera_stride = 4;
   } else {
-    throw usage_error("--preset: expected tiny, experiment, waymo or nuscenes, got '", name, "'");
+    throw usage_error("--preset: expected tiny, experiment, parallax, waymo or nuscenes, got '", name, "'");
   }
   return p;
 }
@@ -178,6 +185,8 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
       spec.frames = opts.frames;
       spec.profile = profile_for_scene(n);
       spec.parked_probability = p.parked_probability;
+      spec.floating_world = p.floating_world;
+      if (p.floating_world) spec.floating.high = p.grid.point_cloud_range[5];  // the top of the labelled band
       const auto w0 = std::chrono::steady_clock::now();
       const GeneratedScene scene = generate_scene(spec);
       stats.world_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
@@ -211,6 +220,7 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
           view.sensor2world = ego2world * cam.sensor2ego;
           view.width = static_cast<int>(rc.width);
           view.height = static_cast<int>(rc.height);
+          view.haze = p.haze;
           cv::Mat img = render(scene.world, index, view).bgr;
           if (p.render_factor != 1) {
             cv::Mat up;

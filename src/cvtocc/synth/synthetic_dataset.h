@@ -21,6 +21,8 @@ struct SynthPreset {
   int scenes = 32, frames = 40;  ///< defaults of --scenes and --frames
   int val_scenes = 0;           ///< default of --val-scenes with the preset's scene count (0 = a third of the scenes)
   double parked_probability = 0.5;  ///< chance of a parked vehicle at each curb slot (denser rows: more occlusion)
+  bool floating_world = false;      ///< the parallax world: floating objects only (scene_generator.h)
+  double haze = 1.0;                ///< the renderer's distance haze (0: none)
   int camera_stride = 2;        ///< camera-visibility rays: one per stride x stride rendered pixels
   LidarModel lidar;
 };
@@ -29,6 +31,8 @@ struct SynthPreset {
 /// 40 frames, 8 of them val),
 /// "experiment" (the world of docs/results.md: the tiny rig and grid, 32 scenes of 80 frames, 8 of them val
 /// (4 fast, 4 slow; the median speed split), denser parked rows),
+/// "parallax" (docs/results.md §4: the experiment world's rig, grid, scenes and drives with floating objects of
+/// distance-independent angular size and texture, and no haze: depth must come from motion),
 /// "waymo" (paper scale: 1280x1920 / 886x1920 files rendered at 640x960, 200 x 200 x 16 at 0.4 m),
 /// "nuscenes" (6 cameras at 900x1600 rendered at 450x800, 200 x 200 x 16). Throws a usage Error otherwise.
 SynthPreset synth_preset(const std::string& name);

@@ -37,6 +37,7 @@ struct Primitive {
   double yaw = 0;
   Vec3 color{0.5, 0.5, 0.5};  ///< base albedo, linear RGB in [0, 1]
   uint32_t seed = 0;          ///< texture variation
+  double texture_scale = 1.0;  ///< metres of the texture's pattern per metre of its default size (1: as designed)
 
   /// Radius of the footprint's bounding circle and the z range (for the acceleration grid and culling).
   double footprint_radius() const;

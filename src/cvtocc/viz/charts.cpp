@@ -81,15 +81,18 @@ cv::Mat render_bar_chart(const std::string& title, const std::string& y_label, c
   Frame f;
   f.w = width;
   f.h = height;
-  double top = 0;
+  double top = 0, bottom = 0;  // the axis spans 0 and every bar with its error bar (drops may be negative)
   for (const auto& s : series) {
     for (size_t i = 0; i < s.value.size(); ++i) {
       if (std::isnan(s.value[i])) continue;
-      const double e = err_at(s, i);
-      top = std::max(top, s.value[i] + (std::isnan(e) ? 0 : e));
+      const double e = err_at(s, i), ee = std::isnan(e) ? 0 : e;
+      top = std::max(top, s.value[i] + ee);
+      bottom = std::min(bottom, s.value[i] - ee);
     }
   }
-  f.y1 = top > 0 ? top * 1.12 : 1;
+  const double span = top - bottom > 0 ? top - bottom : 1;
+  f.y1 = top > 0 ? top + 0.12 * span : (bottom < 0 ? 0.12 * span : 1);
+  f.y0 = bottom < 0 ? bottom - 0.12 * span : 0;
   axes(img, f, title, y_label);
   const int ng = std::max<int>(1, static_cast<int>(groups.size())), ns = std::max<int>(1, static_cast<int>(series.size()));
   const double gw = static_cast<double>(f.pw()) / ng, bw = gw * 0.8 / ns;
