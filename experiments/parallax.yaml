@@ -8,7 +8,7 @@
 #   ./build/cvtocc experiment report experiments/parallax.yaml --tier full --update docs/results.md --charts docs/results
 # The design, the rule and the claims below were written down on 2026-12-23 before any run of this world.
 name: parallax
-title: Depth from motion: the parallax world
+title: "Depth from motion: the parallax world"
 dataset: {preset: parallax, seed: 0}
 tiers:
   full:
