@@ -64,6 +64,11 @@ cells:
   cvtocc_camera_centre: {label: CVT-Occ with camera-centre rays, config: ../configs/experiment/cvtocc.yaml,
                          set: [model.fusion.line_of_sight=camera_centre],
                          attrs: {history: frames, line_of_sight: camera centre}}
+  # A diagnostic (issue 33), added 2026-12-23 before any run of it: each history frame's ground-truth labels as
+  # its BEV (docs/results.md §4), the cost volume and gate unchanged.
+  cvtocc_oracle: {label: CVT-Occ with an oracle history (the labels), config: ../configs/experiment/cvtocc.yaml,
+                  set: [model.fusion.history_source=oracle_labels],
+                  attrs: {history: ground-truth labels, line_of_sight: ego origin}}
 
 tables:
   table1:
@@ -123,7 +128,7 @@ tables:
     title: "Beyond the paper: parallax against capacity, and the line of sight"
     kind: summary
     columns: [history, line_of_sight]
-    cells: [wotsa, cvtocc_copies, cvtocc, cvtocc_camera_centre]
+    cells: [wotsa, cvtocc_copies, cvtocc, cvtocc_camera_centre, cvtocc_oracle]
     note: >-
       The zero-parallax control keeps CVT-Occ's parameters, slots and training, but every history slot holds a
       (detached) copy of the current frame's BEV with the current pose, so the cost volume sees no motion. The
@@ -173,3 +178,6 @@ claims:
      terms: [[1, cvtocc_copies, miou], [-1, wotsa, miou]]}
   - {text: "(beyond) camera-centre rays beat ego-origin rays", table: beyond,
      terms: [[1, cvtocc_camera_centre, miou], [-1, cvtocc, miou]]}
+  # Registered with the oracle cell (issue 33, 2026-12-23), before its runs.
+  - {text: "(diagnostic) CVT-Occ with an oracle history beats CVT-Occ", table: beyond,
+     terms: [[1, cvtocc_oracle, miou], [-1, cvtocc, miou]]}

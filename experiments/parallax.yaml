@@ -29,6 +29,12 @@ cells:
   cvtocc_copies: {label: CVT-Occ with copies of the current frame (zero parallax),
                   config: ../configs/experiment/cvtocc.yaml, set: [model.fusion.history_source=current_copies],
                   attrs: {frames: "7", history: "copies of the current frame"}}
+  # A diagnostic, added 2026-12-23 before any run of it: CVT-Occ trained and evaluated with each history frame's
+  # ground-truth labels as its BEV (model.fusion.history_source=oracle_labels): what the fusion makes of a perfect
+  # history, its cost volume and gate unchanged.
+  cvtocc_oracle: {label: CVT-Occ with an oracle history (the labels), config: ../configs/experiment/cvtocc.yaml,
+                  set: [model.fusion.history_source=oracle_labels],
+                  attrs: {frames: "7", history: "ground-truth labels"}}
 
 tables:
   classes:
@@ -38,11 +44,11 @@ tables:
   splits:
     title: "The parallax world: binary occupancy, range and ego speed"
     kind: splits
-    cells: [wotsa, bevformer, cvtocc, cvtocc_copies]
+    cells: [wotsa, bevformer, cvtocc, cvtocc_copies, cvtocc_oracle]
   reliance:
     title: "The parallax world: history reliance (the same weights, the history ablated at test time)"
     kind: reliance
-    cells: [bevformer, cvtocc, cvtocc_copies]
+    cells: [bevformer, cvtocc, cvtocc_copies, cvtocc_oracle]
     note: >-
       Each temporal run evaluated again on its own weights with the history replaced: copies (every slot the
       current frame's BEV and pose), shuffled (the BEVs of the next val scene at the same frame positions, with
@@ -68,3 +74,8 @@ claims:
      terms: [[1, cvtocc, "reliance:shuffled:miou"]]}
   - {text: "CVT-Occ relies on its history's parallax: mIoU falls with copies of the current frame", table: reliance,
      terms: [[1, cvtocc, "reliance:copies:miou"]]}
+  # Registered with the oracle cell (2026-12-23, before its runs): the fusion can use a history that holds the answer.
+  - {text: "(diagnostic) CVT-Occ with an oracle history beats CVT-Occ", table: splits,
+     terms: [[1, cvtocc_oracle, miou], [-1, cvtocc, miou]]}
+  - {text: "(diagnostic) CVT-Occ with an oracle history beats CVT-Occ on binary Non-Free IoU", table: splits,
+     terms: [[1, cvtocc_oracle, occupied_iou], [-1, cvtocc, occupied_iou]]}

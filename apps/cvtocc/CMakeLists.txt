@@ -9,6 +9,7 @@ add_executable(cvtocc
   cmd_bench_train.cpp
   cmd_bench_rayiou.cpp
   cmd_inspect_model.cpp
+  cmd_inspect_history.cpp
   cmd_run_module.cpp
   cmd_train.cpp
   cmd_eval.cpp

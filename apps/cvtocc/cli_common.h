@@ -88,6 +88,7 @@ void register_run_module_command(CLI::App& app, const GlobalOptions& globals);
 void register_train_command(CLI::App& app, const GlobalOptions& globals);
 void register_eval_command(CLI::App& app, const GlobalOptions& globals);
 void register_infer_command(CLI::App& app, const GlobalOptions& globals);
+void register_inspect_history_command(CLI::App& app, const GlobalOptions& globals);
 void register_baseline_command(CLI::App& app, const GlobalOptions& globals);
 void register_render_command(CLI::App& app, const GlobalOptions& globals);
 void register_view_command(CLI::App& app, const GlobalOptions& globals);

@@ -139,6 +139,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const auto manifest = std::make_shared<const Manifest>(load_manifest(data));
     validate_against_dataset(cfg, *manifest);
     SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, globals.seed);
+    loader.set_queue_labels(cfg.model.fusion.history_source == HistorySource::OracleLabels);
     if (loader.size() == 0) throw input_error(data.string(), ": split '", cfg.train.split, "' has no frames");
     OccupancyLossConfig loss_cfg = cfg.loss;
     if (loss_cfg.class_weight_power > 0) loss_cfg.class_weights = resolved_class_weights(cfg, *manifest);

@@ -23,6 +23,7 @@ constexpr cvtocc::cli::Registrar kCommands[] = {
     cvtocc::cli::register_synth_command,
     cvtocc::cli::register_bench_command,
     cvtocc::cli::register_inspect_model_command,
+    cvtocc::cli::register_inspect_history_command,
     cvtocc::cli::register_run_module_command,
     cvtocc::cli::register_train_command,
     cvtocc::cli::register_eval_command,

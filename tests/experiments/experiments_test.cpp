@@ -344,6 +344,62 @@ TEST(RunRecord, HistoryAblationsGiveTheirMetricsAndTheDropsRunByRun) {
   EXPECT_FALSE(is_known_metric("history:copies"));
 }
 
+// A learning curve: the record's checkpoints give step:<N>:<metric>, and the final weights the same at the run's
+// steps; the table has a column per step and the chart a line per cell.
+TEST(ResultsReport, LearningCurveFromTheCheckpointsAndTheFinalWeights) {
+  const auto dir = test::temp_dir();
+  nlohmann::json rec = {{"schema", kRunRecordSchema}, {"grid", "g"}, {"tier", "full"}, {"cell", "a"}, {"seed", 0},
+                        {"fingerprint", "f"}, {"metrics", {{"miou", 30.0}}},
+                        {"train", {{"log", {{"steps", 40}}}}},
+                        {"checkpoints", {{"10", {{"epoch", 1}, {"metrics", {{"miou", 10.0}}}}},
+                                         {"20", {{"epoch", 2}, {"metrics", {{"miou", 20.0}}}}}}}};
+  write(dir / "r.json", rec.dump());
+  const RunRecord r = read_run_record(dir / "r.json");
+  EXPECT_DOUBLE_EQ(r.metrics.at("step:10:miou"), 10.0);
+  EXPECT_DOUBLE_EQ(r.metrics.at("step:40:miou"), 30.0);
+  EXPECT_TRUE(is_known_metric("step:510:occupied_iou"));
+  EXPECT_FALSE(is_known_metric("step::miou"));
+  EXPECT_FALSE(is_known_metric("step:5x:miou"));
+  EXPECT_FALSE(is_known_metric("step:10:reliance:copies:miou"));
+  EXPECT_FALSE(is_known_metric("reliance:copies:step:10:miou"));
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1], checkpoint_epochs: [1, 2]}}
+cells: {a: {label: Method A, config: c.yaml}}
+tables:
+  lc: {title: Curve, kind: learning_curve, cells: [a]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  EXPECT_EQ(g.tier("full").checkpoint_epochs, (std::vector<int64_t>{1, 2}));
+  std::vector<RunRecord> recs{r};
+  RunRecord second = r;
+  second.seed = 1;
+  for (auto& [k, v] : second.metrics) v += 2;  // 12, 22, 32
+  recs.push_back(second);
+  ReportOptions o;
+  o.tier = "full";
+  o.charts_dir = dir / "charts";
+  const std::string md = results_markdown(g, recs, o);
+  EXPECT_NE(md.find("| Method | metric | runs | 10 steps | 20 steps | 40 steps |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| Method A | miou | 2 | 11.00 ± 1.41 | 21.00 ± 1.41 | 31.00 ± 1.41 |"), std::string::npos) << md;
+  EXPECT_TRUE(fs::exists(dir / "charts" / "g_full_lc.png"));
+  write(dir / "bad.yaml", "name: g\ntiers: {full: {seeds: [0], checkpoint_epochs: [2, 1]}}\ncells: {a: {config: c.yaml}}\n");
+  const auto msg = test::error_message([&] { load_grid_spec(dir / "bad.yaml"); });
+  EXPECT_NE(msg.find("increasing epochs"), std::string::npos) << msg;
+}
+
+// Grids that name each other in their claims are refused, not loaded forever.
+TEST(GridSpec, GridsNamingEachOtherAreRefused) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "a.yaml", "name: a\ntiers: {full: {seeds: [0]}}\ncells: {x: {config: c.yaml}}\n"
+                        "claims: [{text: t, terms: [[1, x, miou], [-1, x, miou, b.yaml]]}]\n");
+  write(dir / "b.yaml", "name: b\ntiers: {full: {seeds: [0]}}\ncells: {x: {config: c.yaml}}\n"
+                        "claims: [{text: t, terms: [[1, x, miou], [-1, x, miou, a.yaml]]}]\n");
+  const auto msg = test::error_message([&] { load_grid_spec(dir / "a.yaml"); });
+  EXPECT_NE(msg.find("name each other"), std::string::npos) << msg;
+}
+
 // The reliance table: the metric with the protocol's history, under each ablation, and the paired drops with
 // their spread over seeds; a claim on a drop takes the sd of the per-run drops (not the two cells' spreads).
 TEST(ResultsReport, RelianceTableShowsTheDropsWithTheirSpread) {

@@ -51,7 +51,8 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   write(dir / "micro.yaml", "name: micro\n"
                             "dataset: {preset: tiny, seed: 7, scenes: 3, frames: 10, val_scenes: 1}\n"
                             "tiers:\n"
-                            "  quick: {seeds: [0], set: [train.epochs=1, train.epoch_length=4, train.schedule.warmup_iters=1, train.checkpoint_interval=1]}\n"
+                            "  quick: {seeds: [0], set: [train.epochs=1, train.epoch_length=4, train.schedule.warmup_iters=1, train.checkpoint_interval=1],\n"
+                            "          checkpoint_epochs: [1]}\n"
                             "cells:\n"
                             "  single: {label: Single frame, config: " + configs + "bevformer_wotsa.yaml}\n"
                             "  warp: {label: WarpConcat, config: " + configs + "warp_concat.yaml}\n"
@@ -122,6 +123,12 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
     EXPECT_TRUE(fs::exists(temporal.json["run_dir"].get<std::string>() + "/eval_" + a + "/report.json")) << a;
   }
   EXPECT_EQ(ablations["shuffled"]["skipped"], "the evaluation split has 1 scene");
+  // The learning curve: epoch 1's checkpoint ends at step 4, the final step, so it scores as the final weights.
+  for (const auto& r : recs) {
+    ASSERT_TRUE(r.json.contains("checkpoints")) << r.cell;
+    EXPECT_EQ(r.json["checkpoints"]["4"]["epoch"], 1) << r.cell;
+    EXPECT_DOUBLE_EQ(r.metrics.at("step:4:miou"), r.metrics.at("miou")) << r.cell;
+  }
   // The resumed log holds each step once.
   EXPECT_EQ(first.json["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
 
@@ -352,19 +359,27 @@ TEST(Runner, RecordsFromBeforeANewConfigKeyStayDone) {
 
 // The records committed to the repository are of the grid as it is now: none counts as changed, so that a
 // change of the code that alters a cell's config (or a new config key that the check above misses) shows here.
-TEST(Runner, CommittedRecordsMatchThePaperGrid) {
+// Every shipped grid file loads (its cells' configs, tables and claims, claims across grids included), and every
+// committed record of it is of the grid as it is now (no cell's config changed under its records).
+TEST(Runner, CommittedRecordsMatchTheShippedGrids) {
   const fs::path root = CVTOCC_SOURCE_DIR;
-  const auto grid = load_grid_spec(root / "experiments" / "paper.yaml");
-  for (const char* tier : {"full", "quick"}) {
-    RunnerOptions o;
-    o.tier = tier;
-    o.runs_dir = test::temp_dir() / "runs";
-    o.records_dir = root / "experiments" / "records" / "paper";
-    int done = 0;
-    for (const auto& r : plan_runs(grid, o)) {
-      EXPECT_NE(r.state, PlannedRun::State::Changed) << r.record;
-      done += r.state == PlannedRun::State::Done;
+  int grids = 0;
+  for (const auto& entry : fs::directory_iterator(root / "experiments")) {
+    if (entry.path().extension() != ".yaml") continue;
+    ++grids;
+    const auto grid = load_grid_spec(entry.path());
+    for (const auto& t : grid.tiers) {
+      RunnerOptions o;
+      o.tier = t.name;
+      o.runs_dir = test::temp_dir() / "runs";
+      o.records_dir = root / "experiments" / "records" / grid.name;
+      int done = 0;
+      for (const auto& r : plan_runs(grid, o)) {
+        EXPECT_NE(r.state, PlannedRun::State::Changed) << r.record;
+        done += r.state == PlannedRun::State::Done;
+      }
+      if (fs::exists(o.records_dir / t.name)) EXPECT_GT(done, 0) << grid.name << " " << t.name;
     }
-    EXPECT_GT(done, 0) << tier;
   }
+  EXPECT_GE(grids, 4);  // paper, demo, parallax, long
 }

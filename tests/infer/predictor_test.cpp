@@ -5,6 +5,8 @@
 
 #include "../models/tiny_network.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/infer/history_evidence.h"
+#include "cvtocc/models/bev_history.h"
 
 namespace cvtocc {
 namespace {
@@ -137,6 +139,40 @@ TEST(OccupancyPredictor, HistoryAblationsEqualAForwardWithTheHistoryByHand) {
   }
 }
 
+// An oracle-history model streams with each frame's labels as its history BEV (its own BEV is not kept), and
+// refuses a frame without labels.
+TEST(OccupancyPredictor, OracleHistoryStreamsTheLabelsOfThePreviousFrames) {
+  auto cfg = tiny_experiment(FusionKind::CostVolume);
+  cfg.model.fusion.history_source = HistorySource::OracleLabels;
+  torch::manual_seed(0);
+  OccupancyNetwork net(cfg.model, cfg.grid);
+  net->eval();
+  OccupancyPredictor predictor(cfg, net);
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> labels;
+  for (int64_t t = 0; t < 5; ++t) {
+    auto f = frame(t, "a");
+    f.semantics = torch::randint(0, 16, {50, 50, 8}).to(torch::kUInt8);
+    labels.push_back(f.semantics);
+    const auto out = predictor.push(f);
+    std::vector<torch::Tensor> hist, poses;
+    for (int64_t s : {4, 2}) {
+      if (s <= t) {
+        hist.push_back(oracle_history_bev(labels[t - s], 64, 15));
+        poses.push_back(frame(t - s, "a").ego2global);
+      }
+    }
+    if (hist.empty()) {
+      hist.push_back(torch::zeros({2500, 64}));
+      poses.push_back(f.ego2global);
+    }
+    poses.push_back(f.ego2global);
+    const auto ref = net->forward(f.images, f.ego2img, 96, 160, torch::stack(hist), torch::stack(poses));
+    EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << t;
+  }
+  EXPECT_THROW(predictor.push(frame(5, "a")), Error);
+}
+
 // Shuffled needs a donor frame for every frame; the single-frame model has no history to ablate.
 TEST(OccupancyPredictor, HistoryAblationsRefuseAMissingDonorAndSkipTheSingleFrameModel) {
   auto cfg = tiny_experiment(FusionKind::CostVolume);
@@ -186,6 +222,17 @@ TEST(OccupancyPredictor, SoloFusionHistoryAblations) {
   EXPECT_TRUE(torch::equal(shuffled[0], frames[0]));
   EXPECT_FALSE(torch::equal(shuffled[2], frames[2]));
   EXPECT_FALSE(torch::equal(shuffled[2], copies[2]));
+}
+
+// The evidence's AUC from histograms, worked by hand: a above b everywhere is 1, below is 0, the same
+// distribution is 0.5, and a shared bin counts half.
+TEST(HistoryEvidence, HistogramAucWorkedByHand) {
+  EXPECT_DOUBLE_EQ(histogram_auc({0, 0, 3}, {2, 0, 0}), 1.0);
+  EXPECT_DOUBLE_EQ(histogram_auc({2, 0, 0}, {0, 0, 3}), 0.0);
+  EXPECT_DOUBLE_EQ(histogram_auc({1, 2, 1}, {2, 4, 2}), 0.5);
+  // a = {bin 1: 1, bin 2: 1}, b = {bin 1: 2}: pairs (a1, b) tie twice = 1, (a2, b) win twice = 2; 3 / 4.
+  EXPECT_DOUBLE_EQ(histogram_auc({0, 1, 1}, {0, 2, 0}), 0.75);
+  EXPECT_DOUBLE_EQ(histogram_auc({0, 0, 0}, {1, 0, 0}), 0.5);  // nothing to compare
 }
 
 // The decision with per-class offsets (eval.logit_adjustment): the fused subtract-and-argmax equals the class

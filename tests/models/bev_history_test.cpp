@@ -143,5 +143,40 @@ TEST_F(TrainingHistory, SceneChangesResetTheListAndAFirstFrameHasNoHistory) {
   EXPECT_EQ(single.size(), 0);
 }
 
+// The oracle history's layout, worked by hand: a voxel (x 3, y 2, z 1) of class 10 with C = 64 / 8 = 8 channels per
+// voxel sets channel 0 (occupied) and channel 1 + 10 mod 7 = 4 at e = c · Z + z of cell q = y · X + x; a free
+// voxel sets nothing.
+TEST(OracleHistory, LabelsAsABevInTheCostVolumeLayout) {
+  auto labels = torch::full({50, 50, 8}, 15, torch::kUInt8);
+  labels[3][2][1] = 10;
+  labels[7][0][5] = 1;
+  const auto bev = oracle_history_bev(labels, 64, 15);
+  ASSERT_EQ(bev.sizes(), (std::vector<int64_t>{2500, 64}));
+  EXPECT_EQ(bev.sum().item<float>(), 4.0f);
+  const int64_t q = 2 * 50 + 3;
+  EXPECT_EQ(bev[q][0 * 8 + 1].item<float>(), 1.0f);
+  EXPECT_EQ(bev[q][4 * 8 + 1].item<float>(), 1.0f);
+  EXPECT_EQ(bev[0 * 50 + 7][0 * 8 + 5].item<float>(), 1.0f);
+  EXPECT_EQ(bev[0 * 50 + 7][2 * 8 + 5].item<float>(), 1.0f);  // class 1: channel 1 + 1
+  // The cost volume reads it back as the labels' occupancy: bev_to_volume's channel 0 is the occupied mask.
+  const auto volume = bev_to_volume(bev.unsqueeze(0), 8, 8, 50, 50)[0];
+  EXPECT_TRUE(torch::equal(volume[0].permute({2, 1, 0}) > 0.5, labels != 15));
+}
+
+// Training with the oracle history: the history BEVs are the queue's labels as BEVs (no backbone pass), the scene
+// rule as for the real history.
+TEST_F(TrainingHistory, OracleLabelsReplaceTheHistoryBevs) {
+  auto model = testing::tiny_model(FusionKind::CostVolume);
+  model.fusion.history_source = HistorySource::OracleLabels;
+  OccupancyNetwork net(model, testing::tiny_grid());
+  net->train();
+  const auto labels = torch::randint(0, 16, {3, 50, 50, 8}).to(torch::kUInt8);
+  const auto sel = training_history(*net, images, ego2img, ego2global, torch::tensor({false, false, true}), 96, 160,
+                                    labels);
+  ASSERT_EQ(sel.size(), 1);
+  EXPECT_TRUE(torch::equal(sel.bevs[0], oracle_history_bev(labels[1], 64, 15)));
+  EXPECT_THROW(training_history(*net, images, ego2img, ego2global, torch::tensor({false, true, true}), 96, 160), c10::Error);
+}
+
 }  // namespace
 }  // namespace cvtocc

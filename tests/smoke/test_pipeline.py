@@ -138,6 +138,39 @@ class Pipeline(unittest.TestCase):
         self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
         self.assertIn("--decision-sweep", p.stderr)
 
+    def test_3c_history_ablations_and_the_history_evidence(self):
+        ckpt = os.path.join(self.work, "model.safetensors")
+        reports = {}
+        for h in ["frames", "copies", "none"]:
+            out = os.path.join(self.tmp, "hist_" + h)
+            run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", ckpt, "--out", out, "--no-rayiou",
+                "--history", h)
+            with open(os.path.join(out, "report.json")) as f:
+                reports[h] = json.load(f)
+            self.assertEqual(reports[h]["history"]["ablation"], h)
+        # The protocol is the default.
+        with open(os.path.join(self.tmp, "eval", "report.json")) as f:
+            self.assertEqual(json.load(f)["confusion_matrix"], reports["frames"]["confusion_matrix"])
+        # The smoke world has one val scene: no other scene to shuffle from, said in one line.
+        p = run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", ckpt, "--out",
+                os.path.join(self.tmp, "hist_shuffled"), "--history", "shuffled", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertEqual(len(p.stderr.strip().splitlines()), 1, p.stderr)
+        self.assertIn("shuffled", p.stderr)
+        self.assertFalse(os.path.exists(os.path.join(self.tmp, "hist_shuffled", "report.json")))
+        # The history evidence: a row per test offset, AUCs in [0, 1], the JSON beside the table.
+        js = os.path.join(self.tmp, "evidence.json")
+        p = run("inspect-history", "--config", CONFIG, "--data", self.data, "--ckpt", ckpt, "--json", js)
+        self.assertIn("| offset |", p.stdout)
+        with open(js) as f:
+            evidence = json.load(f)
+        self.assertGreater(evidence["frames"], 0)
+        self.assertGreater(len(evidence["rows"]), 0)
+        for row in evidence["rows"]:
+            self.assertGreater(row["occupied"] + row["free"], 0)
+            self.assertGreaterEqual(row["auc"], 0.0)
+            self.assertLessEqual(row["auc"], 1.0)
+
     def test_4_bad_inputs_fail_with_one_line_naming_the_file(self):
         missing = os.path.join(self.tmp, "nope.safetensors")
         p = run("eval", "--config", CONFIG, "--data", self.data, "--ckpt", missing, "--out",

@@ -80,6 +80,25 @@ Sample SampleLoader::load(int64_t idx, uint64_t draw) const {
     s.valid = labels.valid;
     s.infov = labels.infov;
   }
+  if (queue_labels_) {
+    const auto d = grid.dims();
+    std::vector<torch::Tensor> all;
+    for (const auto& e : queue) {
+      const Frame& f = index_.frame(e.index);
+      if (e.index == idx && s.semantics.defined()) {  // the current frame's, read above
+        all.push_back(s.semantics);
+        continue;
+      }
+      if (f.label.empty()) {
+        all.push_back(torch::full({d[0], d[1], d[2]}, manifest_->free_label, torch::kUInt8));
+        continue;
+      }
+      all.push_back(read_occ_labels(manifest_->resolve(f.label), manifest_->label_format, d,
+                                    static_cast<int64_t>(manifest_->classes.size()), cfg_.masks)
+                        .semantics);
+    }
+    s.queue_semantics = torch::stack(all);
+  }
   return s;
 }
 

@@ -50,6 +50,9 @@ struct Sample {
   torch::Tensor semantics;   ///< uint8 [X, Y, Z] of the current frame (undefined if it has no label)
   torch::Tensor valid;       ///< bool [X, Y, Z]
   torch::Tensor infov;       ///< bool [X, Y, Z]: inside some camera's field of view (all true for nuScenes)
+  /// uint8 (T, X, Y, Z): every queue frame's labels, oldest first (only with set_queue_labels: the oracle history
+  /// of model.fusion.history_source=oracle_labels); a frame without a label file is all free
+  torch::Tensor queue_semantics;
   std::vector<int64_t> test_history;  ///< Test mode: global indices of the history frames to use (spec §2.3)
   bool scene_start = false;  ///< Test mode: the first frame of its scene (reset the BEV history)
   int64_t T() const { return images.size(0); }
@@ -64,6 +67,10 @@ class SampleLoader {
   const SplitIndex& index() const { return index_; }
   const Manifest& manifest() const { return *manifest_; }
   const DataConfig& config() const { return cfg_; }
+
+  /// Also load the labels of every queue frame (Sample::queue_semantics); off by default (they cost a label read
+  /// per history frame).
+  void set_queue_labels(bool on) { queue_labels_ = on; }
 
   /// Deterministic: the same (idx, draw) gives the same sample; `draw` seeds the training queue.
   Sample load(int64_t idx, uint64_t draw = 0) const;
@@ -91,6 +98,7 @@ class SampleLoader {
   DataConfig cfg_;
   SampleMode mode_;
   uint64_t seed_;
+  bool queue_labels_ = false;
 };
 
 }  // namespace cvtocc

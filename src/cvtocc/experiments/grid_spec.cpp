@@ -69,12 +69,29 @@ TableKind table_kind(const Reader& r, const std::string& s, const std::string& k
   if (s == "curve") return TableKind::Curve;
   if (s == "volume") return TableKind::Volume;
   if (s == "reliance") return TableKind::Reliance;
-  r.fail(key, "expected classes, summary, splits, curve, volume or reliance, got '" + s + "'");
+  if (s == "learning_curve") return TableKind::LearningCurve;
+  r.fail(key, "expected classes, summary, splits, curve, volume, reliance or learning_curve, got '" + s + "'");
 }
 
 }  // namespace
 
+namespace {
+bool is_derived(const std::string& m) {
+  return m.rfind("step:", 0) == 0 || m.rfind("history:", 0) == 0 || m.rfind("reliance:", 0) == 0;
+}
+}  // namespace
+
 bool is_known_metric(const std::string& m) {
+  // The derived names wrap one plain metric each: step:<N>:<m>, history:<a>:<m>, reliance:<a>:<m>.
+  if (m.rfind("step:", 0) == 0) {
+    const auto colon = m.find(':', 5);
+    if (colon == std::string::npos || colon == 5) return false;
+    for (size_t i = 5; i < colon; ++i) {
+      if (m[i] < '0' || m[i] > '9') return false;
+    }
+    const std::string base = m.substr(colon + 1);
+    return !is_derived(base) && is_known_metric(base);
+  }
   for (const char* prefix : {"history:", "reliance:"}) {
     const std::string p = prefix;
     if (m.rfind(p, 0) != 0) continue;
@@ -83,7 +100,7 @@ bool is_known_metric(const std::string& m) {
     const std::string ablation = m.substr(p.size(), colon - p.size());
     if (ablation != "copies" && ablation != "shuffled" && ablation != "none") return false;
     const std::string base = m.substr(colon + 1);
-    return base.rfind("history:", 0) != 0 && base.rfind("reliance:", 0) != 0 && is_known_metric(base);
+    return !is_derived(base) && is_known_metric(base);
   }
   static const std::set<std::string> known = {
       "miou",      "miou_nonfree", "occupied_iou",    "free_iou",         "near_miou",       "far_miou",
@@ -155,7 +172,7 @@ GridSpec load_grid_spec(const fs::path& file) {
     TierSpec t;
     t.name = kv.first.as<std::string>();
     const std::string key = "tiers." + t.name;
-    r.expect_map(kv.second, key, {"seeds", "set", "dataset"});
+    r.expect_map(kv.second, key, {"seeds", "set", "dataset", "checkpoint_epochs"});
     if (!kv.second["seeds"] || !kv.second["seeds"].IsSequence() || kv.second["seeds"].size() == 0) {
       r.fail(key + ".seeds", "expected a non-empty list of seeds");
     }
@@ -163,6 +180,17 @@ GridSpec load_grid_spec(const fs::path& file) {
       t.seeds.push_back(r.scalar<uint64_t>(kv.second["seeds"][i], key + ".seeds[" + std::to_string(i) + "]"));
     }
     if (kv.second["set"]) t.set = r.strings(kv.second["set"], key + ".set");
+    if (kv.second["checkpoint_epochs"]) {
+      const auto& e = kv.second["checkpoint_epochs"];
+      if (!e.IsSequence()) r.fail(key + ".checkpoint_epochs", "expected a list of epochs");
+      for (size_t i = 0; i < e.size(); ++i) {
+        const auto epoch = r.scalar<int64_t>(e[i], key + ".checkpoint_epochs[" + std::to_string(i) + "]");
+        if (epoch < 1 || (!t.checkpoint_epochs.empty() && epoch <= t.checkpoint_epochs.back())) {
+          r.fail(key + ".checkpoint_epochs", "expected increasing epochs from 1");
+        }
+        t.checkpoint_epochs.push_back(epoch);
+      }
+    }
     t.dataset = g.dataset;
     if (kv.second["dataset"]) r.dataset(kv.second["dataset"], key + ".dataset", t.dataset);
     g.tiers.push_back(std::move(t));
@@ -207,6 +235,11 @@ GridSpec load_grid_spec(const fs::path& file) {
       t.kind = table_kind(r, r.scalar<std::string>(kv.second["kind"], key + ".kind"), key + ".kind");
       if (kv.second["cells"]) t.cells = r.strings(kv.second["cells"], key + ".cells");
       if (kv.second["columns"]) t.columns = r.strings(kv.second["columns"], key + ".columns");
+      if (t.kind == TableKind::LearningCurve) {
+        for (const auto& m : t.columns) {
+          if (!is_known_metric(m)) r.fail(key + ".columns", "unknown metric '" + m + "'");
+        }
+      }
       if (t.kind == TableKind::Curve) {
         if (!kv.second["x"] || !kv.second["series"] || !kv.second["series"].IsMap()) {
           r.fail(key, "a curve needs x and a mapping of series");
@@ -261,10 +294,23 @@ GridSpec load_grid_spec(const fs::path& file) {
                        r.scalar<std::string>(t[2], tk + "[2]"), "", ""};
         if (t.size() == 4) {
           term.grid_file = dir / r.scalar<std::string>(t[3], tk + "[3]");
-          const GridSpec other = load_grid_spec(term.grid_file);
+          // Grids that name each other in their claims would load each other forever.
+          static thread_local std::set<std::string> loading;
+          const std::string self = fs::weakly_canonical(file).string(), other_key = fs::weakly_canonical(term.grid_file).string();
+          if (loading.count(other_key)) r.fail(tk + "[3]", "grids " + file.string() + " and " + term.grid_file.string() +
+                                                   " name each other in their claims");
+          loading.insert(self);
+          GridSpec other;
+          try {
+            other = load_grid_spec(term.grid_file);
+          } catch (...) {
+            loading.erase(self);
+            throw;
+          }
+          loading.erase(self);
           if (other.name == g.name) r.fail(tk + "[3]", "names this grid itself");
           bool found = false;
-          for (const auto& c : other.cells) found = found || c.name == term.cell;
+          for (const auto& oc : other.cells) found = found || oc.name == term.cell;
           if (!found) r.fail(tk + "[1]", "grid " + term.grid_file.string() + " has no cell '" + term.cell + "'");
           term.grid = other.name;
         } else {

@@ -40,6 +40,9 @@ struct TierSpec {
   std::vector<uint64_t> seeds;    ///< one run per seed per cell
   std::vector<std::string> set;   ///< config overrides for every cell of the tier (applied before the cell's)
   DatasetSpec dataset;            ///< the grid's dataset with the tier's fields over it
+  /// A learning curve: each run is also evaluated from its epoch checkpoints of these epochs (the record's
+  /// checkpoints block, metrics step:<steps>:<metric>); empty: the final weights only.
+  std::vector<int64_t> checkpoint_epochs;
 };
 
 struct CellSpec {
@@ -58,6 +61,7 @@ enum class TableKind {
   Curve,       ///< a line chart of mIoU against the numeric attr `x` for each series (Fig. 4)
   Volume,      ///< a diagnostic beyond the paper: how much each cell predicts occupied against the ground truth
   Reliance,    ///< beyond the paper: each cell's metrics with its history ablated at test time, and the drops
+  LearningCurve,  ///< mIoU against training steps per cell, from the tier's checkpoint_epochs and the final weights
 };
 
 struct TableSpec {
@@ -66,7 +70,8 @@ struct TableSpec {
   std::string note;                      ///< a paragraph printed under the table
   TableKind kind = TableKind::Summary;
   std::vector<std::string> cells;        ///< rows, in order (Curve: every series' cells)
-  std::vector<std::string> columns;      ///< Summary: the attrs shown before mIoU
+  std::vector<std::string> columns;      ///< Summary: the attrs shown before mIoU; LearningCurve: the metrics
+                                         ///< (default miou; the first is charted)
   std::string x;                         ///< Curve: the attr on the x axis
   std::string x_label;                   ///< Curve: axis title
   std::vector<std::pair<std::string, std::vector<std::string>>> series;  ///< Curve: label -> cells in x order
@@ -119,7 +124,7 @@ GridSpec load_grid_spec(const std::filesystem::path& file);
 /// (occupied_volume, free_as_occupied, occupied_as_free, volume:<CLASS NAME>); for the history ablations
 /// (runner.h) history:<ABLATION>:<METRIC> (the metric under the ablation) and reliance:<ABLATION>:<METRIC>
 /// (the metric with the protocol's history minus under the ablation, run by run), ABLATION copies, shuffled or
-/// none.
+/// none; for a learning curve step:<STEPS>:<METRIC> (the metric of the run's weights after STEPS steps).
 bool is_known_metric(const std::string& metric);
 
 }  // namespace cvtocc::experiments

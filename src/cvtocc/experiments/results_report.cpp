@@ -1,5 +1,6 @@
 #include "cvtocc/experiments/results_report.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -287,6 +288,48 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
       for (const auto& c : t.cells) groups.push_back(g.cell(c).label);
       write_chart(opts, stem + t.name + ".png",
                   render_bar_chart(t.title, "mIoU drop (points)", groups, by_ablation, 900, 400), md, t.title);
+    } else if (t.kind == TableKind::LearningCurve) {
+      // Each metric (the table's columns; default mIoU) at every step some run was evaluated at: its epoch
+      // checkpoints (the tier's checkpoint_epochs) and its final weights.
+      const std::vector<std::string> metrics = t.columns.empty() ? std::vector<std::string>{"miou"} : t.columns;
+      std::set<int64_t> steps;
+      for (const auto& r : recs) {
+        if (std::find(t.cells.begin(), t.cells.end(), r.cell) == t.cells.end()) continue;
+        for (const auto& [k, v] : r.metrics) {
+          if (k.rfind("step:", 0) == 0 && k.size() > metrics[0].size() &&
+              k.compare(k.size() - metrics[0].size() - 1, std::string::npos, ":" + metrics[0]) == 0) {
+            steps.insert(std::stoll(k.substr(5, k.find(':', 5) - 5)));
+          }
+        }
+      }
+      md << "| Method | metric | runs |";
+      for (int64_t x : steps) md << " " << x << " steps |";
+      md << "\n|---|---|---|";
+      for (size_t i = 0; i < steps.size(); ++i) md << "---|";
+      md << "\n";
+      std::vector<ChartSeries> series;
+      for (const auto& m : metrics) {
+        for (const auto& c : t.cells) {
+          md << "| " << g.cell(c).label << " | " << m << " | " << cell_stats(recs, c, m).n << " |";
+          ChartSeries line{g.cell(c).label, {}, {}, {}};
+          for (int64_t x : steps) {
+            const Stats st = cell_stats(recs, c, "step:" + std::to_string(x) + ":" + m);
+            md << " " << mean_std(st) << " |";
+            if (m == metrics[0] && st.n > 0) {
+              line.x.push_back(static_cast<double>(x));
+              line.value.push_back(st.mean);
+              line.error.push_back(st.std);
+            }
+          }
+          md << "\n";
+          if (m == metrics[0]) series.push_back(line);
+        }
+      }
+      md << "\n";
+      write_chart(opts, stem + t.name + ".png",
+                  render_line_chart(t.title, "training steps", metrics[0] == "miou" ? "mIoU (%)" : metrics[0], series,
+                                    760, 400),
+                  md, t.title);
     } else {  // Curve
       std::set<double> xs_set;
       for (const auto& c : t.cells) xs_set.insert(numeric_attr(g.cell(c), t.x, g.file.string()));

@@ -105,6 +105,22 @@ RunRecord read_run_record(const fs::path& file) {
     for (const auto& [k, v] : rec.json.at("metrics").items()) {
       rec.metrics[k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
     }
+    // A learning curve (runner.h): the metrics of the epoch checkpoints, and the final weights' at the run's steps.
+    if (rec.json.contains("checkpoints")) {
+      for (const auto& [steps, result] : rec.json.at("checkpoints").items()) {
+        for (const auto& [k, v] : result.at("metrics").items()) {
+          rec.metrics["step:" + steps + ":" + k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+        }
+      }
+      const auto& log = rec.json.at("train").at("log");
+      if (log.contains("steps") && log.at("steps").is_number_integer()) {
+        const std::string final_steps = std::to_string(log.at("steps").get<int64_t>());
+        for (const auto& [k, v] : rec.json.at("metrics").items()) {
+          rec.metrics["step:" + final_steps + ":" + k] =
+              v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+        }
+      }
+    }
     // The history ablations (runner.h): each one's metrics, and the protocol's minus them, run by run.
     if (rec.json.contains("history_ablations")) {
       for (const auto& [ablation, result] : rec.json.at("history_ablations").items()) {

@@ -239,10 +239,11 @@ int64_t eval_scenes(const fs::path& world, const std::string& config_yaml, const
 // history_ablations block: each ablation's metrics, wall time, peak memory and report.json's history entry, or
 // why it was skipped. A failing evaluation is an input Error naming its log.
 nlohmann::json history_ablations(const RunnerOptions& opts, const PlannedRun& r, const CellSpec& cell,
-                                 const fs::path& world, const std::string& tag) {
-  nlohmann::json out = nlohmann::json::object();
+                                 const fs::path& world, const std::string& tag,
+                                 nlohmann::json out = nlohmann::json::object()) {
   const int64_t scenes = eval_scenes(world, r.config_yaml, r.run_dir.string() + "/config.yaml");
   for (const auto& ablation : opts.ablations) {
+    if (out.contains(ablation)) continue;  // a finished record keeps the ablations it has
     if (ablation == "shuffled" && scenes < 2) {
       out[ablation] = {{"skipped", "the evaluation split has " + std::to_string(scenes) + " scene"}};
       continue;
@@ -260,6 +261,60 @@ nlohmann::json history_ablations(const RunnerOptions& opts, const PlannedRun& r,
                             {"history", report.value("history", nlohmann::json())}};
     null_nan_metrics(block);
     out[ablation] = block;
+  }
+  return out;
+}
+
+// Evaluates a run's epoch checkpoints of the tier's checkpoint_epochs (RUN/eval_epoch_<NNN>/), for the record's
+// checkpoints block keyed by the steps each epoch ends at: its epoch, metrics, wall time and peak memory.
+nlohmann::json checkpoint_evaluations(const RunnerOptions& opts, const TierSpec& tier, const PlannedRun& r,
+                                      const CellSpec& cell, const fs::path& world, const std::string& tag) {
+  const auto cfg = parse_experiment_config(r.config_yaml, r.run_dir.string() + "/config.yaml");
+  // The step each epoch ended at, from the training log (the trainer's own budget: epoch length, split size,
+  // samples per step and max_iters all counted).
+  std::map<int64_t, int64_t> last_step;
+  {
+    const fs::path log = r.run_dir / "train" / "train.jsonl";
+    std::istringstream in(read_text_file(log));
+    for (std::string line; std::getline(in, line);) {
+      if (line.empty()) continue;
+      try {
+        const auto j = nlohmann::json::parse(line);
+        auto& s = last_step[j.at("epoch").get<int64_t>()];
+        s = std::max(s, j.at("step").get<int64_t>());
+      } catch (const nlohmann::json::exception& e) {
+        throw input_error(log.string(), ": not a training log (", e.what(), ")");
+      }
+    }
+  }
+  nlohmann::json out = nlohmann::json::object();
+  for (int64_t epoch : tier.checkpoint_epochs) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "epoch_%03lld", static_cast<long long>(epoch));
+    const fs::path ckpt = r.run_dir / "train" / "checkpoints" / (std::string(name) + ".safetensors");
+    if (!fs::exists(ckpt)) {
+      throw input_error(ckpt.string(), ": no checkpoint of epoch ", epoch, " for the learning curve (the run trains ",
+                        cfg.train.epochs, " epochs)");
+    }
+    say(opts, tag + ": evaluating the checkpoint of epoch " + std::to_string(epoch));
+    const fs::path dir = r.run_dir / ("eval_" + std::string(name)), log = r.run_dir / ("eval_" + std::string(name) + ".log");
+    auto argv = eval_args(opts, r, cell, world, dir);
+    for (size_t i = 0; i + 1 < argv.size(); ++i) {
+      if (argv[i] == "--ckpt") argv[i + 1] = ckpt.string();
+    }
+    const auto ev = run_process(argv, log);
+    if (!ev.ok()) throw input_error(log.string(), ": evaluating ", ckpt.string(), " failed (", ev.describe(), ")");
+    const auto report = read_eval_report(dir / "report.json");
+    nlohmann::json block = {{"epoch", epoch},
+                            {"checkpoint", ckpt.string()},
+                            {"metrics", metrics_from_report(report, (dir / "report.json").string())},
+                            {"wall_seconds", ev.wall_seconds},
+                            {"peak_rss_mib", ev.peak_rss_mib}};
+    null_nan_metrics(block);
+    if (!last_step.count(epoch)) {
+      throw input_error((r.run_dir / "train" / "train.jsonl").string(), ": no step of epoch ", epoch);
+    }
+    out[std::to_string(last_step.at(epoch))] = block;
   }
   return out;
 }
@@ -318,19 +373,30 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     if (r.state == PlannedRun::State::Done) {
       ++summary.skipped;
       say(opts, tag + ": done (" + r.record.string() + ")");
-      // A record made before the ablations (or with fewer) takes them from its run's final weights, if it kept them.
+      // A record made before the ablations (or with fewer), or before its tier's learning curve, takes them from
+      // its run's weights, if the run folder kept them.
       RunRecord rec = read_run_record(r.record);
-      if (opts.ablations.empty() || !is_temporal(r) || !lacks_ablations(rec, opts)) continue;
+      const bool ablate = !opts.ablations.empty() && is_temporal(r) && lacks_ablations(rec, opts);
+      const bool curve = !tier.checkpoint_epochs.empty() && !rec.json.contains("checkpoints");
+      if (!ablate && !curve) continue;
       const fs::path weights = r.run_dir / "train" / "model.safetensors";
       if (!fs::exists(weights) || !fs::exists(r.run_dir / "fingerprint") ||
           read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
         ++summary.no_weights;
-        say(opts, tag + ": no history ablations: the run kept no final weights here (" + weights.string() + ")");
+        say(opts, tag + ": no " + (ablate ? "history ablations" : "learning curve") +
+                      ": the run kept no final weights here (" + weights.string() + ")");
         continue;
       }
-      rec.json["history_ablations"] = history_ablations(opts, r, grid.cell(r.cell), world, tag);
-      write_text_atomically(r.record, rec.json.dump(2) + "\n");
-      ++summary.ablated;
+      if (ablate) {
+        rec.json["history_ablations"] = history_ablations(opts, r, grid.cell(r.cell), world, tag,
+                                                          rec.json.value("history_ablations", nlohmann::json::object()));
+        write_text_atomically(r.record, rec.json.dump(2) + "\n");
+        ++summary.ablated;
+      }
+      if (curve) {
+        rec.json["checkpoints"] = checkpoint_evaluations(opts, tier, r, grid.cell(r.cell), world, tag);
+        write_text_atomically(r.record, rec.json.dump(2) + "\n");
+      }
       continue;
     }
     const CellSpec& cell = grid.cell(r.cell);
@@ -427,8 +493,14 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       rec["history_ablations"] = history_ablations(opts, r, cell, world, tag);
       ++summary.ablated;
     }
+    // The record first (the run is done), then again with the learning curve: a checkpoint that cannot be
+    // evaluated stops the grid but loses nothing (the next sitting adds the curve to the finished record).
     fs::create_directories(r.record.parent_path());
     write_text_atomically(r.record, rec.dump(2) + "\n");
+    if (!tier.checkpoint_epochs.empty()) {
+      rec["checkpoints"] = checkpoint_evaluations(opts, tier, r, cell, world, tag);
+      write_text_atomically(r.record, rec.dump(2) + "\n");
+    }
     ++summary.ran;
     char buf[160];
     std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec["metrics"]["miou"].is_number()
@@ -450,7 +522,8 @@ std::string refresh_refusal(const RunRecord& rec, const nlohmann::json& report,
     return "the report scored another number of frames";
   }
   for (const auto& [k, old] : rec.metrics) {
-    if (k.rfind("history:", 0) == 0 || k.rfind("reliance:", 0) == 0) continue;  // the ablations' own reports
+    // The ablations' and the checkpoints' own reports.
+    if (k.rfind("history:", 0) == 0 || k.rfind("reliance:", 0) == 0 || k.rfind("step:", 0) == 0) continue;
     const auto it = metrics.find(k);
     if (it == metrics.end()) return "the report has no " + k;
     const double now = it->second;

@@ -19,6 +19,7 @@ PredictorFrame predictor_frame(const Sample& sample) {
   f.image_height = sample.image_height;
   f.image_width = sample.image_width;
   f.scene = sample.scenes.back();
+  f.semantics = sample.semantics;
   return f;
 }
 
@@ -162,26 +163,44 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame, const Pred
   const auto ego2global = frame.ego2global.to(torch::kCPU, torch::kFloat64);
   const auto sel = history_.select(ego2global, {net_->num_queries(), cfg_.model.encoder.embed_dims},
                                    torch::TensorOptions().dtype(torch::kFloat32).device(device));
-  // `copies`: the network fills the slots with the current frame for this pass (its own setting restored after).
-  const HistorySource source = net_->config().fusion.history_source;
-  if (ablation_ == HistoryAblation::Copies) net_->set_history_source(HistorySource::CurrentCopies);
+  // An oracle-history model keeps each frame's labels as its BEV (the donor's under `shuffled`, the current
+  // frame's in every slot under `copies`).
+  const bool oracle = cfg_.model.fusion.history_source == HistorySource::OracleLabels;
+  const auto oracle_bev = [&](const PredictorFrame& f) {
+    if (!f.semantics.defined()) {
+      throw usage_error("model.fusion.history_source=oracle_labels: scene ", f.scene,
+                        " has a frame without labels (the oracle history is the labels of every frame)");
+    }
+    return oracle_history_bev(f.semantics, cfg_.model.encoder.embed_dims, cfg_.model.num_classes - 1).to(device);
+  };
+  const bool copies = ablation_ == HistoryAblation::Copies;
   NetworkOutput out;
-  try {
+  if (copies && oracle) {
+    const int64_t n = std::max<int64_t>(sel.size(), 1);
     out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height, frame.image_width,
-                        sel.bevs, sel.ego2global);
-  } catch (...) {
+                        oracle_bev(frame).unsqueeze(0).repeat({n, 1, 1}), ego2global.unsqueeze(0).repeat({n + 1, 1, 1}));
+  } else {
+    // `copies`: the network fills the slots with the current frame for this pass (its own setting restored after).
+    const HistorySource source = net_->config().fusion.history_source;
+    if (copies) net_->set_history_source(HistorySource::CurrentCopies);
+    try {
+      out = net_->forward(frame.images.to(device), frame.ego2img.to(torch::kCPU), frame.image_height,
+                          frame.image_width, sel.bevs, sel.ego2global);
+    } catch (...) {
+      net_->set_history_source(source);
+      throw;
+    }
     net_->set_history_source(source);
-    throw;
   }
-  net_->set_history_source(source);
   if (shuffled) {
     // The history keeps the donor's BEVs at this scene's poses; temporal self-attention's chain runs through
     // them (the donor frame's previous BEV is the one this frame was given).
-    history_.push(net_->history_bev(donor->images.to(device), donor->ego2img.to(torch::kCPU), donor->image_height,
-                                    donor->image_width, sel.bevs, sel.ego2global),
+    history_.push(oracle ? oracle_bev(*donor)
+                         : net_->history_bev(donor->images.to(device), donor->ego2img.to(torch::kCPU),
+                                             donor->image_height, donor->image_width, sel.bevs, sel.ego2global),
                   ego2global);
   } else if (ablation_ != HistoryAblation::None) {
-    history_.push(out.bev, ego2global);
+    history_.push(oracle ? oracle_bev(frame) : out.bev, ego2global);
   }
   r.semantics = decide_classes(out.logits, offsets_).to(torch::kCPU);
   r.logits = out.logits.to(torch::kCPU);

@@ -29,6 +29,7 @@ struct PredictorFrame {
   int64_t image_height = 0;  ///< padded H
   int64_t image_width = 0;   ///< padded W
   std::string scene;         ///< a change of scene resets the history
+  torch::Tensor semantics;   ///< uint8 [X, Y, Z], the frame's labels: the history of an oracle-history model only
 };
 
 struct PredictorOutput {

@@ -6,9 +6,24 @@
 
 namespace cvtocc {
 
+torch::Tensor oracle_history_bev(const torch::Tensor& semantics, int64_t embed_dims, int64_t free_label) {
+  TORCH_CHECK(semantics.dim() == 3, "oracle_history_bev: expected labels [X, Y, Z], got ", semantics.sizes());
+  const int64_t Z = semantics.size(2);
+  TORCH_CHECK(embed_dims % Z == 0 && embed_dims / Z >= 2, "oracle_history_bev: ", embed_dims,
+              " BEV channels do not give at least 2 per voxel for ", Z, " levels");
+  const int64_t C = embed_dims / Z;
+  const auto labels = semantics.to(torch::kLong).permute({2, 1, 0});  // (Z, Y, X)
+  const auto occupied = labels != free_label;
+  std::vector<torch::Tensor> channels{occupied.to(torch::kFloat32)};
+  for (int64_t j = 0; j + 1 < C; ++j) {
+    channels.push_back((occupied & (labels.remainder(C - 1) == j)).to(torch::kFloat32));
+  }
+  return volume_to_bev(torch::stack(channels).unsqueeze(0))[0];  // (1, C, Z, Y, X) -> (Y·X, C·Z)
+}
+
 HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor& images, const torch::Tensor& ego2img,
                                   const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
-                                  int64_t image_h, int64_t image_w) {
+                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels) {
   const int64_t T = images.size(0), N = images.size(1);
   TORCH_CHECK(images.dim() == 5 && ego2img.size(0) == T && ego2global.size(0) == T && prev_bev_exists.numel() == T,
               "training_history: expected T frames of images, ego2img, ego2global and prev_bev_exists, got ",
@@ -20,9 +35,17 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
   if (T == 1 || !ex[T - 1]) return sel;  // no frame of the current scene in the queue: fusion is bypassed
 
   torch::NoGradGuard no_grad;
+  const bool oracle = net.config().fusion.history_source == HistorySource::OracleLabels;
+  if (oracle) {
+    TORCH_CHECK(queue_labels.defined() && queue_labels.size(0) == T,
+                "training_history: history_source oracle_labels needs the labels of every queue frame");
+  }
   // Backbone and neck on all history frames in one batch, in the network's current (train) mode.
-  const auto hist = images.slice(0, 0, T - 1).reshape({(T - 1) * N, images.size(2), images.size(3), images.size(4)});
-  const auto feats = net.image_features(hist);
+  std::vector<torch::Tensor> feats;
+  if (!oracle) {
+    const auto hist = images.slice(0, 0, T - 1).reshape({(T - 1) * N, images.size(2), images.size(3), images.size(4)});
+    feats = net.image_features(hist);
+  }
   const bool was_training = net.is_training();
   net.eval();
   const bool tsa = net.config().fusion.kind == FusionKind::TemporalSelfAttention;
@@ -32,6 +55,12 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
     if (!ex[i]) {  // a new scene starts here: the previous scene's BEVs are dropped
       bevs.clear();
       frames.clear();
+    }
+    if (oracle) {
+      bevs.push_back(oracle_history_bev(queue_labels[i], net.config().encoder.embed_dims, net.config().num_classes - 1)
+                         .to(net.device()));
+      frames.push_back(i);
+      continue;
     }
     std::vector<torch::Tensor> f;
     for (const auto& level : feats) f.push_back(level.narrow(0, i * N, N));

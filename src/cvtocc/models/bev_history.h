@@ -26,6 +26,12 @@
 
 namespace cvtocc {
 
+/// The oracle history (model.fusion.history_source=oracle_labels): a frame's labels semantics uint8 [X, Y, Z]
+/// as a BEV (X·Y, E) in the cost volume's layout (e = c·Z + z, q = y·X + x; cost_volume.h), C = E / Z channels
+/// per voxel: channel 0 is 1 where the voxel is occupied (any class but free_label), channel 1 + j is 1 where its
+/// class k has k mod (C − 1) = j; 0 elsewhere.
+torch::Tensor oracle_history_bev(const torch::Tensor& semantics, int64_t embed_dims, int64_t free_label);
+
 /// What the network's forward takes as history: bevs (L, Q, E) (undefined when L = 0) and the poses of the
 /// L history frames followed by the current frame, (L + 1, 4, 4) float64.
 struct HistorySelection {
@@ -36,9 +42,11 @@ struct HistorySelection {
 
 /// Training history of one queue (spec §2.2). images (T, N, 3, H, W), ego2img (T, N, 4, 4), ego2global (T, 4, 4),
 /// prev_bev_exists (T) bool; the last frame is the current one. Restores the network's train/eval mode.
+/// With history_source oracle_labels the history frames' BEVs are oracle_history_bev of queue_labels (T, X, Y, Z)
+/// (no backbone pass), free being the last class (num_classes − 1, as in Occ3D-Waymo and -nuScenes).
 HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor& images, const torch::Tensor& ego2img,
                                   const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
-                                  int64_t image_h, int64_t image_w);
+                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels = {});
 
 struct BevHistoryOptions {
   std::vector<int64_t> offsets;      ///< test_offsets (0, the current frame, is ignored)

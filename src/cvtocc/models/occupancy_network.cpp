@@ -27,7 +27,8 @@ const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
 
 const std::vector<std::pair<const char*, HistorySource>>& history_source_names() {
   static const std::vector<std::pair<const char*, HistorySource>> names{
-      {"frames", HistorySource::Frames}, {"current_copies", HistorySource::CurrentCopies}};
+      {"frames", HistorySource::Frames}, {"current_copies", HistorySource::CurrentCopies},
+      {"oracle_labels", HistorySource::OracleLabels}};
   return names;
 }
 
@@ -54,7 +55,9 @@ void FusionConfig::visit(ConfigVisitor& v) {
   enum_field(v, "history_source", history_source, history_source_names(),
              "fuse the history frames (default), or copies of the current frame's BEV and pose in their place (a "
              "zero-parallax control with the same parameters and slots; temporal self-attention: the previous BEV is "
-             "the frame's own BEV encoded without one)");
+             "the frame's own BEV encoded without one), or (a diagnostic, oracle_labels) each history frame's "
+             "ground-truth labels encoded as its BEV (channel 0 occupied, channel 1 + k the classes k, k + C - 1, "
+             "... of C = embed_dims / Z channels per voxel)");
   v.check(slots >= 1, "slots", "must be at least 1");
   v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
   for (double s : scales) v.check(s > 0, "scales", "must be positive");
@@ -78,6 +81,10 @@ void ModelConfig::visit(ConfigVisitor& v) {
   v.check(num_cameras >= 1, "num_cameras", "must be at least 1");
   v.check(num_classes >= 2, "num_classes", "must be at least 2");
   v.check(positional_height_rows >= 1, "positional_height_rows", "must be at least 1");
+  v.check(fusion.history_source != HistorySource::OracleLabels ||
+              (fusion.kind != FusionKind::None && fusion.kind != FusionKind::SoloFusion),
+          "fusion.history_source", "oracle_labels needs a BEV-family temporal fusion (cost_volume, warp_concat, "
+          "temporal_self_attention)");
 }
 
 void validate_model_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
@@ -330,9 +337,13 @@ torch::Tensor OccupancyNetworkImpl::previous_bev(const std::vector<torch::Tensor
   if (!has_history || cfg_.fusion.kind != FusionKind::TemporalSelfAttention) return {};
   if (cfg_.fusion.history_source == HistorySource::CurrentCopies) {
     // The control: the previous BEV is this frame's own BEV encoded without one, at this frame's pose (no warp),
-    // detached as the real previous BEV is.
+    // detached and in eval mode as the real previous BEV is (training_history).
     torch::NoGradGuard no_grad;
-    return encode(features, ego2img, image_h, image_w, {});
+    const bool was_training = is_training();
+    eval();
+    auto own = encode(features, ego2img, image_h, image_w, {});
+    train(was_training);
+    return own;
   }
   const int64_t T = ego2global.size(0);
   return previous_bev_for_tsa(history_bevs[T - 2], ego2global[T - 2], ego2global[T - 1]);

@@ -55,6 +55,8 @@ enum class HistorySource {
   Frames,         ///< the history frames' BEVs and poses (every method of the paper)
   CurrentCopies,  ///< copies of the current BEV and pose: a control with no parallax (docs/results.md); for
                   ///< temporal self-attention the previous BEV is the current frame's own BEV without one
+  OracleLabels,   ///< a diagnostic: each history frame's ground-truth labels as its BEV (oracle_history_bev), at
+                  ///< its own pose: what the fusion makes of a perfect history (docs/results.md §4)
 };
 const std::vector<std::pair<const char*, HistorySource>>& history_source_names();
 

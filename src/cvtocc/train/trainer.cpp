@@ -302,6 +302,7 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   validate_against_dataset(cfg, *manifest);
   SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, start.seed);
+  loader.set_queue_labels(cfg.model.fusion.history_source == HistorySource::OracleLabels);
   if (loader.size() == 0) {
     throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
   }

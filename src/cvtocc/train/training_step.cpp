@@ -64,7 +64,7 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
       result = std::move(frame.network);
     } else {
       const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
-                                            sample.image_height, sample.image_width);
+                                            sample.image_height, sample.image_width, sample.queue_semantics);
       if (i == 0) out.history_frames = history.size();
       synchronize(out.device);
       out.seconds.history += seconds_since(t);

@@ -117,7 +117,10 @@ cv::Mat render_bar_chart(const std::string& title, const std::string& y_label, c
       }
       char buf[32];
       std::snprintf(buf, sizeof(buf), "%.1f", v);
-      if (bw >= 22) text(img, buf, {(x0 + x1) / 2 - text_width(buf, 0.35) / 2, f.py(v + (std::isnan(e) ? 0 : e)) - 4}, 0.35);
+      const double ee = std::isnan(e) ? 0 : e;  // the label beyond the bar's end and its error bar
+      if (bw >= 22) {
+        text(img, buf, {(x0 + x1) / 2 - text_width(buf, 0.35) / 2, v < 0 ? f.py(v - ee) + 12 : f.py(v + ee) - 4}, 0.35);
+      }
     }
   }
   legend(img, series, f.left, height - 14);
