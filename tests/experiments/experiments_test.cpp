@@ -350,7 +350,8 @@ TEST(ResultsReport, LearningCurveFromTheCheckpointsAndTheFinalWeights) {
   const auto dir = test::temp_dir();
   nlohmann::json rec = {{"schema", kRunRecordSchema}, {"grid", "g"}, {"tier", "full"}, {"cell", "a"}, {"seed", 0},
                         {"fingerprint", "f"}, {"metrics", {{"miou", 30.0}}},
-                        {"train", {{"log", {{"steps", 40}}}}},
+                        {"train", {{"log", {{"steps", 40}}}}}, {"eval", nlohmann::json::object()},
+                        {"cvtocc", {{"commit", "abc"}}}, {"machine", {{"cpu", "test cpu"}, {"cores", 2}}},
                         {"checkpoints", {{"10", {{"epoch", 1}, {"metrics", {{"miou", 10.0}}}}},
                                          {"20", {{"epoch", 2}, {"metrics", {{"miou", 20.0}}}}}}}};
   write(dir / "r.json", rec.dump());
