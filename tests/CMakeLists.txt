@@ -22,7 +22,7 @@ endfunction()
 cvtocc_add_test_suite(core_tests
   SOURCES core/error_test.cpp core/config_test.cpp core/progress_test.cpp core/atomic_file_test.cpp
           core/runtime_test.cpp core/random_test.cpp core/large_tensor_test.cpp core/subprocess_test.cpp
-          core/op_profile_test.cpp core/device_test.cpp
+          core/op_profile_test.cpp core/device_test.cpp core/stop_request_test.cpp core/folder_lock_test.cpp
   DEPENDS cvtocc::core LABELS unit)
 
 cvtocc_add_test_suite(geometry_tests

@@ -1,7 +1,10 @@
 // cvtocc eval: the Occ3D protocol and the paper's splits, for a model (--ckpt) or a prediction folder (--pred-dir).
 #include <cstdio>
 
+#include <optional>
+
 #include "cli_common.h"
+#include "cvtocc/core/folder_lock.h"
 #include "cvtocc/eval/evaluate.h"
 #include "cvtocc/eval/occupancy_evaluator.h"
 
@@ -50,6 +53,9 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
     if (!opts->ckpt.empty() && opts->config.file.empty()) {
       throw usage_error("eval --ckpt: --config is required (the network the weights belong to)");
     }
+    // One writer per report folder: rank 0, which writes it.
+    std::optional<FolderLock> lock;
+    if (!ranks.comm || ranks.comm->is_root()) lock.emplace(opts->out, "eval");
     ExperimentConfig cfg = opts->config.resolve();
     if (opts->no_rayiou) cfg.eval.ray_iou.enabled = false;
     if (!opts->history.empty()) {

@@ -9,6 +9,7 @@
 #include <set>
 
 #include "cli_common.h"
+#include "cvtocc/core/stop_request.h"
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/subprocess.h"
 #include "cvtocc/experiments/grid_spec.h"
@@ -58,6 +59,9 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     run->add_option("--abort-after-step", opts->runner.abort_after_step,
                     "testing: kill the first training after this step, as a crash would; default: 0 (never)");
     run->callback([opts, &globals]() {
+      // SIGTERM, SIGINT and SIGUSR1 reach the run in progress, which saves its checkpoint; the grid then stops with
+      // exit code 75 and resumes next time.
+      const StopOnSignals stop_on_signals;
       const auto grid = experiments::load_grid_spec(opts->grid);
       auto o = opts->runner;
       o.cvtocc = current_executable();

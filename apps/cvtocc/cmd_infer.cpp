@@ -2,6 +2,7 @@
 #include <cstdio>
 
 #include "cli_common.h"
+#include "cvtocc/core/folder_lock.h"
 #include "cvtocc/infer/stream_runner.h"
 
 namespace cvtocc::cli {
@@ -21,6 +22,7 @@ void register_infer_command(CLI::App& app, const GlobalOptions& globals) {
   cmd->add_option("--scene", opts->scene, "only this scene; default: every scene of the split");
   cmd->callback([opts, &globals]() {
     const ExperimentConfig cfg = opts->config.resolve();
+    const FolderLock lock(opts->out, "infer");
     InferOptions o;
     o.data = opts->data;
     o.weights = opts->ckpt;

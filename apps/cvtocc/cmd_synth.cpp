@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "cli_common.h"
+#include "cvtocc/core/folder_lock.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/synth/synthetic_dataset.h"
 
@@ -47,6 +48,7 @@ void register_synth_command(CLI::App& app, const GlobalOptions& globals) {
     o.seed = globals.seed;
     o.preview = opts->preview;
     o.overwrite = opts->force;
+    const FolderLock lock(o.out, "synth");  // before --force may replace the folder
     ProgressBar bar("synth " + opts->preset, static_cast<int64_t>(o.scenes) * o.frames, "frame");
     const auto stats = synth::generate_synthetic_dataset(o, [&](int64_t, int64_t) { bar.advance(); });
     bar.finish();

@@ -1,10 +1,13 @@
 // cvtocc train: trains a config on a dataset folder (spec §4), with checkpoints and --resume.
+#include <csignal>
 #include <cstdio>
+#include <map>
 
 #include <spdlog/spdlog.h>
 
 #include "cli_common.h"
 #include "cvtocc/core/runtime.h"
+#include "cvtocc/core/stop_request.h"
 #include "cvtocc/train/trainer.h"
 
 namespace cvtocc::cli {
@@ -31,10 +34,18 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
   opts->ranks.add_to(cmd, "train");
   cmd->add_option("--abort-after-step", opts->train.abort_after_step,
                   "testing: kill the process right after this step, as a crash would; default: 0 (never)");
+  cmd->add_option("--abort-signal", opts->train.abort_signal,
+                  "testing: with --abort-after-step, the signal it raises: KILL (a crash) or TERM, INT, USR1 (a stop "
+                  "that saves a checkpoint); default: KILL")
+      ->transform(CLI::CheckedTransformer(std::map<std::string, int>{{"KILL", SIGKILL}, {"TERM", SIGTERM},
+                                                                      {"INT", SIGINT}, {"USR1", SIGUSR1}}));
   cmd->add_option("--abort-rank", opts->train.abort_rank,
                   "testing: with --abort-after-step, the rank that is killed; default: 0")
       ->check(non_negative());
   cmd->callback([opts, &globals]() {
+    // SIGTERM, SIGINT and SIGUSR1 stop training after the step in progress, with a checkpoint (exit code 75); the
+    // launcher of --nproc passes them on to its ranks.
+    const StopOnSignals stop_on_signals;
     RankSetup ranks = setup_ranks(globals, opts->ranks, "train");
     if (ranks.launcher) {
       std::printf("trained with %d ranks; weights: %s\nlog: %s\n", opts->ranks.nproc,

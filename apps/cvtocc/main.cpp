@@ -118,7 +118,8 @@ int main(int argc, char** argv) {
   try {
     return run(argc, argv);
   } catch (const cvtocc::Error& e) {
-    std::fprintf(stderr, "cvtocc: error: %s\n", e.what());
+    // A stop on a signal is not a failure: its state is saved and the same command continues it.
+    std::fprintf(stderr, "cvtocc: %s: %s\n", e.kind() == cvtocc::ErrorKind::Stopped ? "stopped" : "error", e.what());
     return e.exit_code();
   } catch (const c10::Error& e) {
     std::string msg = e.what_without_backtrace();

@@ -54,6 +54,35 @@ TEST(Cli, HelpListsGlobalFlagsWithDefaults) {
   }
 }
 
+// "(2 here)": the core count of the machine that printed it.
+std::string without_core_count(std::string s) {
+  const std::string key = "all cores (";
+  const auto at = s.find(key);
+  if (at == std::string::npos) return s;
+  const auto end = s.find(" here)", at);
+  if (end != std::string::npos) s.replace(at + key.size(), end - at - key.size(), "N");
+  return s;
+}
+
+// The README's `--help` block is what the binary prints (the core count aside), so the front page cannot go stale.
+TEST(Cli, TheReadmesHelpBlockIsTheBinarysHelp) {
+  const std::string readme = slurp(std::filesystem::path(CVTOCC_SOURCE_DIR) / "README.md");
+  const std::string start = "```text\n$ ./build/cvtocc --help\n";
+  const auto at = readme.find(start);
+  ASSERT_NE(at, std::string::npos) << "README.md has no block starting with " << start;
+  const auto end = readme.find("```", at + start.size());
+  ASSERT_NE(end, std::string::npos);
+  auto trim = [](std::string t) {
+    while (!t.empty() && (t.back() == '\n' || t.back() == ' ')) t.pop_back();
+    return t;
+  };
+  const Result r = run("--help");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(without_core_count(trim(readme.substr(at + start.size(), end - at - start.size()))),
+            without_core_count(trim(r.out)))
+      << "README.md's --help block differs from `cvtocc --help`: paste the binary's output into it";
+}
+
 TEST(Cli, VersionReportsTheBuild) {
   const Result r = run("--threads 1 --version");
   EXPECT_EQ(r.code, 0) << r.err;
@@ -102,7 +131,10 @@ TEST(Cli, NumericAndFilesystemErrorsAreOurOneLine) {
   EXPECT_EQ(count_lines(r.err.substr(line)), 1) << r.err;
   EXPECT_EQ(r.err.find("filesystem error"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("cvtocc: error: /proc/"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find(": cannot create directories (No such file or directory)"), std::string::npos) << r.err;
+  // The writer's lock beside the folder is the first thing it creates.
+  EXPECT_NE(r.err.find("cvtocc: error: /proc/cvtocc-cannot-be-here: cannot create the lock file "), std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find(" (No such file or directory)"), std::string::npos) << r.err;
 }
 
 TEST(Cli, ConfigPrintsAndWritesTheResolvedConfig) {

@@ -82,6 +82,22 @@ TEST(AtomicFile, TheNextWriteRemovesTheTemporariesOfKilledWriters) {
   EXPECT_TRUE(fs::exists(dir / (".data.partial-" + live)));
 }
 
+// Temporaries name their writer's host: a dead pid is only dead on its own machine, so another host's are kept
+// (a folder shared between machines), this machine's removed, and a name without a host is this machine's.
+TEST(AtomicFile, TheTemporariesOfOtherHostsAreKept) {
+  const auto dir = test::temp_dir();
+  const std::string dead = std::to_string(dead_pid());
+  const std::string tag = writer_tag(), here = tag.substr(tag.find('@'));
+  EXPECT_EQ(tag.substr(0, tag.find('@')), std::to_string(::getpid()));
+  const std::vector<std::string> names = {".m.json.tmp." + dead + here + ".1", ".m.json.tmp." + dead + "@elsewhere.2",
+                                          ".m.json.tmp." + dead + ".3"};
+  for (const auto& name : names) std::ofstream(dir / name) << "half";
+  write_text_atomically(dir / "m.json", "{}");
+  EXPECT_FALSE(fs::exists(dir / names[0]));
+  EXPECT_TRUE(fs::exists(dir / names[1]));
+  EXPECT_FALSE(fs::exists(dir / names[2]));
+}
+
 TEST(StagedFolder, CommitMovesEveryFileIntoPlaceAndKeepsOthers) {
   const auto dir = test::temp_dir();
   const fs::path out = dir / "pred";

@@ -1,14 +1,23 @@
 // The grid runner through the cvtocc binary on a micro grid: 2 methods x 1 seed x 4 steps on a 3-scene world;
 // a crash mid-training, the resume, the skip of finished runs, the refresh of finished records from their run
 // folders, and the refusal of a changed cell.
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <fstream>
+#include <thread>
 
 #include <gtest/gtest.h>
 
 #include "../test_util.h"
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/core/atomic_file.h"
+#include "cvtocc/core/error.h"
+#include "cvtocc/core/folder_lock.h"
+#include "cvtocc/core/stop_request.h"
 #include "cvtocc/experiments/grid_spec.h"
 #include "cvtocc/experiments/run_record.h"
 #include "cvtocc/experiments/runner.h"
@@ -44,21 +53,25 @@ RunnerOptions planning_options(const fs::path& dir) {
 }
 }  // namespace
 
-// The runner through the binary on a micro grid: 2 methods × 1 seed × 4 steps on a 3-scene world.
-TEST(Runner, MicroGridRunsSkipsAndResumes) {
-  const auto dir = test::temp_dir();
+// dir/micro.yaml: 2 methods × 1 seed × `steps` steps on a 3-scene world, and options that run its tier quick
+// through the binary into dir.
+GridSpec micro_grid(const fs::path& dir, int steps = 4) {
   const std::string configs = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";
   write(dir / "micro.yaml", "name: micro\n"
                             "dataset: {preset: tiny, seed: 7, scenes: 3, frames: 10, val_scenes: 1}\n"
                             "tiers:\n"
-                            "  quick: {seeds: [0], set: [train.epochs=1, train.epoch_length=4, train.schedule.warmup_iters=1, train.checkpoint_interval=1],\n"
+                            "  quick: {seeds: [0], set: [train.epochs=1, train.epoch_length=" + std::to_string(steps) +
+                            ", train.schedule.warmup_iters=1, train.checkpoint_interval=1],\n"
                             "          checkpoint_epochs: [1]}\n"
                             "cells:\n"
                             "  single: {label: Single frame, config: " + configs + "bevformer_wotsa.yaml}\n"
                             "  warp: {label: WarpConcat, config: " + configs + "warp_concat.yaml}\n"
                             "tables:\n"
                             "  t: {kind: summary, cells: [single, warp]}\n");
-  const GridSpec g = load_grid_spec(dir / "micro.yaml");
+  return load_grid_spec(dir / "micro.yaml");
+}
+
+RunnerOptions micro_options(const fs::path& dir) {
   RunnerOptions o;
   o.cvtocc = CVTOCC_BINARY;
   o.tier = "quick";
@@ -66,6 +79,14 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   o.data_dir = dir / "data";
   o.records_dir = dir / "records";
   o.threads = 2;
+  return o;
+}
+
+// The runner through the binary on a micro grid: 2 methods × 1 seed × 4 steps on a 3-scene world.
+TEST(Runner, MicroGridRunsSkipsAndResumes) {
+  const auto dir = test::temp_dir();
+  const GridSpec g = micro_grid(dir);
+  RunnerOptions o = micro_options(dir);
   std::vector<std::string> lines;
   o.log = [&](const std::string& l) { lines.push_back(l); };
 
@@ -271,6 +292,80 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
 }
 
 // Seed-major order: a grid stopped part-way has whole seeds of every method.
+// SIGTERM to the runner (as Slurm sends it) reaches its training child, which saves a checkpoint after its step
+// and exits with 75; the grid stops with a Stopped error and no record, and the next sitting resumes the run.
+TEST(Runner, ASignalStopsTheGridAfterTheChildSavesItsCheckpointAndTheNextSittingResumes) {
+  const auto dir = test::temp_dir();
+  const GridSpec g = micro_grid(dir, 20);
+  RunnerOptions o = micro_options(dir);
+  o.ablations.clear();
+  const auto plan = plan_runs(g, o);
+  const fs::path log = plan[0].run_dir / "train" / "train.jsonl";
+  {
+    const StopOnSignals scope;
+    std::atomic<bool> done{false};
+    std::thread asker([&] {
+      // Once the first training has taken a few steps.
+      while (!done) {
+        std::ifstream in(log);
+        std::string line;
+        int n = 0;
+        while (std::getline(in, line)) n += !line.empty();
+        if (n >= 3) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+      if (!done) ::kill(::getpid(), SIGTERM);
+    });
+    ErrorKind kind = ErrorKind::Internal;
+    std::string msg;
+    try {
+      run_grid(g, o);
+    } catch (const Error& e) {
+      kind = e.kind();
+      msg = e.what();
+    }
+    done = true;
+    asker.join();
+    EXPECT_EQ(kind, ErrorKind::Stopped) << msg;
+    EXPECT_NE(msg.find("training single seed 0: stopped by SIGTERM"), std::string::npos) << msg;
+    EXPECT_EQ(Error(kind, "").exit_code(), 75);
+  }
+  auto after = plan_runs(g, o);
+  EXPECT_EQ(after[0].state, PlannedRun::State::Resumable);
+  EXPECT_FALSE(fs::exists(after[0].record));
+  const auto sessions = nlohmann::json::parse(read_text_file(plan[0].run_dir / "train.sessions.json"));
+  ASSERT_EQ(sessions.size(), 1u);
+  EXPECT_EQ(sessions[0]["result"], "exit 75");
+  // The next sitting resumes from the checkpoint the child wrote: every step logged once, in order.
+  const auto s = run_grid(g, o);
+  EXPECT_EQ(s.resumed, 1);
+  EXPECT_EQ(s.ran, 2);
+  std::ifstream in(log);
+  int64_t expect = 1;
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty()) continue;
+    EXPECT_EQ(nlohmann::json::parse(line)["step"].get<int64_t>(), expect++);
+  }
+  int64_t steps = 0;
+  for (const auto& r : read_run_records(dir / "records" / "quick")) {
+    if (r.cell == "single") steps = r.json["train"]["log"]["steps"].get<int64_t>();
+  }
+  EXPECT_GT(steps, 3);
+  EXPECT_EQ(expect - 1, steps);
+}
+
+// Two runners on one tier: the second is refused in one line naming the first.
+TEST(Runner, ASecondRunnerOfTheSameTierIsRefused) {
+  const auto dir = test::temp_dir();
+  const GridSpec g = micro_grid(dir);
+  RunnerOptions o = micro_options(dir);
+  const FolderLock held(o.runs_dir / "micro" / "quick", "experiment run micro --tier quick");
+  const auto msg = test::error_message([&] { run_grid(g, o); });
+  EXPECT_NE(msg.find("another process is writing this folder (host "), std::string::npos) << msg;
+  EXPECT_NE(msg.find("experiment run micro --tier quick"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(dir / "data"));  // refused before the world is generated
+}
+
 TEST(Runner, PlansEveryCellsSeedBeforeTheNextSeed) {
   const auto dir = test::temp_dir();
   const std::string configs = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";

@@ -13,9 +13,11 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 import unittest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -78,6 +80,48 @@ class Pipeline(unittest.TestCase):
         with open(os.path.join(work, "train.jsonl")) as f:
             epoch_of = {j["step"]: j["epoch"] for j in map(json.loads, f)}
         self.assertEqual([epoch_of[s] for s in (17, 20, 21, 24)], [2, 2, 3, 3])
+
+    def test_2b_sigterm_saves_a_checkpoint_and_the_resumed_run_is_bit_identical(self):
+        straight = losses(self.work)
+        # SIGTERM raised right after step 13 (mid-epoch 2): the run checkpoints that step and exits with 75.
+        work = os.path.join(self.tmp, "preempted")
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET,
+                "--abort-after-step", "13", "--abort-signal", "TERM", ok=False)
+        self.assertEqual(p.returncode, 75, p.stderr)
+        last = p.stderr.strip().splitlines()[-1]
+        self.assertTrue(last.startswith("cvtocc: stopped: "), last)
+        self.assertIn("stopped by SIGTERM after step 13 of 24", last)
+        self.assertIn("--resume", last)
+        self.assertEqual(max(losses(work)), 13)
+        run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume")
+        self.assertEqual(losses(work), straight)
+        # A real SIGTERM from outside, at whatever point of a step it lands; meanwhile a second writer is refused.
+        work = os.path.join(self.tmp, "preempted_outside")
+        log = os.path.join(work, "train.jsonl")
+        proc = subprocess.Popen([BIN, "--log-level", "warn", "train", "--config", CONFIG, "--data", self.data,
+                                 "--work-dir", work, *TRAIN_SET], stderr=subprocess.PIPE, text=True)
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            if os.path.exists(log):
+                with open(log) as f:
+                    if len(f.read().splitlines()) >= 5:
+                        break
+            time.sleep(0.05)
+        self.assertIsNone(proc.poll(), "the run ended before it could be stopped")
+        second = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--force",
+                     ok=False)
+        self.assertEqual(second.returncode, 1, second.stderr)
+        self.assertIn(work + ": another process is writing this folder (host ", second.stderr)
+        self.assertIn(f"pid {proc.pid}, train", second.stderr)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        self.assertEqual(proc.returncode, 75, err)
+        stopped_at = max(losses(work))
+        self.assertLess(stopped_at, STEPS)
+        self.assertIn(f"after step {stopped_at} of {STEPS}", err)
+        run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume")
+        self.assertEqual(losses(work), straight)
+        self.assertFalse(os.path.exists(os.path.join(self.tmp, ".preempted_outside.cvtocc-lock")))
 
     def test_3_eval_infer_render(self):
         out = os.path.join(self.tmp, "eval")

@@ -20,6 +20,8 @@ cvtocc_add_layer(core
     device.cpp
     random.cpp
     subprocess.cpp
+    stop_request.cpp
+    folder_lock.cpp
     "${CVTOCC_COMMIT_CPP}"
   DEPENDS spdlog::spdlog Threads::Threads
   PRIVATE_DEPENDS yaml-cpp ${CMAKE_DL_LIBS})

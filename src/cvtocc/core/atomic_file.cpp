@@ -15,7 +15,21 @@
 namespace cvtocc {
 namespace fs = std::filesystem;
 
+namespace {
+std::string host_token() {
+  char buf[256] = {0};
+  std::string h = ::gethostname(buf, sizeof(buf) - 1) == 0 && buf[0] ? buf : "unknown-host";
+  for (char& c : h) {
+    if (c == '.' || c == '/' || c == '@') c = '_';
+  }
+  return h;
+}
+}  // namespace
+
+std::string writer_tag() { return std::to_string(::getpid()) + "@" + host_token(); }
+
 void remove_stale_temporaries(const fs::path& dir, const std::string& prefix) {
+  const std::string this_host = host_token();
   std::error_code ec;
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
     const std::string name = it->path().filename().string();
@@ -23,7 +37,13 @@ void remove_stale_temporaries(const fs::path& dir, const std::string& prefix) {
     std::size_t i = prefix.size();
     long long pid = 0;
     while (i < name.size() && name[i] >= '0' && name[i] <= '9' && pid < (1LL << 40)) pid = pid * 10 + (name[i++] - '0');
-    if (i == prefix.size() || (i < name.size() && name[i] != '.') || pid <= 0 || pid >= (1LL << 31)) continue;
+    if (i == prefix.size() || pid <= 0 || pid >= (1LL << 31)) continue;
+    if (i < name.size() && name[i] == '@') {  // the writer's host: only this machine's processes can be checked
+      const std::size_t end = name.find('.', i + 1);
+      if (name.substr(i + 1, end == std::string::npos ? std::string::npos : end - i - 1) != this_host) continue;
+      i = end == std::string::npos ? name.size() : end;
+    }
+    if (i < name.size() && name[i] != '.') continue;
     const bool alive = ::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM;
     if (alive) continue;
     std::error_code ignored;
@@ -49,7 +69,7 @@ void write_atomically(const fs::path& path, const std::function<void(const fs::p
   const std::string tmp_prefix = "." + path.filename().string() + ".tmp.";
   const fs::path parent = prepared_parent(path, ".tmp.");
   std::error_code ec;
-  const fs::path tmp = parent / (tmp_prefix + std::to_string(::getpid()) + "." + std::to_string(counter++));
+  const fs::path tmp = parent / (tmp_prefix + writer_tag() + "." + std::to_string(counter++));
   try {
     write(tmp);
   } catch (...) {
@@ -75,7 +95,7 @@ StagedFolder::StagedFolder(fs::path final) : final_(std::move(final)) {
   fs::create_directories(final_, ec);
   if (ec) throw input_error(final_.string(), ": cannot create folder: ", ec.message());
   remove_stale_temporaries(final_, kPartialPrefix);
-  staging_ = final_ / (kPartialPrefix + std::to_string(::getpid()));
+  staging_ = final_ / (kPartialPrefix + writer_tag());
   fs::remove_all(staging_, ec);
   fs::create_directories(staging_, ec);
   if (ec) throw input_error(staging_.string(), ": cannot create folder: ", ec.message());

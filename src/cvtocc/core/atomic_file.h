@@ -15,9 +15,14 @@ namespace cvtocc {
 void write_atomically(const std::filesystem::path& path,
                       const std::function<void(const std::filesystem::path& tmp)>& write);
 
-/// Removes what killed writers left in `dir`: the entries named `prefix` + a process id (+ anything after a
-/// '.') whose process no longer runs on this machine. Temporaries of live processes, this one included, are
-/// kept. write_atomically calls it for its destination's temporaries, so a checkpoint write cut short by a kill
+/// This process's name in its temporaries: `<pid>@<host>` (the host's dots as '_'), so that writers on several
+/// machines sharing a folder tell their temporaries apart.
+std::string writer_tag();
+
+/// Removes what killed writers left in `dir`: the entries named `prefix` + a process id (+ `@host`) (+ anything
+/// after a '.') whose process ran on this machine and no longer runs. Temporaries of live processes, this one
+/// included, and of other hosts (whose processes cannot be seen from here) are kept; a name without a host is
+/// taken to be this machine's. write_atomically calls it for its destination's temporaries, so a checkpoint write cut short by a kill
 /// is cleaned up by the next write of the same file.
 void remove_stale_temporaries(const std::filesystem::path& dir, const std::string& prefix);
 

@@ -15,6 +15,7 @@ enum class ErrorKind {
   Usage,     ///< the command line is wrong (exit code 2)
   Input,     ///< a file, config or dataset is wrong (exit code 1)
   Internal,  ///< a broken invariant inside cvtocc (exit code 1; a bug report is welcome)
+  Stopped,   ///< stopped by a signal after saving what it needs to continue (exit code 75, core/stop_request.h)
 };
 
 class Error : public std::runtime_error {
@@ -28,8 +29,8 @@ class Error : public std::runtime_error {
   const std::vector<std::string>& context() const noexcept { return context_; }
   /// Prepends a context ("reading manifest.json") and returns *this, for rethrowing.
   Error& add_context(std::string what);
-  /// 2 for usage errors, 1 otherwise.
-  int exit_code() const noexcept { return kind_ == ErrorKind::Usage ? 2 : 1; }
+  /// 2 for usage errors, 75 for a stop on a signal (kExitStopped), 1 otherwise.
+  int exit_code() const noexcept { return kind_ == ErrorKind::Usage ? 2 : kind_ == ErrorKind::Stopped ? 75 : 1; }
   /// "context: context: message" on one line.
   const char* what() const noexcept override { return full_.c_str(); }
 
@@ -58,6 +59,11 @@ Error input_error(Args&&... args) {
 template <class... Args>
 Error usage_error(Args&&... args) {
   return Error(ErrorKind::Usage, detail::concat(std::forward<Args>(args)...));
+}
+/// A command stopped by a signal once its state is saved: stopped_error("stopped by SIGTERM after step ", n).
+template <class... Args>
+Error stopped_error(Args&&... args) {
+  return Error(ErrorKind::Stopped, detail::concat(std::forward<Args>(args)...));
 }
 template <class... Args>
 Error internal_error(Args&&... args) {

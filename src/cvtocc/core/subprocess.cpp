@@ -10,8 +10,10 @@
 #include <csignal>
 #include <chrono>
 #include <cstring>
+#include <thread>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/stop_request.h"
 
 extern char** environ;
 
@@ -68,8 +70,19 @@ ProcessResult run_process(const std::vector<std::string>& argv, const std::files
   ::close(exec_pipe[0]);
   int status = 0;
   struct rusage usage {};
-  while (wait4(pid, &status, 0, &usage) < 0) {
-    if (errno != EINTR) throw input_error(argv[0], ": wait failed (", std::strerror(errno), ")");
+  // Polled, so that a stop asked of this process (core/stop_request.h) reaches the child as its own signal: the
+  // child saves its state and ends; a second signal here ends this process, and the child with it.
+  int passed_on = 0;
+  for (;;) {
+    const pid_t w = wait4(pid, &status, WNOHANG, &usage);
+    if (w == pid) break;
+    if (w < 0 && errno != EINTR) throw input_error(argv[0], ": wait failed (", std::strerror(errno), ")");
+    const int stop = stop_requested();
+    if (stop != 0 && passed_on == 0) {
+      ::kill(pid, stop);
+      passed_on = stop;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   if (got == static_cast<ssize_t>(sizeof exec_errno)) {
     throw input_error(argv[0], ": cannot start (", std::strerror(exec_errno), ")");

@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/stop_request.h"
 
 extern char** environ;
 
@@ -107,15 +108,26 @@ void run_local_ranks(const std::vector<std::string>& argv, int nproc, const std:
   }
   // Wait for all. After the first failure the others get `grace` to fail on their own (a collective with the
   // dead rank fails at once, and they say why), then SIGTERM, then SIGKILL 5 s later.
+  // A stop asked of the launcher (SIGTERM, SIGINT, SIGUSR1: core/stop_request.h) is passed on to every rank once;
+  // the ranks agree on the step to stop after, rank 0 saves the checkpoint, and each exits with kExitStopped.
   std::vector<std::pair<int, std::string>> order;
   bool stopping = false, terminated = false, killed = false;
+  int passed_on = 0, stopped_ranks = 0;
   auto stop_deadline = std::chrono::steady_clock::now();
   while (!rank_of.empty()) {
     int status = 0;
-    const pid_t pid = ::waitpid(-1, &status, stopping ? WNOHANG : 0);
+    const pid_t pid = ::waitpid(-1, &status, WNOHANG);
     if (pid < 0) {
       if (errno == EINTR) continue;
       break;
+    }
+    if (const int stop = stop_requested(); stop != 0 && passed_on == 0) {
+      for (const auto& [p, r] : rank_of) ::kill(p, stop);
+      passed_on = stop;
+    }
+    if (pid == 0 && !stopping) {  // nobody exited yet
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      continue;
     }
     if (pid == 0) {  // stopping, nobody exited yet
       const auto now = std::chrono::steady_clock::now();
@@ -134,6 +146,10 @@ void run_local_ranks(const std::vector<std::string>& argv, int nproc, const std:
     const int r = it->second;
     rank_of.erase(it);
     const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
+    if (WIFEXITED(status) && WEXITSTATUS(status) == kExitStopped) {  // stopped on a signal, state saved
+      ++stopped_ranks;
+      continue;
+    }
     if (!ok) {
       order.emplace_back(r, "rank " + std::to_string(r) + " (pid " + std::to_string(pid) + "): " + describe(status));
       if (!stopping) {
@@ -141,6 +157,11 @@ void run_local_ranks(const std::vector<std::string>& argv, int nproc, const std:
         stop_deadline = std::chrono::steady_clock::now() + grace;
       }
     }
+  }
+  if (order.empty() && stopped_ranks > 0) {
+    throw stopped_error(command, " --nproc ", nproc, ": stopped by ", signal_name(passed_on ? passed_on : SIGTERM),
+                        " (", stopped_ranks, " of ", nproc, " ranks stopped after the same step; rank 0 saved the "
+                        "checkpoint)");
   }
   if (!order.empty()) {
     std::string msg = command + " --nproc " + std::to_string(nproc) + ": " + order.front().second;

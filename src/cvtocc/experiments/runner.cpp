@@ -16,6 +16,8 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/core/subprocess.h"
+#include "cvtocc/core/folder_lock.h"
+#include "cvtocc/core/stop_request.h"
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/experiments/run_record.h"
 
@@ -209,6 +211,16 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
 
 namespace {
 // The evaluation of a run's final weights, as the runner runs it.
+// A stop asked of the runner (passed on to its child by run_process) or a child that stopped on a signal: the grid
+// stops here, writing no record for the run; the next `experiment run` resumes it from its checkpoint (a training)
+// or runs it again (an evaluation).
+void stop_if_asked(const ProcessResult& res, const std::string& what) {
+  const int sig = stop_requested();
+  if (sig == 0 && !res.stopped()) return;
+  throw stopped_error(what, ": stopped by ", sig != 0 ? signal_name(sig) : std::string("a signal"),
+                      "; `experiment run` with the same grid and tier continues where it stopped");
+}
+
 std::vector<std::string> eval_args(const RunnerOptions& opts, const PlannedRun& r, const CellSpec& cell,
                                    const fs::path& world, const fs::path& out) {
   std::vector<std::string> argv = common_args(opts, r.seed);
@@ -253,6 +265,7 @@ nlohmann::json history_ablations(const RunnerOptions& opts, const PlannedRun& r,
     auto argv = eval_args(opts, r, cell, world, dir);
     argv.insert(argv.end(), {"--history", ablation});
     const auto ev = run_process(argv, log);
+    stop_if_asked(ev, tag + ": evaluating with history " + ablation);
     if (!ev.ok()) throw input_error(log.string(), ": evaluating with history ", ablation, " failed (", ev.describe(), ")");
     const auto report = read_eval_report(dir / "report.json");
     nlohmann::json block = {{"metrics", metrics_from_report(report, (dir / "report.json").string())},
@@ -303,6 +316,7 @@ nlohmann::json checkpoint_evaluations(const RunnerOptions& opts, const TierSpec&
       if (argv[i] == "--ckpt") argv[i + 1] = ckpt.string();
     }
     const auto ev = run_process(argv, log);
+    stop_if_asked(ev, tag + ": evaluating the checkpoint of epoch " + std::to_string(epoch));
     if (!ev.ok()) throw input_error(log.string(), ": evaluating ", ckpt.string(), " failed (", ev.describe(), ")");
     const auto report = read_eval_report(dir / "report.json");
     nlohmann::json block = {{"epoch", epoch},
@@ -349,6 +363,10 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     }
     return summary;
   }
+  // One runner per tier: its run folders and its records have one writer.
+  const FolderLock runs_lock(opts.runs_dir / grid.name / tier.name, "experiment run " + grid.name + " --tier " + tier.name);
+  const FolderLock records_lock(records_dir(grid, opts) / tier.name,
+                                "experiment run " + grid.name + " --tier " + tier.name);
   const fs::path world = world_dir(grid, opts);
   if (!fs::exists(world / "manifest.json")) {
     const auto& d = tier.dataset;
@@ -362,12 +380,14 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     if (d.val_scenes > 0) argv.insert(argv.end(), {"--val-scenes", std::to_string(d.val_scenes)});
     const fs::path log = opts.data_dir / (d.key() + ".log");
     const auto res = run_process(argv, log);
+    stop_if_asked(res, "generating the world " + world.string());
     if (!res.ok()) throw input_error(log.string(), ": generating the world failed (", res.describe(), ")");
   }
   bool first_training = true;
   int index = 0;
   for (const auto& r : runs) {
     ++index;
+    stop_if_asked(ProcessResult{}, "the grid");
     const std::string name = r.cell + " seed " + std::to_string(r.seed);
     const std::string tag = "[" + std::to_string(index) + "/" + std::to_string(runs.size()) + "] " + name;
     if (r.state == PlannedRun::State::Done) {
@@ -433,6 +453,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       sessions.push_back({{"started", started}, {"resumed", resume}, {"wall_seconds", res.wall_seconds},
                           {"peak_rss_mib", res.peak_rss_mib}, {"result", res.describe()}});
       write_text_atomically(r.run_dir / "train.sessions.json", sessions.dump(2));
+      stop_if_asked(res, "training " + name);
       if (!res.ok()) {
         throw input_error((r.run_dir / "train.log").string(), ": training ", name, " failed (", res.describe(),
                           "); run the grid again to resume it");
@@ -442,6 +463,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     }
     say(opts, tag + ": evaluating");
     const auto ev = run_process(eval_args(opts, r, cell, world, r.run_dir / "eval"), r.run_dir / "eval.log");
+    stop_if_asked(ev, "evaluating " + name);
     if (!ev.ok()) {
       throw input_error((r.run_dir / "eval.log").string(), ": evaluating ", name, " failed (", ev.describe(), ")");
     }

@@ -160,7 +160,7 @@ SynthStats generate_synthetic_dataset(const SynthOptions& opts, const std::funct
   fs::create_directories(parent);
   // The partial folders of killed runs are removed; a live run's (another process writing the same folder) is kept.
   remove_stale_temporaries(parent, "." + out.filename().string() + ".partial-");
-  const fs::path tmp = parent / ("." + out.filename().string() + ".partial-" + std::to_string(::getpid()));
+  const fs::path tmp = parent / ("." + out.filename().string() + ".partial-" + writer_tag());
   fs::remove_all(tmp, ec);
   SynthStats stats;
   try {

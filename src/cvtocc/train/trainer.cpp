@@ -17,10 +17,12 @@
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/folder_lock.h"
 #include "cvtocc/core/prefetch.h"
 #include "cvtocc/core/progress.h"
 #include "cvtocc/core/random.h"
 #include "cvtocc/core/runtime.h"
+#include "cvtocc/core/stop_request.h"
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/distributed/data_parallel.h"
@@ -288,6 +290,14 @@ nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, doub
   return line;
 }
 
+// Whether a stop was asked (stop_requested()) of this process or, in a data-parallel group, of any rank: every
+// rank asks after the same step, so that all stop together.
+bool stop_agreed(Communicator& comm) {
+  const double mine = stop_requested() != 0 ? 1.0 : 0.0;
+  if (comm.size() <= 1) return mine > 0;
+  return comm.all_reduce_sum(std::vector<double>{mine}, "the stop request")[0] > 0;
+}
+
 }  // namespace
 
 TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
@@ -296,6 +306,10 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   Communicator solo;
   Communicator& comm = opts.comm ? *opts.comm : solo;
   const bool root = comm.is_root();
+  // One writer per work folder (rank 0, which writes it): a second `train` into it, --force or not, is refused
+  // while this one runs.
+  std::optional<FolderLock> lock;
+  if (root) lock.emplace(opts.work_dir, "train");
   // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
   // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
   RunStart start = check_work_folder(opts);
@@ -457,9 +471,23 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
       if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step && comm.rank() == opts.abort_rank) {
         if (log.is_open()) log.close();
         std::fflush(nullptr);
-        std::raise(SIGKILL);
+        std::raise(opts.abort_signal);
       }
       ++summary.steps_this_run;
+      // A stop asked by a signal (core/stop_request.h), agreed by every rank after the same step: rank 0 saves the
+      // checkpoint of this step and the run ends; --resume continues it exactly. After the last step the run just
+      // finishes.
+      if (!done && stop_agreed(comm)) {
+        if (root) checkpoints.save_latest();
+        bar.finish();
+        const int sig = stop_requested();
+        const std::string why = sig != 0 ? signal_name(sig) : "a signal on another rank";
+        spdlog::warn("stopping on {} after step {} of {}: checkpoint {} written", why, progress.step,
+                     budget.total_steps, checkpoints.latest().string());
+        throw stopped_error(opts.work_dir.string(), ": training stopped by ", why, " after step ", progress.step, " of ",
+                            budget.total_steps, " (checkpoint ", checkpoints.latest().string(),
+                            "); train --resume continues it exactly");
+      }
     }
   }
   bar.finish();

@@ -11,6 +11,8 @@
 //   model.safetensors                the final weights (official names only)
 #pragma once
 
+#include <csignal>
+
 #include <filesystem>
 #include <string>
 
@@ -33,6 +35,7 @@ struct TrainOptions {
   Communicator* comm = nullptr;
   int abort_rank = 0;               ///< testing: the rank that abort_after_step kills
   int64_t abort_after_step = 0;     ///< testing: kill the process (SIGKILL) right after this step, as a crash would
+  int abort_signal = SIGKILL;       ///< testing: the signal abort_after_step raises (SIGTERM: a preemption)
   bool progress_bar = true;
 };
 
