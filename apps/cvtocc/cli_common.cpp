@@ -36,10 +36,10 @@ void RankOptions::add_to(CLI::App* cmd, const std::string& what) {
                   what + " on N data-parallel ranks of this machine, one process each (c10d: Gloo on the CPU, NCCL "
                   "on CUDA); under torchrun or srun leave it out: the ranks come from RANK, WORLD_SIZE, LOCAL_RANK, "
                   "MASTER_ADDR, MASTER_PORT; default: 1")
-      ->check(positive());
+      ->check(in_range(1, 256));
   cmd->add_option("--dist-timeout", timeout_seconds,
                   "seconds a rank waits for the others (rendezvous, each collective) before it fails; default: 300")
-      ->check(CLI::PositiveNumber);
+      ->check(in_range(0.001, 86400));
 }
 
 RankSetup setup_ranks(const GlobalOptions& globals, const RankOptions& ranks, const std::string& command) {
@@ -101,6 +101,23 @@ void print_op_profile(const std::vector<OpTime>& ops, int64_t runs, int top, con
                            {"total_seconds", o.total_seconds}});
   }
   json["op_profile_runs"] = runs;
+}
+
+CLI::Validator in_range(double lo, double hi, const std::string& name) {
+  std::ostringstream bounds;
+  bounds << "[" << lo << ", " << hi << "]";
+  const std::string rule = bounds.str();
+  return CLI::Validator(
+      [lo, hi, rule](std::string& text) -> std::string {
+        errno = 0;
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (end == text.c_str() || *end != '\0' || errno == ERANGE || !std::isfinite(v)) {
+          return "expected a number, got '" + text + "'";
+        }
+        return v >= lo && v <= hi ? std::string() : "must be in " + rule + ", got " + text;
+      },
+      name.empty() ? "in " + rule : name, "in_range");
 }
 
 CLI::Validator at_least(double lo, const std::string& name) {

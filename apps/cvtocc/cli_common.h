@@ -62,6 +62,8 @@ RankSetup setup_ranks(const GlobalOptions& globals, const RankOptions& ranks, co
 /// NonNegativeNumber and PositiveNumber print their open upper bound as a 309-digit number.
 /// `name` is what --help shows after the type (INT:NONNEGATIVE).
 CLI::Validator at_least(double lo, const std::string& name);
+/// A number in [lo, hi] ("--nproc: must be in [1, 256], got 0"); `name` defaults to "in [lo, hi]".
+CLI::Validator in_range(double lo, double hi, const std::string& name = "");
 inline CLI::Validator non_negative() { return at_least(0, "NONNEGATIVE"); }
 inline CLI::Validator positive() { return at_least(1, "POSITIVE"); }
 

@@ -23,7 +23,8 @@ void register_bench_command(CLI::App& app, const GlobalOptions& globals) {
   auto opts = std::make_shared<Options>();
   auto* s = bench->add_subcommand("synth", "frames/s of the synthetic generator (render, label, write)");
   s->add_option("--preset", opts->preset, "tiny | waymo | nuscenes")->check(CLI::IsMember({"tiny", "waymo", "nuscenes"}));
-  s->add_option("--frames", opts->frames, "frames to generate (one scene); default: tiny 40, waymo 8");
+  s->add_option("--frames", opts->frames, "frames to generate (one scene); default: tiny 40, waymo 8")
+      ->check(in_range(1, 100000));
   s->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
   s->callback([opts, &globals]() {
     synth::SynthOptions o;

@@ -137,7 +137,8 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   auto* c = bench->add_subcommand("cost-volume", "time and peak memory of the cost-volume op, its grid_sample reference and the whole module, the volume written out or fused with conv_head");
   c->add_option("--preset", cv->preset, "paper (200x200x16, 7 frames x 9 scales, 16 channels) | tiny (50x50x8, 4 x 9, 8)")
       ->check(CLI::IsMember({"paper", "tiny"}));
-  c->add_option("--repeat", cv->repeat, "runs of each part; the first and the fastest are reported; default: paper 2, tiny 3");
+  c->add_option("--repeat", cv->repeat, "runs of each part; the first and the fastest are reported; default: paper 2, tiny 3")
+      ->check(in_range(1, 1000));
   c->add_option("--parts", cv->parts,
                 "which parts to run: op, reference, head (the op, then conv_head's convolution on the volume), "
                 "fused-head (the two fused: ops::cost_volume_conv), module (the volume written out), fused (the module "
@@ -149,7 +150,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       ->delimiter(',');
   c->add_option("--block-mib", cv->block_mib,
                 "fused-head: the cost volume's block size in MiB (ops::CostVolumeConvOptions::block_bytes); default: the op's")
-      ->check(CLI::PositiveNumber);
+      ->check(in_range(1, 65536));
   c->add_option("--json", cv->json, "also write the figures as JSON to this file; default: none");
   c->callback([cv, &globals]() {
     torch::manual_seed(globals.seed);

@@ -37,7 +37,8 @@ void register_eval_command(CLI::App& app, const GlobalOptions& globals) {
   cmd->add_option("--decision-sweep", opts->decision_sweep,
                   "with --ckpt, a diagnostic: also score the decision at these eval.logit_adjustment values "
                   "(comma-separated, e.g. 0,0.5,1,2) in the same pass (report.json decision_sweep); default: none")
-      ->delimiter(',');
+      ->delimiter(',')
+      ->check(in_range(-100, 100));
   cmd->add_option("--history", opts->history,
                   "with --ckpt, the history the model sees (eval.history): frames (the protocol) | copies (the current "
                   "frame in every slot) | shuffled (another scene's frames, this scene's poses) | none (no history); "

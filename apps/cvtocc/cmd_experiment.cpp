@@ -57,7 +57,8 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
         ->delimiter(',')
         ->check(CLI::IsMember({"copies", "shuffled", "none", ""}));
     run->add_option("--abort-after-step", opts->runner.abort_after_step,
-                    "testing: kill the first training after this step, as a crash would; default: 0 (never)");
+                    "testing: kill the first training after this step, as a crash would; default: 0 (never)")
+        ->check(non_negative());
     run->callback([opts, &globals]() {
       // SIGTERM, SIGINT and SIGUSR1 reach the run in progress, which saves its checkpoint; the grid then stops with
       // exit code 75 and resumes next time.
@@ -167,8 +168,8 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     opts->config.add_to(par, true);
     par->add_option("--preset", opts->preset, "synthetic rig and image size: tiny | experiment | parallax | waymo")
         ->check(CLI::IsMember({"tiny", "experiment", "parallax", "waymo"}));
-    par->add_option("--ranges", opts->ranges, "voxel ranges abeam, metres")->delimiter(',');
-    par->add_option("--speeds", opts->speeds, "ego speeds, m/s")->delimiter(',');
+    par->add_option("--ranges", opts->ranges, "voxel ranges abeam, metres")->delimiter(',')->check(in_range(0.1, 1000));
+    par->add_option("--speeds", opts->speeds, "ego speeds, m/s")->delimiter(',')->check(in_range(0, 100));
     par->callback([opts]() {
       const auto cfg = opts->config.resolve();
       const auto rows = experiments::parallax_budget(cfg, opts->preset, opts->ranges, opts->speeds);

@@ -42,9 +42,11 @@ void register_render_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   cmd->add_option("-d,--data", opts->data, "dataset folder (manifest.json); needed for frame pictures");
   cmd->add_option("-p,--pred-dir", opts->pred_dir, "prediction folder (<scene>/<frame>.npz); default: GT only");
   cmd->add_option("--scene", opts->scene, "scene to show; default: the first scene of eval.split");
-  cmd->add_option("--frame", opts->frame, "frame index within the scene; default: the middle frame");
+  cmd->add_option("--frame", opts->frame, "frame index within the scene; default: the middle frame")
+      ->check(non_negative());
   cmd->add_option("--log", opts->log, "training JSONL log (train.jsonl) to plot; default: none");
-  cmd->add_option("--scale", opts->scale, "BEV pixels per cell; default: 0 (about 400 pixels per map)");
+  cmd->add_option("--scale", opts->scale, "BEV pixels per cell; default: 0 (about 400 pixels per map)")
+      ->check(in_range(0, 64));
   cmd->add_option("-o,--out", opts->out, "folder for the PNG files")->required();
   cmd->callback([opts]() {
     if (opts->data.empty() && opts->log.empty()) throw usage_error("render: give --data (frame pictures) and/or --log (curves)");

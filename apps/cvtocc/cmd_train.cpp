@@ -8,6 +8,7 @@
 #include "cli_common.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/core/stop_request.h"
+#include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/train/trainer.h"
 
 namespace cvtocc::cli {
@@ -33,7 +34,8 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
       ->excludes(cmd->get_option("--resume"));
   opts->ranks.add_to(cmd, "train");
   cmd->add_option("--abort-after-step", opts->train.abort_after_step,
-                  "testing: kill the process right after this step, as a crash would; default: 0 (never)");
+                  "testing: kill the process right after this step, as a crash would; default: 0 (never)")
+      ->check(non_negative());
   cmd->add_option("--abort-signal", opts->train.abort_signal,
                   "testing: with --abort-after-step, the signal it raises: KILL (a crash) or TERM, INT, USR1 (a stop "
                   "that saves a checkpoint); default: KILL")
@@ -57,7 +59,17 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
       throw usage_error("train --abort-rank ", opts->train.abort_rank, ": there are ", ranks.comm->size(), " ranks");
     }
     const ExperimentConfig cfg = opts->config.resolve();
-    spdlog::info("resolved config:\n{}", experiment_config_yaml(cfg, false));
+    // The whole resolved config goes to the debug log (and, once the inputs are checked, to WORK_DIR/config.yaml);
+    // the console gets one line, so that an input error stays the last thing printed.
+    spdlog::debug("resolved config:\n{}", experiment_config_yaml(cfg, false));
+    std::string fusion = "?";
+    for (const auto& [name, kind] : fusion_kind_names()) {
+      if (kind == cfg.model.fusion.kind) fusion = name;
+    }
+    spdlog::info("train {}: fusion {}, ResNet-{}, {} epochs; data {}; work folder {} (the resolved config: "
+                 "--log-level debug, or config.yaml there)",
+                 opts->config.file.empty() ? std::string("(built-in defaults)") : opts->config.file, fusion,
+                 cfg.model.backbone.depth, cfg.train.epochs, opts->data, opts->work_dir);
     opts->train.data = opts->data;
     opts->train.work_dir = opts->work_dir;
     opts->train.seed = globals.seed;

@@ -60,7 +60,7 @@ int run(int argc, char** argv) {
   app.fallthrough();
   app.add_option("--threads", globals.threads,
                  "intra-op threads; 0 = all cores (" + std::to_string(hardware_threads()) + " here)")
-      ->check(cli::non_negative());
+      ->check(cli::in_range(0, 1024, "INT in [0, 1024]"));
   app.add_option("--log-level", globals.log_level, "trace | debug | info | warn | error | off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   app.add_option("--seed", globals.seed, "seed of every random generator");

@@ -49,9 +49,54 @@ int count_lines(const std::string& s) {
 TEST(Cli, HelpListsGlobalFlagsWithDefaults) {
   const Result r = run("--help");
   EXPECT_EQ(r.code, 0) << r.err;
-  for (const char* s : {"--threads", "--log-level", "--seed", "--version", "config", "=info", "--threads INT:NONNEGATIVE=0", "--seed UINT=0"}) {
+  for (const char* s : {"--threads", "--log-level", "--seed", "--version", "config", "=info", "--threads INT:INT in [0, 1024]=0", "--seed UINT=0"}) {
     EXPECT_NE(r.out.find(s), std::string::npos) << s << "\n" << r.out;
   }
+}
+
+// Every numeric option is bounded where it is parsed: a value out of range is a usage error (exit 2) in one line
+// naming the option and the range, and nothing is written (issue 36: values that crashed inside a library,
+// forked without bound or did nothing and exited 0).
+TEST(Cli, NumericOptionsOutOfRangeAreOneLineNamingTheRange) {
+  const std::string tmp = std::string(CVTOCC_TEST_TMP) + "/cli-ranges";
+  const std::string tiny = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/cvtocc.yaml";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--threads 100000 config", "--threads: must be in [0, 1024], got 100000"},
+      {"train --config " + tiny + " --data " + tmp + " --work-dir " + tmp + "/w --nproc 0", "--nproc: must be in [1, 256], got 0"},
+      {"train --config " + tiny + " --data " + tmp + " --work-dir " + tmp + "/w --nproc 100000", "--nproc: must be in [1, 256]"},
+      {"train --config " + tiny + " --data " + tmp + " --work-dir " + tmp + "/w --dist-timeout 1e300", "--dist-timeout: must be in"},
+      {"train --config " + tiny + " --data " + tmp + " --work-dir " + tmp + "/w --abort-after-step -1", "--abort-after-step: must be >= 0"},
+      {"eval --config " + tiny + " --data " + tmp + " --ckpt x --out " + tmp + "/e --decision-sweep 0,nan", "--decision-sweep: expected a number, got 'nan'"},
+      {"eval --config " + tiny + " --data " + tmp + " --ckpt x --out " + tmp + "/e --decision-sweep 0,1e9", "--decision-sweep: must be in [-100, 100]"},
+      {"bench synth --preset tiny --frames 0", "--frames: must be in [1, 100000], got 0"},
+      {"bench cost-volume --preset tiny --repeat -2", "--repeat: must be in [1, 1000], got -2"},
+      {"render --data " + tmp + " --out " + tmp + "/r --frame -4", "--frame: must be >= 0, got -4"},
+      {"render --data " + tmp + " --out " + tmp + "/r --scale 100000", "--scale: must be in [0, 64], got 100000"},
+      {"experiment parallax --config " + tiny + " --ranges 0", "--ranges: must be in [0.1, 1000], got 0"},
+      {"experiment parallax --config " + tiny + " --speeds -1", "--speeds: must be in [0, 100], got -1"},
+      {"--cpu-block-cache -1 config", "--cpu-block-cache"},
+  };
+  for (const auto& [args, want] : cases) {
+    const Result r = run(args);
+    EXPECT_EQ(r.code, 2) << args << "\n" << r.err;
+    EXPECT_EQ(count_lines(r.err), 1) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find("cvtocc: error: " + want), std::string::npos) << args << "\n" << r.err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(tmp)) << "a refused command wrote its output";
+}
+
+// At the default log level an input error is the last line, after a short summary (not the resolved config).
+TEST(Cli, ATrainingInputErrorIsTheLastLineAtTheDefaultLogLevel) {
+  const std::string work = std::string(CVTOCC_TEST_TMP) + "/cli-train-bad-data";
+  const Result r = run("train --config " + std::string(CVTOCC_SOURCE_DIR) +
+                       "/configs/tiny/cvtocc.yaml --data /nonexistent/data --work-dir " + work);
+  EXPECT_EQ(r.code, 1);
+  EXPECT_LE(count_lines(r.err), 3) << r.err;
+  const auto last = r.err.rfind("cvtocc: error: ");
+  ASSERT_NE(last, std::string::npos) << r.err;
+  EXPECT_EQ(count_lines(r.err.substr(last)), 1) << r.err;
+  EXPECT_NE(r.err.find("/nonexistent/data"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(work));
 }
 
 // "(2 here)": the core count of the machine that printed it.
@@ -115,7 +160,7 @@ TEST(Cli, InputErrorsAreOneLineAndExitOne) {
 TEST(Cli, NumericAndFilesystemErrorsAreOurOneLine) {
   Result r = run("--threads -5 config");
   EXPECT_EQ(r.code, 2);
-  EXPECT_EQ(r.err, "cvtocc: error: --threads: must be >= 0, got -5 (see cvtocc --help)\n");
+  EXPECT_EQ(r.err, "cvtocc: error: --threads: must be in [0, 1024], got -5 (see cvtocc --help)\n");
   r = run("synth --preset tiny --scenes -3 --out " + std::string(CVTOCC_TEST_TMP) + "/never");
   EXPECT_EQ(r.code, 2);
   EXPECT_EQ(r.err, "cvtocc: error: --scenes: must be >= 0, got -3 (see cvtocc --help)\n");
