@@ -277,8 +277,45 @@ TEST(Communicator, ADeadRankFailsTheOthersWithinTheTimeout) {
   quitter.join();
   survivor.join();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  EXPECT_NE(error.find("rank 0 of 2: the test's all-reduce failed"), std::string::npos) << error;
+  EXPECT_NE(error.find("rank 0 of 2: the test's all-reduce failed: another rank died or timed out (the group of "
+                       "127.0.0.1:" + std::to_string(port)),
+            std::string::npos)
+      << error;
+  EXPECT_EQ(error.find("c10d"), std::string::npos) << error;  // our line, not the library's text
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
   EXPECT_LT(seconds, 20.0);
+}
+
+// The rendezvous failures in one line each, naming the rank, the address and what was waited for, without the
+// library's exception text: rank 0 whose peer never joins, and a rank whose store (rank 0) is not there.
+TEST(Communicator, ARendezvousThatFailsIsOneLineNamingTheRankAndTheAddress) {
+  if (!distributed_available()) GTEST_SKIP() << "built without c10d Gloo";
+  const int port = free_local_port();
+  auto error_of = [&](int rank) {
+    DistributedEnv env;
+    env.rank = rank;
+    env.world_size = 2;
+    env.master_port = port;
+    try {
+      Communicator comm(env, torch::kCPU, std::chrono::seconds(1));
+    } catch (const std::exception& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  const std::string where = "127.0.0.1:" + std::to_string(port);
+  const std::string lonely = error_of(0);
+  EXPECT_NE(lonely.find("rank 0 of 2: waited 1 s at " + where + " for the other 1 rank to join"), std::string::npos)
+      << lonely;
+  const std::string unreachable = error_of(1);
+  EXPECT_NE(unreachable.find("rank 1 of 2: cannot reach the rendezvous store at " + where + " within 1 s"),
+            std::string::npos)
+      << unreachable;
+  for (const auto& e : {lonely, unreachable}) {
+    EXPECT_EQ(e.find("c10d"), std::string::npos) << e;
+    EXPECT_EQ(e.find("TCPStore"), std::string::npos) << e;
+    EXPECT_EQ(e.find('\n'), std::string::npos) << e;
+  }
 }
 
 }  // namespace

@@ -110,7 +110,8 @@ class DataParallel(unittest.TestCase):
         # The surviving rank's own line (its next collective failed), then the launcher's naming the dead rank.
         self.assertEqual(len(lines), 2, p.stderr)
         self.assertIn("rank 0 of 2: ", lines[0])
-        self.assertIn("failed: another rank died or timed out", lines[0])
+        self.assertIn("failed: another rank died or timed out (the group of 127.0.0.1:", lines[0])
+        self.assertNotIn("c10d", lines[0])
         self.assertIn("train --nproc 2: rank 1 (pid ", lines[-1])
         self.assertIn("killed by signal 9", lines[-1])
         self.assertLess(elapsed, 300)

@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include <spdlog/spdlog.h>
+
 #include "cvtocc/core/error.h"
 
 #if defined(CVTOCC_WITH_GLOO)
@@ -82,7 +84,7 @@ struct PendingCollective::Impl {
   c10::intrusive_ptr<c10d::Work> work;
 #endif
   std::vector<torch::Tensor> tensors;  // kept alive until the collective is done
-  std::string what;
+  std::string what, where;
   int rank = 0, size = 1;
   double* comm_seconds = nullptr;
 };
@@ -98,6 +100,8 @@ Communicator::~Communicator() = default;
 Communicator::Communicator(const DistributedEnv& env, const c10::Device& device, std::chrono::milliseconds timeout)
     : rank_(env.rank), size_(env.world_size), device_(device) {
   if (size_ == 1) return;
+  where_ = env.master_addr + ":" + std::to_string(env.master_port);
+  const long long wait_s = static_cast<long long>(timeout.count() / 1000);
 #if defined(CVTOCC_WITH_GLOO)
   impl_ = std::make_unique<Impl>();
   try {
@@ -109,8 +113,15 @@ Communicator::Communicator(const DistributedEnv& env, const c10::Device& device,
     so.timeout = timeout;
     impl_->store = c10::make_intrusive<c10d::TCPStore>(env.master_addr, so);
   } catch (const std::exception& e) {
-    throw input_error("rank ", rank_, " of ", size_, ": no rendezvous at ", env.master_addr, ":", env.master_port,
-                      " within ", timeout.count() / 1000, " s (", e.what(), ")");
+    // The library's text (a stack of c10d frames) goes to the debug log; the line says what was waited for.
+    spdlog::debug("rank {} of {}: the rendezvous at {} failed: {}", rank_, size_, where_, e.what());
+    if (rank_ == 0) {
+      throw input_error("rank 0 of ", size_, ": waited ", wait_s, " s at ", where_, " for the other ", size_ - 1,
+                        " rank", size_ > 2 ? "s" : "", " to join; not all did (are they started, with MASTER_ADDR and "
+                        "MASTER_PORT naming this machine and port?)");
+    }
+    throw input_error("rank ", rank_, " of ", size_, ": cannot reach the rendezvous store at ", where_, " within ",
+                      wait_s, " s (is rank 0 running there, and the port open?)");
   }
   try {
     if (device.is_cuda()) {
@@ -139,7 +150,10 @@ Communicator::Communicator(const DistributedEnv& env, const c10::Device& device,
   } catch (const Error&) {
     throw;
   } catch (const std::exception& e) {
-    throw input_error("rank ", rank_, " of ", size_, ": cannot form the process group (", e.what(), ")");
+    spdlog::debug("rank {} of {}: forming the process group at {} failed: {}", rank_, size_, where_, e.what());
+    throw input_error("rank ", rank_, " of ", size_, ": waited ", wait_s, " s at ", where_, " for the other ", size_ - 1,
+                      " rank", size_ > 2 ? "s" : "", " to join; not all did (are they started, with the same "
+                      "MASTER_ADDR, MASTER_PORT and WORLD_SIZE? --log-level debug tells more)");
   }
 #else
   (void)timeout;
@@ -160,13 +174,16 @@ std::string one_line(std::string s) {
 // Runs `body` (a collective launched and waited for, or a wait), adds its wall time to `seconds`, and turns
 // c10d's failure into our one line naming the rank and the collective.
 template <class F>
-void timed_collective(int rank, int size, const std::string& what, double* seconds, F&& body) {
+void timed_collective(int rank, int size, const std::string& what, const std::string& where, double* seconds,
+                      F&& body) {
   const auto t0 = Clock::now();
   try {
     body();
   } catch (const std::exception& e) {
-    throw input_error("rank ", rank, " of ", size, ": ", what, " failed: another rank died or timed out (",
-                      one_line(e.what()), ")");
+    spdlog::debug("rank {} of {}: {} failed: {}", rank, size, what, one_line(e.what()));
+    throw input_error("rank ", rank, " of ", size, ": ", what, " failed: another rank died or timed out (the group of ",
+                      where, ", after ",
+                      static_cast<long long>(std::chrono::duration<double>(Clock::now() - t0).count()), " s)");
   }
   if (seconds) *seconds += std::chrono::duration<double>(Clock::now() - t0).count();
 }
@@ -189,7 +206,7 @@ void launch_each_then_wait(std::vector<torch::Tensor>& tensors, Launch&& launch)
 void Communicator::all_reduce_sum(std::vector<torch::Tensor>& tensors, const std::string& what) {
   if (size_ == 1 || tensors.empty()) return;
 #if defined(CVTOCC_WITH_GLOO)
-  timed_collective(rank_, size_, what, &comm_seconds_, [&] {
+  timed_collective(rank_, size_, what, where_, &comm_seconds_, [&] {
     launch_each_then_wait(tensors, [&](std::vector<torch::Tensor>& one) {
       return impl_->run([&](auto& pg) { return pg.allreduce(one, c10d::AllreduceOptions()); });
     });
@@ -206,10 +223,11 @@ PendingCollective Communicator::all_reduce_sum_async(torch::Tensor& tensor, cons
   p.impl_ = std::make_unique<PendingCollective::Impl>();
   p.impl_->tensors = {tensor};
   p.impl_->what = what;
+  p.impl_->where = where_;
   p.impl_->rank = rank_;
   p.impl_->size = size_;
   p.impl_->comm_seconds = &comm_seconds_;
-  timed_collective(rank_, size_, what, nullptr, [&] {
+  timed_collective(rank_, size_, what, where_, nullptr, [&] {
     auto& ts = p.impl_->tensors;
     p.impl_->work = impl_->run([&](auto& pg) { return pg.allreduce(ts, c10d::AllreduceOptions()); });
   });
@@ -223,7 +241,7 @@ PendingCollective Communicator::all_reduce_sum_async(torch::Tensor& tensor, cons
 void PendingCollective::wait() {
   if (!impl_) return;
 #if defined(CVTOCC_WITH_GLOO)
-  timed_collective(impl_->rank, impl_->size, impl_->what, impl_->comm_seconds, [&] { impl_->work->wait(); });
+  timed_collective(impl_->rank, impl_->size, impl_->what, impl_->where, impl_->comm_seconds, [&] { impl_->work->wait(); });
 #endif
   impl_.reset();
 }
@@ -233,7 +251,7 @@ void Communicator::broadcast(std::vector<torch::Tensor>& tensors, int root, cons
 #if defined(CVTOCC_WITH_GLOO)
   c10d::BroadcastOptions o;
   o.rootRank = root;
-  timed_collective(rank_, size_, what, &comm_seconds_, [&] {
+  timed_collective(rank_, size_, what, where_, &comm_seconds_, [&] {
     launch_each_then_wait(tensors, [&](std::vector<torch::Tensor>& one) {
       return impl_->run([&](auto& pg) { return pg.broadcast(one, o); });
     });

@@ -89,6 +89,7 @@ class Communicator {
   std::unique_ptr<Impl> impl_;
   int rank_ = 0, size_ = 1;
   std::string backend_ = "none";
+  std::string where_;  ///< the store's address, host:port (named in failures)
   c10::Device device_{c10::kCPU};
   double comm_seconds_ = 0.0;
 };
