@@ -241,6 +241,70 @@ class Pipeline(unittest.TestCase):
         self.assertNotEqual(p.returncode, 0)
         self.assertIn("latest.safetensors", p.stderr)
 
+    def test_4b_data_that_contradicts_its_manifest_stops_every_reader(self):
+        # A copy of the dataset whose first val frame has an image of another size than the manifest says, and one
+        # whose label file has another shape than the grid: each command that reads them stops with one line
+        # naming the file, at the point of reading (inspect-data --check stays the exhaustive pass).
+        import struct
+        import zlib
+        with open(os.path.join(self.data, "manifest.json")) as f:
+            manifest = json.load(f)
+        val = [s for s in manifest["scenes"] if s["split"] == "val"][0]
+        frame = val["frames"][0]
+        ckpt = os.path.join(self.work, "model.safetensors")
+
+        def png(w, h):
+            raw = b"".join(b"\x00" + b"\x80" * (3 * w) for _ in range(h))
+            def chunk(t, d):
+                return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xffffffff)
+            return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) +
+                    chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+        small = os.path.join(self.tmp, "data_small_image")
+        shutil.copytree(self.data, small)
+        image = os.path.join(small, frame["cameras"][0]["image"])
+        with open(image, "wb") as f:
+            f.write(png(40, 24))
+        wrong_grid = os.path.join(self.tmp, "data_wrong_label")
+        shutil.copytree(self.data, wrong_grid)
+        label = os.path.join(wrong_grid, frame["label"])
+        other = os.path.join(wrong_grid, [s for s in manifest["scenes"] if s["split"] == "train"][0]["frames"][0]["label"])
+        import ast
+        import zipfile
+
+        def one_row_short(npy):  # the .npy with its first axis one shorter (standard library only)
+            hlen = struct.unpack("<H", npy[8:10])[0] if npy[6] == 1 else struct.unpack("<I", npy[8:12])[0]
+            start = 10 if npy[6] == 1 else 12
+            header = ast.literal_eval(npy[start:start + hlen].decode("latin1"))
+            shape = header["shape"]
+            row = len(npy[start + hlen:]) // shape[0]
+            header["shape"] = (shape[0] - 1,) + tuple(shape[1:])
+            text = repr(header).encode("latin1")
+            text += b" " * ((64 - (start + len(text) + 1) % 64) % 64) + b"\n"
+            head = npy[:6] + bytes([1, 0]) + struct.pack("<H", len(text)) + text
+            return head + npy[start + hlen:start + hlen + row * (shape[0] - 1)]
+
+        with zipfile.ZipFile(other) as zin, zipfile.ZipFile(label, "w") as zout:
+            for name in zin.namelist():
+                zout.writestr(name, one_row_short(zin.read(name)))
+        scene = val["name"]
+        for data, what in ((small, image + ": image is 40x24, the manifest says"), (wrong_grid, label)):
+            commands = [
+                ["eval", "--config", CONFIG, "--data", data, "--ckpt", ckpt, "--out", os.path.join(data + "_o", "e")],
+                ["infer", "--config", CONFIG, "--data", data, "--ckpt", ckpt, "--scene", scene, "--out", os.path.join(data + "_o", "i")],
+                ["inspect-history", "--config", CONFIG, "--data", data, "--ckpt", ckpt, "--max-frames", "2"],
+            ]
+            if data == wrong_grid:
+                commands += [["view", "--data", data, "--scene", scene, "--out", os.path.join(data + "_o", "v")],
+                             ["render", "--data", data, "--scene", scene, "--frame", str(frame["index"]), "--out", os.path.join(data + "_o", "r")]]
+            for args in commands:
+                p = run(*args, ok=False)
+                self.assertEqual(p.returncode, 1, f"{args[0]} on {data}: {p.stderr}")
+                lines = [l for l in p.stderr.strip().splitlines() if l.startswith("cvtocc: error:")]
+                self.assertEqual(len(lines), 1, p.stderr)
+                self.assertTrue(p.stderr.strip().splitlines()[-1].startswith("cvtocc: error:"), p.stderr)
+                self.assertIn(what, lines[0], args[0])
+
     def test_5_work_folders_are_not_replaced_or_touched_by_a_failed_start(self):
         # A copy of the finished run of test_1, so that the other tests keep theirs.
         work = os.path.join(self.tmp, "earlier")
