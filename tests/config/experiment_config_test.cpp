@@ -40,6 +40,21 @@ TEST(ExperimentConfig, GridThatDoesNotDivideNamesTheKey) {
   EXPECT_NE(msg.find("bad.yaml: grid.voxel_size: each voxel size must divide"), std::string::npos) << msg;
 }
 
+// The rules that join sections are the config's own, checked where it is loaded (not first by the trainer).
+TEST(ExperimentConfig, StreamingGoesWithSoloFusionOnly) {
+  const std::string root = std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/";
+  std::string msg = test::error_message([&] {
+    load_experiment_config(root + "solofusion.yaml", {"data.temporal.policy=normal"});
+  });
+  EXPECT_NE(msg.find("solofusion.yaml: data.temporal.policy: streaming goes with model.fusion.kind solofusion"),
+            std::string::npos) << msg;
+  msg = test::error_message([&] { load_experiment_config(root + "cvtocc.yaml", {"data.temporal.policy=streaming"}); });
+  EXPECT_NE(msg.find("data.temporal.policy: streaming goes with"), std::string::npos) << msg;
+  msg = test::error_message([&] { load_experiment_config(root + "solofusion.yaml", {"train.samples_per_step=2"}); });
+  EXPECT_NE(msg.find("train.samples_per_step: SOLOFusion streams whole scenes, one frame per step (got 2)"),
+            std::string::npos) << msg;
+}
+
 // A resolved config as runs save it parses back to the same config; text that lacks a key gives its default.
 TEST(ExperimentConfig, ParsesResolvedTextAndDefaultsMissingKeys) {
   auto cfg = load_experiment_config("", {"eval.range_split=0.25"});

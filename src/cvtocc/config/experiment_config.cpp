@@ -18,13 +18,28 @@ void ExperimentConfig::visit(ConfigVisitor& v) {
   field(v, "eval", eval, "evaluation: the evaluation split and the analysis splits (spec section 5)");
 }
 
+namespace {
+// The rules that join sections: the model's and the data's (validate_model_config joins the model and the grid).
+void validate_sections(const ExperimentConfig& cfg) {
+  validate_model_config(cfg.model, cfg.grid);
+  const bool solofusion = cfg.model.fusion.kind == FusionKind::SoloFusion;
+  if (solofusion != (cfg.data.temporal.policy == QueuePolicy::Streaming)) {
+    throw input_error("data.temporal.policy: streaming goes with model.fusion.kind solofusion, and only with it");
+  }
+  if (solofusion && cfg.train.samples_per_step != 1) {
+    throw input_error("train.samples_per_step: SOLOFusion streams whole scenes, one frame per step (got ",
+                      cfg.train.samples_per_step, ")");
+  }
+}
+}  // namespace
+
 ExperimentConfig load_experiment_config(const std::filesystem::path& file,
                                         const std::vector<std::string>& overrides) {
   auto cfg = load_config<ExperimentConfig>(file, overrides);
   if (file.empty()) {
-    validate_model_config(cfg.model, cfg.grid);
+    validate_sections(cfg);
   } else {
-    with_context(file.string(), [&] { validate_model_config(cfg.model, cfg.grid); });
+    with_context(file.string(), [&] { validate_sections(cfg); });
   }
   return cfg;
 }
@@ -33,7 +48,7 @@ ExperimentConfig parse_experiment_config(const std::string& yaml_text, const std
   const ConfigDocument doc = ConfigDocument::parse(yaml_text, origin);
   ExperimentConfig cfg;
   fill_config(doc, cfg);
-  with_context(origin, [&] { validate_model_config(cfg.model, cfg.grid); });
+  with_context(origin, [&] { validate_sections(cfg); });
   return cfg;
 }
 

@@ -62,10 +62,6 @@ std::optional<Index3> VoxelGrid::index_of(const Vec3& p) const {
   return Index3{out[0], out[1], out[2]};
 }
 
-bool VoxelGrid::in_bounds(const Index3& idx) const {
-  return idx.i >= 0 && idx.i < dims_[0] && idx.j >= 0 && idx.j < dims_[1] && idx.k >= 0 && idx.k < dims_[2];
-}
-
 bool VoxelGrid::contains_strict(const Vec3& p) const {
   return range_[0] < p.x && p.x < range_[3] && range_[1] < p.y && p.y < range_[4] && range_[2] < p.z &&
          p.z < range_[5];

@@ -52,7 +52,6 @@ class VoxelGrid {
   /// The voxel containing p, using half-open cells [min + size·i, min + size·(i+1)); nothing if p lies
   /// outside [min, max) on any axis.
   std::optional<Index3> index_of(const Vec3& p) const;
-  bool in_bounds(const Index3& idx) const;
   /// Strictly inside the open range box (x_min < x < x_max, ...): the cost volume's in-range test (spec §3.7).
   bool contains_strict(const Vec3& p) const;
 

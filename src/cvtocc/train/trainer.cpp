@@ -324,12 +324,9 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
   const auto class_weights = fit_class_weights(cfg, *manifest, loss_cfg);
   const int64_t per_rank = cfg.train.samples_per_step;
   const bool streaming = cfg.model.fusion.kind == FusionKind::SoloFusion;
-  if (streaming && (per_rank != 1 || comm.size() != 1)) {
-    throw usage_error("train: SOLOFusion streams whole scenes, one frame per step in one process (train.samples_per_step ",
-                      per_rank, ", ", comm.size(), " ranks)");
-  }
-  if (streaming != (cfg.data.temporal.policy == QueuePolicy::Streaming)) {
-    throw usage_error("data.temporal.policy: streaming goes with model.fusion.kind solofusion, and only with it");
+  // (streaming goes with SOLOFusion, one sample per step: the config's own rules, checked where it is loaded)
+  if (streaming && comm.size() != 1) {
+    throw usage_error("train: SOLOFusion streams whole scenes in one process (", comm.size(), " ranks)");
   }
   const StepBudget budget = step_budget(cfg.train, loader.size(), per_rank * comm.size());
   const std::string config_yaml = experiment_config_yaml(cfg);
