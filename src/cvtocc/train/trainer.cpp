@@ -298,105 +298,117 @@ bool stop_agreed(Communicator& comm) {
   return comm.all_reduce_sum(std::vector<double>{mine}, "the stop request")[0] > 0;
 }
 
-}  // namespace
+// One training run, from its checked inputs to its final weights: the epochs, each a loop of steps over this
+// rank's share of the epoch's order, each step the trainer's step (training_step.h) with its log line, checkpoint
+// and stop request. train_model is its constructor and run().
+class TrainingRun {
+ public:
+  TrainingRun(const ExperimentConfig& cfg, const TrainOptions& opts)
+      : cfg_(cfg), opts_(opts), comm_(opts.comm ? *opts.comm : solo_), root_(comm_.is_root()) {
+    // One writer per work folder (rank 0, which writes it): a second `train` into it, --force or not, is refused
+    // while this one runs.
+    if (root_) lock_.emplace(opts.work_dir, "train");
+    // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
+    // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
+    start_ = check_work_folder(opts);
+    manifest_ = std::make_shared<const Manifest>(load_manifest(opts.data));
+    validate_against_dataset(cfg, *manifest_);
+    loader_.emplace(manifest_, cfg.train.split, cfg.data, SampleMode::Train, start_.seed);
+    loader_->set_queue_labels(cfg.model.fusion.history_source == HistorySource::OracleLabels);
+    if (loader_->size() == 0) {
+      throw input_error(manifest_->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
+    }
+    loss_cfg_ = cfg.loss;
+    class_weights_ = fit_class_weights(cfg, *manifest_, loss_cfg_);
+    // (streaming goes with SOLOFusion, one sample per step: the config's own rules, checked where it is loaded)
+    if (streaming() && comm_.size() != 1) {
+      throw usage_error("train: SOLOFusion streams whole scenes in one process (", comm_.size(), " ranks)");
+    }
+    budget_ = step_budget(cfg.train, loader_->size(), per_rank() * comm_.size());
+    config_yaml_ = experiment_config_yaml(cfg);
 
-TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
-  // One process is a world of one; with a communicator this is one rank of a data-parallel group, and rank 0
-  // alone writes the work folder (log, checkpoints, weights).
-  Communicator solo;
-  Communicator& comm = opts.comm ? *opts.comm : solo;
-  const bool root = comm.is_root();
-  // One writer per work folder (rank 0, which writes it): a second `train` into it, --force or not, is refused
-  // while this one runs.
-  std::optional<FolderLock> lock;
-  if (root) lock.emplace(opts.work_dir, "train");
-  // Nothing in work_dir is touched until every input has been read and checked: the checkpoint (for --resume),
-  // the dataset, the class weights, and the checkpoint's weights and optimizer state against the model.
-  RunStart start = check_work_folder(opts);
-  const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
-  validate_against_dataset(cfg, *manifest);
-  SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, start.seed);
-  loader.set_queue_labels(cfg.model.fusion.history_source == HistorySource::OracleLabels);
-  if (loader.size() == 0) {
-    throw input_error(manifest->root.string(), ": split '", cfg.train.split, "' has no frames to train on");
+    torch::manual_seed(start_.seed);
+    net_ = OccupancyNetwork(cfg.model, cfg.grid);
+    net_->reset_parameters();
+    net_->to(opts.device);  // initialised on the CPU (the same weights on every device), then moved
+    optimizer_.emplace(parameter_groups(*net_, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
+    schedule_.emplace(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget_.iters_per_epoch);
+    progress_.seed = start_.seed;
+    progress_.batch = budget_.batch;
+    checkpoints_.emplace(*net_, *optimizer_, progress_, stream_, config_yaml_, opts.work_dir,
+                         cfg.train.checkpoint_interval);
+    if (start_.resumed) {
+      restore_from_checkpoint(start_.resumed, *net_, *optimizer_, progress_, stream_, config_yaml_,
+                              checkpoints_->latest());
+    }
+    if (progress_.batch != budget_.batch) {
+      throw input_error(checkpoints_->latest().string(), ": written with steps of ", progress_.batch,
+                        " samples, and this run's are ", budget_.batch, " (train.samples_per_step ", per_rank(), " x ",
+                        comm_.size(), " ranks); resume with the batch it was written with (its steps, schedule and "
+                        "epoch position are counted in it)");
+    }
+    // Every rank starts from rank 0's weights and buffers; every rank has read the checkpoint before rank 0 may
+    // write the folder.
+    broadcast_from_root(comm_, net_->parameters(), "the parameters' broadcast from rank 0");
+    broadcast_from_root(comm_, net_->buffers(), "the buffers' broadcast from rank 0");
+    comm_.barrier("the start of training");
   }
-  OccupancyLossConfig loss_cfg = cfg.loss;
-  const auto class_weights = fit_class_weights(cfg, *manifest, loss_cfg);
-  const int64_t per_rank = cfg.train.samples_per_step;
-  const bool streaming = cfg.model.fusion.kind == FusionKind::SoloFusion;
-  // (streaming goes with SOLOFusion, one sample per step: the config's own rules, checked where it is loaded)
-  if (streaming && comm.size() != 1) {
-    throw usage_error("train: SOLOFusion streams whole scenes in one process (", comm.size(), " ranks)");
-  }
-  const StepBudget budget = step_budget(cfg.train, loader.size(), per_rank * comm.size());
-  const std::string config_yaml = experiment_config_yaml(cfg);
 
-  torch::manual_seed(start.seed);
-  OccupancyNetwork net(cfg.model, cfg.grid);
-  net->reset_parameters();
-  net->to(opts.device);  // initialised on the CPU (the same weights on every device), then moved
-  AdamW optimizer(parameter_groups(*net, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
-  const LrSchedule schedule(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget.iters_per_epoch);
-  TrainingProgress progress;
-  progress.seed = start.seed;
-  progress.batch = budget.batch;
-  SoloFusionHistory stream;  // a streaming network's history (SOLOFusion), checkpointed with the rest
-  const CheckpointWriter checkpoints(*net, optimizer, progress, stream, config_yaml, opts.work_dir,
-                                     cfg.train.checkpoint_interval);
-  if (start.resumed) {
-    restore_from_checkpoint(start.resumed, *net, optimizer, progress, stream, config_yaml, checkpoints.latest());
-  }
-  if (progress.batch != budget.batch) {
-    throw input_error(checkpoints.latest().string(), ": written with steps of ", progress.batch,
-                      " samples, and this run's are ", budget.batch, " (train.samples_per_step ", per_rank, " x ",
-                      comm.size(), " ranks); resume with the batch it was written with (its steps, schedule and "
-                      "epoch position are counted in it)");
-  }
-  // Every rank starts from rank 0's weights and buffers; every rank has read the checkpoint before rank 0 may
-  // write the folder.
-  broadcast_from_root(comm, net->parameters(), "the parameters' broadcast from rank 0");
-  broadcast_from_root(comm, net->buffers(), "the buffers' broadcast from rank 0");
-  comm.barrier("the start of training");
+  TrainSummary run() {
+    if (root_) prepare_work_folder(opts_, start_, class_weights_, config_yaml_, progress_.step);
+    if (opts_.resume) {
+      spdlog::info("resumed {} at step {} (epoch {}, position {})", checkpoints_->latest().string(), progress_.step,
+                   progress_.epoch + 1, progress_.epoch_position);
+    }
+    int64_t trainable = 0;
+    for (const auto& p : optimizer_->parameters()) trainable += p.numel();
+    spdlog::info("training {} steps ({} epochs of {} steps{}{}) from step {}, {} trainable parameters, on {}{}",
+                 budget_.total_steps, cfg_.train.epochs, budget_.iters_per_epoch,
+                 budget_.batch > 1 ? fmt::format(" of {} samples", budget_.batch) : std::string(),
+                 cfg_.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress_.step, trainable,
+                 device_name(opts_.device),
+                 comm_.size() > 1 ? fmt::format(", rank {} of {} ({})", comm_.rank(), comm_.size(), comm_.backend())
+                                  : std::string());
+    const fs::path log_path = train_log_path(opts_.work_dir);
+    if (root_) {
+      log_.open(log_path, std::ios::app);
+      if (!log_) throw input_error(log_path.string(), ": cannot open the training log for writing");
+    }
+    gradients_.emplace(optimizer_->parameters());
+    gradients_->enable_overlap(comm_, "the gradient all-reduce");  // nothing in one process
+    sync_.comm = &comm_;
+    sync_.gradients = comm_.size() > 1 ? &*gradients_ : nullptr;
+    sync_.global_samples = budget_.batch;
+    sync_.stream = streaming() ? &stream_ : nullptr;
 
-  if (root) prepare_work_folder(opts, start, class_weights, config_yaml, progress.step);
-  if (opts.resume) {
-    spdlog::info("resumed {} at step {} (epoch {}, position {})", checkpoints.latest().string(), progress.step,
-                 progress.epoch + 1, progress.epoch_position);
+    run_start_ = std::chrono::steady_clock::now();
+    bar_.emplace("train", budget_.total_steps - progress_.step, "step", opts_.progress_bar ? nullptr : stderr);
+    done_ = progress_.step >= budget_.total_steps;
+    while (!done_ && progress_.epoch < cfg_.train.epochs) run_epoch();
+    bar_->finish();
+    const auto weights = final_weights_path(opts_.work_dir);
+    // Rank 0 writes the weights once every rank is through its last step (a rank that failed fails this too).
+    comm_.barrier("the end of training");
+    if (root_) save_safetensors(weights, state_dict(*net_), {{"format", "cvtocc-weights"}, {"config", config_yaml_}});
+    summary_.steps = progress_.step;
+    summary_.seconds = seconds_since(run_start_);
+    summary_.peak_rss_bytes = peak_rss_bytes();
+    summary_.weights = weights;
+    return summary_;
   }
-  int64_t trainable = 0;
-  for (const auto& p : optimizer.parameters()) trainable += p.numel();
-  spdlog::info("training {} steps ({} epochs of {} steps{}{}) from step {}, {} trainable parameters, on {}{}",
-               budget.total_steps, cfg.train.epochs, budget.iters_per_epoch,
-               budget.batch > 1 ? fmt::format(" of {} samples", budget.batch) : std::string(),
-               cfg.train.max_iters > 0 ? ", capped by train.max_iters" : "", progress.step, trainable,
-               device_name(opts.device),
-               comm.size() > 1 ? fmt::format(", rank {} of {} ({})", comm.rank(), comm.size(), comm.backend())
-                               : std::string());
-  const fs::path log_path = train_log_path(opts.work_dir);
-  std::ofstream log;
-  if (root) {
-    log.open(log_path, std::ios::app);
-    if (!log) throw input_error(log_path.string(), ": cannot open the training log for writing");
-  }
-  GradientAllReduce gradients(optimizer.parameters());
-  gradients.enable_overlap(comm, "the gradient all-reduce");  // nothing in one process
-  StepSync sync;
-  sync.comm = &comm;
-  sync.gradients = comm.size() > 1 ? &gradients : nullptr;
-  sync.global_samples = budget.batch;
-  sync.stream = streaming ? &stream : nullptr;
 
-  TrainSummary summary;
-  const auto run_start = std::chrono::steady_clock::now();
-  ProgressBar bar("train", budget.total_steps - progress.step, "step", opts.progress_bar ? nullptr : stderr);
-  bool done = progress.step >= budget.total_steps;
-  while (!done && progress.epoch < cfg.train.epochs) {
-    // This rank's samples of the epoch's remaining steps (rank_epoch_positions).
-    const int64_t epoch_index = progress.epoch;
-    const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(epoch_index));
-    const int64_t first_step = progress.epoch_position / budget.batch;
+ private:
+  int64_t per_rank() const { return cfg_.train.samples_per_step; }
+  bool streaming() const { return cfg_.model.fusion.kind == FusionKind::SoloFusion; }
+
+  // The remaining steps of the current epoch: this rank's samples of them (rank_epoch_positions), prefetched.
+  void run_epoch() {
+    const int64_t epoch_index = progress_.epoch;
+    const auto order = std::make_shared<std::vector<int64_t>>(loader_->epoch_order(epoch_index));
+    const int64_t first_step = progress_.epoch_position / budget_.batch;
     const std::vector<int64_t> mine =
-        rank_epoch_positions(first_step, budget.iters_per_epoch, per_rank, comm.rank(), comm.size());
+        rank_epoch_positions(first_step, budget_.iters_per_epoch, per_rank(), comm_.rank(), comm_.size());
+    SampleLoader& loader = *loader_;
     OrderedPrefetcher<Sample> fetch(
         static_cast<int64_t>(mine.size()),
         [&loader, order, mine, epoch_index](int64_t i) {
@@ -404,99 +416,127 @@ TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) 
                              static_cast<uint64_t>(epoch_index));
         },
         static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
-    for (int64_t k = first_step; k < budget.iters_per_epoch && !done; ++k) {
-      const auto step_start = std::chrono::steady_clock::now();
-      std::vector<Sample> samples;
-      for (int64_t j = 0; j < per_rank; ++j) {
-        auto sample = fetch.next();
-        CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
-        if (!sample->semantics.defined()) {
-          throw input_error(manifest->root.string(), ": training frame ", sample->frame_indices.back(),
-                            " of scene '", sample->scenes.back(), "' has no label file");
-        }
-        samples.push_back(std::move(*sample));
-      }
-      const double data_seconds = seconds_since(step_start);
-      std::vector<const Sample*> batch;
-      for (const auto& smp : samples) batch.push_back(&smp);
-      const double lr = schedule.lr(progress.step);
-      // Each rank its own random draws (dropout), a function of (seed, step, rank) so that a resumed rank draws as
-      // it would have; one process keeps its one generator, checkpointed as before.
-      if (comm.size() > 1) {
-        torch::manual_seed(Rng::derive(start.seed, static_cast<uint64_t>(progress.step),
-                                       static_cast<uint64_t>(comm.rank()), 0x0d15cULL)
-                               .next_u64());
-      }
-      // BatchNorm's running statistics as DistributedDataParallel keeps them: rank 0's, broadcast each step.
-      if (comm.size() > 1) broadcast_from_root(comm, net->buffers(), "the buffers' broadcast from rank 0");
-      const StepOutcome step = training_step(*net, optimizer, loss_cfg, batch, lr, cfg.train.optimizer.grad_clip, sync);
-      ++progress.step;
-      progress.epoch_position = (k + 1) * budget.batch;
-      if (!step.update.applied) {
-        ++progress.nonfinite_steps;
-        ++summary.skipped_steps;
-        spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress.step,
-                     step.update.skipped_because, step.loss, progress.nonfinite_steps, cfg.train.max_nonfinite_steps);
-      }
-      if (root) {
-        auto line = step_log_line(progress, k, lr, step, samples.front(), data_seconds, seconds_since(step_start),
-                                  seconds_since(run_start));
-        if (comm.size() > 1 || budget.batch > 1) {
-          line["ranks"] = comm.size();
-          line["samples"] = budget.batch;
-          line["split_seconds"]["communication"] = step.seconds.communication;
-        }
-        log << line.dump() << "\n" << std::flush;
-      }
-      summary.last_loss = step.loss;
-      bar.set_postfix(fmt::format("loss {:.4f} lr {:.2e}", step.loss, lr));
-      bar.advance();
+    for (int64_t k = first_step; k < budget_.iters_per_epoch && !done_; ++k) run_step(k, fetch);
+  }
 
-      if (progress.nonfinite_steps > cfg.train.max_nonfinite_steps) {
-        if (root) checkpoints.save_latest();
-        throw input_error("training stopped: ", progress.nonfinite_steps,
-                          " non-finite steps exceed train.max_nonfinite_steps = ", cfg.train.max_nonfinite_steps,
-                          " (last checkpoint: ", checkpoints.latest().string(), ")");
+  // Step k of the epoch: its samples, the trainer's step, the log line, the checkpoint, the stop request.
+  void run_step(int64_t k, OrderedPrefetcher<Sample>& fetch) {
+    const auto step_start = std::chrono::steady_clock::now();
+    std::vector<Sample> samples;
+    for (int64_t j = 0; j < per_rank(); ++j) {
+      auto sample = fetch.next();
+      CVTOCC_INTERNAL_CHECK(sample.has_value(), "the loader ended before its epoch");
+      if (!sample->semantics.defined()) {
+        throw input_error(manifest_->root.string(), ": training frame ", sample->frame_indices.back(), " of scene '",
+                          sample->scenes.back(), "' has no label file");
       }
-      done = progress.step >= budget.total_steps;
-      const bool epoch_end = k + 1 == budget.iters_per_epoch;
-      if (epoch_end) {
-        ++progress.epoch;
-        progress.epoch_position = 0;
+      samples.push_back(std::move(*sample));
+    }
+    const double data_seconds = seconds_since(step_start);
+    std::vector<const Sample*> batch;
+    for (const auto& smp : samples) batch.push_back(&smp);
+    const double lr = schedule_->lr(progress_.step);
+    // Each rank its own random draws (dropout), a function of (seed, step, rank) so that a resumed rank draws as it
+    // would have; one process keeps its one generator, checkpointed as before.
+    if (comm_.size() > 1) {
+      torch::manual_seed(Rng::derive(start_.seed, static_cast<uint64_t>(progress_.step),
+                                     static_cast<uint64_t>(comm_.rank()), 0x0d15cULL)
+                             .next_u64());
+    }
+    // BatchNorm's running statistics as DistributedDataParallel keeps them: rank 0's, broadcast each step.
+    if (comm_.size() > 1) broadcast_from_root(comm_, net_->buffers(), "the buffers' broadcast from rank 0");
+    const StepOutcome step =
+        training_step(*net_, *optimizer_, loss_cfg_, batch, lr, cfg_.train.optimizer.grad_clip, sync_);
+    ++progress_.step;
+    progress_.epoch_position = (k + 1) * budget_.batch;
+    if (!step.update.applied) {
+      ++progress_.nonfinite_steps;
+      ++summary_.skipped_steps;
+      spdlog::warn("step {}: {} ({}); step skipped ({} so far, at most {})", progress_.step,
+                   step.update.skipped_because, step.loss, progress_.nonfinite_steps, cfg_.train.max_nonfinite_steps);
+    }
+    if (root_) {
+      auto line = step_log_line(progress_, k, lr, step, samples.front(), data_seconds, seconds_since(step_start),
+                                seconds_since(run_start_));
+      if (comm_.size() > 1 || budget_.batch > 1) {
+        line["ranks"] = comm_.size();
+        line["samples"] = budget_.batch;
+        line["split_seconds"]["communication"] = step.seconds.communication;
       }
-      if (root) checkpoints.after_step(epoch_end, done);
-      if (opts.abort_after_step > 0 && progress.step == opts.abort_after_step && comm.rank() == opts.abort_rank) {
-        if (log.is_open()) log.close();
-        std::fflush(nullptr);
-        std::raise(opts.abort_signal);
-      }
-      ++summary.steps_this_run;
-      // A stop asked by a signal (core/stop_request.h), agreed by every rank after the same step: rank 0 saves the
-      // checkpoint of this step and the run ends; --resume continues it exactly. After the last step the run just
-      // finishes.
-      if (!done && stop_agreed(comm)) {
-        if (root) checkpoints.save_latest();
-        bar.finish();
-        const int sig = stop_requested();
-        const std::string why = sig != 0 ? signal_name(sig) : "a signal on another rank";
-        spdlog::warn("stopping on {} after step {} of {}: checkpoint {} written", why, progress.step,
-                     budget.total_steps, checkpoints.latest().string());
-        throw stopped_error(opts.work_dir.string(), ": training stopped by ", why, " after step ", progress.step, " of ",
-                            budget.total_steps, " (checkpoint ", checkpoints.latest().string(),
-                            "); train --resume continues it exactly");
-      }
+      log_ << line.dump() << "\n" << std::flush;
+    }
+    summary_.last_loss = step.loss;
+    bar_->set_postfix(fmt::format("loss {:.4f} lr {:.2e}", step.loss, lr));
+    bar_->advance();
+
+    if (progress_.nonfinite_steps > cfg_.train.max_nonfinite_steps) {
+      if (root_) checkpoints_->save_latest();
+      throw input_error("training stopped: ", progress_.nonfinite_steps,
+                        " non-finite steps exceed train.max_nonfinite_steps = ", cfg_.train.max_nonfinite_steps,
+                        " (last checkpoint: ", checkpoints_->latest().string(), ")");
+    }
+    done_ = progress_.step >= budget_.total_steps;
+    const bool epoch_end = k + 1 == budget_.iters_per_epoch;
+    if (epoch_end) {
+      ++progress_.epoch;
+      progress_.epoch_position = 0;
+    }
+    if (root_) checkpoints_->after_step(epoch_end, done_);
+    if (opts_.abort_after_step > 0 && progress_.step == opts_.abort_after_step && comm_.rank() == opts_.abort_rank) {
+      if (log_.is_open()) log_.close();
+      std::fflush(nullptr);
+      std::raise(opts_.abort_signal);
+    }
+    ++summary_.steps_this_run;
+    // A stop asked by a signal (core/stop_request.h), agreed by every rank after the same step: rank 0 saves the
+    // checkpoint of this step and the run ends; --resume continues it exactly. After the last step the run just
+    // finishes.
+    if (!done_ && stop_agreed(comm_)) {
+      if (root_) checkpoints_->save_latest();
+      bar_->finish();
+      const int sig = stop_requested();
+      const std::string why = sig != 0 ? signal_name(sig) : "a signal on another rank";
+      spdlog::warn("stopping on {} after step {} of {}: checkpoint {} written", why, progress_.step,
+                   budget_.total_steps, checkpoints_->latest().string());
+      throw stopped_error(opts_.work_dir.string(), ": training stopped by ", why, " after step ", progress_.step,
+                          " of ", budget_.total_steps, " (checkpoint ", checkpoints_->latest().string(),
+                          "); train --resume continues it exactly");
     }
   }
-  bar.finish();
-  const auto weights = final_weights_path(opts.work_dir);
-  // Rank 0 writes the weights once every rank is through its last step (a rank that failed fails this too).
-  comm.barrier("the end of training");
-  if (root) save_safetensors(weights, state_dict(*net), {{"format", "cvtocc-weights"}, {"config", config_yaml}});
-  summary.steps = progress.step;
-  summary.seconds = seconds_since(run_start);
-  summary.peak_rss_bytes = peak_rss_bytes();
-  summary.weights = weights;
-  return summary;
+
+  const ExperimentConfig& cfg_;
+  const TrainOptions& opts_;
+  Communicator solo_;  // one process is a world of one
+  Communicator& comm_;
+  const bool root_;
+  std::optional<FolderLock> lock_;
+  RunStart start_;
+  std::shared_ptr<const Manifest> manifest_;
+  std::optional<SampleLoader> loader_;
+  OccupancyLossConfig loss_cfg_;
+  std::optional<nlohmann::json> class_weights_;
+  StepBudget budget_;
+  std::string config_yaml_;
+  OccupancyNetwork net_{nullptr};
+  std::optional<AdamW> optimizer_;
+  std::optional<LrSchedule> schedule_;
+  TrainingProgress progress_;
+  SoloFusionHistory stream_;  // a streaming network's history (SOLOFusion), checkpointed with the rest
+  std::optional<CheckpointWriter> checkpoints_;
+  std::ofstream log_;
+  std::optional<GradientAllReduce> gradients_;
+  StepSync sync_;
+  TrainSummary summary_;
+  std::chrono::steady_clock::time_point run_start_;
+  std::optional<ProgressBar> bar_;
+  bool done_ = false;
+};
+
+}  // namespace
+
+TrainSummary train_model(const ExperimentConfig& cfg, const TrainOptions& opts) {
+  // With a communicator this is one rank of a data-parallel group, and rank 0 alone writes the work folder.
+  return TrainingRun(cfg, opts).run();
 }
 
 }  // namespace cvtocc
