@@ -141,7 +141,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     SampleLoader loader(manifest, cfg.train.split, cfg.data, SampleMode::Train, globals.seed);
     loader.set_queue_labels(cfg.model.fusion.history_source == HistorySource::OracleLabels);
     if (loader.size() == 0) throw input_error(data.string(), ": split '", cfg.train.split, "' has no frames");
-    OccupancyLossConfig loss_cfg = cfg.loss;
+    OccupancyLossConfig loss_cfg = cfg.loss;  // the class weights as the trainer fits them
     if (loss_cfg.class_weight_power > 0) loss_cfg.class_weights = resolved_class_weights(cfg, *manifest);
 
     using Clock = std::chrono::steady_clock;
@@ -190,17 +190,13 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     sync.gradients = comm.size() > 1 ? &gradients : nullptr;
     sync.global_samples = comm.size();
     int64_t epoch_index = 0;
+    // The trainer's sharding of each epoch: one sample per rank and step.
+    const int64_t steps_per_epoch = loader.size() / comm.size();
+    if (steps_per_epoch == 0) {
+      throw usage_error("bench train --nproc ", comm.size(), ": the split has fewer samples than ranks");
+    }
     const auto shard_of = [&](int64_t e) {
-      const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(e));
-      const int64_t n = static_cast<int64_t>(order->size()) / comm.size();
-      if (n == 0) throw usage_error("bench train --nproc ", comm.size(), ": the split has fewer samples than ranks");
-      const auto mine = rank_epoch_positions(0, n, 1, comm.rank(), comm.size());
-      return std::make_unique<OrderedPrefetcher<Sample>>(
-          n,
-          [&loader, order, e, mine](int64_t i) {
-            return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])], static_cast<uint64_t>(e));
-          },
-          static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
+      return rank_epoch_samples(loader, e, 0, steps_per_epoch, 1, comm.rank(), comm.size());
     };
     auto epoch = shard_of(epoch_index);
     for (int i = 0; i < total; ++i) {
@@ -225,11 +221,12 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       for (Mode* mode : order) {
         const auto s0 = Clock::now();
         const double comm_before = comm.communication_seconds();
-        if (comm.size() > 1) broadcast_from_root(comm, mode->net->buffers(), "the buffers' broadcast from rank 0");
         StepSync mode_sync = sync;
         mode_sync.stream = &mode->stream;
-        StepOutcome step = training_step(*mode->net, *mode->optimizer, loss_cfg, std::vector<const Sample*>{&*sample},
-                                         cfg.train.optimizer.lr, cfg.train.optimizer.grad_clip, mode_sync);
+        // The trainer's own step on a rank: its per-rank dropout stream, rank 0's buffers, training_step.
+        StepOutcome step = rank_training_step(*mode->net, *mode->optimizer, loss_cfg,
+                                              std::vector<const Sample*>{&*sample}, cfg.train.optimizer.lr,
+                                              cfg.train.optimizer.grad_clip, mode_sync, globals.seed, i);
         step.seconds.communication = comm.communication_seconds() - comm_before;  // the buffers' broadcast too
         const double compute_seconds = seconds_since(s0);
         if (timed) {

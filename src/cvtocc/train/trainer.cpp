@@ -403,20 +403,10 @@ class TrainingRun {
 
   // The remaining steps of the current epoch: this rank's samples of them (rank_epoch_positions), prefetched.
   void run_epoch() {
-    const int64_t epoch_index = progress_.epoch;
-    const auto order = std::make_shared<std::vector<int64_t>>(loader_->epoch_order(epoch_index));
     const int64_t first_step = progress_.epoch_position / budget_.batch;
-    const std::vector<int64_t> mine =
-        rank_epoch_positions(first_step, budget_.iters_per_epoch, per_rank(), comm_.rank(), comm_.size());
-    SampleLoader& loader = *loader_;
-    OrderedPrefetcher<Sample> fetch(
-        static_cast<int64_t>(mine.size()),
-        [&loader, order, mine, epoch_index](int64_t i) {
-          return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])],
-                             static_cast<uint64_t>(epoch_index));
-        },
-        static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
-    for (int64_t k = first_step; k < budget_.iters_per_epoch && !done_; ++k) run_step(k, fetch);
+    const auto fetch = rank_epoch_samples(*loader_, progress_.epoch, first_step, budget_.iters_per_epoch, per_rank(),
+                                          comm_.rank(), comm_.size());
+    for (int64_t k = first_step; k < budget_.iters_per_epoch && !done_; ++k) run_step(k, *fetch);
   }
 
   // Step k of the epoch: its samples, the trainer's step, the log line, the checkpoint, the stop request.
@@ -436,17 +426,9 @@ class TrainingRun {
     std::vector<const Sample*> batch;
     for (const auto& smp : samples) batch.push_back(&smp);
     const double lr = schedule_->lr(progress_.step);
-    // Each rank its own random draws (dropout), a function of (seed, step, rank) so that a resumed rank draws as it
-    // would have; one process keeps its one generator, checkpointed as before.
-    if (comm_.size() > 1) {
-      torch::manual_seed(Rng::derive(start_.seed, static_cast<uint64_t>(progress_.step),
-                                     static_cast<uint64_t>(comm_.rank()), 0x0d15cULL)
-                             .next_u64());
-    }
-    // BatchNorm's running statistics as DistributedDataParallel keeps them: rank 0's, broadcast each step.
-    if (comm_.size() > 1) broadcast_from_root(comm_, net_->buffers(), "the buffers' broadcast from rank 0");
-    const StepOutcome step =
-        training_step(*net_, *optimizer_, loss_cfg_, batch, lr, cfg_.train.optimizer.grad_clip, sync_);
+    // One process keeps its one generator, checkpointed; ranks draw by (seed, step, rank) (rank_training_step).
+    const StepOutcome step = rank_training_step(*net_, *optimizer_, loss_cfg_, batch, lr,
+                                                cfg_.train.optimizer.grad_clip, sync_, start_.seed, progress_.step);
     ++progress_.step;
     progress_.epoch_position = (k + 1) * budget_.batch;
     if (!step.update.applied) {

@@ -7,6 +7,7 @@
 
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/random.h"
 #include "cvtocc/models/bev_history.h"
 
 namespace cvtocc {
@@ -115,6 +116,31 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
   synchronize(out.device);
   out.seconds.optimizer = seconds_since(t);
   return out;
+}
+
+std::unique_ptr<OrderedPrefetcher<Sample>> rank_epoch_samples(const SampleLoader& loader, int64_t epoch,
+                                                             int64_t first_step, int64_t steps, int64_t per_rank,
+                                                             int rank, int ranks) {
+  const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(epoch));
+  const std::vector<int64_t> mine = rank_epoch_positions(first_step, steps, per_rank, rank, ranks);
+  return std::make_unique<OrderedPrefetcher<Sample>>(
+      static_cast<int64_t>(mine.size()),
+      [&loader, order, mine, epoch](int64_t i) {
+        return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])], static_cast<uint64_t>(epoch));
+      },
+      static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
+}
+
+StepOutcome rank_training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+                               const std::vector<const Sample*>& samples, double lr, double grad_clip,
+                               const StepSync& sync, uint64_t seed, int64_t step_index) {
+  if (sync.comm && sync.comm->size() > 1) {
+    torch::manual_seed(Rng::derive(seed, static_cast<uint64_t>(step_index), static_cast<uint64_t>(sync.comm->rank()),
+                                   0x0d15cULL)
+                           .next_u64());
+    broadcast_from_root(*sync.comm, net.buffers(), "the buffers' broadcast from rank 0");
+  }
+  return training_step(net, optimizer, loss_cfg, samples, lr, grad_clip, sync);
 }
 
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,

@@ -5,9 +5,11 @@
 
 #include <chrono>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include "cvtocc/core/prefetch.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/distributed/data_parallel.h"
 #include "cvtocc/losses/occupancy_losses.h"
@@ -42,6 +44,13 @@ double seconds_since(std::chrono::steady_clock::time_point t);
 /// takes the per_rank of them from k·B + r·per_rank, so that the global order does not depend on the ranks.
 std::vector<int64_t> rank_epoch_positions(int64_t first_step, int64_t steps, int64_t per_rank, int rank, int ranks);
 
+/// The samples one rank takes in steps [first_step, steps) of epoch `epoch` (rank_epoch_positions of the loader's
+/// epoch order), loaded ahead by the loader's workers in that order. The trainer and `bench train` read their
+/// samples through it.
+std::unique_ptr<OrderedPrefetcher<Sample>> rank_epoch_samples(const SampleLoader& loader, int64_t epoch,
+                                                             int64_t first_step, int64_t steps, int64_t per_rank,
+                                                             int rank, int ranks);
+
 /// How a step's gradients are combined: over `global_samples` samples in all (this rank's and the others'),
 /// summed over the ranks by `gradients` through `comm`. The default is one process, one sample.
 struct StepSync {
@@ -61,6 +70,14 @@ struct StepSync {
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
                           const StepSync& sync = {});
+/// Step `step_index` (0-based) of a run with seed `seed` on this rank, as the trainer takes it: with more than one
+/// rank each rank first draws its own dropout stream, a function of (seed, step, rank) so that a resumed rank
+/// draws as it would have, and takes rank 0's BatchNorm statistics (as DistributedDataParallel keeps them); then
+/// training_step. In one process it is training_step.
+StepOutcome rank_training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+                               const std::vector<const Sample*>& samples, double lr, double grad_clip,
+                               const StepSync& sync, uint64_t seed, int64_t step_index);
+
 /// One sample, one process.
 StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip);
