@@ -29,11 +29,14 @@ RunRecord record(const std::string& cell, uint64_t seed, double miou, double nea
   r.metrics["miou"] = miou;
   if (!std::isnan(near)) r.metrics["near_miou"] = near;
   if (!std::isnan(far)) r.metrics["far_miou"] = far;
-  r.json = {{"cvtocc", {{"commit", "abc"}}},
-            {"machine", {{"cpu", "test cpu"}, {"cores", 2}, {"memory", "1 GiB"}}},
-            {"train", {{"wall_seconds", 10.0}, {"peak_rss_mib", 100.0}, {"log", {{"seconds_per_step", 0.5}}}}},
-            {"eval", {{"wall_seconds", 2.0}, {"peak_rss_mib", 50.0}}},
-            {"headline_classes", {"ROAD"}}};
+  r.commit = "abc";
+  r.machine = {{"cpu", "test cpu"}, {"cores", 2}, {"memory", "1 GiB"}};
+  r.train.wall_seconds = 10.0;
+  r.train.peak_rss_mib = 100.0;
+  r.train.log = {{"seconds_per_step", 0.5}};
+  r.eval.wall_seconds = 2.0;
+  r.eval.peak_rss_mib = 50.0;
+  r.headline_classes = {"ROAD"};
   r.metrics["class:ROAD"] = miou + 1;
   return r;
 }
@@ -296,7 +299,7 @@ tables:
   std::vector<RunRecord> recs;
   for (uint64_t k = 0; k < 2; ++k) {
     RunRecord r = record("a", k, 10);
-    r.json["headline_classes"] = {"ROAD", "POLE"};
+    r.headline_classes = {"ROAD", "POLE"};
     r.metrics["occupied_volume"] = 190 + 20.0 * k;  // 200 ± 14.14
     r.metrics["free_as_occupied"] = 25;
     r.metrics["occupied_as_free"] = 20;

@@ -120,38 +120,38 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   const auto recs = read_run_records(dir / "records" / "quick");
   ASSERT_EQ(recs.size(), 2u);
   for (const auto& r : recs) {
-    EXPECT_EQ(r.json["train"]["log"]["steps"].get<int64_t>(), 4) << r.cell;
+    EXPECT_EQ(run_record_json(r)["train"]["log"]["steps"].get<int64_t>(), 4) << r.cell;
     EXPECT_TRUE(std::isfinite(r.metrics.at("miou"))) << r.cell;
-    EXPECT_GT(r.json["eval"]["frames"].get<int64_t>(), 0);
-    EXPECT_FALSE(r.json["cvtocc"]["commit"].get<std::string>().empty());
-    EXPECT_EQ(r.json["machine"]["cores"].get<int>() > 0, true);
+    EXPECT_GT(run_record_json(r)["eval"]["frames"].get<int64_t>(), 0);
+    EXPECT_FALSE(run_record_json(r)["cvtocc"]["commit"].get<std::string>().empty());
+    EXPECT_EQ(run_record_json(r)["machine"]["cores"].get<int>() > 0, true);
   }
   const auto& first = recs[0].cell == "single" ? recs[0] : recs[1];
-  EXPECT_EQ(first.json["train"]["sessions"].size(), 2u);  // killed, then resumed
+  EXPECT_EQ(run_record_json(first)["train"]["sessions"].size(), 2u);  // killed, then resumed
   // The temporal run was also evaluated with its history ablated (shuffled needs a second val scene, and says
   // so); the single-frame run has no history to ablate.
   const auto& temporal = recs[0].cell == "warp" ? recs[0] : recs[1];
   EXPECT_EQ(s.ablated, 1);
-  EXPECT_FALSE(first.json.contains("history_ablations"));
-  ASSERT_TRUE(temporal.json.contains("history_ablations"));
-  const auto& ablations = temporal.json["history_ablations"];
+  EXPECT_FALSE(run_record_json(first).contains("history_ablations"));
+  ASSERT_TRUE(run_record_json(temporal).contains("history_ablations"));
+  const nlohmann::json ablations = *temporal.history_ablations;
   for (const char* a : {"copies", "none"}) {
     ASSERT_TRUE(ablations.contains(a)) << a;
     EXPECT_EQ(ablations[a]["history"]["ablation"], a);
     EXPECT_TRUE(std::isfinite(temporal.metrics.at(std::string("reliance:") + a + ":miou"))) << a;
     EXPECT_DOUBLE_EQ(temporal.metrics.at(std::string("reliance:") + a + ":miou"),
                      temporal.metrics.at("miou") - temporal.metrics.at(std::string("history:") + a + ":miou"));
-    EXPECT_TRUE(fs::exists(temporal.json["run_dir"].get<std::string>() + "/eval_" + a + "/report.json")) << a;
+    EXPECT_TRUE(fs::exists(run_record_json(temporal)["run_dir"].get<std::string>() + "/eval_" + a + "/report.json")) << a;
   }
   EXPECT_EQ(ablations["shuffled"]["skipped"], "the evaluation split has 1 scene");
   // The learning curve: epoch 1's checkpoint ends at step 4, the final step, so it scores as the final weights.
   for (const auto& r : recs) {
-    ASSERT_TRUE(r.json.contains("checkpoints")) << r.cell;
-    EXPECT_EQ(r.json["checkpoints"]["4"]["epoch"], 1) << r.cell;
+    ASSERT_TRUE(run_record_json(r).contains("checkpoints")) << r.cell;
+    EXPECT_EQ(run_record_json(r)["checkpoints"]["4"]["epoch"], 1) << r.cell;
     EXPECT_DOUBLE_EQ(r.metrics.at("step:4:miou"), r.metrics.at("miou")) << r.cell;
   }
   // The resumed log holds each step once.
-  EXPECT_EQ(first.json["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
+  EXPECT_EQ(run_record_json(first)["train"]["log"]["skipped_steps"].get<int64_t>(), 0);
 
   // Third sitting: nothing left to do; a dry run counts the finished runs too.
   o.dry_run = true;
@@ -167,36 +167,36 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   // A finished record from before the ablations takes them from its run's final weights (the same numbers);
   // one whose run kept no weights is counted and left as it is.
   {
-    nlohmann::json bare = temporal.json;
+    nlohmann::json bare = run_record_json(temporal);
     bare.erase("history_ablations");
     write(temporal.file, bare.dump(2));
     s = run_grid(g, o);
     EXPECT_EQ(s.ran, 0);
     EXPECT_EQ(s.ablated, 1);
-    const auto redone = read_run_record(temporal.file).json["history_ablations"];
+    const auto redone = run_record_json(read_run_record(temporal.file))["history_ablations"];
     for (const char* a : {"copies", "none"}) EXPECT_EQ(redone[a]["metrics"], ablations[a]["metrics"]) << a;
     write(temporal.file, bare.dump(2));
-    const fs::path weights = fs::path(temporal.json["run_dir"].get<std::string>()) / "train" / "model.safetensors";
+    const fs::path weights = fs::path(run_record_json(temporal)["run_dir"].get<std::string>()) / "train" / "model.safetensors";
     fs::rename(weights, weights.string() + ".away");
     s = run_grid(g, o);
     EXPECT_EQ(s.ablated, 0);
     EXPECT_EQ(s.no_weights, 1);
-    EXPECT_EQ(read_run_record(temporal.file).json, bare);
+    EXPECT_EQ(run_record_json(read_run_record(temporal.file)), bare);
     fs::rename(weights.string() + ".away", weights);
-    write(temporal.file, temporal.json.dump(2));
+    write(temporal.file, run_record_json(temporal).dump(2));
   }
 
   // Records carry the confusion matrix and the prediction volume derived from it.
   for (const auto& r : recs) {
-    const auto& cm = r.json["eval"]["confusion_matrix"];
-    ASSERT_EQ(cm.size(), r.json["eval"]["classes"].size()) << r.cell;
+    const nlohmann::json cm = r.eval.confusion_matrix.value_or(nlohmann::json());
+    ASSERT_EQ(cm.size(), run_record_json(r)["eval"]["classes"].size()) << r.cell;
     EXPECT_TRUE(std::isfinite(r.metrics.at("occupied_volume"))) << r.cell;
     EXPECT_TRUE(r.metrics.count("volume:VEHICLE")) << r.cell;
   }
 
   // Refresh: a record made before the volume existed gets it from its run's report; nothing else changes.
   const fs::path rec_file = recs[0].file, other_file = recs[1].file;
-  const nlohmann::json full = recs[0].json;
+  const nlohmann::json full = run_record_json(recs[0]);
   nlohmann::json older = full;
   older["eval"].erase("classes");
   older["eval"].erase("confusion_matrix");
@@ -214,7 +214,7 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_EQ(rs.unchanged, 1);
   EXPECT_EQ(rs.no_run, 0);
   EXPECT_TRUE(rs.refused.empty());
-  EXPECT_EQ(read_run_record(rec_file).json, full);
+  EXPECT_EQ(run_record_json(read_run_record(rec_file)), full);
   // A record whose metrics its run's report does not give is left as it is, and named.
   nlohmann::json tampered = full;
   tampered["metrics"]["miou"] = full["metrics"]["miou"].get<double>() + 1.0;
@@ -223,7 +223,7 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   ASSERT_EQ(rs.refused.size(), 1u);
   EXPECT_EQ(rs.refused[0].rfind(rec_file.string() + ": left as it is: the report gives another miou", 0), 0u)
       << rs.refused[0];
-  EXPECT_EQ(read_run_record(rec_file).json, tampered);
+  EXPECT_EQ(run_record_json(read_run_record(rec_file)), tampered);
   // An unreadable report is refused too, and the other records are still looked at.
   const fs::path other_report = dir / "runs" / "micro" / "quick" / recs[1].cell / "seed_0" / "eval" / "report.json";
   ASSERT_TRUE(fs::exists(other_report));
@@ -236,7 +236,7 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_NE(rs.refused[0].find(other_file.string() + ": left as it is: " + other_report.string() + ": not JSON"),
             std::string::npos)
       << rs.refused[0];
-  EXPECT_EQ(read_run_record(rec_file).json, full);
+  EXPECT_EQ(run_record_json(read_run_record(rec_file)), full);
   write(other_report, report_text);
   // A run folder that is gone (the run was made elsewhere) or holds another run leaves its record alone.
   const fs::path other_fingerprint = other_report.parent_path().parent_path() / "fingerprint";
@@ -269,7 +269,7 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_EQ(rs.refreshed, 1);
   EXPECT_EQ(rs.unchanged, 1);
   EXPECT_TRUE(rs.refused.empty());
-  EXPECT_EQ(read_run_record(rec_file).json, full);  // the same metrics to the last bit, RayIoU back
+  EXPECT_EQ(run_record_json(read_run_record(rec_file)), full);  // the same metrics to the last bit, RayIoU back
   EXPECT_TRUE(nlohmann::json::parse(read_text_file(run_dir / "eval" / "report.json")).contains("ray_iou"));
   EXPECT_FALSE(fs::exists(run_dir / "eval.new"));
   write(rec_file, tampered.dump(2));
@@ -348,7 +348,7 @@ TEST(Runner, ASignalStopsTheGridAfterTheChildSavesItsCheckpointAndTheNextSitting
   }
   int64_t steps = 0;
   for (const auto& r : read_run_records(dir / "records" / "quick")) {
-    if (r.cell == "single") steps = r.json["train"]["log"]["steps"].get<int64_t>();
+    if (r.cell == "single") steps = run_record_json(r)["train"]["log"]["steps"].get<int64_t>();
   }
   EXPECT_GT(steps, 3);
   EXPECT_EQ(expect - 1, steps);
@@ -456,6 +456,26 @@ TEST(Runner, RecordsFromBeforeANewConfigKeyStayDone) {
 // change of the code that alters a cell's config (or a new config key that the check above misses) shows here.
 // Every shipped grid file loads (its cells' configs, tables and claims, claims across grids included), and every
 // committed record of it is of the grid as it is now (no cell's config changed under its records).
+// One typed record, written and read by the same code: every committed record reads into it and writes back
+// to the same JSON, key for key and value for value.
+TEST(RunRecord, EveryCommittedRecordRoundTrips) {
+  const fs::path root = fs::path(CVTOCC_SOURCE_DIR) / "experiments" / "records";
+  int n = 0;
+  for (const auto& e : fs::recursive_directory_iterator(root)) {
+    if (!e.is_regular_file() || e.path().extension() != ".json") continue;
+    ++n;
+    const auto file = nlohmann::json::parse(read_text_file(e.path()));
+    const RunRecord rec = read_run_record(e.path());
+    EXPECT_EQ(run_record_json(rec), file) << e.path();
+    // And the derived metrics come back from a record written by write_run_record.
+    RunRecord copy = rec;
+    copy.file = test::temp_dir() / "copy.json";
+    write_run_record(copy);
+    EXPECT_EQ(read_run_record(copy.file).metrics.size(), rec.metrics.size()) << e.path();
+  }
+  EXPECT_GT(n, 80);
+}
+
 TEST(Runner, CommittedRecordsMatchTheShippedGrids) {
   const fs::path root = CVTOCC_SOURCE_DIR;
   int grids = 0;

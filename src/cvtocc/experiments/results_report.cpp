@@ -146,8 +146,8 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
   }
   std::vector<std::string> headline;
   for (const auto& r : recs) {
-    if (r.json.contains("headline_classes") && !r.json["headline_classes"].empty()) {
-      headline = r.json["headline_classes"].get<std::vector<std::string>>();
+    if (!r.headline_classes.empty()) {
+      headline = r.headline_classes;
       break;
     }
   }
@@ -385,14 +385,14 @@ std::string results_markdown(const GridSpec& g, const std::vector<RunRecord>& al
   std::set<std::string> commits, machines;
   double train_s = 0, eval_s = 0, peak = 0, sps = 0;
   for (const auto& r : recs) {
-    commits.insert(r.json["cvtocc"].value("commit", "?"));
-    const auto& m = r.json["machine"];
+    commits.insert(r.commit.empty() ? "?" : r.commit);
+    const auto& m = r.machine;
     machines.insert(m.value("cpu", "?") + ", " + std::to_string(m.value("cores", 0)) + " cores, " +
                     m.value("memory", "?"));
-    train_s += r.json["train"].value("wall_seconds", 0.0);
-    eval_s += r.json["eval"].value("wall_seconds", 0.0);
-    peak = std::max({peak, r.json["train"].value("peak_rss_mib", 0.0), r.json["eval"].value("peak_rss_mib", 0.0)});
-    sps += r.json["train"]["log"].value("seconds_per_step", 0.0);
+    train_s += r.train.wall_seconds;
+    eval_s += r.eval.wall_seconds;
+    peak = std::max({peak, r.train.peak_rss_mib, r.eval.peak_rss_mib});
+    sps += r.train.log.value("seconds_per_step", 0.0);
   }
   md << "Runs: " << recs.size() << " records of tier `" << opts.tier << "`";
   if (!recs.empty()) {

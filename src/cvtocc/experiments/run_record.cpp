@@ -89,55 +89,167 @@ std::map<std::string, double> metrics_from_report(const nlohmann::json& r, const
   }
 }
 
-RunRecord read_run_record(const fs::path& file) {
-  RunRecord rec;
-  rec.file = file;
+namespace {
+
+double number_or_nan(const nlohmann::json& v) {
+  return v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+}
+
+nlohmann::json metrics_json(const std::map<std::string, double>& m) {
+  nlohmann::json out = nlohmann::json::object();
+  for (const auto& [k, v] : m) out[k] = std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v);
+  return out;
+}
+
+void derive_metrics(RunRecord& rec) {
+  rec.metrics = rec.measured;
+  // A learning curve (runner.h): the metrics of the epoch checkpoints, and the final weights' at the run's steps.
+  if (rec.checkpoints) {
+    for (const auto& [steps, result] : rec.checkpoints->items()) {
+      for (const auto& [k, v] : result.at("metrics").items()) rec.metrics["step:" + steps + ":" + k] = number_or_nan(v);
+    }
+    if (rec.train.log.contains("steps") && rec.train.log.at("steps").is_number_integer()) {
+      const std::string final_steps = std::to_string(rec.train.log.at("steps").get<int64_t>());
+      for (const auto& [k, v] : rec.measured) rec.metrics["step:" + final_steps + ":" + k] = v;
+    }
+  }
+  // The history ablations (runner.h): each one's metrics, and the protocol's minus them, run by run.
+  if (rec.history_ablations) {
+    for (const auto& [ablation, result] : rec.history_ablations->items()) {
+      if (!result.contains("metrics")) continue;  // an ablation the run could not take (its reason is kept)
+      for (const auto& [k, v] : result.at("metrics").items()) {
+        const double x = number_or_nan(v);
+        rec.metrics["history:" + ablation + ":" + k] = x;
+        const auto own = rec.measured.find(k);
+        rec.metrics["reliance:" + ablation + ":" + k] =
+            own == rec.measured.end() ? std::numeric_limits<double>::quiet_NaN() : own->second - x;
+      }
+    }
+  }
+}
+
+}  // namespace
+
+nlohmann::json run_record_json(const RunRecord& r) {
+  nlohmann::json sessions = nlohmann::json::array();
+  for (const auto& s : r.train.sessions) {
+    sessions.push_back({{"started", s.started}, {"resumed", s.resumed}, {"wall_seconds", s.wall_seconds},
+                        {"peak_rss_mib", s.peak_rss_mib}, {"result", s.result}});
+  }
+  nlohmann::json eval = {{"wall_seconds", r.eval.wall_seconds}, {"peak_rss_mib", r.eval.peak_rss_mib},
+                         {"frames", r.eval.frames},             {"streaming", r.eval.streaming},
+                         {"speed_split", r.eval.speed_split}};
+  if (r.eval.classes) eval["classes"] = *r.eval.classes;
+  if (r.eval.confusion_matrix) eval["confusion_matrix"] = *r.eval.confusion_matrix;
+  nlohmann::json j = {
+      {"schema", kRunRecordSchema},
+      {"grid", r.grid},
+      {"grid_file", r.grid_file},
+      {"tier", r.tier},
+      {"cell", r.cell},
+      {"label", r.label},
+      {"seed", r.seed},
+      {"fingerprint", r.fingerprint},
+      {"config_file", r.config_file},
+      {"overrides", r.overrides},
+      {"attrs", r.attrs},
+      {"config_yaml", r.config_yaml},
+      {"world", {{"key", r.world.key}, {"preset", r.world.preset}, {"seed", r.world.seed}, {"path", r.world.path}}},
+      {"cvtocc", {{"version", r.version}, {"commit", r.commit}}},
+      {"machine", r.machine},
+      {"threads", r.threads},
+      {"finished", r.finished},
+      {"train", {{"sessions", sessions}, {"wall_seconds", r.train.wall_seconds},
+                 {"peak_rss_mib", r.train.peak_rss_mib}, {"log", r.train.log}}},
+      {"eval", eval},
+      {"headline_classes", r.headline_classes},
+      {"metrics", metrics_json(r.measured)},
+      {"run_dir", r.run_dir},
+  };
+  if (r.device) j["device"] = *r.device;
+  if (r.history_ablations) j["history_ablations"] = *r.history_ablations;
+  if (r.checkpoints) j["checkpoints"] = *r.checkpoints;
+  return j;
+}
+
+RunRecord run_record_from_json(const nlohmann::json& j, const std::string& origin) {
+  RunRecord r;
   try {
-    rec.json = nlohmann::json::parse(read_text_file(file));
-    if (rec.json.value("schema", std::string()) != kRunRecordSchema) {
-      throw input_error(file.string(), ": not a run record (schema is not ", kRunRecordSchema, ")");
+    if (!j.is_object() || j.value("schema", std::string()) != kRunRecordSchema) {
+      throw input_error(origin, ": not a run record (schema is not ", kRunRecordSchema, ")");
     }
-    rec.grid = rec.json.at("grid").get<std::string>();
-    rec.tier = rec.json.at("tier").get<std::string>();
-    rec.cell = rec.json.at("cell").get<std::string>();
-    rec.seed = rec.json.at("seed").get<uint64_t>();
-    rec.fingerprint = rec.json.at("fingerprint").get<std::string>();
-    for (const auto& [k, v] : rec.json.at("metrics").items()) {
-      rec.metrics[k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+    r.grid = j.at("grid").get<std::string>();
+    r.grid_file = j.value("grid_file", std::string());
+    r.tier = j.at("tier").get<std::string>();
+    r.cell = j.at("cell").get<std::string>();
+    r.label = j.value("label", std::string());
+    r.seed = j.at("seed").get<uint64_t>();
+    r.fingerprint = j.at("fingerprint").get<std::string>();
+    r.config_file = j.value("config_file", std::string());
+    r.overrides = j.value("overrides", std::vector<std::string>());
+    r.attrs = j.value("attrs", nlohmann::json::object());
+    r.config_yaml = j.value("config_yaml", std::string());
+    if (j.contains("world")) {
+      const auto& w = j.at("world");
+      r.world = {w.value("key", std::string()), w.value("preset", std::string()), w.value("path", std::string()),
+                 w.value("seed", uint64_t{0})};
     }
-    // A learning curve (runner.h): the metrics of the epoch checkpoints, and the final weights' at the run's steps.
-    if (rec.json.contains("checkpoints")) {
-      for (const auto& [steps, result] : rec.json.at("checkpoints").items()) {
-        for (const auto& [k, v] : result.at("metrics").items()) {
-          rec.metrics["step:" + steps + ":" + k] = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
-        }
+    if (j.contains("cvtocc")) {
+      r.version = j.at("cvtocc").value("version", std::string());
+      r.commit = j.at("cvtocc").value("commit", std::string());
+    }
+    r.machine = j.value("machine", nlohmann::json::object());
+    r.threads = j.value("threads", 0);
+    if (j.contains("device")) r.device = j.at("device").get<std::string>();
+    r.finished = j.value("finished", std::string());
+    if (j.contains("train")) {
+      const auto& t = j.at("train");
+      for (const auto& s : t.value("sessions", nlohmann::json::array())) {
+        r.train.sessions.push_back({s.value("started", std::string()), s.value("resumed", false),
+                                    s.value("wall_seconds", 0.0), s.value("peak_rss_mib", 0.0),
+                                    s.value("result", std::string())});
       }
-      const auto& log = rec.json.at("train").at("log");
-      if (log.contains("steps") && log.at("steps").is_number_integer()) {
-        const std::string final_steps = std::to_string(log.at("steps").get<int64_t>());
-        for (const auto& [k, v] : rec.json.at("metrics").items()) {
-          rec.metrics["step:" + final_steps + ":" + k] =
-              v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
-        }
-      }
+      r.train.wall_seconds = t.value("wall_seconds", 0.0);
+      r.train.peak_rss_mib = t.value("peak_rss_mib", 0.0);
+      r.train.log = t.value("log", nlohmann::json::object());
     }
-    // The history ablations (runner.h): each one's metrics, and the protocol's minus them, run by run.
-    if (rec.json.contains("history_ablations")) {
-      for (const auto& [ablation, result] : rec.json.at("history_ablations").items()) {
-        if (!result.contains("metrics")) continue;  // an ablation the run could not take (its reason is kept)
-        for (const auto& [k, v] : result.at("metrics").items()) {
-          const double x = v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
-          rec.metrics["history:" + ablation + ":" + k] = x;
-          const auto own = rec.metrics.find(k);
-          rec.metrics["reliance:" + ablation + ":" + k] =
-              own == rec.metrics.end() ? std::numeric_limits<double>::quiet_NaN() : own->second - x;
-        }
-      }
+    if (j.contains("eval")) {
+      const auto& e = j.at("eval");
+      r.eval.wall_seconds = e.value("wall_seconds", 0.0);
+      r.eval.peak_rss_mib = e.value("peak_rss_mib", 0.0);
+      r.eval.frames = e.value("frames", int64_t{0});
+      r.eval.streaming = e.value("streaming", nlohmann::json());
+      r.eval.speed_split = e.value("speed_split", nlohmann::json());
+      if (e.contains("classes")) r.eval.classes = e.at("classes");
+      if (e.contains("confusion_matrix")) r.eval.confusion_matrix = e.at("confusion_matrix");
     }
+    r.headline_classes = j.value("headline_classes", std::vector<std::string>());
+    for (const auto& [k, v] : j.at("metrics").items()) r.measured[k] = number_or_nan(v);
+    if (j.contains("history_ablations")) r.history_ablations = j.at("history_ablations");
+    if (j.contains("checkpoints")) r.checkpoints = j.at("checkpoints");
+    r.run_dir = j.value("run_dir", std::string());
+    derive_metrics(r);
+  } catch (const nlohmann::json::exception& e) {
+    throw input_error(origin, ": not a run record (", e.what(), ")");
+  }
+  return r;
+}
+
+RunRecord read_run_record(const fs::path& file) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_text_file(file));
   } catch (const nlohmann::json::exception& e) {
     throw input_error(file.string(), ": not a run record (", e.what(), ")");
   }
+  RunRecord rec = run_record_from_json(j, file.string());
+  rec.file = file;
   return rec;
+}
+
+void write_run_record(RunRecord& rec) {
+  derive_metrics(rec);
+  write_text_atomically(rec.file, run_record_json(rec).dump(2) + "\n");
 }
 
 std::vector<RunRecord> read_run_records(const fs::path& dir) {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -16,16 +17,66 @@ namespace cvtocc::experiments {
 
 inline constexpr const char* kRunRecordSchema = "cvtocc-run-record/1";
 
+/// One training session of a run (train.sessions.json): a first start or a resume.
+struct TrainingSession {
+  std::string started;     ///< UTC, ISO 8601
+  bool resumed = false;
+  double wall_seconds = 0, peak_rss_mib = 0;
+  std::string result;      ///< "exit 0", "exit 75", "killed by signal 9"
+};
+
+/// A run record, field by field: the runner writes it with write_run_record and everything reads it with
+/// read_run_record, the same code both ways (run_record_json / run_record_from_json). The blocks whose shape
+/// belongs to another part (the machine, the training log's statistics, the streaming figures, the splits, the
+/// ablations' and checkpoints' own evaluations) are kept as that part writes them.
 struct RunRecord {
-  std::filesystem::path file;
-  std::string grid, tier, cell;
+  std::filesystem::path file;            ///< where it was read from, or is written to
+  std::string grid, grid_file, tier, cell, label;
   uint64_t seed = 0;
   std::string fingerprint;               ///< of the resolved config, the seed and the world (runner.h)
-  /// metric name (grid_spec.h) -> value in % (NaN when undefined); with the record's history_ablations also
-  /// history:<ablation>:<metric> and reliance:<ablation>:<metric> (the record's metric minus the ablation's)
+  std::string config_file;               ///< the cell's config file
+  std::vector<std::string> overrides;    ///< the tier's and the cell's --set, in that order
+  nlohmann::json attrs = nlohmann::json::object();  ///< the cell's attributes (free-form, for tables)
+  std::string config_yaml;               ///< the resolved config the run trained with
+  struct World {
+    std::string key, preset, path;
+    uint64_t seed = 0;
+  } world;
+  std::string version, commit;           ///< of the cvtocc that made the record
+  nlohmann::json machine;                ///< machine_description()
+  int threads = 0;
+  std::optional<std::string> device;     ///< records made before --device (2026-12-17) have none
+  std::string finished;                  ///< UTC, ISO 8601
+  struct Train {
+    std::vector<TrainingSession> sessions;
+    double wall_seconds = 0, peak_rss_mib = 0;
+    nlohmann::json log;                  ///< the training log's statistics (steps, seconds per step, losses)
+  } train;
+  struct Eval {
+    double wall_seconds = 0, peak_rss_mib = 0;
+    int64_t frames = 0;
+    nlohmann::json streaming, speed_split;
+    std::optional<nlohmann::json> classes, confusion_matrix;  ///< records made before 2026-12-16 have none
+  } eval;
+  std::vector<std::string> headline_classes;
+  std::map<std::string, double> measured;  ///< the evaluation's own metrics (metrics_from_report; NaN = null)
+  /// Each history ablation's evaluation ({metrics, wall_seconds, peak_rss_mib, history} or {skipped}), and each
+  /// checkpoint's, keyed by its step ({epoch, checkpoint, metrics, wall_seconds, peak_rss_mib}).
+  std::optional<nlohmann::json> history_ablations, checkpoints;
+  std::string run_dir;
+
+  /// Derived on reading and writing: `measured`, and with history_ablations also history:<ablation>:<metric> and
+  /// reliance:<ablation>:<metric> (the run's metric minus the ablation's), with checkpoints step:<N>:<metric>
+  /// (the final weights' at the run's last step too). Names as in grid_spec.h, values in %.
   std::map<std::string, double> metrics;
-  nlohmann::json json;                   ///< the whole record
 };
+
+/// The record as its JSON file holds it, and back (an input Error naming `origin` if the JSON is not a record).
+nlohmann::json run_record_json(const RunRecord& rec);
+RunRecord run_record_from_json(const nlohmann::json& j, const std::string& origin);
+
+/// Writes rec to rec.file atomically (its folder created), after deriving its metrics again.
+void write_run_record(RunRecord& rec);
 
 /// The metrics of an evaluation report.json (cvtocc eval), in %: miou, miou_nonfree, occupied_iou, free_iou,
 /// near_miou, far_miou, fast_miou, slow_miou and class:<NAME> for every class. A report without these keys

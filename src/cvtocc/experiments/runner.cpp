@@ -185,10 +185,9 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
       r.record = records / tier.name / name / (seed_dir(seed) + ".json");
       if (fs::exists(r.record)) {
         const RunRecord rec = read_run_record(r.record);
-        const auto& yaml = rec.json.contains("config_yaml") ? rec.json["config_yaml"] : nlohmann::json();
         const bool same = rec.fingerprint == r.fingerprint ||
-                          (rec.seed == seed && yaml.is_string() &&
-                           same_run_under_current_schema(yaml.get<std::string>(), rec.fingerprint, canonical, seed,
+                          (rec.seed == seed && !rec.config_yaml.empty() &&
+                           same_run_under_current_schema(rec.config_yaml, rec.fingerprint, canonical, seed,
                                                          tier.dataset.key(), r.record.string()));
         r.state = same ? PlannedRun::State::Done : PlannedRun::State::Changed;
         if (same) r.existing_fingerprint = rec.fingerprint;
@@ -336,7 +335,7 @@ nlohmann::json checkpoint_evaluations(const RunnerOptions& opts, const TierSpec&
 // Whether a finished record lacks one of opts' ablations that it could take.
 bool lacks_ablations(const RunRecord& rec, const RunnerOptions& opts) {
   for (const auto& a : opts.ablations) {
-    if (!rec.json.contains("history_ablations") || !rec.json["history_ablations"].contains(a)) return true;
+    if (!rec.history_ablations || !rec.history_ablations->contains(a)) return true;
   }
   return false;
 }
@@ -397,7 +396,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       // its run's weights, if the run folder kept them.
       RunRecord rec = read_run_record(r.record);
       const bool ablate = !opts.ablations.empty() && is_temporal(r) && lacks_ablations(rec, opts);
-      const bool curve = !tier.checkpoint_epochs.empty() && !rec.json.contains("checkpoints");
+      const bool curve = !tier.checkpoint_epochs.empty() && !rec.checkpoints;
       if (!ablate && !curve) continue;
       const fs::path weights = r.run_dir / "train" / "model.safetensors";
       if (!fs::exists(weights) || !fs::exists(r.run_dir / "fingerprint") ||
@@ -408,14 +407,14 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
         continue;
       }
       if (ablate) {
-        rec.json["history_ablations"] = history_ablations(opts, r, grid.cell(r.cell), world, tag,
-                                                          rec.json.value("history_ablations", nlohmann::json::object()));
-        write_text_atomically(r.record, rec.json.dump(2) + "\n");
+        rec.history_ablations = history_ablations(opts, r, grid.cell(r.cell), world, tag,
+                                                  rec.history_ablations.value_or(nlohmann::json::object()));
+        write_run_record(rec);
         ++summary.ablated;
       }
       if (curve) {
-        rec.json["checkpoints"] = checkpoint_evaluations(opts, tier, r, grid.cell(r.cell), world, tag);
-        write_text_atomically(r.record, rec.json.dump(2) + "\n");
+        rec.checkpoints = checkpoint_evaluations(opts, tier, r, grid.cell(r.cell), world, tag);
+        write_run_record(rec);
       }
       continue;
     }
@@ -475,58 +474,60 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       train_peak = std::max(train_peak, s.at("peak_rss_mib").get<double>());
     }
     const BuildInfo info = build_info();
-    nlohmann::json rec = {
-        {"schema", kRunRecordSchema},
-        {"grid", grid.name},
-        {"grid_file", grid.file.string()},
-        {"tier", tier.name},
-        {"cell", r.cell},
-        {"label", cell.label},
-        {"seed", r.seed},
-        {"fingerprint", r.fingerprint},
-        {"config_file", cell.config.string()},
-        {"overrides", [&] {
-           std::vector<std::string> o = tier.set;
-           o.insert(o.end(), cell.set.begin(), cell.set.end());
-           return o;
-         }()},
-        {"attrs", cell.attrs},
-        {"config_yaml", r.config_yaml},
-        {"world", {{"key", tier.dataset.key()}, {"preset", tier.dataset.preset}, {"seed", tier.dataset.seed},
-                   {"path", world.string()}}},
-        {"cvtocc", {{"version", info.version}, {"commit", info.commit}}},
-        {"machine", machine_description()},
-        {"threads", opts.threads},
-        {"device", opts.device},
-        {"finished", utc_now()},
-        {"train", {{"sessions", sessions}, {"wall_seconds", train_wall}, {"peak_rss_mib", train_peak},
-                   {"log", training_stats(train_dir / "train.jsonl")}}},
-        {"eval", {{"wall_seconds", ev.wall_seconds}, {"peak_rss_mib", ev.peak_rss_mib},
-                  {"frames", report.value("frames", 0)}, {"streaming", report.value("streaming", nlohmann::json())},
-                  {"speed_split", report.at("splits").at("speed")},
-                  {"classes", report.value("classes", nlohmann::json::array())},
-                  {"confusion_matrix", report.value("confusion_matrix", nlohmann::json::array())}}},
-        {"headline_classes", report.value("headline_classes", nlohmann::json::array())},
-        {"metrics", metrics_from_report(report, report_path.string())},
-        {"run_dir", r.run_dir.string()},
-    };
-    null_nan_metrics(rec);
+    RunRecord rec;
+    rec.file = r.record;
+    rec.grid = grid.name;
+    rec.grid_file = grid.file.string();
+    rec.tier = tier.name;
+    rec.cell = r.cell;
+    rec.label = cell.label;
+    rec.seed = r.seed;
+    rec.fingerprint = r.fingerprint;
+    rec.config_file = cell.config.string();
+    rec.overrides = tier.set;
+    rec.overrides.insert(rec.overrides.end(), cell.set.begin(), cell.set.end());
+    rec.attrs = cell.attrs;
+    rec.config_yaml = r.config_yaml;
+    rec.world = {tier.dataset.key(), tier.dataset.preset, world.string(), tier.dataset.seed};
+    rec.version = info.version;
+    rec.commit = info.commit;
+    rec.machine = machine_description();
+    rec.threads = opts.threads;
+    rec.device = opts.device;
+    rec.finished = utc_now();
+    for (const auto& s : sessions) {
+      rec.train.sessions.push_back({s.at("started").get<std::string>(), s.at("resumed").get<bool>(),
+                                    s.at("wall_seconds").get<double>(), s.at("peak_rss_mib").get<double>(),
+                                    s.at("result").get<std::string>()});
+    }
+    rec.train.wall_seconds = train_wall;
+    rec.train.peak_rss_mib = train_peak;
+    rec.train.log = training_stats(train_dir / "train.jsonl");
+    rec.eval.wall_seconds = ev.wall_seconds;
+    rec.eval.peak_rss_mib = ev.peak_rss_mib;
+    rec.eval.frames = report.value("frames", int64_t{0});
+    rec.eval.streaming = report.value("streaming", nlohmann::json());
+    rec.eval.speed_split = report.at("splits").at("speed");
+    rec.eval.classes = report.value("classes", nlohmann::json::array());
+    rec.eval.confusion_matrix = report.value("confusion_matrix", nlohmann::json::array());
+    rec.headline_classes = report.value("headline_classes", std::vector<std::string>());
+    rec.measured = metrics_from_report(report, report_path.string());
+    rec.run_dir = r.run_dir.string();
     if (!opts.ablations.empty() && is_temporal(r)) {
-      rec["history_ablations"] = history_ablations(opts, r, cell, world, tag);
+      rec.history_ablations = history_ablations(opts, r, cell, world, tag);
       ++summary.ablated;
     }
     // The record first (the run is done), then again with the learning curve: a checkpoint that cannot be
     // evaluated stops the grid but loses nothing (the next sitting adds the curve to the finished record).
-    fs::create_directories(r.record.parent_path());
-    write_text_atomically(r.record, rec.dump(2) + "\n");
+    write_run_record(rec);
     if (!tier.checkpoint_epochs.empty()) {
-      rec["checkpoints"] = checkpoint_evaluations(opts, tier, r, cell, world, tag);
-      write_text_atomically(r.record, rec.dump(2) + "\n");
+      rec.checkpoints = checkpoint_evaluations(opts, tier, r, cell, world, tag);
+      write_run_record(rec);
     }
     ++summary.ran;
     char buf[160];
-    std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec["metrics"]["miou"].is_number()
-                  ? rec["metrics"]["miou"].get<double>() : 0.0, train_wall, ev.wall_seconds);
+    std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec.measured.count("miou")
+                  ? rec.measured.at("miou") : 0.0, train_wall, ev.wall_seconds);
     say(opts, tag + buf);
   }
   return summary;
@@ -539,8 +540,7 @@ namespace {
 std::string refresh_refusal(const RunRecord& rec, const nlohmann::json& report,
                             const std::map<std::string, double>& metrics) {
   if (!rec.metrics.count("miou")) return "the record has no miou to check the report against";
-  if (rec.json.contains("eval") && rec.json["eval"].contains("frames") &&
-      rec.json["eval"]["frames"] != report.value("frames", nlohmann::json())) {
+  if (rec.eval.frames != report.value("frames", int64_t{-1})) {
     return "the report scored another number of frames";
   }
   for (const auto& [k, old] : rec.metrics) {
@@ -620,17 +620,15 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
         continue;
       }
     }
-    nlohmann::json json = rec.json;
-    json["metrics"] = nlohmann::json(metrics);
-    null_nan_metrics(json);
-    for (const char* key : {"classes", "confusion_matrix"}) {
-      if (report.contains(key)) json["eval"][key] = report[key];
-    }
-    if (json == rec.json) {
+    RunRecord updated = rec;
+    updated.measured = metrics;
+    if (report.contains("classes")) updated.eval.classes = report["classes"];
+    if (report.contains("confusion_matrix")) updated.eval.confusion_matrix = report["confusion_matrix"];
+    if (run_record_json(updated) == run_record_json(rec)) {
       ++summary.unchanged;
       continue;
     }
-    write_text_atomically(r.record, json.dump(2) + "\n");
+    write_run_record(updated);
     ++summary.refreshed;
   }
   return summary;
