@@ -62,66 +62,6 @@ struct Measured {
   }
 };
 
-/// Multiply-accumulates of each named layer range of the network's forward ("layer img_backbone.layer3", ...;
-/// the RECORD_USER_SCOPE names of resnet.cpp, fpn.cpp and temporal_net.cpp) at the config's input size.
-std::map<std::string, int64_t> layer_macs(OccupancyNetworkImpl& net, const ExperimentConfig& cfg) {
-  std::map<std::string, int64_t> m;
-  const int64_t N = cfg.model.num_cameras, H = cfg.model.input_size[0], W = cfg.model.input_size[1];
-  auto& bb = *net.img_backbone;
-  int64_t h = 0, w = 0;
-  m["layer img_backbone.stem"] = N * conv2d_macs(*bb.conv1, H, W, &h, &w);
-  h = conv_output_size(h, 3, 2, 1, 1);
-  w = conv_output_size(w, 3, 2, 1, 1);
-  std::vector<std::pair<int64_t, int64_t>> sizes;
-  const auto& out = cfg.model.backbone.out_indices;
-  for (int64_t s = 0; s <= out.back(); ++s) {
-    int64_t total = 0;
-    for (const auto& child : bb.layers[static_cast<size_t>(s)]->children())
-      total += child->as<ResNetBlockImpl>()->macs(h, w, &h, &w);
-    m["layer img_backbone.layer" + std::to_string(s + 1)] = N * total;
-    if (std::find(out.begin(), out.end(), s) != out.end()) sizes.emplace_back(h, w);
-  }
-  m["layer img_neck"] = N * net.img_neck->macs(sizes);
-  if (auto cv = net.pts_bbox_head->transformer->costvolume) {
-    // TemporalNet's convolutions are all stride 1 with "same" padding: weight elements x voxels each.
-    const int64_t voxels = net.grid().size_x() * net.grid().size_y() * net.grid().size_z();
-    auto& tn = *cv->resnet;
-    const auto convs = [&](torch::nn::Module& part) {
-      int64_t total = 0;
-      for (const auto& mod : part.modules(/*include_self=*/true))
-        if (auto* c = mod->as<ConvModule3dImpl>()) total += c->conv->weight.numel() * voxels;
-      return total;
-    };
-    m["layer temporal_net.conv_head"] = convs(*tn.conv_head);
-    m["layer temporal_net.layer1"] = convs(*tn.layer1);
-    m["layer temporal_net.layer2"] = convs(*tn.layer2);
-    m["layer temporal_net.layer3"] = convs(*tn.layer3);
-    m["layer temporal_net.conv_back"] = convs(*tn.conv_back);
-  }
-  // The encoder's layers are alike: each a share of the stage's count; the decoder's range holds the predicter.
-  const auto stages = net.macs_per_stage(H, W);
-  const auto stage = [&](const char* name) {
-    for (const auto& [n, macs] : stages)
-      if (n == name) return macs;
-    return int64_t{0};
-  };
-  const int64_t layers = cfg.model.encoder.num_layers;
-  for (int64_t i = 0; i < layers; ++i) m["layer encoder.layers." + std::to_string(i)] = stage("encoder") / layers;
-  m["layer decoder"] = stage("decoder");
-  return m;
-}
-
-/// The per-layer table's rows in the forward's order (the names of layer_macs without "layer ").
-std::vector<std::string> layer_order(const ExperimentConfig& cfg) {
-  std::vector<std::string> order = {"img_backbone.stem", "img_backbone.layer1", "img_backbone.layer2",
-                                    "img_backbone.layer3", "img_backbone.layer4", "img_neck"};
-  for (int64_t i = 0; i < cfg.model.encoder.num_layers; ++i) order.push_back("encoder.layers." + std::to_string(i));
-  for (const char* n : {"temporal_net.conv_head", "temporal_net.layer1", "temporal_net.layer2", "temporal_net.layer3",
-                        "temporal_net.conv_back", "decoder"})
-    order.emplace_back(n);
-  return order;
-}
-
 }  // namespace
 
 void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
@@ -489,16 +429,20 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
     if (!ops.empty() && !streams) {
       // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
-      const auto macs = layer_macs(*net, cfg);
+      const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1];
+      const LayerMacsList ranges = net->layer_macs(H, W);  // the network's own ranges and counts, in forward order
+      std::map<std::string, int64_t> macs;
+      for (const auto& r : ranges) macs[r.scope] = r.macs;
       std::printf("  per layer (the profiled pass's named ranges; the profiler slows memory-bound ops):\n");
       std::printf("  %-32s %6s %10s %12s %9s\n", "layer", "calls", "total s", "MMAC", "GFLOP/s");
-      // In the forward's order: the map's names, then any other range.
+      // In the forward's order, then any other range.
       std::vector<const OpTime*> layers;
       for (const auto& op : ops)
-        if (op.name.rfind("layer ", 0) == 0) layers.push_back(&op);
-      const auto order = layer_order(cfg);
+        if (op.name.rfind(layer_scope(""), 0) == 0) layers.push_back(&op);
       const auto rank = [&](const OpTime* op) {
-        return static_cast<size_t>(std::find(order.begin(), order.end(), op->name.substr(6)) - order.begin());
+        size_t i = 0;
+        while (i < ranges.size() && ranges[i].scope != op->name) ++i;
+        return i;
       };
       std::stable_sort(layers.begin(), layers.end(), [&](const OpTime* a, const OpTime* b) { return rank(a) < rank(b); });
       for (const OpTime* p : layers) {

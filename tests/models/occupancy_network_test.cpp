@@ -1,5 +1,6 @@
 #include "cvtocc/models/occupancy_network.h"
 
+#include <algorithm>
 #include <map>
 #include <tuple>
 
@@ -7,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/core/op_profile.h"
 #include "cvtocc/models/state_dict.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "tiny_network.h"
@@ -64,6 +66,44 @@ void trained_looking_norms(torch::nn::Module& net, double mean_range, bool affin
     if (auto* bn = m->as<torch::nn::BatchNorm2d>()) set(bn->running_mean, bn->running_var, bn->weight, bn->bias);
     if (auto* bn = m->as<torch::nn::BatchNorm3d>()) set(bn->running_mean, bn->running_var, bn->weight, bn->bias);
   }
+}
+
+// The network names its layer ranges and counts their work in one place: every range its forward opens under the
+// profiler is one of layer_macs's, in the same order, and the counts add up to the stages' where both count.
+TEST(OccupancyNetwork, LayerMacsNameTheRangesTheForwardOpens) {
+  torch::manual_seed(3);
+  OccupancyNetwork net(tiny_model(FusionKind::CostVolume), tiny_grid());
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto [images, ego2img, history, poses] = tiny_inputs_with_history();
+  OpProfiler profiler;
+  profiler.start();
+  net->forward(images, ego2img, 96, 160, history, poses);
+  std::vector<std::string> opened;
+  for (const auto& op : profiler.stop()) {
+    if (op.name.rfind(layer_scope(""), 0) == 0) opened.push_back(op.name);
+  }
+  const LayerMacsList ranges = net->layer_macs(96, 160);
+  std::vector<std::string> named;
+  for (const auto& r : ranges) {
+    named.push_back(r.scope);
+    EXPECT_GT(r.macs, 0) << r.scope;
+  }
+  std::sort(opened.begin(), opened.end());
+  auto sorted = named;
+  std::sort(sorted.begin(), sorted.end());
+  EXPECT_EQ(opened, sorted);
+  EXPECT_EQ(named.front(), "layer img_backbone.stem");
+  EXPECT_EQ(named.back(), "layer decoder");
+  std::map<std::string, int64_t> stage;
+  for (const auto& [name, macs] : net->macs_per_stage(96, 160)) stage[name] = macs;
+  int64_t backbone = 0, neck = 0;
+  for (const auto& r : ranges) {
+    if (r.scope.rfind("layer img_backbone.", 0) == 0) backbone += r.macs;
+    if (r.scope == "layer img_neck") neck += r.macs;
+  }
+  EXPECT_EQ(backbone, stage.at("backbone"));
+  EXPECT_EQ(neck, stage.at("neck"));
 }
 
 TEST(OccupancyNetwork, FusionKindsRunWithHistory) {

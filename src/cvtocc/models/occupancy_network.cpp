@@ -445,4 +445,27 @@ std::vector<std::pair<std::string, int64_t>> OccupancyNetworkImpl::macs_per_stag
   return out;
 }
 
+LayerMacsList OccupancyNetworkImpl::layer_macs(int64_t image_h, int64_t image_w) const {
+  LayerMacsList out;
+  if (solofusion) return out;
+  const int64_t N = cfg_.num_cameras;
+  for (auto l : img_backbone->layer_macs(image_h, image_w)) {
+    l.macs *= N;
+    out.push_back(l);
+  }
+  out.push_back({FPNImpl::scope(), N * img_neck->macs(img_backbone->out_sizes(image_h, image_w))});
+  int64_t encoder = 0, decoder = 0;
+  for (const auto& [name, macs] : macs_per_stage(image_h, image_w)) {
+    if (name == "encoder") encoder = macs;
+    if (name == "decoder") decoder = macs;
+  }
+  const int64_t layers = cfg_.encoder.num_layers;
+  for (int64_t i = 0; i < layers; ++i) out.push_back({BEVEncoderImpl::layer_range(i), encoder / layers});
+  if (const auto& cv = pts_bbox_head->transformer->costvolume) {
+    for (const auto& l : cv->resnet->layer_macs(grid_.num_voxels())) out.push_back(l);
+  }
+  out.push_back({OccupancyDecoderImpl::scope(), decoder});
+  return out;
+}
+
 }  // namespace cvtocc

@@ -10,6 +10,8 @@
 // One sample at a time (the official bs = 1). The network works on tensors only: no files, no datasets.
 #pragma once
 
+#include "cvtocc/models/layer_macs.h"
+
 #include <string>
 #include <utility>
 #include <vector>
@@ -165,6 +167,11 @@ class OccupancyNetworkImpl : public torch::nn::Module {
 
   /// Multiply-accumulates per stage for images of H x W (backbone and neck summed over cameras).
   std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const;
+  /// The named layer ranges of the BEVFormer family's forward (the backbone's stem and stages, the neck, each
+  /// encoder layer, TemporalNet's layers, the decoder) with their multiply-accumulates for all cameras at
+  /// image_h x image_w, in forward order; the encoder's layers, being alike, each an equal share of its count.
+  /// Empty for SOLOFusion (its forward has no layer ranges yet).
+  LayerMacsList layer_macs(int64_t image_h, int64_t image_w) const;
 
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
   void set_stage_timing(bool on) {

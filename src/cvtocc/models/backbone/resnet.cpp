@@ -216,14 +216,14 @@ std::vector<torch::Tensor> ResNetImpl::forward(const torch::Tensor& images) {
   // Each stage is a named range for the op profiler (`bench model --profile`'s per-layer table; free when off).
   torch::Tensor x;
   {
-    RECORD_USER_SCOPE("layer img_backbone.stem");
+    RECORD_USER_SCOPE(stem_scope());
     x = relu_for_inference(conv_norm(*conv1, *bn1, images, fold));
     x = torch::nn::functional::max_pool2d(x, torch::nn::functional::MaxPool2dFuncOptions(3).stride(2).padding(1));
   }
   std::vector<torch::Tensor> outs;
   for (int64_t s = 0; s < 4; ++s) {
     {
-      RECORD_USER_SCOPE("layer img_backbone.layer" + std::to_string(s + 1));
+      RECORD_USER_SCOPE(stage_scope(s));
       for (const auto& child : layers[s]->children()) x = child->as<ResNetBlockImpl>()->forward_folded(x, fold);
     }
     if (std::find(cfg_.out_indices.begin(), cfg_.out_indices.end(), s) != cfg_.out_indices.end()) outs.push_back(x);
@@ -256,13 +256,23 @@ std::vector<int64_t> ResNetImpl::out_channels() const {
 }
 
 int64_t ResNetImpl::macs(int64_t H, int64_t W) const {
-  int64_t h = 0, w = 0, total = conv2d_macs(*conv1, H, W, &h, &w);
+  int64_t total = 0;
+  for (const auto& l : layer_macs(H, W)) total += l.macs;
+  return total;
+}
+
+LayerMacsList ResNetImpl::layer_macs(int64_t H, int64_t W) const {
+  LayerMacsList out;
+  int64_t h = 0, w = 0;
+  out.push_back({stem_scope(), conv2d_macs(*conv1, H, W, &h, &w)});
   h = conv_output_size(h, 3, 2, 1, 1);
   w = conv_output_size(w, 3, 2, 1, 1);
   for (int64_t s = 0; s <= cfg_.out_indices.back(); ++s) {
+    int64_t total = 0;
     for (const auto& child : layers[s]->children()) total += child->as<ResNetBlockImpl>()->macs(h, w, &h, &w);
+    out.push_back({stage_scope(s), total});
   }
-  return total;
+  return out;
 }
 
 }  // namespace cvtocc

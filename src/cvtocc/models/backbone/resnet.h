@@ -5,6 +5,8 @@
 // `img_backbone.`.
 #pragma once
 
+#include "cvtocc/models/layer_macs.h"
+
 #include <string>
 #include <utility>
 #include <vector>
@@ -78,6 +80,11 @@ class ResNetImpl : public torch::nn::Module {
   int64_t macs(int64_t H, int64_t W) const;
   /// The size (h, w) of each returned map for an H x W image.
   std::vector<std::pair<int64_t, int64_t>> out_sizes(int64_t H, int64_t W) const;
+  /// The profiler ranges of forward(): the stem (with the max-pool) and each stage it runs, with the
+  /// multiply-accumulates of one H x W image.
+  LayerMacsList layer_macs(int64_t H, int64_t W) const;
+  static std::string stem_scope() { return layer_scope("img_backbone.stem"); }
+  static std::string stage_scope(int64_t s) { return layer_scope("img_backbone.layer" + std::to_string(s + 1)); }
 
   torch::nn::Conv2d conv1{nullptr};
   torch::nn::BatchNorm2d bn1{nullptr};

@@ -91,7 +91,7 @@ OccupancyDecoderImpl::OccupancyDecoderImpl(int64_t E, int64_t Z, int64_t num_cla
 torch::Tensor OccupancyDecoderImpl::forward(const torch::Tensor& bev, int64_t H, int64_t W) {
   const int64_t E = bev.size(1);
   torch::Tensor voxels;  // (W, H, Z, F)
-  RECORD_USER_SCOPE("layer decoder");  // a named range for the op profiler: the decoder and the predicter
+  RECORD_USER_SCOPE(scope());  // a named range for the op profiler: the decoder and the predicter
   if (conv_decoder) {
     const auto x = bev.view({H, W, E}).permute({2, 0, 1}).unsqueeze(0);  // (1, E, H, W)
     const auto y = conv_decoder(x);                                      // (1, F·Z, H, W), k = c·Z + z

@@ -15,6 +15,7 @@
 
 #include "cvtocc/core/config.h"
 #include "cvtocc/models/conv_module.h"
+#include "cvtocc/models/layer_macs.h"
 
 namespace cvtocc {
 
@@ -66,6 +67,8 @@ class OccupancyDecoderImpl : public torch::nn::Module {
   /// bev (H·W, E) with q = h·W + w -> logits (W, H, Z, classes)
   torch::Tensor forward(const torch::Tensor& bev, int64_t H, int64_t W);
   int64_t macs(int64_t H, int64_t W) const;
+  /// The profiler range of forward(): the decoder and the predicter (layer_macs.h).
+  static std::string scope() { return layer_scope("decoder"); }
   /// Per-voxel feature width entering the predicter.
   int64_t voxel_channels() const { return voxel_channels_; }
 

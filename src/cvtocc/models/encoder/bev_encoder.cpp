@@ -131,7 +131,7 @@ BEVEncoderImpl::BEVEncoderImpl(const EncoderConfig& cfg, int64_t num_cams, bool 
 torch::Tensor BEVEncoderImpl::forward(const torch::Tensor& bev_query, const EncoderInputs& in) {
   auto q = bev_query;
   for (size_t i = 0; i < layers->size(); ++i) {
-    RECORD_USER_SCOPE("layer encoder.layers." + std::to_string(i));  // a named range for the op profiler
+    RECORD_USER_SCOPE(layer_range(i));  // a named range for the op profiler
     q = layers[i]->as<BEVEncoderLayerImpl>()->forward(q, in);
   }
   return q;

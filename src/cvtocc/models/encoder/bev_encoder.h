@@ -15,6 +15,7 @@
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/models/encoder/spatial_cross_attention.h"
 #include "cvtocc/models/encoder/temporal_self_attention.h"
+#include "cvtocc/models/layer_macs.h"
 
 namespace cvtocc {
 
@@ -91,6 +92,8 @@ class BEVEncoderImpl : public torch::nn::Module {
   /// The official re-initialisation of the attentions (after the transformer-wide xavier pass).
   void reset_attention_parameters();
   int64_t macs(int64_t Q, int64_t num_cams, int64_t S) const;
+  /// The profiler range of layer i in forward() (layer_macs.h).
+  static std::string layer_range(int64_t i) { return layer_scope("encoder.layers." + std::to_string(i)); }
 
   torch::nn::ModuleList layers{nullptr};
 };

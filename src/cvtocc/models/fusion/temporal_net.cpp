@@ -37,18 +37,18 @@ namespace {
 torch::Tensor after_head(TemporalNetImpl& net, torch::Tensor x) {
   // Each layer is a named range for the op profiler (`bench model --profile`'s per-layer table; free when off).
   {
-    RECORD_USER_SCOPE("layer temporal_net.layer1");
+    RECORD_USER_SCOPE(TemporalNetImpl::scope("layer1"));
     x = net.layer1->forward(x);
   }
   {
-    RECORD_USER_SCOPE("layer temporal_net.layer2");
+    RECORD_USER_SCOPE(TemporalNetImpl::scope("layer2"));
     x = net.layer2->forward(x);
   }
   {
-    RECORD_USER_SCOPE("layer temporal_net.layer3");
+    RECORD_USER_SCOPE(TemporalNetImpl::scope("layer3"));
     x = net.layer3->forward(x);
   }
-  RECORD_USER_SCOPE("layer temporal_net.conv_back");
+  RECORD_USER_SCOPE(TemporalNetImpl::scope("conv_back"));
   return net.conv_back(x);
 }
 
@@ -59,7 +59,7 @@ torch::Tensor TemporalNetImpl::forward(const torch::Tensor& x) { return forward_
 torch::Tensor TemporalNetImpl::forward_parts(const std::vector<torch::Tensor>& parts) {
   torch::Tensor x;
   {
-    RECORD_USER_SCOPE("layer temporal_net.conv_head");
+    RECORD_USER_SCOPE(TemporalNetImpl::scope("conv_head"));
     x = conv_head->forward_parts(parts);
   }
   return after_head(*this, x);
@@ -68,7 +68,7 @@ torch::Tensor TemporalNetImpl::forward_parts(const std::vector<torch::Tensor>& p
 torch::Tensor TemporalNetImpl::forward_with_head(const ConvModule3dImpl::Convolution& head_convolution) {
   torch::Tensor x;
   {
-    RECORD_USER_SCOPE("layer temporal_net.conv_head");  // with the fused head: the sampling included
+    RECORD_USER_SCOPE(TemporalNetImpl::scope("conv_head"));  // with the fused head: the sampling included
     x = conv_head->forward_with(head_convolution);
   }
   return after_head(*this, x);
@@ -85,6 +85,22 @@ torch::Tensor ConcatFusionBlockImpl::forward(const torch::Tensor& x) {
   auto y = conv3(conv2(conv1(x)));
   if (!torch::GradMode::is_enabled()) return y.add_(downsample(x)).relu_();  // inference: in place, same bits
   return torch::relu(y + downsample(x));
+}
+
+LayerMacsList TemporalNetImpl::layer_macs(int64_t voxels) const {
+  // Every convolution is stride 1 with "same" padding: weight elements x voxels each.
+  const auto convs = [&](const torch::nn::Module& part) {
+    int64_t total = 0;
+    for (const auto& mod : part.modules(/*include_self=*/true)) {
+      if (auto* c = mod->as<ConvModule3dImpl>()) total += c->conv->weight.numel() * voxels;
+    }
+    return total;
+  };
+  return {{scope("conv_head"), convs(*conv_head)},
+          {scope("layer1"), convs(*layer1)},
+          {scope("layer2"), convs(*layer2)},
+          {scope("layer3"), convs(*layer3)},
+          {scope("conv_back"), convs(*conv_back)}};
 }
 
 }  // namespace cvtocc

@@ -1,6 +1,8 @@
 // The 3-D networks of the temporal-fusion modules (spec §3.8, §3.9), under the official attribute names.
 #pragma once
 
+#include "cvtocc/models/layer_macs.h"
+
 #include <vector>
 
 #include <torch/nn/modules/container/sequential.h>
@@ -32,6 +34,10 @@ class TemporalNetImpl : public torch::nn::Module {
   /// The same with conv_head's convolution computed by the caller (see ConvModule3d::forward_with): the fused
   /// cost volume, whose input never exists as a tensor.
   torch::Tensor forward_with_head(const ConvModule3dImpl::Convolution& head_convolution);
+  /// The profiler ranges of forward (conv_head, layer1..3, conv_back) with their multiply-accumulates on a grid
+  /// of `voxels` voxels.
+  LayerMacsList layer_macs(int64_t voxels) const;
+  static std::string scope(const std::string& part) { return layer_scope("temporal_net." + part); }
   ConvModule3d conv_head{nullptr}, conv_back{nullptr};
   torch::nn::Sequential layer1{nullptr}, layer2{nullptr}, layer3{nullptr};
 };

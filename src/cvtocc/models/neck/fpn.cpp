@@ -43,7 +43,7 @@ FPNImpl::FPNImpl(const std::vector<int64_t>& in_channels, const NeckConfig& cfg)
 std::vector<torch::Tensor> FPNImpl::forward(const std::vector<torch::Tensor>& inputs) {
   TORCH_CHECK(static_cast<int64_t>(inputs.size()) == num_ins_, "FPN: expected ", num_ins_, " inputs, got ",
               inputs.size());
-  RECORD_USER_SCOPE("layer img_neck");  // a named range for the op profiler
+  RECORD_USER_SCOPE(scope());  // a named range for the op profiler
   std::vector<torch::Tensor> laterals;
   for (int64_t i = 0; i < num_ins_; ++i) laterals.push_back(lateral_convs[i]->as<PlainConvModuleImpl>()->forward(inputs[i]));
   namespace F = torch::nn::functional;

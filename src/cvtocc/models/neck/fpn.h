@@ -11,6 +11,7 @@
 #include <torch/nn/modules/conv.h>
 
 #include "cvtocc/core/config.h"
+#include "cvtocc/models/layer_macs.h"
 
 namespace cvtocc {
 
@@ -36,6 +37,8 @@ class FPNImpl : public torch::nn::Module {
   std::vector<torch::Tensor> forward(const std::vector<torch::Tensor>& inputs);
   /// Multiply-accumulates given the input maps' sizes (h, w), shallowest first.
   int64_t macs(const std::vector<std::pair<int64_t, int64_t>>& sizes) const;
+  /// The profiler range of forward() (layer_macs.h).
+  static std::string scope() { return layer_scope("img_neck"); }
 
   torch::nn::ModuleList lateral_convs{nullptr}, fpn_convs{nullptr};
 
