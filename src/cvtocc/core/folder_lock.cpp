@@ -64,10 +64,27 @@ FolderLock::FolderLock(const fs::path& folder, const std::string& command) : pat
   std::error_code ec;
   fs::create_directories(path_.parent_path(), ec);
   if (ec) throw input_error(path_.parent_path().string(), ": cannot create folder (", ec.message(), ")");
+  // Where no lock can be had (a parent folder this user may not write, a file system without flock such as Lustre
+  // without -o flock), the command goes on unlocked, said once: refusing would stop work that ran before.
+  const auto unlocked = [&](const std::string& why) {
+    spdlog::warn("{}: not locked against a second writer ({})", folder.string(), why);
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+    locked_ = false;
+  };
   for (int attempt = 0;; ++attempt) {
-    fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0664);
+    if (fd_ < 0 && errno == EACCES && fs::exists(path_)) {
+      fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);  // another user's stale lock: flock works read-only too
+      writable_ = false;
+    }
     if (fd_ < 0) {
-      throw input_error(folder.string(), ": cannot create the lock file ", path_.string(), " (", std::strerror(errno),
+      const int err = errno;
+      if (err == EACCES || err == EROFS || err == EPERM) {
+        unlocked(std::string("cannot create ") + path_.string() + ": " + std::strerror(err));
+        return;
+      }
+      throw input_error(folder.string(), ": cannot create the lock file ", path_.string(), " (", std::strerror(err),
                         ")");
     }
     int rc;
@@ -75,6 +92,11 @@ FolderLock::FolderLock(const fs::path& folder, const std::string& command) : pat
     }
     if (rc != 0) {
       const int err = errno;
+      if (err == ENOSYS || err == EOPNOTSUPP || err == ENOLCK || err == EINVAL) {
+        unlocked(std::string("the file system of ") + path_.parent_path().string() + " has no flock: " +
+                 std::strerror(err));
+        return;
+      }
       const std::string holder = read_fd(fd_);
       ::close(fd_);
       fd_ = -1;
@@ -94,12 +116,15 @@ FolderLock::FolderLock(const fs::path& folder, const std::string& command) : pat
     }
     ::close(fd_);
     fd_ = -1;
+    writable_ = true;
     if (attempt > 100) throw input_error(path_.string(), ": cannot lock ", folder.string(), " (it keeps changing)");
   }
+  locked_ = true;
   const std::string previous = read_fd(fd_);
   if (!previous.empty()) {
     spdlog::warn("{}: taking over the lock of a writer that no longer runs ({})", folder.string(), previous);
   }
+  if (!writable_) return;  // another user's file: held, but it keeps naming its last writer
   const std::string me = "host " + host_name() + ", pid " + std::to_string(::getpid()) + ", " + command +
                          ", since " + utc_now_text();
   if (::ftruncate(fd_, 0) != 0 || ::lseek(fd_, 0, SEEK_SET) < 0 ||
@@ -114,9 +139,11 @@ FolderLock::FolderLock(const fs::path& folder, const std::string& command) : pat
 FolderLock::~FolderLock() {
   if (fd_ < 0) return;
   // Emptied before unlocking: a file left behind (an unlink that races a new holder's open) names nobody.
-  (void)!::ftruncate(fd_, 0);
   std::error_code ec;
-  fs::remove(path_, ec);
+  if (writable_) {
+    (void)!::ftruncate(fd_, 0);
+    fs::remove(path_, ec);
+  }
   ::flock(fd_, LOCK_UN);
   ::close(fd_);
 }

@@ -25,12 +25,17 @@ class FolderLock {
 
   /// The lock file.
   const std::filesystem::path& path() const { return path_; }
+  /// False where no lock could be had (a parent folder not writable, a file system without flock): the command
+  /// went on unlocked, with a warning.
+  bool locked() const { return locked_; }
   /// The lock file of `folder` (its absolute, normalised path decides).
   static std::filesystem::path lock_path(const std::filesystem::path& folder);
 
  private:
   std::filesystem::path path_;
   int fd_ = -1;
+  bool locked_ = false;
+  bool writable_ = true;  ///< false: another user's lock file, held through a read-only descriptor
 };
 
 }  // namespace cvtocc

@@ -34,4 +34,8 @@ std::string signal_name(int signal);
 /// Forgets a recorded request (tests; a runner that has handled one).
 void clear_stop_request();
 
+/// In a forked child before exec: the three signals back to their default action, so that one arriving in that
+/// window is not recorded in the child's copy of the request and lost at exec. Async-signal-safe.
+void reset_stop_handlers_in_child();
+
 }  // namespace cvtocc

@@ -46,6 +46,7 @@ ProcessResult run_process(const std::vector<std::string>& argv, const std::files
   if (pid == 0) {
     // The child dies with the runner, even when the runner is killed by SIGKILL (no orphaned trainings).
     ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    reset_stop_handlers_in_child();
     if (::getppid() != parent) ::_exit(127);
     ::dup2(null_fd, STDIN_FILENO);
     ::dup2(log_fd, STDOUT_FILENO);

@@ -15,7 +15,7 @@ struct ProcessResult {
   double peak_rss_mib = 0.0; ///< the child's maximum resident set size
   bool ok() const { return exit_code == 0; }
   /// It stopped on a signal after saving its state (exit code kExitStopped, core/stop_request.h).
-  bool stopped() const { return exit_code == 75; }
+  bool stopped() const { return exit_code == 75; }  // kExitStopped
   /// "exit 1", "killed by signal 9", ...
   std::string describe() const;
 };

@@ -88,12 +88,16 @@ void run_local_ranks(const std::vector<std::string>& argv, int nproc, const std:
     for (auto& s : envs[r]) envps[r].push_back(s.data());
     envps[r].push_back(nullptr);
   }
+  if (const int stop = stop_requested()) {
+    throw stopped_error(command, " --nproc ", nproc, ": stopped by ", signal_name(stop), " before the ranks started");
+  }
   const pid_t parent = ::getpid();
   std::map<pid_t, int> rank_of;
   for (int r = 0; r < nproc; ++r) {
     const pid_t pid = ::fork();
     if (pid == 0) {
       ::prctl(PR_SET_PDEATHSIG, SIGTERM);  // a killed launcher leaves no rank behind
+      reset_stop_handlers_in_child();      // a signal before exec is the launcher's to pass on
       if (::getppid() != parent) ::_exit(127);
       ::execve(exe.c_str(), args.data(), envps[r].data());
       ::_exit(127);
@@ -159,7 +163,7 @@ void run_local_ranks(const std::vector<std::string>& argv, int nproc, const std:
     }
   }
   if (order.empty() && stopped_ranks > 0) {
-    throw stopped_error(command, " --nproc ", nproc, ": stopped by ", signal_name(passed_on ? passed_on : SIGTERM),
+    throw stopped_error(command, " --nproc ", nproc, ": stopped by ", passed_on ? signal_name(passed_on) : "a signal",
                         " (", stopped_ranks, " of ", nproc, " ranks stopped after the same step; rank 0 saved the "
                         "checkpoint)");
   }

@@ -101,7 +101,21 @@ Communicator::Communicator(const DistributedEnv& env, const c10::Device& device,
     : rank_(env.rank), size_(env.world_size), device_(device) {
   if (size_ == 1) return;
   where_ = env.master_addr + ":" + std::to_string(env.master_port);
-  const long long wait_s = static_cast<long long>(timeout.count() / 1000);
+  const double wait_s = static_cast<double>(timeout.count()) / 1000.0;
+  // A failure before the timeout is not a wait that ran out (a port in use, a name that does not resolve, an
+  // interface that does not exist): then the library's reason, its first line, is the line's.
+  const auto started = std::chrono::steady_clock::now();
+  const auto early = [&](const std::exception& e) -> std::string {
+    const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+    std::string first = e.what();
+    if (waited >= 0.9 * wait_s || first.find("timed out") != std::string::npos ||
+        first.find("imeout") != std::string::npos) {
+      return {};  // the wait ran out (the library's clock and ours may differ by a connect attempt)
+    }
+    first = first.substr(0, first.find('\n'));
+    if (first.size() > 200) first = first.substr(0, 200) + " ...";
+    return first;
+  };
 #if defined(CVTOCC_WITH_GLOO)
   impl_ = std::make_unique<Impl>();
   try {
@@ -115,13 +129,16 @@ Communicator::Communicator(const DistributedEnv& env, const c10::Device& device,
   } catch (const std::exception& e) {
     // The library's text (a stack of c10d frames) goes to the debug log; the line says what was waited for.
     spdlog::debug("rank {} of {}: the rendezvous at {} failed: {}", rank_, size_, where_, e.what());
+    if (const std::string why = early(e); !why.empty()) {
+      throw input_error("rank ", rank_, " of ", size_, ": the rendezvous store at ", where_, " failed (", why, ")");
+    }
     if (rank_ == 0) {
       throw input_error("rank 0 of ", size_, ": waited ", wait_s, " s at ", where_, " for the other ", size_ - 1,
                         " rank", size_ > 2 ? "s" : "", " to join; not all did (are they started, with MASTER_ADDR and "
-                        "MASTER_PORT naming this machine and port?)");
+                        "MASTER_PORT naming this machine and port? --log-level debug tells more)");
     }
     throw input_error("rank ", rank_, " of ", size_, ": cannot reach the rendezvous store at ", where_, " within ",
-                      wait_s, " s (is rank 0 running there, and the port open?)");
+                      wait_s, " s (is rank 0 running there, and the port open? --log-level debug tells more)");
   }
   try {
     if (device.is_cuda()) {
@@ -151,6 +168,10 @@ Communicator::Communicator(const DistributedEnv& env, const c10::Device& device,
     throw;
   } catch (const std::exception& e) {
     spdlog::debug("rank {} of {}: forming the process group at {} failed: {}", rank_, size_, where_, e.what());
+    if (const std::string why = early(e); !why.empty()) {
+      throw input_error("rank ", rank_, " of ", size_, ": cannot form the process group of the store at ", where_, " (",
+                        why, ")");
+    }
     throw input_error("rank ", rank_, " of ", size_, ": waited ", wait_s, " s at ", where_, " for the other ", size_ - 1,
                       " rank", size_ > 2 ? "s" : "", " to join; not all did (are they started, with the same "
                       "MASTER_ADDR, MASTER_PORT and WORLD_SIZE? --log-level debug tells more)");
@@ -183,7 +204,8 @@ void timed_collective(int rank, int size, const std::string& what, const std::st
     spdlog::debug("rank {} of {}: {} failed: {}", rank, size, what, one_line(e.what()));
     throw input_error("rank ", rank, " of ", size, ": ", what, " failed: another rank died or timed out (the group of ",
                       where, ", after ",
-                      static_cast<long long>(std::chrono::duration<double>(Clock::now() - t0).count()), " s)");
+                      static_cast<long long>(std::chrono::duration<double>(Clock::now() - t0).count()),
+                      " s; --log-level debug tells more)");
   }
   if (seconds) *seconds += std::chrono::duration<double>(Clock::now() - t0).count();
 }

@@ -7,6 +7,7 @@
 #include <ctime>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -343,6 +344,14 @@ bool lacks_ablations(const RunRecord& rec, const RunnerOptions& opts) {
 
 RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   const TierSpec& tier = grid.tier(opts.tier);
+  // One runner per tier: its run folders and its records have one writer, taken before the plan is read.
+  std::optional<FolderLock> runs_lock, records_lock;
+  if (!opts.dry_run) {
+    const std::string holder = "experiment run " + grid.name + " --tier " + tier.name;
+    const fs::path runs = opts.runs_dir / grid.name / tier.name, records = records_dir(grid, opts) / tier.name;
+    runs_lock.emplace(runs, holder);
+    if (FolderLock::lock_path(records) != FolderLock::lock_path(runs)) records_lock.emplace(records, holder);
+  }
   const auto runs = plan_runs(grid, opts);
   RunnerSummary summary;
   summary.planned = static_cast<int>(runs.size());
@@ -362,10 +371,6 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     }
     return summary;
   }
-  // One runner per tier: its run folders and its records have one writer.
-  const FolderLock runs_lock(opts.runs_dir / grid.name / tier.name, "experiment run " + grid.name + " --tier " + tier.name);
-  const FolderLock records_lock(records_dir(grid, opts) / tier.name,
-                                "experiment run " + grid.name + " --tier " + tier.name);
   const fs::path world = world_dir(grid, opts);
   if (!fs::exists(world / "manifest.json")) {
     const auto& d = tier.dataset;
@@ -452,12 +457,12 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       sessions.push_back({{"started", started}, {"resumed", resume}, {"wall_seconds", res.wall_seconds},
                           {"peak_rss_mib", res.peak_rss_mib}, {"result", res.describe()}});
       write_text_atomically(r.run_dir / "train.sessions.json", sessions.dump(2));
+      if (res.ok()) write_text_atomically(done_marker, sessions.back().dump(2));  // finished, whatever comes next
       stop_if_asked(res, "training " + name);
       if (!res.ok()) {
         throw input_error((r.run_dir / "train.log").string(), ": training ", name, " failed (", res.describe(),
                           "); run the grid again to resume it");
       }
-      write_text_atomically(done_marker, sessions.back().dump(2));
       if (resume) ++summary.resumed;
     }
     say(opts, tag + ": evaluating");

@@ -238,8 +238,8 @@ class CheckpointWriter {
     save_checkpoint(latest_, c);
   }
 
-  /// After the step that brought progress to its current state.
-  void after_step(bool epoch_end, bool last_step) const {
+  /// After the step that brought progress to its current state; whether it wrote latest.safetensors.
+  bool after_step(bool epoch_end, bool last_step) const {
     if (epoch_end) {
       // latest first (what --resume reads), then the epoch's copy of the same file: a kill between the two
       // leaves a resumable folder.
@@ -248,9 +248,13 @@ class CheckpointWriter {
       write_atomically(epoch_path, [&](const fs::path& tmp) {
         fs::copy_file(latest_, tmp, fs::copy_options::overwrite_existing);
       });
-    } else if (last_step || (interval_ > 0 && progress_.step % interval_ == 0)) {
-      save_latest();
+      return true;
     }
+    if (last_step || (interval_ > 0 && progress_.step % interval_ == 0)) {
+      save_latest();
+      return true;
+    }
+    return false;
   }
 
  private:
@@ -463,7 +467,7 @@ class TrainingRun {
       ++progress_.epoch;
       progress_.epoch_position = 0;
     }
-    if (root_) checkpoints_->after_step(epoch_end, done_);
+    const bool saved = root_ && checkpoints_->after_step(epoch_end, done_);
     if (opts_.abort_after_step > 0 && progress_.step == opts_.abort_after_step && comm_.rank() == opts_.abort_rank) {
       if (log_.is_open()) log_.close();
       std::fflush(nullptr);
@@ -474,7 +478,10 @@ class TrainingRun {
     // checkpoint of this step and the run ends; --resume continues it exactly. After the last step the run just
     // finishes.
     if (!done_ && stop_agreed(comm_)) {
-      if (root_) checkpoints_->save_latest();
+      if (root_ && !saved) checkpoints_->save_latest();
+      // Every rank waits for rank 0's checkpoint: a launcher (torchrun, srun) that stops the others when one
+      // exits would otherwise end rank 0 in the middle of writing it.
+      comm_.barrier("the stop's checkpoint");
       bar_->finish();
       const int sig = stop_requested();
       const std::string why = sig != 0 ? signal_name(sig) : "a signal on another rank";
