@@ -1,5 +1,8 @@
 #include "cvtocc/infer/occupancy_predictor.h"
 
+#include <functional>
+#include <utility>
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -32,6 +35,27 @@ PredictorFrame frame(int64_t t, const std::string& scene) {
   return f;
 }
 
+// The history the predictor should fuse at frame t of scene "a" (offsets 4 and 2 of the tiny experiment config,
+// oldest first; one zero BEV posed like the current frame when none is there yet), built by hand: the BEVs
+// from bev_of(frame index) and the poses stacked with the current frame's last.
+std::pair<torch::Tensor, torch::Tensor> history_by_hand(int64_t t, const PredictorFrame& f,
+                                                        const std::function<torch::Tensor(int64_t)>& bev_of) {
+  std::vector<torch::Tensor> hist, poses;
+  for (int64_t s : {4, 2}) {
+    if (s <= t) {
+      hist.push_back(bev_of(t - s));
+      poses.push_back(frame(t - s, "a").ego2global);
+    }
+  }
+  if (hist.empty()) {
+    hist.push_back(torch::zeros({2500, 64}));
+    poses.push_back(f.ego2global);
+  }
+  poses.push_back(f.ego2global);
+  return {torch::stack(hist), torch::stack(poses)};
+}
+
+
 // The streaming predictor must give, at every frame, what one forward pass gives with the history BEVs of
 // frames t − 4 and t − 2 computed afresh (spec §2.3), a zero BEV when there are none, and it must reset on a
 // new scene.
@@ -47,22 +71,11 @@ TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
     for (int64_t t = 0; t < 6; ++t) {
       const auto f = frame(t, "a");
       const auto out = predictor.push(f);
-      std::vector<torch::Tensor> hist, poses;
-      for (int64_t s : {4, 2}) {
-        if (s <= t) {
-          hist.push_back(bevs[t - s]);
-          poses.push_back(frame(t - s, "a").ego2global);
-        }
-      }
-      if (hist.empty()) {
-        hist.push_back(torch::zeros({2500, 64}));
-        poses.push_back(f.ego2global);
-      }
-      poses.push_back(f.ego2global);
-      const auto ref = net->forward(f.images, f.ego2img, 96, 160, torch::stack(hist), torch::stack(poses));
+      const auto [hist, poses] = history_by_hand(t, f, [&](int64_t k) { return bevs[k]; });
+      const auto ref = net->forward(f.images, f.ego2img, 96, 160, hist, poses);
       // Each stored BEV is the one the streaming pass computed with its own history (TSA is recurrent).
       bevs.push_back(ref.bev);
-      EXPECT_EQ(out.history_frames, static_cast<int64_t>(hist.size())) << t;
+      EXPECT_EQ(out.history_frames, hist.size(0)) << t;
       EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << "frame " << t;
       EXPECT_TRUE(torch::equal(out.semantics, out.logits.argmax(-1).to(torch::kUInt8)));
     }
@@ -155,19 +168,9 @@ TEST(OccupancyPredictor, OracleHistoryStreamsTheLabelsOfThePreviousFrames) {
     f.semantics = torch::randint(0, 16, {50, 50, 8}).to(torch::kUInt8);
     labels.push_back(f.semantics);
     const auto out = predictor.push(f);
-    std::vector<torch::Tensor> hist, poses;
-    for (int64_t s : {4, 2}) {
-      if (s <= t) {
-        hist.push_back(oracle_history_bev(labels[t - s], 64, 15));
-        poses.push_back(frame(t - s, "a").ego2global);
-      }
-    }
-    if (hist.empty()) {
-      hist.push_back(torch::zeros({2500, 64}));
-      poses.push_back(f.ego2global);
-    }
-    poses.push_back(f.ego2global);
-    const auto ref = net->forward(f.images, f.ego2img, 96, 160, torch::stack(hist), torch::stack(poses));
+    const auto [hist, poses] =
+        history_by_hand(t, f, [&](int64_t k) { return oracle_history_bev(labels[k], 64, 15); });
+    const auto ref = net->forward(f.images, f.ego2img, 96, 160, hist, poses);
     EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << t;
   }
   EXPECT_THROW(predictor.push(frame(5, "a")), Error);
