@@ -1,6 +1,6 @@
 // cvtocc experiment: the paper's tables on the synthetic world (docs/results.md).
 //   experiment run GRID [--tier T] [--table NAME ...]   train + evaluate every pending run, resumably
-//   experiment report GRID [--tier T] [--update FILE]   tables, claims and charts from the run records
+//   experiment report GRID [--tier T] [--update FILE] [--summary FILE...]   tables, claims, charts from the records
 //   experiment refresh GRID [--tier T]                   re-derive finished records from their runs' reports
 //   experiment parallax --config C --preset P            the parallax budget of a temporal configuration
 #include <algorithm>
@@ -83,6 +83,7 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
   {
     struct Options {
       std::string grid, out, update, charts, link_prefix = "results/";
+      std::vector<std::string> summary;
       experiments::RunnerOptions runner;
     };
     auto opts = std::make_shared<Options>();
@@ -92,34 +93,31 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     rep->add_option("--out,-o", opts->out, "write the Markdown here; default: stdout");
     rep->add_option("--update", opts->update,
                     "replace the tier's generated block in this Markdown file (e.g. docs/results.md); default: none");
+    rep->add_option("--summary", opts->summary,
+                    "replace the tier's summary block (\"<grid> <tier> summary\": the first table of methods and "
+                    "the claims by verdict, the figures prose quotes) in these Markdown files, e.g. README.md");
     rep->add_option("--charts", opts->charts, "write PNG charts into this folder; default: none");
     rep->add_option("--link-prefix", opts->link_prefix, "how the Markdown links the charts");
     rep->callback([opts]() {
       const auto grid = experiments::load_grid_spec(opts->grid);
       grid.tier(opts->runner.tier);
-      auto records = experiments::read_run_records(experiments::records_dir(grid, opts->runner) / opts->runner.tier);
-      // A claim across worlds reads the other grid's records of the same tier from that grid's own folder.
-      std::set<std::string> others;
-      for (const auto& c : grid.claims) {
-        for (const auto& t : c.terms) {
-          if (t.grid_file.empty() || !others.insert(t.grid_file.string()).second) continue;
-          const auto other = experiments::load_grid_spec(t.grid_file);
-          const auto more = experiments::read_run_records(
-              experiments::records_dir(other, experiments::RunnerOptions{}) / opts->runner.tier);
-          records.insert(records.end(), more.begin(), more.end());
-        }
-      }
+      const auto records = experiments::records_for_report(grid, opts->runner);
       experiments::ReportOptions ro;
       ro.tier = opts->runner.tier;
       ro.charts_dir = opts->charts;
       ro.charts_link_prefix = opts->link_prefix;
       const std::string md = experiments::results_markdown(grid, records, ro);
+      for (const auto& file : opts->summary) {
+        experiments::update_generated_block(file, grid.name + " " + ro.tier + " summary",
+                                            experiments::results_summary_markdown(grid, records, ro));
+        std::printf("updated the summary block of %s\n", file.c_str());
+      }
       if (!opts->update.empty()) {
         experiments::update_generated_block(opts->update, grid.name + " " + ro.tier, md);
         std::printf("updated %s (%zu records)\n", opts->update.c_str(), records.size());
       } else if (!opts->out.empty()) {
         write_text_atomically(opts->out, md);
-      } else {
+      } else if (opts->summary.empty()) {  // nothing but the summaries asked for: no tables on stdout
         std::cout << md;
       }
     });

@@ -18,8 +18,7 @@ void register_inspect_history_command(CLI::App& app, const GlobalOptions& global
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand(
       "inspect-history",
-      "does the history carry evidence of the surfaces? similarity of each history frame's BEV features to the current "
-      "frame's at occupied and at free voxels, and its AUC (docs/results.md 4)");
+      "does the history carry evidence of the surfaces? an AUC per history frame");
   opts->config.add_to(cmd, true);
   cmd->add_option("-d,--data", opts->data, "dataset folder (manifest.json)")->required();
   cmd->add_option("-k,--ckpt", opts->ckpt, "weights or training checkpoint")->required();

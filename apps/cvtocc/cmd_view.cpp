@@ -15,7 +15,7 @@ void register_view_command(CLI::App& app, const GlobalOptions& /*globals*/) {
   };
   auto opts = std::make_shared<Options>();
   auto* cmd = app.add_subcommand(
-      "view", "a 3-D viewer in the browser: OUT/index.html shows ground truth and prediction of a scene's frames");
+      "view", "a 3-D viewer in the browser: OUT/index.html, ground truth beside prediction");
   opts->config.add_to(cmd, false);
   cmd->add_option("-d,--data", opts->data, "dataset folder (manifest.json)")->required();
   cmd->add_option("-p,--pred-dir", opts->pred_dir, "prediction folder (<scene>/<frame>.npz); default: ground truth only");

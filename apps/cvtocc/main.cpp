@@ -65,12 +65,10 @@ int run(int argc, char** argv) {
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   app.add_option("--seed", globals.seed, "seed of every random generator");
   app.add_option("--device", globals.device,
-                 "where train, eval, infer, bench and run-module compute: cpu | cuda | cuda:N | auto (CUDA when the "
-                 "build and the machine have it)");
+                 "where to compute: cpu | cuda | cuda:N | auto (CUDA where built and present)");
   int64_t block_cache_mib = LargeBlockAllocatorOptions{}.cache_bytes >> 20;
   app.add_option("--cpu-block-cache", block_cache_mib,
-                 "MiB of freed CPU blocks of 32 MiB and more kept for reuse, on huge pages (core/large_tensor.h); 0 = "
-                 "LibTorch's own allocator for every tensor, as before")
+                 "MiB of freed CPU blocks (32 MiB and up) kept on huge pages; 0 = LibTorch's allocator")
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 20));
   app.add_flag("--version", globals.version, "print the build (version, commit, LibTorch, CUDA, threads, BLAS)")
       ->capture_default_str();

@@ -2,6 +2,7 @@
 // report's tables, the parallax budget against a worked pinhole case, (the runner: runner_test.cpp).
 #include <cmath>
 #include <fstream>
+#include <regex>
 
 #include <gtest/gtest.h>
 
@@ -12,6 +13,7 @@
 #include "cvtocc/experiments/grid_spec.h"
 #include "cvtocc/experiments/parallax.h"
 #include "cvtocc/experiments/results_report.h"
+#include "cvtocc/experiments/runner.h"
 #include "cvtocc/experiments/run_record.h"
 
 namespace fs = std::filesystem;
@@ -220,6 +222,83 @@ claims:
     EXPECT_TRUE(fs::exists(dir / "charts" / (std::string("g_full_") + t + ".png"))) << t;
   }
   EXPECT_NE(md.find("](charts/g_full_t1.png)"), std::string::npos);
+}
+
+// The summary block: the first table of methods with the paper's column, and the claims grouped by verdict with
+// value and 2 σ_p, so that prose quotes generated figures; a claim on a cell without runs has no verdict.
+TEST(ResultsReport, SummaryGivesTheMethodsAndTheClaimsByVerdict) {
+  const auto dir = test::temp_dir();
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", R"(name: g
+tiers: {full: {seeds: [0, 1, 2]}}
+cells:
+  a: {label: Method A, config: c.yaml}
+  b: {label: Method B, config: c.yaml}
+  c: {label: Method C, config: c.yaml}
+tables:
+  t3: {title: Table 3, kind: splits, cells: [a, b]}
+  t1: {title: Table 1, kind: classes, cells: [a, b, c], paper: {a: {miou: 27.37}}}
+claims:
+  - {text: A beats B, table: t1, terms: [[1, a, miou], [-1, b, miou]]}
+  - {text: B beats A, table: t1, terms: [[1, b, miou], [-1, a, miou]]}
+  - {text: A beats A, table: t1, terms: [[1, a, miou], [-1, a, miou]]}
+  - {text: "A beats A in a claim whose text is long enough to need a second line in the generated summary block",
+     table: t1, terms: [[1, a, miou], [-1, a, miou]]}
+  - {text: C beats A, table: t1, terms: [[1, c, miou], [-1, a, miou]]}
+)");
+  const GridSpec g = load_grid_spec(dir / "g.yaml");
+  std::vector<RunRecord> recs;
+  for (uint64_t k = 0; k < 3; ++k) {
+    recs.push_back(record("a", k, 9 + k));  // 10 ± 1
+    recs.push_back(record("b", k, 4 + k));  // 5 ± 1
+  }
+  const std::string md = results_summary_markdown(g, recs, ReportOptions{});
+  EXPECT_NE(md.find("| method (Table 1) | runs | mIoU, mean ± sd | paper mIoU (Occ3D-Waymo) |"), std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| Method A | 3 | 10.00 ± 1.00 | 27.37 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| Method C | 0 | – |  |"), std::string::npos) << md;
+  EXPECT_NE(md.find("**5 claims** (value against 2 σ_p, percentage points):\n\n- 1 reproduced: A beats B (+5.00 "
+                    "against 2.00).\n- 1 reversed: B beats A (-5.00 against 2.00).\n- 2 not significant: A beats A "
+                    "(+0.00 against 2.00); A beats A in a claim whose text is long enough to need a second\n"
+                    "  line in the generated summary block (+0.00 against 2.00).\n- 1 undetermined (too few runs): C beats "
+                    "A.\n"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("the 6 run records of grid `g`, tier `full`"), std::string::npos) << md;
+  // Written into its own block of a file that holds other text, which stays.
+  write(dir / "README.md", "# x\n\n<!-- BEGIN GENERATED: g full summary -->\nold\n<!-- END GENERATED: g full summary -->\ntail\n");
+  update_generated_block(dir / "README.md", "g full summary", md);
+  const std::string readme = read_text_file(dir / "README.md");
+  EXPECT_EQ(readme.find("old"), std::string::npos);
+  EXPECT_EQ(readme.rfind("tail\n"), readme.size() - 5);
+  EXPECT_NE(readme.find("1 reproduced: A beats B"), std::string::npos);
+}
+
+// Every "<grid> <tier> summary" block of the README and of docs/results.md is what the committed run records give
+// today, so that the figures prose quotes cannot go stale: a new record means regenerating the blocks.
+TEST(ResultsReport, TheDocsSummaryBlocksAreWhatTheRecordsGive) {
+  const fs::path src = CVTOCC_SOURCE_DIR;
+  const std::regex begin("<!-- BEGIN GENERATED: ([a-z0-9_]+) ([a-z0-9_]+) summary -->\n");
+  int blocks = 0;
+  for (const char* file : {"README.md", "docs/results.md"}) {
+    const std::string text = read_text_file(src / file);
+    for (std::sregex_iterator m(text.begin(), text.end(), begin), end; m != end; ++m) {
+      const std::string grid = (*m)[1], tier = (*m)[2];
+      const std::string close = "<!-- END GENERATED: " + grid + " " + tier + " summary -->";
+      const size_t from = static_cast<size_t>(m->position() + m->length()), to = text.find(close, from);
+      ASSERT_NE(to, std::string::npos) << file << ": no " << close;
+      const GridSpec g = load_grid_spec(src / "experiments" / (grid + ".yaml"));
+      RunnerOptions o;
+      o.tier = tier;
+      ReportOptions ro;
+      ro.tier = tier;
+      EXPECT_EQ(text.substr(from, to - from), results_summary_markdown(g, records_for_report(g, o), ro))
+          << file << "'s block '" << grid << " " << tier << " summary' is stale: run `cvtocc experiment report "
+          << "experiments/" << grid << ".yaml --tier " << tier << " --summary " << file << "`";
+      ++blocks;
+    }
+  }
+  EXPECT_GE(blocks, 2) << "README.md's results at a glance should quote generated summary blocks";
 }
 
 namespace {

@@ -22,6 +22,13 @@ struct ReportOptions {
 /// grids are ignored). Cells without runs show "–"; writes the charts when opts.charts_dir is set.
 std::string results_markdown(const GridSpec& grid, const std::vector<RunRecord>& records, const ReportOptions& opts);
 
+/// The few lines that prose quotes, generated so that they cannot go stale: the grid's first table of methods
+/// (a classes or summary table) as method | runs | mIoU (| paper), then the claims grouped by verdict, each with
+/// its value and 2 σ_p ("CVT-Occ beats WarpConcat (+2.69 against 0.19)"). `experiment report --summary FILE`
+/// writes it into the block "<grid> <tier> summary" of FILE (the README's results at a glance).
+std::string results_summary_markdown(const GridSpec& grid, const std::vector<RunRecord>& records,
+                                     const ReportOptions& opts);
+
 /// Replaces the text between "<!-- BEGIN GENERATED: <key> -->" and "<!-- END GENERATED: <key> -->" in `file`
 /// (appending the block when absent, creating the file when missing), atomically.
 void update_generated_block(const std::filesystem::path& file, const std::string& key, const std::string& text);

@@ -8,6 +8,7 @@
 #include <iostream>
 #include <map>
 #include <optional>
+#include <set>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
@@ -45,6 +46,20 @@ fs::path records_dir(const GridSpec& grid, const RunnerOptions& opts) {
   if (!opts.records_dir.empty()) return opts.records_dir;
   const fs::path dir = grid.file.has_parent_path() ? grid.file.parent_path() : fs::path(".");
   return dir / "records" / grid.name;
+}
+
+std::vector<RunRecord> records_for_report(const GridSpec& grid, const RunnerOptions& opts) {
+  auto records = read_run_records(records_dir(grid, opts) / opts.tier);
+  // A claim across worlds reads the other grid's records of the same tier from that grid's own folder.
+  std::set<std::string> others;
+  for (const auto& c : grid.claims) {
+    for (const auto& t : c.terms) {
+      if (t.grid_file.empty() || !others.insert(t.grid_file.string()).second) continue;
+      const auto more = read_run_records(records_dir(load_grid_spec(t.grid_file), RunnerOptions{}) / opts.tier);
+      records.insert(records.end(), more.begin(), more.end());
+    }
+  }
+  return records;
 }
 
 namespace {

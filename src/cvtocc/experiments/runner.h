@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "cvtocc/experiments/grid_spec.h"
+#include "cvtocc/experiments/run_record.h"
 
 namespace cvtocc::experiments {
 
@@ -97,6 +98,10 @@ std::filesystem::path world_dir(const GridSpec& grid, const RunnerOptions& opts)
 
 /// The records folder of a grid (opts.records_dir or the default).
 std::filesystem::path records_dir(const GridSpec& grid, const RunnerOptions& opts);
+
+/// The tier's run records of the grid (from records_dir) and of every grid its claims name (each from its own
+/// default folder): what `experiment report` tabulates.
+std::vector<RunRecord> records_for_report(const GridSpec& grid, const RunnerOptions& opts);
 
 /// FNV-1a 64 of the text, as 16 hex digits.
 std::string fingerprint_of(const std::string& text);
