@@ -4,7 +4,8 @@
 # stereo against t - 5 (7 hypotheses, 8 groups), long-term fusion of the BEVs at t - 5 ... t - 30, the
 # ResNetForBEVDet + SECONDFPN BEV encoder (256 channels) and the z-major SOLO occupancy head; depth supervision
 # removed, the same CE-OHEM. Trained by streaming: one frame per step, whole scenes in order, the history in the
-# network's state. The SOLOFusion defaults (`cvtocc config --config configs/solofusion_waymo.yaml`) are the paper's.
+# network's state. The SOLOFusion defaults (`cvtocc config --config configs/solofusion_waymo.yaml`) are the paper's,
+# apart from the two keys below, whose defaults keep cvtocc's first build so that older configs mean what they meant.
 data:
   temporal:
     queue_length: 1
@@ -19,3 +20,10 @@ model:
     slots: 1
   decoder:
     predicter_hidden: 32   # pts_bbox_head.predicter.0: [32, 64]
+  solofusion:
+    # The authors' stereo neck: 4 x 64 deblocks at 1/4, then final_conv (3x3 256 -> 128, BN, ReLU, 1x1 -> 64).
+    stereo_neck_channels: [64, 64, 64, 64]
+    # The authors' BEV neck (backbone_output_ids [-1, 0, 1, 2]): the fused BEV itself beside the encoder's three
+    # stages, 160, 160, 320, 640 channels at strides 1, 2, 4, 8, 64 each back at 200 x 200: the head's 256.
+    bev_encoder_output_ids: [-1, 0, 1, 2]
+    bev_neck_channels: [64, 64, 64, 64]

@@ -343,22 +343,7 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     torch::Tensor history;
     SoloFusionHistory stream;  // SOLOFusion: a full history of random BEVs and stereo maps (or none: copies)
     if (streams) {
-      const auto& sf = cfg.model.solofusion;
-      const int64_t C = sf.view_transformer.channels, s = sf.stereo.downsample;
-      for (int64_t i = 0; i < hist; ++i) {
-        // Newest first: entry i is frame hist − 1 − i of the poses (the current frame is the last).
-        stream.bevs.push_back((torch::randn({1, C, net->grid().size_y(), net->grid().size_x()}) * 0.1).to(dev));
-        stream.bev_ego2global.push_back(poses[hist - 1 - i]);
-        if (sf.stereo.enabled && i < sf.stereo.prev_step) {
-          stream.stereo_features.push_back(
-              torch::nn::functional::normalize(torch::randn({N, sf.stereo.channels, H / s, W / s}),
-                                               torch::nn::functional::NormalizeFuncOptions().dim(1))
-                  .to(dev));
-          stream.stereo_ego2img.push_back(ego2img);
-          stream.stereo_ego2global.push_back(poses[hist - 1 - i]);
-        }
-      }
-      stream.scene = "bench";
+      if (hist > 0) stream = net->solofusion->random_history(poses.slice(0, 0, hist), ego2img, H, W);
     } else {
       history = (torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1).to(dev);
     }

@@ -25,9 +25,11 @@ model:
     stereo:
       channels: 16
       groups: 4
+    stereo_neck_channels: [16, 16, 16, 16]   # the paper's 4 x 64 -> final_conv -> 64, scaled to 16
     pre_process_blocks: 1
     fused_channels: 32
     bev_encoder_blocks: [1, 1]
     bev_encoder_channels: [32, 64]
     bev_encoder_strides: [1, 2]
+    bev_encoder_output_ids: [0, 1]   # stage 0 is at the BEV's resolution already (the paper's: [-1, 0, 1, 2])
     bev_neck_channels: [32, 32]

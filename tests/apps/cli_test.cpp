@@ -314,12 +314,13 @@ TEST(Cli, BenchModelTimesEveryStageOfTheForwardPass) {
   EXPECT_NE(slurp(dir / "m.json").find("\"temporal_fusion\""), std::string::npos);
 }
 
-// SOLOFusion (spec §3.12): the paper config builds with its parameter count (docs/solofusion.md), and bench model
+// SOLOFusion (spec §3.12): the paper config builds with its parameter count (docs/solofusion.md: 85,013,866 before
+// the stereo neck's final_conv and 4 x 64 deblocks, +7,492,224, and the BEV neck's four inputs, −30,720), and bench model
 // times its own stages with a full streaming history.
 TEST(Cli, SoloFusionPaperConfigBuildsWithItsParameterCount) {
   const Result r = run("inspect-model --config " + std::string(CVTOCC_SOURCE_DIR) + "/configs/solofusion_waymo.yaml");
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("parameters: 85013866 (84686122 trainable)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("parameters: 92475370 (92147626 trainable)"), std::string::npos) << r.out;
   for (const char* stage : {"view_transformer", "stereo", "temporal_fusion", "bev_encoder", "decoder"}) {
     EXPECT_NE(r.out.find(std::string("\n") + stage + " "), std::string::npos) << stage;
   }

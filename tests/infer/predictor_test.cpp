@@ -227,6 +227,26 @@ TEST(OccupancyPredictor, SoloFusionHistoryAblations) {
   EXPECT_FALSE(torch::equal(shuffled[2], copies[2]));
 }
 
+// The history memory that eval and infer report (history_peak_mib) is SOLOFusion's own state for it, each storage
+// once: after a scene's first frame its copies share one BEV and one stereo map; three frames hold three of each.
+TEST(OccupancyPredictor, ReportsSoloFusionsHistoryMemory) {
+  ExperimentConfig cfg;
+  cfg.grid = testing::tiny_grid();
+  cfg.model = testing::tiny_solofusion_model();
+  torch::manual_seed(0);
+  OccupancyPredictor p(cfg, OccupancyNetwork(cfg.model, cfg.grid));
+  p.push(frame(0, "a"));
+  const int64_t one = p.stream().bytes();
+  EXPECT_EQ(p.history_peak_bytes(), one);
+  const int64_t bev = p.stream().bevs[0].numel() * 4, stereo = p.stream().stereo_features[0].numel() * 4;
+  EXPECT_GE(one, bev + stereo);
+  p.push(frame(1, "a"));
+  p.push(frame(2, "a"));
+  EXPECT_GE(p.history_peak_bytes(), 3 * (bev + stereo));
+  EXPECT_EQ(p.history_peak_bytes(), p.stream().bytes());
+  EXPECT_EQ(p.history().peak_bytes(), 0);  // the BEV history stays unused
+}
+
 // The evidence's AUC from histograms, worked by hand: a above b everywhere is 1, below is 0, the same
 // distribution is 0.5, and a shared bin counts half.
 TEST(HistoryEvidence, HistogramAucWorkedByHand) {

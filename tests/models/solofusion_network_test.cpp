@@ -120,6 +120,7 @@ TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
     const int k = std::max(3 - i, 0);
     byhand.bevs.push_back(outs[static_cast<size_t>(k)].bev.clone());
     byhand.bev_ego2global.push_back(frames[static_cast<size_t>(k)].ego2global.clone());
+    byhand.ages.push_back(3 - k);  // frames before frame 3: 0, 1, 2, 3, 3, 3
   }
   for (int i = 0; i < 2; ++i) {
     const int k = 3 - i;
@@ -162,9 +163,91 @@ TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
   const auto copies = net->solofusion->advance(h, first, b[0].ego2img, b[0].ego2global, "B", 0);
   ASSERT_EQ(copies.bevs.size(), 6u);
   for (const auto& x : copies.bevs) EXPECT_TRUE(torch::equal(x, first.bev));
+  EXPECT_EQ(copies.ages, std::vector<int64_t>(6, 0));  // a new scene's copies are young
   EXPECT_EQ(copies.scene, "B");
-  const auto again = run(*net, b[0], copies);
-  EXPECT_LT((again.network.logits - first.network.logits).abs().max().item<double>(), 1e-4);
+  // The copies share one storage: the state holds one BEV and one stereo map, with one pose (the BEVs' and the
+  // stereo maps' are the same tensor) and one set of the 5 cameras' ego2img.
+  const int64_t one = first.bev.numel() * 4 + first.stereo_features.numel() * 4 + 16 * 8 + 5 * 16 * 8;
+  EXPECT_EQ(copies.bytes(), one);
+  EXPECT_GT(h.bytes(), 2 * one);
+}
+
+// The time channel is each fused BEV's true age (the authors' sweep time): a scene's first frame fuses copies of
+// itself at age 0, and at frame k the entry s (0 = the previous frame) is min(s + 1, k) frames old; the entries
+// before the scene's start are copies of frame 0, whose age grows with k. Today's code used a fixed k × 0.5.
+TEST(SoloFusion, TheTimeChannelIsEachFusedBevsTrueAge) {
+  torch::manual_seed(9);
+  OccupancyNetwork net(small_model(), small_grid());  // 6 BEVs kept, entries 1 and 4 fused
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto frames = drive(8, 10);
+  SoloFusionHistory h;
+  for (int k = 0; k < 8; ++k) {
+    const auto ages = net->solofusion->fused_ages(h);
+    EXPECT_EQ(ages, (std::vector<int64_t>{std::min(2, k), std::min(5, k)})) << "frame " << k;
+    const auto out = run(*net, frames[static_cast<size_t>(k)], h);
+    h = net->solofusion->advance(h, out, frames[static_cast<size_t>(k)].ego2img,
+                                 frames[static_cast<size_t>(k)].ego2global, "drive", k);
+  }
+  // The fusion sees them: changing only the stored ages changes the output.
+  auto older = h;
+  for (auto& a : older.ages) a += 3;
+  EXPECT_FALSE(torch::equal(run(*net, frames[7], h).network.logits, run(*net, frames[7], older).network.logits));
+  auto missing = h;
+  missing.ages.pop_back();
+  EXPECT_THROW(run(*net, frames[7], missing), c10::Error);
+}
+
+// The stereo's hypotheses sit at the bins' centres (the authors' `depth_bins + dbound[2] / 2`), the mono frustum
+// at their starts.
+TEST(SoloFusion, StereoHypothesesSitAtTheBinsCentres) {
+  OccupancyNetwork net(small_model(), small_grid());
+  const auto& b = small_model().solofusion.view_transformer.depth_bins;  // [2, 58) in steps of 2
+  const auto d = net->solofusion->stereo_depths();
+  ASSERT_EQ(d.size(0), 28);
+  for (int64_t i : {0, 1, 27}) {
+    EXPECT_DOUBLE_EQ(d[i].item<double>(), b[0] + (static_cast<double>(i) + 0.5) * b[2]) << i;
+    EXPECT_DOUBLE_EQ(net->solofusion->img_view_transformer->bin_depths()[i].item<double>(),
+                     b[0] + static_cast<double>(i) * b[2]);
+  }
+}
+
+// The stereo neck ends with the authors' final_conv after the concatenation: 3x3 to half the width, BN, ReLU,
+// 1x1 to the stereo width; and the paper config's BEV neck takes the fused BEV itself beside the encoder's three
+// stages (backbone_output_ids [-1, 0, 1, 2]: inputs 160, 160, 320, 640 at strides 1, 2, 4, 8, 64 channels each).
+// The defaults keep the first build (no final_conv, the stages alone) so that older configs mean what they meant.
+TEST(SoloFusion, StereoNeckFinalConvAndThePaperBevNeckInputs) {
+  OccupancyNetwork net(small_model(), small_grid());
+  const auto p = net->named_parameters();
+  ASSERT_TRUE(p.contains("stereo_neck.final_conv.0.weight"));
+  EXPECT_EQ(p["stereo_neck.final_conv.0.weight"].sizes(), (std::vector<int64_t>{32, 64, 3, 3}));
+  EXPECT_EQ(p["stereo_neck.final_conv.1.weight"].sizes(), (std::vector<int64_t>{32}));
+  EXPECT_EQ(p["stereo_neck.final_conv.3.weight"].sizes(), (std::vector<int64_t>{16, 32, 1, 1}));
+  EXPECT_FALSE(p.contains("stereo_neck.final_conv.0.bias"));
+  EXPECT_EQ(p["stereo_neck.deblocks.3.0.weight"].sizes(), (std::vector<int64_t>{512, 16, 8, 8}));  // the tiny stage 3
+
+  SoloFusionConfig paper;  // the defaults and configs/solofusion_waymo.yaml's three keys
+  paper.stereo_neck_channels = {64, 64, 64, 64};
+  paper.bev_encoder_output_ids = {-1, 0, 1, 2};
+  paper.bev_neck_channels = {64, 64, 64, 64};
+  BackboneConfig resnet50;  // the stage widths of ResNet-101 (256 ... 2048) at less cost to build
+  resnet50.depth = 50;
+  resnet50.out_indices = {0, 1, 2, 3};
+  resnet50.dcn_stages = {0, 0, 0, 0};
+  SoloFusionNetwork sf(paper, resnet50, DecoderConfig{}, 16, VoxelGrid(GridConfig{}));  // 200 x 200 x 16
+  const auto q = sf->named_parameters();
+  const std::vector<std::vector<int64_t>> neck = {{160, 64, 1, 1}, {160, 64, 2, 2}, {320, 64, 4, 4}, {640, 64, 8, 8}};
+  for (size_t i = 0; i < neck.size(); ++i) {
+    EXPECT_EQ(q["img_bev_encoder_neck.deblocks." + std::to_string(i) + ".0.weight"].sizes(), neck[i]) << i;
+  }
+  EXPECT_EQ(q["stereo_neck.final_conv.0.weight"].sizes(), (std::vector<int64_t>{128, 256, 3, 3}));
+  EXPECT_EQ(q["stereo_neck.final_conv.3.weight"].sizes(), (std::vector<int64_t>{64, 128, 1, 1}));
+  EXPECT_EQ(sf->img_bev_encoder_neck->out_channels(), 256);
+  SoloFusionNetwork first(SoloFusionConfig{}, resnet50, DecoderConfig{}, 16, VoxelGrid(GridConfig{}));
+  const auto f = first->named_parameters();
+  EXPECT_FALSE(f.contains("stereo_neck.final_conv.0.weight"));
+  EXPECT_EQ(f["stereo_neck.deblocks.0.0.weight"].sizes(), (std::vector<int64_t>{256, 16, 1, 1}));
+  EXPECT_EQ(f["img_bev_encoder_neck.deblocks.0.0.weight"].sizes(), (std::vector<int64_t>{160, 128, 2, 2}));
 }
 
 TEST(SoloFusion, RejectsAHistoryOfTheWrongLengthAndAnImageOffTheStrides) {

@@ -218,13 +218,13 @@ TEST(LongTermBevFusion, AHistoryBevLandsWhereTheEgoMotionPutsIt) {
 
 TEST(LongTermBevFusion, FusesTheTimedMapsIntoTheOutputWidth) {
   LongTermBevFusion fusion(4, 3, 6, 0.5);
-  const auto out = fusion->forward(torch::randn({1, 4, 5, 7}), torch::randn({2, 4, 5, 7}));
+  const auto out = fusion->forward(torch::randn({1, 4, 5, 7}), torch::randn({2, 4, 5, 7}), {1, 2});
   EXPECT_EQ(out.sizes(), (std::vector<int64_t>{1, 6, 5, 7}));
   EXPECT_EQ(fusion->named_parameters()["history_keyframe_time_conv.0.weight"].sizes(), (std::vector<int64_t>{4, 5, 1, 1}));
   EXPECT_EQ(fusion->named_parameters()["history_keyframe_cat_conv.0.weight"].sizes(), (std::vector<int64_t>{6, 12, 1, 1}));
   // The time channel, through forward: with the time conv passing only the time input (weight 1) to channel 3
-  // and the cat conv passing channel 3 of map k to output k, output k is k · 0.5 (two BatchNorms of a fresh
-  // module in eval mode divide by 1 + ε).
+  // and the cat conv passing channel 3 of map k to output k, output k is map k's age · 0.5 (0 for the current
+  // map; two BatchNorms of a fresh module in eval mode divide by 1 + ε).
   LongTermBevFusion fresh(4, 3, 6, 0.5);
   fresh->eval();
   torch::NoGradGuard no_grad;
@@ -236,12 +236,14 @@ TEST(LongTermBevFusion, FusesTheTimedMapsIntoTheOutputWidth) {
   cat_conv.weight.zero_();
   cat_conv.bias.zero_();
   for (int64_t k = 0; k < 3; ++k) cat_conv.weight[k][k * 4 + 3].fill_(1.0);
-  const auto fused = fresh->forward(torch::randn({1, 4, 5, 7}), torch::randn({2, 4, 5, 7}));
+  const auto fused = fresh->forward(torch::randn({1, 4, 5, 7}), torch::randn({2, 4, 5, 7}), {3, 7});
+  const std::vector<double> ages = {0, 3, 7};
   for (int64_t k = 0; k < 3; ++k) {
-    EXPECT_NEAR(fused[0][k][2][3].item<float>(), 0.5 * static_cast<double>(k) / (1.0 + 1e-5), 1e-6) << k;
+    EXPECT_NEAR(fused[0][k][2][3].item<float>(), 0.5 * ages[static_cast<size_t>(k)] / (1.0 + 1e-5), 1e-6) << k;
   }
   EXPECT_EQ(fused[0][4].abs().sum().item<float>(), 0.0f);
-  EXPECT_THROW(fusion->forward(torch::randn({1, 4, 5, 7}), torch::randn({3, 4, 5, 7})), c10::Error);
+  EXPECT_THROW(fusion->forward(torch::randn({1, 4, 5, 7}), torch::randn({3, 4, 5, 7}), {1, 2, 3}), c10::Error);
+  EXPECT_THROW(fusion->forward(torch::randn({1, 4, 5, 7}), torch::randn({2, 4, 5, 7}), {1}), c10::Error);
 }
 
 TEST(DepthHypotheses, AHandWorkedCase) {
@@ -274,7 +276,8 @@ TEST(ShortTermStereo, InterpolatesTheHypothesisCostsOntoTheBins) {
   const auto costs = torch::tensor({1.0, 3.0, 0.0}, torch::kFloat64).view({1, 3, 1, 1});
   const auto bins = torch::tensor({2, 6, 4}, torch::kInt64).view({1, 3, 1, 1});
   const auto out = interpolate_onto_bins(costs, bins, 8).view(-1);
-  const std::vector<double> expected = {1.0, 1.0, 1.0, 0.5, 0.0, 1.5, 3.0, 3.0};
+  // Zero below the first hypothesis and above the last (the authors' interp_zeroends), exact at both ends.
+  const std::vector<double> expected = {0.0, 0.0, 1.0, 0.5, 0.0, 1.5, 3.0, 0.0};
   for (int64_t b = 0; b < 8; ++b) EXPECT_NEAR(out[b].item<double>(), expected[static_cast<size_t>(b)], 1e-12) << b;
 }
 

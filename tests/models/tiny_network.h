@@ -59,11 +59,13 @@ inline ModelConfig tiny_solofusion_model() {
   s.view_transformer.depth_blocks = 1;
   s.stereo.channels = 16;
   s.stereo.groups = 4;
+  s.stereo_neck_channels = {16, 16, 16, 16};
   s.pre_process_blocks = 1;
   s.fused_channels = 32;
   s.bev_encoder_blocks = {1, 1};
   s.bev_encoder_channels = {32, 64};
   s.bev_encoder_strides = {1, 2};
+  s.bev_encoder_output_ids = {0, 1};
   s.bev_neck_channels = {32, 32};
   return m;
 }

@@ -197,6 +197,7 @@ TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
   for (int i = 0; i < 12; ++i) {
     c.stream.bevs.push_back(torch::randn({1, 3, 4, 5}));
     c.stream.bev_ego2global.push_back(torch::eye(4, torch::kFloat64) * (i + 1));
+    c.stream.ages.push_back(i == 11 ? 10 : i);
   }
   for (int i = 0; i < 2; ++i) {
     c.stream.stereo_features.push_back(torch::randn({5, 4, 2, 3}));
@@ -214,8 +215,15 @@ TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
     EXPECT_TRUE(torch::equal(back.stream.bevs[i], c.stream.bevs[i])) << i;
     EXPECT_TRUE(torch::equal(back.stream.bev_ego2global[i], c.stream.bev_ego2global[i])) << i;
   }
+  EXPECT_EQ(back.stream.ages, c.stream.ages);
   ASSERT_EQ(back.stream.stereo_features.size(), 2u);
   EXPECT_TRUE(torch::equal(back.stream.stereo_ego2img[1], c.stream.stereo_ego2img[1]));
+  // A history without its ages (written before they were kept) is refused with the reason, not resumed wrongly.
+  Checkpoint ageless = c;
+  ageless.stream.ages.clear();
+  save_checkpoint(dir / "a.safetensors", ageless);
+  EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "a.safetensors"); }).find("12 BEVs and 0 ages"),
+            std::string::npos);
   EXPECT_EQ(back.model.size(), 1u);  // the stream is not a model tensor
   EXPECT_EQ(load_model_weights(dir / "c.safetensors").size(), 1u);
   // A hole in a list is named.

@@ -107,6 +107,7 @@ SoloFusionHistory posed_like(const SoloFusionHistory& content, const SoloFusionH
                         poses.stereo_features.size());
   SoloFusionHistory out = content;
   out.bev_ego2global = poses.bev_ego2global;
+  out.ages = poses.ages;
   out.stereo_ego2global = poses.stereo_ego2global;
   out.stereo_ego2img = poses.stereo_ego2img;
   out.scene = poses.scene;
@@ -153,6 +154,7 @@ PredictorOutput OccupancyPredictor::push(const PredictorFrame& frame, const Pred
                                            donor->image_height, donor->image_width, donor->ego2global, donor_stream_);
       donor_stream_ = net_->solofusion->advance(donor_stream_, own, donor->ego2img, donor->ego2global, frame.scene);
     }
+    stream_peak_bytes_ = std::max(stream_peak_bytes_, stream_.bytes() + donor_stream_.bytes());
     r.semantics = decide_classes(out.network.logits, offsets_).to(torch::kCPU);
     r.logits = out.network.logits.to(torch::kCPU);
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -9,6 +9,7 @@
 //   }
 #pragma once
 
+#include <algorithm>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -79,6 +80,8 @@ class OccupancyPredictor {
   c10::Device device() const { return net_->device(); }
 
   const BevHistory& history() const { return history_; }
+  /// The history's memory at its largest: the BEV history's, or a streaming network's state (each storage once).
+  int64_t history_peak_bytes() const { return std::max(history_.peak_bytes(), stream_peak_bytes_); }
   /// A streaming network's (SOLOFusion's) history, which it keeps instead of the BEV history.
   const SoloFusionHistory& stream() const { return stream_; }
   OccupancyNetwork network() const { return net_; }
@@ -89,6 +92,7 @@ class OccupancyPredictor {
   BevHistory history_;
   SoloFusionHistory stream_;
   SoloFusionHistory donor_stream_;  ///< `shuffled` on SOLOFusion: the donor scene's own stream
+  int64_t stream_peak_bytes_ = 0;
   HistoryAblation ablation_ = HistoryAblation::Frames;
   std::vector<double> offsets_;
 };

@@ -84,7 +84,7 @@ StreamStats stream_split(const ExperimentConfig& cfg, const std::shared_ptr<cons
   stats.median_seconds = sorted[sorted.size() / 2];
   stats.max_seconds = sorted.back();
   stats.peak_rss_bytes = peak_rss_bytes();
-  stats.history_peak_bytes = predictor.history().peak_bytes();
+  stats.history_peak_bytes = predictor.history_peak_bytes();
   return stats;
 }
 

@@ -20,7 +20,7 @@ struct StreamStats {
   double mean_seconds = 0.0, median_seconds = 0.0, max_seconds = 0.0;  ///< per push()
   double total_seconds = 0.0;
   int64_t peak_rss_bytes = 0;
-  int64_t history_peak_bytes = 0;  ///< the BEV cache at its largest
+  int64_t history_peak_bytes = 0;  ///< the history at its largest (the BEV cache, or SOLOFusion's stream)
   std::vector<std::string> donors;  ///< eval.history=shuffled: the scene each frame's history came from
 };
 

@@ -1,5 +1,7 @@
 #include "cvtocc/models/solofusion_network.h"
 
+#include <set>
+
 #include <torch/nn/functional/normalization.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/batchnorm.h>
@@ -16,24 +18,41 @@ void SoloFusionConfig::visit(ConfigVisitor& v) {
   field(v, "neck_strides", neck_strides, "img_neck: upsample stride per backbone stage (0.25 = a stride-4 conv)");
   field(v, "stereo_neck_strides", stereo_neck_strides,
         "stereo_neck (SECONDFPN): upsample stride per backbone stage, to the stereo map's resolution");
+  field(v, "stereo_neck_channels", stereo_neck_channels,
+        "stereo_neck: width per backbone stage, then its final_conv (3x3 to half their sum, BN, ReLU, 1x1) to "
+        "stereo.channels (the authors': [64, 64, 64, 64]); [] = stereo.channels split evenly over the stages, "
+        "no final_conv (cvtocc's first build)");
   field(v, "pre_process_blocks", pre_process_blocks, "BasicBlocks of pre_process_net on the splatted BEV");
   field(v, "history_length", history_length, "BEVs the streaming history keeps (newest first)");
   field(v, "history_indices", history_indices, "the history entries fused (0 = the previous frame)");
-  field(v, "time_step", time_step, "the time channel's step from one fused map to the next");
+  field(v, "time_step", time_step,
+        "the time channel per frame of a fused map's age (history_cam_sweep_freq; the age counts from a scene's "
+        "first frame, whose copies fill the history at age 0)");
   field(v, "fused_channels", fused_channels, "width of the fused BEV (history_keyframe_cat_conv)");
   field(v, "bev_encoder_blocks", bev_encoder_blocks, "img_bev_encoder_backbone: BasicBlocks per stage");
   field(v, "bev_encoder_channels", bev_encoder_channels, "img_bev_encoder_backbone: width per stage");
   field(v, "bev_encoder_strides", bev_encoder_strides,
         "img_bev_encoder_backbone: stride per stage (the spec gives only the widths; BEVDet's default)");
+  field(v, "bev_encoder_output_ids", bev_encoder_output_ids,
+        "the maps the BEV neck takes (backbone_output_ids): -1 the encoder's input (the fused BEV), i its stage i "
+        "(the authors': [-1, 0, 1, 2]); [] = every stage");
   field(v, "bev_neck_channels", bev_neck_channels,
-        "img_bev_encoder_neck (SECONDFPN back to the BEV's resolution): width per stage; their sum is the head's "
-        "input (the spec gives only the sum, 256)");
+        "img_bev_encoder_neck (SECONDFPN back to the BEV's resolution): width per map it takes; their sum is the "
+        "head's input (256 at paper scale)");
   v.check(!neck_channels.empty() && neck_channels.size() == neck_strides.size(), "neck_strides",
           "needs one stride per entry of neck_channels");
   v.check(stereo_neck_strides.size() == neck_channels.size(), "stereo_neck_strides",
           "needs one stride per backbone stage");
-  v.check(stereo.channels % static_cast<int64_t>(stereo_neck_strides.size()) == 0, "stereo.channels",
-          "must split evenly over the stereo neck's stages");
+  if (stereo_neck_channels.empty()) {
+    v.check(stereo.channels % static_cast<int64_t>(stereo_neck_strides.size()) == 0, "stereo.channels",
+            "must split evenly over the stereo neck's stages (or give stereo_neck_channels)");
+  } else {
+    v.check(stereo_neck_channels.size() == stereo_neck_strides.size(), "stereo_neck_channels",
+            "needs one width per stage of stereo_neck_strides");
+    int64_t stereo_cat = 0;
+    for (int64_t c : stereo_neck_channels) stereo_cat += c;
+    v.check(stereo_cat >= 2, "stereo_neck_channels", "must sum to at least 2 (final_conv halves the sum)");
+  }
   v.check(pre_process_blocks >= 1, "pre_process_blocks", "must be at least 1");
   v.check(history_length >= 1, "history_length", "must be at least 1");
   for (int64_t i : history_indices) {
@@ -42,9 +61,21 @@ void SoloFusionConfig::visit(ConfigVisitor& v) {
   v.check(stereo.prev_step <= history_length, "stereo.prev_step", "must not exceed history_length");
   v.check(fused_channels >= 1, "fused_channels", "must be positive");
   v.check(!bev_encoder_blocks.empty() && bev_encoder_blocks.size() == bev_encoder_channels.size() &&
-              bev_encoder_blocks.size() == bev_encoder_strides.size() &&
-              bev_encoder_blocks.size() == bev_neck_channels.size(),
-          "bev_encoder_blocks", "bev_encoder_blocks, _channels, _strides and bev_neck_channels need one entry per stage");
+              bev_encoder_blocks.size() == bev_encoder_strides.size(),
+          "bev_encoder_blocks", "bev_encoder_blocks, _channels and _strides need one entry per stage");
+  v.check(bev_neck_inputs().size() == bev_neck_channels.size(), "bev_neck_channels",
+          "needs one width per map the BEV neck takes (bev_encoder_output_ids, or every stage)");
+  for (int64_t id : bev_encoder_output_ids) {
+    v.check(id >= -1 && id < static_cast<int64_t>(bev_encoder_blocks.size()), "bev_encoder_output_ids",
+            "entries must be -1 (the input) or a stage of the BEV encoder");
+  }
+}
+
+std::vector<int64_t> SoloFusionConfig::bev_neck_inputs() const {
+  if (!bev_encoder_output_ids.empty()) return bev_encoder_output_ids;
+  std::vector<int64_t> all;
+  for (size_t i = 0; i < bev_encoder_blocks.size(); ++i) all.push_back(static_cast<int64_t>(i));
+  return all;
 }
 
 namespace {
@@ -55,6 +86,17 @@ torch::nn::Sequential embed_net(int64_t c) {
 }
 }  // namespace
 
+int64_t SoloFusionHistory::bytes() const {
+  std::set<const void*> seen;
+  int64_t total = 0;
+  for (const auto* list : {&bevs, &bev_ego2global, &stereo_features, &stereo_ego2img, &stereo_ego2global}) {
+    for (const auto& t : *list) {
+      if (t.defined() && seen.insert(t.storage().data()).second) total += static_cast<int64_t>(t.storage().nbytes());
+    }
+  }
+  return total;
+}
+
 SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const BackboneConfig& backbone,
                                              const DecoderConfig& decoder, int64_t num_classes, const VoxelGrid& grid)
     : cfg_(cfg), grid_(grid) {
@@ -63,10 +105,13 @@ SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const 
   TORCH_CHECK(stage_channels.size() == cfg.neck_channels.size(), "SoloFusion: model.backbone.out_indices gives ",
               stage_channels.size(), " maps, model.solofusion.neck_channels has ", cfg.neck_channels.size(), " entries");
   img_neck = register_module("img_neck", SecondFPN(stage_channels, cfg.neck_channels, cfg.neck_strides));
-  const int64_t per_stage = cfg.stereo.channels / static_cast<int64_t>(cfg.stereo_neck_strides.size());
   if (cfg.stereo.enabled) {
+    const bool final_conv = !cfg.stereo_neck_channels.empty();
+    const auto widths = final_conv ? cfg.stereo_neck_channels
+                                   : std::vector<int64_t>(stage_channels.size(),
+                                                          cfg.stereo.channels / static_cast<int64_t>(stage_channels.size()));
     stereo_neck = register_module(
-        "stereo_neck", SecondFPN(stage_channels, std::vector<int64_t>(stage_channels.size(), per_stage), cfg.stereo_neck_strides));
+        "stereo_neck", SecondFPN(stage_channels, widths, cfg.stereo_neck_strides, final_conv ? cfg.stereo.channels : 0));
     stereo = register_module("stereo", ShortTermStereo(cfg.stereo));
   }
   img_view_transformer =
@@ -80,14 +125,18 @@ SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const 
   img_bev_encoder_backbone = register_module(
       "img_bev_encoder_backbone",
       BEVDetResNet(cfg.fused_channels, cfg.bev_encoder_blocks, cfg.bev_encoder_channels, cfg.bev_encoder_strides));
-  std::vector<double> up;
+  // Each map the neck takes goes back to the BEV's resolution: the input (−1) at stride 1, stage i at the product
+  // of the strides up to it.
+  std::vector<int64_t> cumulative;
   int64_t stride = 1;
-  for (int64_t s : cfg.bev_encoder_strides) {
-    stride *= s;
-    up.push_back(static_cast<double>(stride));
+  for (int64_t s : cfg.bev_encoder_strides) cumulative.push_back(stride *= s);
+  std::vector<int64_t> neck_in;
+  std::vector<double> up;
+  for (int64_t id : cfg.bev_neck_inputs()) {
+    neck_in.push_back(id < 0 ? cfg.fused_channels : cfg.bev_encoder_channels[static_cast<size_t>(id)]);
+    up.push_back(id < 0 ? 1.0 : static_cast<double>(cumulative[static_cast<size_t>(id)]));
   }
-  img_bev_encoder_neck =
-      register_module("img_bev_encoder_neck", SecondFPN(cfg.bev_encoder_channels, cfg.bev_neck_channels, up));
+  img_bev_encoder_neck = register_module("img_bev_encoder_neck", SecondFPN(neck_in, cfg.bev_neck_channels, up));
   TORCH_CHECK(grid.size_x() % stride == 0 && grid.size_y() % stride == 0, "SoloFusion: the BEV ", grid.size_x(), " x ",
               grid.size_y(), " is not divisible by the BEV encoder's total stride ", stride);
   pts_bbox_head = register_module(
@@ -114,8 +163,10 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
               ego2global.sizes());
   const int64_t L = cfg_.history_length, P = cfg_.stereo.prev_step;
   if (!history.empty()) {
-    TORCH_CHECK(static_cast<int64_t>(history.bevs.size()) == L && history.bev_ego2global.size() == history.bevs.size(),
-                "SoloFusion: expected a history of ", L, " BEVs, got ", history.bevs.size());
+    TORCH_CHECK(static_cast<int64_t>(history.bevs.size()) == L && history.bev_ego2global.size() == history.bevs.size() &&
+                    history.ages.size() == history.bevs.size(),
+                "SoloFusion: expected a history of ", L, " BEVs with their poses and ages, got ", history.bevs.size(),
+                " BEVs, ", history.bev_ego2global.size(), " poses, ", history.ages.size(), " ages");
     TORCH_CHECK(!cfg_.stereo.enabled || static_cast<int64_t>(history.stereo_features.size()) == P,
                 "SoloFusion: expected a stereo history of ", P, " maps, got ", history.stereo_features.size());
   }
@@ -129,12 +180,8 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
   if (channels_last) {
     for (auto& m : maps) m = m.contiguous();
   }
-  const auto img = img_neck->forward(maps);  // (N, 512, h, w) at 1/16
-  if (cfg_.stereo.enabled) {
-    std::vector<torch::Tensor> detached;
-    for (const auto& m : maps) detached.push_back(m.detach());
-    out.stereo_features = F::normalize(stereo_neck->forward(detached), F::NormalizeFuncOptions().dim(1).eps(1e-5));
-  }
+  const auto [img, stereo_features] = necks(maps);  // (N, 512, h, w) at 1/16; 1/4
+  out.stereo_features = stereo_features;
   clock.lap(out.network, "backbone+neck");
 
   const int64_t h = img.size(2), w = img.size(3);
@@ -157,21 +204,21 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
     const auto prev_ego2img = fresh ? ego2img : history.stereo_ego2img[static_cast<size_t>(P - 1)];
     const auto prev_pose = fresh ? host_pose : history.stereo_ego2global[static_cast<size_t>(P - 1)];
     const auto cur2prev = torch::matmul(torch::inverse(prev_pose), host_pose);
-    logits = logits + stereo->forward(vt.depth_logits, img_view_transformer->bin_depths(), out.stereo_features, ego2img,
-                                      prev_features, prev_ego2img, cur2prev, image_h, image_w);
+    logits = logits + stereo_logits(vt.depth_logits, out.stereo_features, ego2img, prev_features, prev_ego2img,
+                                    cur2prev, image_h, image_w);
   }
   clock.lap(out.network, "depth+stereo");
   out.depth = torch::softmax(logits, 1);
-  auto bev = img_view_transformer->splat(out.depth, vt.context, frustum_cells(ego2img, h, w)).unsqueeze(0);
-  bev = embed->forward(pre_process_net->forward(bev).back());  // (1, C, Y, X)
+  const auto bev = frame_bev(out.depth, vt.context, ego2img);  // (1, C, Y, X)
   out.bev = bev;
   clock.lap(out.network, "view_transformer");
 
-  const int64_t K = static_cast<int64_t>(cfg_.history_indices.size());
+  const auto K = cfg_.history_indices.size();
   torch::Tensor hist, poses;
+  const std::vector<int64_t> ages = fused_ages(history);
   if (history.empty()) {
-    hist = bev.detach().expand({K, bev.size(1), bev.size(2), bev.size(3)});
-    poses = host_pose.unsqueeze(0).expand({K, 4, 4});
+    hist = bev.detach().expand({static_cast<int64_t>(K), bev.size(1), bev.size(2), bev.size(3)});
+    poses = host_pose.unsqueeze(0).expand({static_cast<int64_t>(K), 4, 4});
   } else {
     std::vector<torch::Tensor> b, p;
     for (int64_t i : cfg_.history_indices) {
@@ -181,16 +228,93 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
     hist = torch::cat(b, 0);
     poses = torch::stack(p);
   }
-  const auto warped = warp_bev_history(hist.contiguous(), poses, host_pose, grid_);
-  const auto fused = history_fusion->forward(bev, warped);
+  const auto fused = fuse(bev, hist.contiguous(), poses, host_pose, ages);
   clock.lap(out.network, "temporal_fusion");
-  const auto encoded = img_bev_encoder_neck->forward(img_bev_encoder_backbone->forward(fused));
+  const auto encoded = encode_bev(fused);
   clock.lap(out.network, "bev_encoder");
   out.network.logits = pts_bbox_head->forward(encoded);
   clock.lap(out.network, "decoder");
   out.network.bev = bev[0].flatten(1).t();
   out.network.fused_bev = fused[0].flatten(1).t();
   return out;
+}
+
+std::pair<torch::Tensor, torch::Tensor> SoloFusionNetworkImpl::necks(const std::vector<torch::Tensor>& maps) {
+  namespace F = torch::nn::functional;
+  const auto img = img_neck->forward(maps);
+  if (!cfg_.stereo.enabled) return {img, torch::Tensor()};
+  std::vector<torch::Tensor> detached;
+  for (const auto& m : maps) detached.push_back(m.detach());
+  return {img, F::normalize(stereo_neck->forward(detached), F::NormalizeFuncOptions().dim(1).eps(1e-5))};
+}
+
+torch::Tensor SoloFusionNetworkImpl::stereo_logits(const torch::Tensor& mono_logits, const torch::Tensor& stereo_features,
+                                                   const torch::Tensor& ego2img, const torch::Tensor& prev_features,
+                                                   const torch::Tensor& prev_ego2img, const torch::Tensor& cur2prev,
+                                                   int64_t image_h, int64_t image_w) {
+  TORCH_CHECK(stereo, "SoloFusion: the stereo is off (model.solofusion.stereo.enabled)");
+  return stereo->forward(mono_logits, stereo_depths(), stereo_features, ego2img, prev_features, prev_ego2img, cur2prev,
+                         image_h, image_w);
+}
+
+torch::Tensor SoloFusionNetworkImpl::frame_bev(const torch::Tensor& depth, const torch::Tensor& context,
+                                               const torch::Tensor& ego2img) {
+  const auto bev = img_view_transformer->splat(depth, context, frustum_cells(ego2img, depth.size(2), depth.size(3)));
+  return embed->forward(pre_process_net->forward(bev.unsqueeze(0)).back());
+}
+
+torch::Tensor SoloFusionNetworkImpl::fuse(const torch::Tensor& bev, const torch::Tensor& history_bevs,
+                                          const torch::Tensor& history_poses, const torch::Tensor& ego2global,
+                                          const std::vector<int64_t>& ages) {
+  return history_fusion->forward(bev, warp_bev_history(history_bevs, history_poses, ego2global, grid_), ages);
+}
+
+torch::Tensor SoloFusionNetworkImpl::encode_bev(const torch::Tensor& fused) {
+  const auto stages = img_bev_encoder_backbone->forward(fused);
+  std::vector<torch::Tensor> neck_inputs;
+  for (int64_t id : cfg_.bev_neck_inputs()) neck_inputs.push_back(id < 0 ? fused : stages[static_cast<size_t>(id)]);
+  return img_bev_encoder_neck->forward(neck_inputs);
+}
+
+SoloFusionHistory SoloFusionNetworkImpl::random_history(const torch::Tensor& poses_before, const torch::Tensor& ego2img,
+                                                        int64_t image_h, int64_t image_w) const {
+  const int64_t L = cfg_.history_length, N = ego2img.size(0), C = cfg_.view_transformer.channels;
+  TORCH_CHECK(poses_before.dim() == 3 && poses_before.size(0) == L, "SoloFusion: random_history needs the ", L,
+              " earlier poses, got ", poses_before.sizes());
+  const auto dev = device();
+  const int64_t s = cfg_.stereo.downsample;
+  SoloFusionHistory h;
+  h.scene = "random";
+  for (int64_t i = 0; i < L; ++i) {
+    const auto pose = poses_before[L - 1 - i].to(torch::kCPU, torch::kFloat64).clone();
+    h.bevs.push_back((torch::randn({1, C, grid_.size_y(), grid_.size_x()}) * 0.1).to(dev));
+    h.bev_ego2global.push_back(pose);
+    h.ages.push_back(i);
+    if (cfg_.stereo.enabled && i < cfg_.stereo.prev_step) {
+      namespace F = torch::nn::functional;
+      h.stereo_features.push_back(F::normalize(torch::randn({N, cfg_.stereo.channels, image_h / s, image_w / s}),
+                                               F::NormalizeFuncOptions().dim(1))
+                                      .to(dev));
+      h.stereo_ego2img.push_back(ego2img.to(torch::kCPU, torch::kFloat64).clone());
+      h.stereo_ego2global.push_back(pose);
+    }
+  }
+  return h;
+}
+
+std::vector<int64_t> SoloFusionNetworkImpl::fused_ages(const SoloFusionHistory& history) const {
+  std::vector<int64_t> ages;
+  for (int64_t i : cfg_.history_indices) {
+    // A new scene fuses copies of its first frame at age 0; otherwise an entry is one frame older than it was
+    // when stored (ages count from the newest entry, the previous frame).
+    ages.push_back(history.empty() ? 0 : history.ages.at(static_cast<size_t>(i)) + 1);
+  }
+  return ages;
+}
+
+torch::Tensor SoloFusionNetworkImpl::stereo_depths() const {
+  const auto& b = cfg_.view_transformer.depth_bins;
+  return img_view_transformer->bin_depths() + b[2] / 2.0;  // the bins' centres (the authors' "center them")
 }
 
 SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before, const SoloFusionOutput& frame,
@@ -211,6 +335,9 @@ SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before
   };
   push(h.bevs, before.bevs, bev, L);
   push(h.bev_ego2global, before.bev_ego2global, pose, L);
+  // The new entry is age 0; the others age by a frame (a new scene's copies of this frame are all age 0).
+  h.ages.push_back(0);
+  for (size_t i = 1; i < L; ++i) h.ages.push_back(fresh ? 0 : before.ages.at(i - 1) + 1);
   if (cfg_.stereo.enabled) {
     push(h.stereo_features, before.stereo_features, frame.stereo_features.detach(), P);
     push(h.stereo_ego2img, before.stereo_ego2img, e, P);
@@ -237,12 +364,15 @@ std::vector<std::pair<std::string, int64_t>> SoloFusionNetworkImpl::macs_per_sta
                                    N * N * cfg_.stereo.hypotheses * (image_h / s) * (image_w / s) * cfg_.stereo.channels);
   }
   out.emplace_back("temporal_fusion", history_fusion->macs(Y, X));
-  std::vector<std::pair<int64_t, int64_t>> bev_sizes;
+  std::vector<std::pair<int64_t, int64_t>> stage_sizes, bev_sizes;
   int64_t by = Y, bx = X;
   for (int64_t s : cfg_.bev_encoder_strides) {
     by /= s;
     bx /= s;
-    bev_sizes.emplace_back(by, bx);
+    stage_sizes.emplace_back(by, bx);
+  }
+  for (int64_t id : cfg_.bev_neck_inputs()) {
+    bev_sizes.push_back(id < 0 ? std::make_pair(Y, X) : stage_sizes[static_cast<size_t>(id)]);
   }
   out.emplace_back("bev_encoder", img_bev_encoder_backbone->macs(Y, X) + img_bev_encoder_neck->macs(bev_sizes));
   out.emplace_back("decoder", pts_bbox_head->macs(Y, X));

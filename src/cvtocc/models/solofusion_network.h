@@ -42,22 +42,33 @@ struct SoloFusionConfig {
   StereoConfig stereo;
   std::vector<int64_t> neck_channels{128, 128, 128, 128};  ///< per backbone stage, at 1/16 (4 x 128 = 512)
   std::vector<double> neck_strides{0.25, 0.5, 1.0, 2.0};
-  std::vector<double> stereo_neck_strides{1.0, 2.0, 4.0, 8.0};  ///< each stage to 1/4; channels = stereo.channels / 4
+  std::vector<double> stereo_neck_strides{1.0, 2.0, 4.0, 8.0};  ///< each stage to 1/4
+  /// Per stage, then final_conv to stereo.channels (the authors': 4 x 64); empty (the default, cvtocc's first
+  /// build, kept so that older configs mean what they meant): stereo.channels split evenly, no final_conv.
+  std::vector<int64_t> stereo_neck_channels;
   int64_t pre_process_blocks = 2;
   int64_t history_length = 30;                               ///< BEVs kept
   std::vector<int64_t> history_indices{4, 9, 14, 19, 24, 29};  ///< the ones fused (0 = the previous frame)
-  double time_step = 0.5;                                    ///< the time channel per fused map
+  double time_step = 0.5;  ///< the time channel per frame of a map's age (history_cam_sweep_freq)
   int64_t fused_channels = 160;
   std::vector<int64_t> bev_encoder_blocks{2, 2, 2};
   std::vector<int64_t> bev_encoder_channels{160, 320, 640};
   std::vector<int64_t> bev_encoder_strides{2, 2, 2};
-  std::vector<int64_t> bev_neck_channels{128, 64, 64};  ///< back to the BEV's resolution, summed: the head's width
+  /// The maps the BEV neck takes (backbone_output_ids): −1 the encoder's input (the fused BEV), i its stage i
+  /// (the authors': [−1, 0, 1, 2]); empty (the default, as older configs meant): every stage.
+  std::vector<int64_t> bev_encoder_output_ids;
+  std::vector<int64_t> bev_neck_channels{128, 64, 64};  ///< per map, back to the BEV's resolution; summed: the head's width
+  /// bev_encoder_output_ids, or every stage where it is empty.
+  std::vector<int64_t> bev_neck_inputs() const;
   void visit(ConfigVisitor& v);
 };
 
 /// The streaming state: newest first (entry 0 is the previous frame). Empty: a new scene.
 struct SoloFusionHistory {
   std::vector<torch::Tensor> bevs;              ///< (1, C, Y, X) each, detached
+  /// Each BEV's age in frames counted from the newest entry's frame (0 for the newest; a scene's first frame is
+  /// copied into every entry at age 0, and every entry ages by one frame per step): the authors' sweep time.
+  std::vector<int64_t> ages;
   std::vector<torch::Tensor> bev_ego2global;    ///< (4, 4) float64 on the host
   std::vector<torch::Tensor> stereo_features;   ///< (N, C_s, H/4, W/4) each, detached
   std::vector<torch::Tensor> stereo_ego2img;    ///< (N, 4, 4) float64 on the host
@@ -65,6 +76,8 @@ struct SoloFusionHistory {
   std::string scene;                            ///< the scene the entries belong to
   int64_t frame_index = -1;                     ///< the newest entry's frame in its scene (-1: not known)
   bool empty() const { return bevs.empty(); }
+  /// The bytes the state holds, each storage once (a new scene's copies share one).
+  int64_t bytes() const;
   /// Whether a frame continues this history: the same scene and, where both are known, a later frame (an epoch
   /// that starts in the scene the last one ended in starts afresh; a gap in a scene's frame numbers does not, as
   /// at test time, where only the scene is known).
@@ -96,6 +109,37 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
                             const torch::Tensor& ego2img, const torch::Tensor& ego2global, const std::string& scene,
                             int64_t frame_index = -1) const;
 
+  // The forward's stages, each what forward runs (the stage runner calls them one by one):
+  /// The image neck's map (N, 512, h, w) and the stereo features (N, C_s, H/4, W/4), L2-normal (undefined with the
+  /// stereo off), from the backbone's maps (the stereo neck reads them detached).
+  std::pair<torch::Tensor, torch::Tensor> necks(const std::vector<torch::Tensor>& backbone_maps);
+  /// The stereo term of the depth logits (N, D, h, w) against an earlier frame's features.
+  torch::Tensor stereo_logits(const torch::Tensor& mono_logits, const torch::Tensor& stereo_features,
+                              const torch::Tensor& ego2img, const torch::Tensor& prev_features,
+                              const torch::Tensor& prev_ego2img, const torch::Tensor& cur2prev, int64_t image_h,
+                              int64_t image_w);
+  /// The frame's BEV (1, C, Y, X): the depth distribution (N, D, h, w) splats the context, then pre_process_net
+  /// and embed.
+  torch::Tensor frame_bev(const torch::Tensor& depth, const torch::Tensor& context, const torch::Tensor& ego2img);
+  /// The fused BEV (1, fused, Y, X): the history BEVs (K, C, Y, X) with their poses (K, 4, 4) and ages warped into
+  /// the frame of ego2global and fused with its BEV.
+  torch::Tensor fuse(const torch::Tensor& bev, const torch::Tensor& history_bevs, const torch::Tensor& history_poses,
+                     const torch::Tensor& ego2global, const std::vector<int64_t>& ages);
+  /// The BEV encoder: its backbone, then its neck over the maps of bev_encoder_output_ids -> the head's input.
+  torch::Tensor encode_bev(const torch::Tensor& fused);
+
+  /// A full history as after a drive, its contents random (BEVs randn · 0.1, L2-normal stereo maps), for measuring
+  /// a full history's cost: poses_before (history_length, 4, 4) float64 are the earlier frames' poses, oldest first
+  /// (entry i, the newest first, is at poses_before[L − 1 − i], i frames old); the stereo maps are seen by ego2img.
+  SoloFusionHistory random_history(const torch::Tensor& poses_before, const torch::Tensor& ego2img, int64_t image_h,
+                                   int64_t image_w) const;
+  /// The ages in frames of the maps fused with a frame that follows `history` (history_indices' entries; all 0
+  /// for an empty history: a new scene's copies of its first frame).
+  std::vector<int64_t> fused_ages(const SoloFusionHistory& history) const;
+  /// The depths (D) float64 the stereo places its hypotheses at: the bins' centres (the mono frustum uses their
+  /// starts, as the authors' LSS does).
+  torch::Tensor stereo_depths() const;
+
   std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t num_cameras, int64_t image_h,
                                                               int64_t image_w) const;
   void set_stage_timing(bool on) { stage_timing_ = on; }
@@ -104,6 +148,8 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   void set_fast_paths(bool on) { fast_paths_ = on; }
   const SoloFusionConfig& config() const { return cfg_; }
   c10::Device device() const { return img_view_transformer->featnet->weight.device(); }
+  /// The frustum's BEV cells for ego2img (cached for the last one seen).
+  torch::Tensor frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w);
 
   ResNet img_backbone{nullptr};
   SecondFPN img_neck{nullptr};
@@ -123,7 +169,6 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   bool stage_timing_ = false;
   bool fast_paths_ = true;
   mutable torch::Tensor cells_, cells_ego2img_;  ///< the frustum's cells for the last ego2img seen
-  torch::Tensor frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w);
 };
 TORCH_MODULE(SoloFusionNetwork);
 

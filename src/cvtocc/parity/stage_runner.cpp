@@ -128,19 +128,13 @@ class Inputs {
 // the frame (a scene's first frame).
 void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, const std::string& stage, Inputs& in,
                           const std::string& source, NamedTensors& out) {
-  namespace F = torch::nn::functional;
-  if (stage == "backbone") {
+    if (stage == "backbone") {
     const auto feats = net.img_backbone->forward(in.floats("images", 4));
     for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
   } else if (stage == "neck") {
-    const auto feats = in.levels("feat");
-    out.emplace_back("level0", net.img_neck->forward(feats));
-    if (net.stereo_neck) {
-      std::vector<torch::Tensor> detached;
-      for (const auto& f : feats) detached.push_back(f.detach());
-      out.emplace_back("stereo_features",
-                       F::normalize(net.stereo_neck->forward(detached), F::NormalizeFuncOptions().dim(1).eps(1e-5)));
-    }
+    const auto [level0, stereo_features] = net.necks(in.levels("feat"));
+    out.emplace_back("level0", level0);
+    if (stereo_features.defined()) out.emplace_back("stereo_features", stereo_features);
   } else if (stage == "view_transformer") {
     const auto [h, w] = in.image_size();
     const auto vt = net.img_view_transformer->forward(in.floats("level0", 4), in.f64("ego2img", 3), h, w);
@@ -150,37 +144,41 @@ void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, con
     if (!net.stereo) throw input_error(source, ": the config's stereo is off (model.solofusion.stereo.enabled)");
     const auto [h, w] = in.image_size();
     out.emplace_back("stereo_logits",
-                     net.stereo->forward(in.floats("depth_logits", 4), net.img_view_transformer->bin_depths(),
-                                         in.floats("stereo_features", 4), in.f64("ego2img", 3),
-                                         in.floats("prev_stereo_features", 4), in.f64("prev_ego2img", 3),
-                                         in.f64("cur2prev", 2), h, w));
+                     net.stereo_logits(in.floats("depth_logits", 4), in.floats("stereo_features", 4),
+                                       in.f64("ego2img", 3), in.floats("prev_stereo_features", 4),
+                                       in.f64("prev_ego2img", 3), in.f64("cur2prev", 2), h, w));
   } else if (stage == "bev_fusion") {
     const auto logits = in.floats("depth_logits", 4);
     const auto context = in.floats("context", 4);
     const auto ego2img = in.f64("ego2img", 3);
     const auto pose = in.f64("ego2global", 2);
-    auto bev = net.img_view_transformer->splat(torch::softmax(logits, 1), context,
-                                               net.img_view_transformer->frustum_cells(ego2img, logits.size(2), logits.size(3)))
-                   .unsqueeze(0);
-    bev = net.embed->forward(net.pre_process_net->forward(bev).back());
+    const auto bev = net.frame_bev(torch::softmax(logits, 1), context, ego2img);
     const int64_t K = net.history_fusion->frames() - 1;
     torch::Tensor hist, poses;
+    std::vector<int64_t> ages(static_cast<size_t>(K), 0);  // a scene's first frame: copies of itself, age 0
     if (in.has("bev_history")) {
       hist = in.floats("bev_history", 4);
       poses = in.f64("history_ego2global", 3);
       if (hist.size(0) != K || poses.size(0) != K) {
         throw input_error(source, ": 'bev_history' and 'history_ego2global' must hold the ", K, " fused history BEVs");
       }
+      // Their ages in frames (the authors' sweep times): given, or a full history's (entry s is s + 1 frames old).
+      if (in.has("history_ages")) {
+        const auto a = in.f64("history_ages", 1);
+        if (a.size(0) != K) throw input_error(source, ": 'history_ages' must hold ", K, " ages");
+        for (int64_t k = 0; k < K; ++k) ages[static_cast<size_t>(k)] = std::llround(a[k].item<double>());
+      } else {
+        for (int64_t k = 0; k < K; ++k) ages[static_cast<size_t>(k)] = net.config().history_indices[static_cast<size_t>(k)] + 1;
+      }
     } else {
       hist = bev.detach().expand({K, bev.size(1), bev.size(2), bev.size(3)}).contiguous();
       poses = pose.unsqueeze(0).expand({K, 4, 4});
     }
     out.emplace_back("bev", bev);
-    out.emplace_back("bev_fused", net.history_fusion->forward(bev, warp_bev_history(hist, poses, pose, grid)));
+    out.emplace_back("bev_fused", net.fuse(bev, hist, poses, pose, ages));
   } else if (stage == "head") {
     const auto fused = in.floats("bev_fused", 4);
-    out.emplace_back("logits", net.pts_bbox_head->forward(
-                                   net.img_bev_encoder_neck->forward(net.img_bev_encoder_backbone->forward(fused))));
+    out.emplace_back("logits", net.pts_bbox_head->forward(net.encode_bev(fused)));
   } else if (stage == "model") {
     const auto [h, w] = in.image_size();
     const auto pose = in.has("ego2global") ? in.f64("ego2global", 2) : torch::eye(4, torch::kFloat64);

@@ -30,6 +30,9 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
                            entries[i].detach().to(torch::kCPU).contiguous());
     }
   }
+  if (!ckpt.stream.ages.empty()) {  // each BEV's age in frames (the time channel)
+    tensors.emplace_back("stream/ages", torch::tensor(ckpt.stream.ages, torch::kInt64));
+  }
   for (const auto& [name, t] : ckpt.model) tensors.emplace_back(name, t.detach().contiguous());
   for (const auto& [name, t] : ckpt.optimizer) tensors.emplace_back(name, t.detach().contiguous());
   if (ckpt.torch_rng.defined()) tensors.emplace_back("rng/torch", ckpt.torch_rng.contiguous());
@@ -90,6 +93,12 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       c.torch_rng = t;
     } else if (name == "rng/cuda") {
       c.cuda_rng = t;
+    } else if (name == "stream/ages") {
+      if (t.dim() != 1 || t.scalar_type() != torch::kInt64) {
+        throw input_error(path.string(), ": stream/ages must be a vector of int64, got ", t.sizes(), " ", t.scalar_type());
+      }
+      const auto a = t.contiguous();
+      c.stream.ages.assign(a.data_ptr<int64_t>(), a.data_ptr<int64_t>() + a.numel());
     } else if (name.rfind("stream/", 0) == 0) {
       stream_entries.emplace_back(name, t);
     } else if (name.find('/') == std::string::npos) {
@@ -128,6 +137,11 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
                       st.bev_ego2global.size(), " of their poses, ", st.stereo_features.size(), " stereo maps)");
   }
   if (!st.bevs.empty() && st.scene.empty()) throw input_error(path.string(), ": a stream history without its scene");
+  if (st.ages.size() != st.bevs.size()) {
+    throw input_error(path.string(), ": the stream history has ", st.bevs.size(), " BEVs and ", st.ages.size(),
+                      " ages (a checkpoint written before the ages were kept cannot resume a SOLOFusion run: start it "
+                      "again)");
+  }
   return c;
 }
 

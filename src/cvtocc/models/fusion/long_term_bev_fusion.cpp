@@ -55,15 +55,20 @@ LongTermBevFusionImpl::LongTermBevFusionImpl(int64_t channels, int64_t frames, i
   history_keyframe_cat_conv = register_module("history_keyframe_cat_conv", conv_bn_relu(channels * frames, out));
 }
 
-torch::Tensor LongTermBevFusionImpl::forward(const torch::Tensor& current, const torch::Tensor& warped_history) {
+torch::Tensor LongTermBevFusionImpl::forward(const torch::Tensor& current, const torch::Tensor& warped_history,
+                                             const std::vector<int64_t>& history_ages) {
   TORCH_CHECK(current.dim() == 4 && current.size(0) == 1 && current.size(1) == channels_,
               "LongTermBevFusion: expected the current BEV (1, ", channels_, ", Y, X), got ", current.sizes());
   TORCH_CHECK(warped_history.dim() == 4 && warped_history.size(0) == frames_ - 1 &&
                   warped_history.sizes().slice(1) == current.sizes().slice(1),
               "LongTermBevFusion: expected the history (", frames_ - 1, ", ", channels_, ", ", current.size(2), ", ",
               current.size(3), "), got ", warped_history.sizes());
+  TORCH_CHECK(static_cast<int64_t>(history_ages.size()) == frames_ - 1, "LongTermBevFusion: expected ", frames_ - 1,
+              " history ages, got ", history_ages.size());
   const auto maps = torch::cat({current, warped_history}, 0);  // (frames, C, Y, X)
-  const auto t = (torch::arange(frames_, maps.options()) * time_step_).view({frames_, 1, 1, 1});
+  std::vector<double> times{0.0};  // the current map's
+  for (int64_t a : history_ages) times.push_back(static_cast<double>(a) * time_step_);
+  const auto t = torch::tensor(times, torch::kFloat64).to(maps.options()).view({frames_, 1, 1, 1});
   const auto timed = torch::cat({maps, t.expand({frames_, 1, maps.size(2), maps.size(3)})}, 1);
   const auto reduced = history_keyframe_time_conv->forward(timed);  // (frames, C, Y, X)
   return history_keyframe_cat_conv->forward(reduced.reshape({1, frames_ * channels_, maps.size(2), maps.size(3)}));

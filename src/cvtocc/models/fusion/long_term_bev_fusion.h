@@ -5,10 +5,13 @@
 //            reads history BEV k at P_k⁻¹ P_t p_t (P = ego2global), converted back to a cell index and sampled
 //            bilinearly with align_corners = true (index 0 and X − 1 at −1 and +1; zeros outside).
 //   fusion:  every map (current first, then the history in the order given) gets a time channel of
-//            k · time_step (k = 0 current, 1, 2, ... the history) and goes through history_keyframe_time_conv
+//            age · time_step, the age in frames (0 for the current map; a history map's true age: the authors'
+//            sweep time, so a new scene's copies of its first frame are young) and goes through history_keyframe_time_conv
 //            (1x1 C + 1 -> C, BN, ReLU; one module shared by the maps); the maps are concatenated and
 //            history_keyframe_cat_conv (1x1 frames·C -> out, BN, ReLU) reduces them.
 #pragma once
+
+#include <vector>
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/sequential.h>
@@ -29,8 +32,10 @@ class LongTermBevFusionImpl : public torch::nn::Module {
  public:
   /// frames: the current BEV and frames − 1 history BEVs, each of `channels`; out: the fused width.
   LongTermBevFusionImpl(int64_t channels, int64_t frames, int64_t out, double time_step);
-  /// current (1, C, Y, X) and the warped history (frames − 1, C, Y, X) -> (1, out, Y, X).
-  torch::Tensor forward(const torch::Tensor& current, const torch::Tensor& warped_history);
+  /// current (1, C, Y, X), the warped history (frames − 1, C, Y, X) and each history map's age in frames
+  /// (frames − 1 of them) -> (1, out, Y, X).
+  torch::Tensor forward(const torch::Tensor& current, const torch::Tensor& warped_history,
+                        const std::vector<int64_t>& history_ages);
   int64_t macs(int64_t H, int64_t W) const;
   int64_t frames() const { return frames_; }
 

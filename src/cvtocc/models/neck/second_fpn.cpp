@@ -15,8 +15,8 @@ int64_t integer_factor(double s) { return static_cast<int64_t>(std::lround(s >= 
 }  // namespace
 
 SecondFPNImpl::SecondFPNImpl(const std::vector<int64_t>& in_channels, const std::vector<int64_t>& out_channels,
-                             const std::vector<double>& upsample_strides)
-    : in_(in_channels), out_(out_channels), strides_(upsample_strides) {
+                             const std::vector<double>& upsample_strides, int64_t final_conv_channels)
+    : in_(in_channels), out_(out_channels), final_(final_conv_channels), strides_(upsample_strides) {
   TORCH_CHECK(!in_.empty() && in_.size() == out_.size() && in_.size() == strides_.size(),
               "SecondFPN: expected as many in_channels, out_channels and upsample_strides, got ", in_.size(), ", ",
               out_.size(), ", ", strides_.size());
@@ -36,6 +36,16 @@ SecondFPNImpl::SecondFPNImpl(const std::vector<int64_t>& in_channels, const std:
     block->push_back(torch::nn::ReLU());
     deblocks->push_back(block);
   }
+  if (final_ > 0) {
+    const int64_t cat = std::accumulate(out_.begin(), out_.end(), int64_t{0}), half = cat / 2;
+    TORCH_CHECK(half >= 1, "SecondFPN: a final_conv needs at least 2 concatenated channels, got ", cat);
+    final_conv = register_module(
+        "final_conv",
+        torch::nn::Sequential(
+            torch::nn::Conv2d(torch::nn::Conv2dOptions(cat, half, 3).padding(1).bias(false)),
+            torch::nn::BatchNorm2d(torch::nn::BatchNormOptions(half).eps(1e-3).momentum(0.01)), torch::nn::ReLU(),
+            torch::nn::Conv2d(torch::nn::Conv2dOptions(half, final_, 1).bias(false))));
+  }
 }
 
 torch::Tensor SecondFPNImpl::forward(const std::vector<torch::Tensor>& inputs) {
@@ -43,7 +53,8 @@ torch::Tensor SecondFPNImpl::forward(const std::vector<torch::Tensor>& inputs) {
               inputs.size());
   std::vector<torch::Tensor> ups;
   for (size_t i = 0; i < inputs.size(); ++i) ups.push_back(deblocks[i]->as<torch::nn::SequentialImpl>()->forward(inputs[i]));
-  return ups.size() == 1 ? ups[0] : torch::cat(ups, 1);
+  auto out = ups.size() == 1 ? ups[0] : torch::cat(ups, 1);
+  return final_conv ? final_conv->forward(out) : out;
 }
 
 int64_t SecondFPNImpl::macs(const std::vector<std::pair<int64_t, int64_t>>& sizes) const {
@@ -55,9 +66,18 @@ int64_t SecondFPNImpl::macs(const std::vector<std::pair<int64_t, int64_t>>& size
     const int64_t pixels = strides_[i] >= 1.0 ? h * w : (h / k) * (w / k);
     total += pixels * k * k * in_[i] * out_[i];
   }
+  if (final_ > 0 && !sizes.empty() && !in_.empty()) {  // at the common output resolution
+    const auto [h, w] = sizes[0];
+    const int64_t pixels = strides_[0] >= 1.0 ? h * w * integer_factor(strides_[0]) * integer_factor(strides_[0])
+                                              : (h / integer_factor(strides_[0])) * (w / integer_factor(strides_[0]));
+    const int64_t cat = std::accumulate(out_.begin(), out_.end(), int64_t{0}), half = cat / 2;
+    total += pixels * (9 * cat * half + half * final_);
+  }
   return total;
 }
 
-int64_t SecondFPNImpl::out_channels() const { return std::accumulate(out_.begin(), out_.end(), int64_t{0}); }
+int64_t SecondFPNImpl::out_channels() const {
+  return final_ > 0 ? final_ : std::accumulate(out_.begin(), out_.end(), int64_t{0});
+}
 
 }  // namespace cvtocc

@@ -71,7 +71,9 @@ torch::Tensor interpolate_onto_bins(const torch::Tensor& costs, const torch::Ten
   const auto s0 = sb.gather(1, seg), s1 = sb.gather(1, seg + 1);
   const auto c0 = c.gather(1, seg), c1 = c.gather(1, seg + 1);
   const auto t = ((b - s0) / (s1 - s0).clamp_min(1e-6)).clamp(0.0, 1.0);
-  return c0 + (c1 - c0) * t;
+  // Zero outside [first, last] hypothesis (interp_zeroends), the ends themselves included in the range.
+  const auto inside = (b >= sb.select(1, 0).unsqueeze(1)) & (b <= sb.select(1, k - 1).unsqueeze(1));
+  return torch::where(inside, c0 + (c1 - c0) * t, torch::zeros_like(c0));
 }
 
 ShortTermStereoImpl::ShortTermStereoImpl(const StereoConfig& cfg) : cfg_(cfg) {

@@ -12,7 +12,8 @@
 //      (0 where none is): ops::stereo_correlation, which never writes the sampled features out;
 //   4. similarity_net (Conv3d 1x1x1 groups -> 16 -> groups with BN and ReLU, then groups -> 1) gives one cost per
 //      hypothesis and 1/4 pixel; average-pooled to 1/16; interpolated onto the D bins (piecewise-linear between
-//      the hypotheses sorted by depth, constant beyond the nearest and the farthest).
+//      the hypotheses sorted by depth, zero outside the nearest and the farthest: the authors' interp_zeroends).
+// The hypotheses' depths are the bins' centres (SoloFusionNetwork::stereo_depths), as the authors' stereo has them.
 // The hypotheses are indices (no gradient); the earlier frame's features come from the history (detached).
 #pragma once
 
@@ -45,13 +46,14 @@ StereoSampling stereo_sampling(const torch::Tensor& depths, const torch::Tensor&
                                int64_t image_h, int64_t image_w);
 
 /// Step 4's last part: costs (N, k, h, w) at the bins (N, k, h, w) int64 -> (N, D, h, w), piecewise-linear in the
-/// bin index between the hypotheses sorted by bin, constant beyond them.
+/// bin index between the hypotheses sorted by bin, exact at each, and zero below the first and above the last
+/// (the authors' interp_zeroends).
 torch::Tensor interpolate_onto_bins(const torch::Tensor& costs, const torch::Tensor& bins, int64_t D);
 
 class ShortTermStereoImpl : public torch::nn::Module {
  public:
   explicit ShortTermStereoImpl(const StereoConfig& cfg);
-  /// mono_logits (N, D, h, w); bin_depths (D) float64; cur/prev features (N, C, H, W) at 1/downsample, L2-normal;
+  /// mono_logits (N, D, h, w); bin_depths (D) float64, the depth of each bin's hypothesis; cur/prev features (N, C, H, W) at 1/downsample, L2-normal;
   /// ego2img (N, 4, 4) of both frames (resize included); cur2prev P_{t−5}⁻¹ P_t (4, 4) float64 -> the stereo
   /// logits (N, D, h, w) to add to the mono ones.
   torch::Tensor forward(const torch::Tensor& mono_logits, const torch::Tensor& bin_depths, const torch::Tensor& cur_features,
