@@ -10,6 +10,9 @@ data:
   temporal:
     queue_length: 1
     policy: streaming
+    # The authors' eight streams (one per GPU). One frame per step takes them in turn; train.samples_per_step=8
+    # takes one frame of each at once, the authors' step of 8 GPUs x 1.
+    streams: 8
     sampled_frames: 1
     test_offsets: [0]
 model:

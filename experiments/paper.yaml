@@ -69,6 +69,11 @@ cells:
   cvtocc_oracle: {label: CVT-Occ with an oracle history (the labels), config: ../configs/experiment/cvtocc.yaml,
                   set: [model.fusion.history_source=oracle_labels],
                   attrs: {history: ground-truth labels, line_of_sight: ego origin}}
+  # A control (issue 35), added 2026-12-23 before any run of it: SOLOFusion with the authors' parts but one
+  # stream of scenes, as it trained before, so that the runs tell what the eight streams move.
+  solofusion_one_stream: {label: SOLOFusion with one stream of scenes, config: ../configs/experiment/solofusion.yaml,
+                          set: [data.temporal.streams=1],
+                          attrs: {history: "streamed, 1 stream", line_of_sight: "–"}}
 
 tables:
   table1:
@@ -128,7 +133,7 @@ tables:
     title: "Beyond the paper: parallax against capacity, and the line of sight"
     kind: summary
     columns: [history, line_of_sight]
-    cells: [wotsa, cvtocc_copies, cvtocc, cvtocc_camera_centre, cvtocc_oracle]
+    cells: [wotsa, cvtocc_copies, cvtocc, cvtocc_camera_centre, cvtocc_oracle, solofusion, solofusion_one_stream]
     note: >-
       The zero-parallax control keeps CVT-Occ's parameters, slots and training, but every history slot holds a
       (detached) copy of the current frame's BEV with the current pose, so the cost volume sees no motion. The
@@ -181,3 +186,8 @@ claims:
   # Registered with the oracle cell (issue 33, 2026-12-23), before its runs.
   - {text: "(diagnostic) CVT-Occ with an oracle history beats CVT-Occ", table: beyond,
      terms: [[1, cvtocc_oracle, miou], [-1, cvtocc, miou]]}
+  # Registered with issue 35 (2026-12-23), before the SOLOFusion cell's re-run on the authors' parts and streams:
+  # the paper's Table 1 puts SOLOFusion (24.73) above BEVFormer (24.58); and the control's claim.
+  - {text: SOLOFusion beats BEVFormer, table: table1, terms: [[1, solofusion, miou], [-1, bevformer, miou]]}
+  - {text: "(beyond) SOLOFusion trains better on eight streams than on one", table: beyond,
+     terms: [[1, solofusion, miou], [-1, solofusion_one_stream, miou]]}

@@ -158,11 +158,12 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     struct Mode {
       OccupancyNetwork net{nullptr};
       std::unique_ptr<AdamW> optimizer;
-      SoloFusionHistory stream;  // a streaming network's (SOLOFusion's) history, as the trainer keeps it
+      std::vector<SoloFusionHistory> streams;  // a streaming network's (SOLOFusion's), one per stream, as the trainer's
       Measured m;
     };
     const auto make_mode = [&](bool fast_paths) {
       auto mode = std::make_unique<Mode>();
+      mode->streams.resize(static_cast<size_t>(cfg.data.temporal.streams));
       torch::manual_seed(globals.seed);
       mode->net = OccupancyNetwork(cfg.model, cfg.grid);
       mode->net->reset_parameters();
@@ -222,7 +223,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         const auto s0 = Clock::now();
         const double comm_before = comm.communication_seconds();
         StepSync mode_sync = sync;
-        mode_sync.stream = &mode->stream;
+        mode_sync.streams = &mode->streams;
         // The trainer's own step on a rank: its per-rank dropout stream, rank 0's buffers, training_step.
         StepOutcome step = rank_training_step(*mode->net, *mode->optimizer, loss_cfg,
                                               std::vector<const Sample*>{&*sample}, cfg.train.optimizer.lr,

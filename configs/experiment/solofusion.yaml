@@ -7,6 +7,9 @@ data:
   temporal:
     queue_length: 1
     policy: streaming
+    # Eight streams of scenes, each its own history, as the authors train (one stream per GPU, 8 GPUs), in the
+    # form that keeps the grid's budget: one frame per step, the streams taken in turn (issue 35).
+    streams: 8
     sampled_frames: 1
     test_offsets: [0]
 model:

@@ -51,8 +51,11 @@ TEST(ExperimentConfig, StreamingGoesWithSoloFusionOnly) {
   msg = test::error_message([&] { load_experiment_config(root + "cvtocc.yaml", {"data.temporal.policy=streaming"}); });
   EXPECT_NE(msg.find("data.temporal.policy: streaming goes with"), std::string::npos) << msg;
   msg = test::error_message([&] { load_experiment_config(root + "solofusion.yaml", {"train.samples_per_step=2"}); });
-  EXPECT_NE(msg.find("train.samples_per_step: SOLOFusion streams whole scenes, one frame per step (got 2)"),
-            std::string::npos) << msg;
+  EXPECT_NE(msg.find("train.samples_per_step: 2 must divide data.temporal.streams (1)"), std::string::npos) << msg;
+  // With streams, a step may take one frame of each of several (a divisor of the streams).
+  EXPECT_EQ(load_experiment_config(root + "solofusion.yaml", {"data.temporal.streams=4", "train.samples_per_step=2"})
+                .train.samples_per_step,
+            2);
 }
 
 // A resolved config as runs save it parses back to the same config; text that lacks a key gives its default.

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include "cvtocc/core/config_yaml.h"
+
 namespace cvtocc {
 namespace {
 
@@ -158,6 +160,57 @@ TEST(TemporalSampler, StreamingPlaysWholeScenesInAShuffledSceneOrder) {
   const auto q = training_queue(index, 9, cfg, rng);
   ASSERT_EQ(q.size(), 1u);
   EXPECT_EQ(q[0].index, 9);
+}
+
+// K streams (data.temporal.streams) taken in turn: position p is stream p mod K's next frame; each stream plays
+// whole scenes in order from their first frame, the streams start at different scenes, and where the scenes
+// share one length and divide among the streams every frame of the split comes once. One stream is the plain
+// scene-by-scene order.
+TEST(TemporalSampler, StreamingDealsTheScenesToStreamsTakenInTurn) {
+  const Manifest even = structure(6, 5);
+  const SplitIndex index(even, "train");
+  for (uint64_t seed = 0; seed < 6; ++seed) {
+    for (int64_t K : {2, 3, 4}) {
+      Rng rng(seed);
+      const auto order = streaming_order(index, rng, K);
+      ASSERT_EQ(static_cast<int64_t>(order.size()), index.size());
+      if (6 % K == 0) {
+        EXPECT_EQ(std::set<int64_t>(order.begin(), order.end()).size(), order.size()) << "every frame once, K " << K;
+      }
+      std::set<int64_t> first_scenes;
+      for (int64_t p = 0; p < static_cast<int64_t>(order.size()); ++p) {
+        const int64_t cur = order[static_cast<size_t>(p)];
+        if (p < K) {
+          EXPECT_EQ(index.position(cur), 0) << "a stream starts at a scene's first frame";
+          first_scenes.insert(index.scene_ordinal(cur));
+          continue;
+        }
+        const int64_t prev = order[static_cast<size_t>(p - K)];  // the same stream's previous frame
+        if (index.scene_ordinal(cur) == index.scene_ordinal(prev)) {
+          EXPECT_EQ(cur, prev + 1) << "frames in order within a stream";
+        } else {
+          EXPECT_EQ(index.position(cur), 0) << "the next scene from its first frame";
+          EXPECT_EQ(index.position(prev), 4) << "after the whole of the last";
+        }
+      }
+      EXPECT_EQ(static_cast<int64_t>(first_scenes.size()), K) << "the streams start at different scenes";
+    }
+    // One stream: the plain order, as before the streams.
+    Rng a(seed), b(seed);
+    EXPECT_EQ(streaming_order(index, a, 1), streaming_order(index, b));
+  }
+  // Scenes of other lengths: a stream whose scenes run out goes on with the order's scenes again, so that every
+  // stream has a frame at each of its turns.
+  Manifest uneven = structure(3, 4);
+  uneven.scenes[0].frames.resize(9);
+  for (size_t f = 0; f < 9; ++f) uneven.scenes[0].frames[f].index = static_cast<int64_t>(f);
+  const SplitIndex u(uneven, "train");
+  Rng rng(3);
+  const auto order = streaming_order(u, rng, 2);
+  EXPECT_EQ(static_cast<int64_t>(order.size()), u.size());
+  EXPECT_THROW(load_config<TemporalConfig>("", {"streams=2"}), std::exception);  // streams need streaming
+  EXPECT_EQ(load_config<TemporalConfig>("", {"streams=2", "policy=streaming"}).streams, 2);
+  EXPECT_THROW(load_config<TemporalConfig>("", {"streams=0", "policy=streaming"}), std::exception);
 }
 
 TEST(TemporalSampler, TestHistoryOffsets) {

@@ -429,6 +429,46 @@ class Pipeline(unittest.TestCase):
         with open(os.path.join(infer, "latency.jsonl")) as f:
             self.assertGreaterEqual(len(f.readlines()), 12)
 
+    def test_9_solofusion_trains_streams_in_turn_and_as_a_batch_and_resumes_exactly(self):
+        # Two streams (data.temporal.streams=2), each its own history: one frame a step takes them in turn, each
+        # stream's frames in order from a scene's first; two frames a step take both at once, and a run killed
+        # mid-epoch resumes to the uninterrupted run's losses exactly.
+        K = ["--set", "data.temporal.streams=2"]
+        turns = os.path.join(self.tmp, "solo_streams")
+        run("train", "--config", SOLO, "--data", self.data, "--work-dir", turns, *TRAIN_SET, *K)
+        with open(os.path.join(turns, "train.jsonl")) as f:
+            lines = [json.loads(l) for l in f]
+        self.assertEqual([l["stream"] for l in lines[:6]], [0, 1, 0, 1, 0, 1])
+        self.assertEqual([l["history_frames"] for l in lines[:4]], [0, 0, 6, 6])
+        self.assertNotEqual(lines[0]["scene"], lines[1]["scene"])  # the streams start at different scenes
+        last = {}
+        for l in lines:
+            key = (l["epoch"], l["stream"])
+            if key in last:
+                a = last[key]
+                if l["scene"] == a["scene"]:
+                    self.assertEqual(l["frame"], a["frame"] + 1)
+                else:
+                    self.assertEqual(l["frame"], 0)
+            last[key] = l
+        both = [*K, "--set", "train.samples_per_step=2"]
+        straight = os.path.join(self.tmp, "solo_batch")
+        run("train", "--config", SOLO, "--data", self.data, "--work-dir", straight, *TRAIN_SET, *both)
+        killed = os.path.join(self.tmp, "solo_batch_killed")
+        p = run("train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET, *both,
+                "--abort-after-step", "19", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        run("train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET, *both, "--resume")
+        resumed, want = losses(killed), losses(straight)
+        self.assertEqual(sorted(want), list(range(1, STEPS + 1)))
+        for s in range(1, STEPS + 1):
+            self.assertEqual(resumed[s], want[s], f"step {s}")
+        # A step of 3 frames cannot take distinct streams of 2: refused in one line.
+        p = run("train", "--config", SOLO, "--data", self.data, "--work-dir", os.path.join(self.tmp, "solo_bad"),
+                *TRAIN_SET, *K, "--set", "train.samples_per_step=3", ok=False)
+        self.assertEqual(p.returncode, 1)
+        self.assertIn("must divide data.temporal.streams", p.stderr.strip().splitlines()[-1])
+
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()

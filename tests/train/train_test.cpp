@@ -194,33 +194,35 @@ TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
   c.config_yaml = "grid: {}\n";
   c.cvtocc_version = "0.1.0";
   // 12 BEV entries (more than 10: the files' name order is 0, 1, 10, 11, 2, ...), 2 stereo maps.
+  c.streams.resize(1);
+  auto& st = c.streams[0];
   for (int i = 0; i < 12; ++i) {
-    c.stream.bevs.push_back(torch::randn({1, 3, 4, 5}));
-    c.stream.bev_ego2global.push_back(torch::eye(4, torch::kFloat64) * (i + 1));
-    c.stream.ages.push_back(i == 11 ? 10 : i);
+    st.bevs.push_back(torch::randn({1, 3, 4, 5}));
+    st.bev_ego2global.push_back(torch::eye(4, torch::kFloat64) * (i + 1));
+    st.ages.push_back(i == 11 ? 10 : i);
   }
   for (int i = 0; i < 2; ++i) {
-    c.stream.stereo_features.push_back(torch::randn({5, 4, 2, 3}));
-    c.stream.stereo_ego2img.push_back(torch::randn({5, 4, 4}, torch::kFloat64));
-    c.stream.stereo_ego2global.push_back(torch::randn({4, 4}, torch::kFloat64));
+    st.stereo_features.push_back(torch::randn({5, 4, 2, 3}));
+    st.stereo_ego2img.push_back(torch::randn({5, 4, 4}, torch::kFloat64));
+    st.stereo_ego2global.push_back(torch::randn({4, 4}, torch::kFloat64));
   }
-  c.stream.scene = "scene-7";
-  c.stream.frame_index = 4;
+  st.scene = "scene-7";
+  st.frame_index = 4;
   save_checkpoint(dir / "c.safetensors", c);
   const auto back = load_checkpoint(dir / "c.safetensors");
-  EXPECT_EQ(back.stream.scene, "scene-7");
-  EXPECT_EQ(back.stream.frame_index, 4);
-  ASSERT_EQ(back.stream.bevs.size(), 12u);
+  EXPECT_EQ(back.streams.at(0).scene, "scene-7");
+  EXPECT_EQ(back.streams.at(0).frame_index, 4);
+  ASSERT_EQ(back.streams.at(0).bevs.size(), 12u);
   for (size_t i = 0; i < 12; ++i) {
-    EXPECT_TRUE(torch::equal(back.stream.bevs[i], c.stream.bevs[i])) << i;
-    EXPECT_TRUE(torch::equal(back.stream.bev_ego2global[i], c.stream.bev_ego2global[i])) << i;
+    EXPECT_TRUE(torch::equal(back.streams.at(0).bevs[i], st.bevs[i])) << i;
+    EXPECT_TRUE(torch::equal(back.streams.at(0).bev_ego2global[i], st.bev_ego2global[i])) << i;
   }
-  EXPECT_EQ(back.stream.ages, c.stream.ages);
-  ASSERT_EQ(back.stream.stereo_features.size(), 2u);
-  EXPECT_TRUE(torch::equal(back.stream.stereo_ego2img[1], c.stream.stereo_ego2img[1]));
+  EXPECT_EQ(back.streams.at(0).ages, st.ages);
+  ASSERT_EQ(back.streams.at(0).stereo_features.size(), 2u);
+  EXPECT_TRUE(torch::equal(back.streams.at(0).stereo_ego2img[1], st.stereo_ego2img[1]));
   // A history without its ages (written before they were kept) is refused with the reason, not resumed wrongly.
   Checkpoint ageless = c;
-  ageless.stream.ages.clear();
+  ageless.streams[0].ages.clear();
   save_checkpoint(dir / "a.safetensors", ageless);
   EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "a.safetensors"); }).find("12 BEVs and 0 ages"),
             std::string::npos);
@@ -235,6 +237,21 @@ TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
                     {"config", ""}, {"cvtocc_version", "0"}});
   EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "h.safetensors"); }).find("stream entry stream/bevs/0 is missing"),
             std::string::npos);
+  // Three streams (data.temporal.streams), one not begun yet, under streams/<k>/…, each with its scene and frame.
+  Checkpoint three = c;
+  three.streams.resize(3);
+  three.streams[2] = st;
+  three.streams[2].scene = "scene-9";
+  three.streams[2].ages.back() = 11;
+  save_checkpoint(dir / "t.safetensors", three);
+  const auto t = load_checkpoint(dir / "t.safetensors");
+  ASSERT_EQ(t.streams.size(), 3u);
+  EXPECT_EQ(t.streams[0].scene, "scene-7");
+  EXPECT_TRUE(t.streams[1].empty());
+  EXPECT_EQ(t.streams[2].scene, "scene-9");
+  EXPECT_EQ(t.streams[2].ages.back(), 11);
+  EXPECT_TRUE(torch::equal(t.streams[2].bevs[11], st.bevs[11]));
+  EXPECT_TRUE(torch::equal(t.streams[2].stereo_ego2global[1], st.stereo_ego2global[1]));
 }
 
 TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
@@ -260,7 +277,7 @@ TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {
   EXPECT_TRUE(torch::equal(back.model[0].second, c.model[0].second));
   EXPECT_EQ(back.optimizer.size(), 3u);
   EXPECT_TRUE(torch::equal(back.torch_rng, c.torch_rng));
-  EXPECT_TRUE(back.stream.empty());
+  EXPECT_TRUE(back.streams.empty());
   // The model part is also a weights file.
   const auto weights = load_model_weights(dir / "c.safetensors");
   EXPECT_EQ(weights.size(), 2u);

@@ -26,9 +26,12 @@ void validate_sections(const ExperimentConfig& cfg) {
   if (solofusion != (cfg.data.temporal.policy == QueuePolicy::Streaming)) {
     throw input_error("data.temporal.policy: streaming goes with model.fusion.kind solofusion, and only with it");
   }
-  if (solofusion && cfg.train.samples_per_step != 1) {
-    throw input_error("train.samples_per_step: SOLOFusion streams whole scenes, one frame per step (got ",
-                      cfg.train.samples_per_step, ")");
+  // A step takes the next samples_per_step positions of the streaming order, one frame of each of as many
+  // streams: they must divide data.temporal.streams so that every step's frames are of distinct streams.
+  if (solofusion && cfg.data.temporal.streams % cfg.train.samples_per_step != 0) {
+    throw input_error("train.samples_per_step: ", cfg.train.samples_per_step,
+                      " must divide data.temporal.streams (", cfg.data.temporal.streams,
+                      "): a step takes one frame of each of that many streams");
   }
 }
 }  // namespace

@@ -107,7 +107,7 @@ std::vector<int64_t> SampleLoader::epoch_order(int64_t epoch) const {
   for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int64_t>(i);
   if (mode_ == SampleMode::Train) {
     Rng rng = Rng::derive(seed_ + static_cast<uint64_t>(epoch), 0x0e90c4);
-    if (cfg_.temporal.policy == QueuePolicy::Streaming) return streaming_order(index_, rng);
+    if (cfg_.temporal.policy == QueuePolicy::Streaming) return streaming_order(index_, rng, cfg_.temporal.streams);
     rng.shuffle(order);
   }
   return order;

@@ -55,6 +55,9 @@ struct Sample {
   torch::Tensor queue_semantics;
   std::vector<int64_t> test_history;  ///< Test mode: global indices of the history frames to use (spec §2.3)
   bool scene_start = false;  ///< Test mode: the first frame of its scene (reset the BEV history)
+  /// Train mode, streaming: the stream this frame belongs to (its epoch position mod data.temporal.streams;
+  /// set by the trainer's sample fetch, rank_epoch_samples).
+  int64_t stream = 0;
   int64_t T() const { return images.size(0); }
 };
 

@@ -37,6 +37,11 @@ void TemporalConfig::visit(ConfigVisitor& v) {
     has_zero |= o == 0;
   }
   v.check(has_zero, "test_offsets", "must include 0 (the current frame)");
+  field(v, "streams", streams,
+        "policy streaming: independent streams of scenes, each its own history, taken in turn (one frame each per "
+        "step with train.samples_per_step x ranks = streams; the authors: one per GPU, 8)");
+  v.check(streams >= 1 && streams <= 4096, "streams", "must be in [1, 4096]");
+  v.check(streams == 1 || policy == QueuePolicy::Streaming, "streams", "needs policy streaming");
 }
 
 SplitIndex::SplitIndex(const Manifest& manifest, const std::string& split) {
@@ -86,17 +91,28 @@ std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, c
   return out;
 }
 
-std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng) {
+std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng, int64_t streams) {
+  CVTOCC_INTERNAL_CHECK(streams >= 1, "streaming_order: ", streams, " streams");
   std::vector<int64_t> scenes(static_cast<size_t>(index.num_scenes()));
   for (size_t s = 0; s < scenes.size(); ++s) scenes[s] = static_cast<int64_t>(s);
   rng.shuffle(scenes);
-  std::vector<int64_t> order;
-  order.reserve(static_cast<size_t>(index.size()));
-  for (int64_t s : scenes) {
-    const int64_t first = index.scene_start(s);
-    const int64_t n = static_cast<int64_t>(index.scenes()[static_cast<size_t>(s)]->frames.size());
-    for (int64_t f = 0; f < n; ++f) order.push_back(first + f);
+  const auto S = static_cast<int64_t>(scenes.size());
+  const int64_t total = index.size(), K = streams;
+  // Stream j's frames, as many as its turns need: ceil((total − j) / K).
+  std::vector<std::vector<int64_t>> frames(static_cast<size_t>(K));
+  for (int64_t j = 0; j < K && S > 0; ++j) {
+    const int64_t turns = (total - j + K - 1) / K;
+    auto& mine = frames[static_cast<size_t>(j)];
+    for (int64_t m = 0; static_cast<int64_t>(mine.size()) < turns; ++m) {
+      const int64_t s = scenes[static_cast<size_t>((j + m * K) % S)];
+      const int64_t first = index.scene_start(s);
+      const int64_t n = static_cast<int64_t>(index.scenes()[static_cast<size_t>(s)]->frames.size());
+      for (int64_t f = 0; f < n && static_cast<int64_t>(mine.size()) < turns; ++f) mine.push_back(first + f);
+    }
   }
+  std::vector<int64_t> order;
+  order.reserve(static_cast<size_t>(total));
+  for (int64_t p = 0; p < total; ++p) order.push_back(frames[static_cast<size_t>(p % K)][static_cast<size_t>(p / K)]);
   return order;
 }
 

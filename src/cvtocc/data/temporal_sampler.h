@@ -28,6 +28,9 @@ struct TemporalConfig {
   int64_t sampled_frames = 7;
   std::vector<int64_t> test_offsets{0};
   bool zero_bev_when_empty = true;
+  /// Streaming: independent streams of scenes, each with its own history, taken in turn (streaming_order); the
+  /// authors train one per GPU, 8 at once. 1: one stream through every scene.
+  int64_t streams = 1;
 
   void visit(ConfigVisitor& v);
   /// The number of frames a training sample holds.
@@ -70,9 +73,13 @@ struct QueueElement {
 /// first, sort, append idx, apply the policy, clamp at 0, then mark scene changes. Oldest first, current last.
 std::vector<QueueElement> training_queue(const SplitIndex& index, int64_t idx, const TemporalConfig& cfg, Rng& rng);
 
-/// The streaming sampler's epoch (SOLOFusion, spec §3.12): the scenes in an order shuffled by `rng`, each
-/// scene's frames in order; global frame indices.
-std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng);
+/// The streaming sampler's epoch (SOLOFusion, spec §3.12): the scenes in an order shuffled by `rng` and dealt to
+/// `streams` streams (stream j plays the scenes j, j + K, j + 2K, ... of the order, each scene's frames in order,
+/// and when its scenes run out, the order's scenes again from j + mK mod S, so that no stream runs dry), taken in
+/// turn: position p of the epoch is frame p / K of stream p mod K. The epoch is as long as the split; where the
+/// scenes share one length and K divides their number, it holds every frame once. One stream: the scenes one
+/// after another. Global frame indices.
+std::vector<int64_t> streaming_order(const SplitIndex& index, Rng& rng, int64_t streams = 1);
 
 /// Test time (spec §2.3): the global indices of the history frames t − s for the offsets s > 0 that stay inside
 /// the current scene (s ≤ position), oldest first.

@@ -23,15 +23,19 @@ const std::vector<std::pair<const char*, HistoryList>>& stream_lists() {
 
 void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) {
   NamedTensors tensors;
-  for (const auto& [list, member] : stream_lists()) {
-    const auto& entries = ckpt.stream.*member;
-    for (size_t i = 0; i < entries.size(); ++i) {
-      tensors.emplace_back("stream/" + std::string(list) + "/" + std::to_string(i),
-                           entries[i].detach().to(torch::kCPU).contiguous());
+  nlohmann::json stream_progress = nlohmann::json::array();
+  for (size_t k = 0; k < ckpt.streams.size(); ++k) {
+    const auto& h = ckpt.streams[k];
+    const std::string prefix = "streams/" + std::to_string(k) + "/";
+    for (const auto& [list, member] : stream_lists()) {
+      const auto& entries = h.*member;
+      for (size_t i = 0; i < entries.size(); ++i) {
+        tensors.emplace_back(prefix + list + "/" + std::to_string(i), entries[i].detach().to(torch::kCPU).contiguous());
+      }
     }
-  }
-  if (!ckpt.stream.ages.empty()) {  // each BEV's age in frames (the time channel)
-    tensors.emplace_back("stream/ages", torch::tensor(ckpt.stream.ages, torch::kInt64));
+    // Each BEV's age in frames (the time channel).
+    if (!h.ages.empty()) tensors.emplace_back(prefix + "ages", torch::tensor(h.ages, torch::kInt64));
+    stream_progress.push_back({{"scene", h.scene}, {"frame", h.frame_index}});
   }
   for (const auto& [name, t] : ckpt.model) tensors.emplace_back(name, t.detach().contiguous());
   for (const auto& [name, t] : ckpt.optimizer) tensors.emplace_back(name, t.detach().contiguous());
@@ -43,8 +47,7 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
                                    {"nonfinite_steps", ckpt.progress.nonfinite_steps},
                                    {"seed", ckpt.progress.seed},
                                    {"batch", ckpt.progress.batch},
-                                   {"stream_scene", ckpt.stream.scene},
-                                   {"stream_frame", ckpt.stream.frame_index}};
+                                   {"streams", stream_progress}};
   save_safetensors(path, tensors,
                    {{"format", kCheckpointFormat},
                     {"version", std::to_string(kCheckpointVersion)},
@@ -79,8 +82,19 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
     c.progress.nonfinite_steps = p.at("nonfinite_steps").get<int64_t>();
     c.progress.seed = p.at("seed").get<uint64_t>();
     c.progress.batch = p.value("batch", int64_t{1});  // checkpoints before data parallelism: one sample a step
-    c.stream.scene = p.value("stream_scene", std::string());
-    c.stream.frame_index = p.value("stream_frame", int64_t{-1});
+    if (p.contains("streams")) {
+      for (const auto& st : p.at("streams")) {
+        SoloFusionHistory h;
+        h.scene = st.at("scene").get<std::string>();
+        h.frame_index = st.at("frame").get<int64_t>();
+        c.streams.push_back(std::move(h));
+      }
+    } else if (p.contains("stream_scene")) {  // one stream, as checkpoints before the streams wrote it
+      SoloFusionHistory h;
+      h.scene = p.value("stream_scene", std::string());
+      h.frame_index = p.value("stream_frame", int64_t{-1});
+      c.streams.push_back(std::move(h));
+    }
   } catch (const nlohmann::json::exception& e) {
     throw input_error(path.string(), ": malformed checkpoint progress: ", e.what());
   }
@@ -93,13 +107,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       c.torch_rng = t;
     } else if (name == "rng/cuda") {
       c.cuda_rng = t;
-    } else if (name == "stream/ages") {
-      if (t.dim() != 1 || t.scalar_type() != torch::kInt64) {
-        throw input_error(path.string(), ": stream/ages must be a vector of int64, got ", t.sizes(), " ", t.scalar_type());
-      }
-      const auto a = t.contiguous();
-      c.stream.ages.assign(a.data_ptr<int64_t>(), a.data_ptr<int64_t>() + a.numel());
-    } else if (name.rfind("stream/", 0) == 0) {
+    } else if (name.rfind("streams/", 0) == 0 || name.rfind("stream/", 0) == 0) {
       stream_entries.emplace_back(name, t);
     } else if (name.find('/') == std::string::npos) {
       c.model.emplace_back(name, t);
@@ -107,40 +115,62 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       throw input_error(path.string(), ": unexpected tensor '", name, "' in a checkpoint");
     }
   }
-  // stream/<list>/<i>: each list complete from 0 (the safetensors order is by name, so index them).
-  for (const auto& [list, member] : stream_lists()) {
-    const std::string prefix = "stream/" + std::string(list) + "/";
-    std::vector<torch::Tensor> entries;
+  // streams/<k>/<list>/<i> and streams/<k>/ages (older checkpoints: stream/<list>/<i>, stream/ages for stream 0),
+  // each list complete from 0 (the safetensors order is by name, so index them).
+  for (size_t k = 0; k < c.streams.size(); ++k) {
+    SoloFusionHistory& h = c.streams[k];
+    const std::string base = "streams/" + std::to_string(k) + "/", legacy = "stream/";
+    for (const auto& [list, member] : stream_lists()) {
+      std::vector<torch::Tensor> entries;
+      std::string prefix = base + list + "/";
+      for (const auto& [name, t] : stream_entries) {
+        const bool mine = name.rfind(prefix, 0) == 0 || (k == 0 && name.rfind(legacy + list + "/", 0) == 0);
+        if (!mine) continue;
+        const std::string rest = name.substr(name.rfind('/') + 1);
+        size_t used = 0;
+        int64_t i = -1;
+        try {
+          i = std::stoll(rest, &used);
+        } catch (const std::exception&) {
+        }
+        if (i < 0 || used != rest.size()) throw input_error(path.string(), ": malformed stream entry '", name, "'");
+        if (entries.size() <= static_cast<size_t>(i)) entries.resize(static_cast<size_t>(i) + 1);
+        entries[static_cast<size_t>(i)] = t;
+        if (name.rfind(legacy, 0) == 0) prefix = legacy + list + "/";  // the name the message gives
+      }
+      for (size_t i = 0; i < entries.size(); ++i) {
+        if (!entries[i].defined()) throw input_error(path.string(), ": stream entry ", prefix, i, " is missing");
+      }
+      h.*member = std::move(entries);
+    }
     for (const auto& [name, t] : stream_entries) {
-      if (name.rfind(prefix, 0) != 0) continue;
-      size_t used = 0;
-      int64_t i = -1;
-      try {
-        i = std::stoll(name.substr(prefix.size()), &used);
-      } catch (const std::exception&) {
+      if (name != base + "ages" && !(k == 0 && name == legacy + "ages")) continue;
+      if (t.dim() != 1 || t.scalar_type() != torch::kInt64) {
+        throw input_error(path.string(), ": ", name, " must be a vector of int64, got ", t.sizes(), " ", t.scalar_type());
       }
-      if (i < 0 || used != name.size() - prefix.size()) {
-        throw input_error(path.string(), ": malformed stream entry '", name, "'");
-      }
-      if (entries.size() <= static_cast<size_t>(i)) entries.resize(static_cast<size_t>(i) + 1);
-      entries[static_cast<size_t>(i)] = t;
+      const auto a = t.contiguous();
+      h.ages.assign(a.data_ptr<int64_t>(), a.data_ptr<int64_t>() + a.numel());
     }
-    for (size_t i = 0; i < entries.size(); ++i) {
-      if (!entries[i].defined()) throw input_error(path.string(), ": stream entry ", prefix, i, " is missing");
+    if (h.bev_ego2global.size() != h.bevs.size() || h.stereo_ego2img.size() != h.stereo_features.size() ||
+        h.stereo_ego2global.size() != h.stereo_features.size()) {
+      throw input_error(path.string(), ": stream ", k, "'s history lists differ in length (", h.bevs.size(), " BEVs, ",
+                        h.bev_ego2global.size(), " of their poses, ", h.stereo_features.size(), " stereo maps)");
     }
-    c.stream.*member = std::move(entries);
+    if (!h.bevs.empty() && h.scene.empty()) throw input_error(path.string(), ": a stream history without its scene");
+    if (h.ages.size() != h.bevs.size()) {
+      throw input_error(path.string(), ": the stream history has ", h.bevs.size(), " BEVs and ", h.ages.size(),
+                        " ages (a checkpoint written before the ages were kept cannot resume a SOLOFusion run: start "
+                        "it again)");
+    }
   }
-  const auto& st = c.stream;
-  if (st.bev_ego2global.size() != st.bevs.size() || st.stereo_ego2img.size() != st.stereo_features.size() ||
-      st.stereo_ego2global.size() != st.stereo_features.size()) {
-    throw input_error(path.string(), ": the stream history's lists differ in length (", st.bevs.size(), " BEVs, ",
-                      st.bev_ego2global.size(), " of their poses, ", st.stereo_features.size(), " stereo maps)");
-  }
-  if (!st.bevs.empty() && st.scene.empty()) throw input_error(path.string(), ": a stream history without its scene");
-  if (st.ages.size() != st.bevs.size()) {
-    throw input_error(path.string(), ": the stream history has ", st.bevs.size(), " BEVs and ", st.ages.size(),
-                      " ages (a checkpoint written before the ages were kept cannot resume a SOLOFusion run: start it "
-                      "again)");
+  // A stream entry the progress does not name (a stream it does not list) is not silently dropped.
+  for (const auto& [name, t] : stream_entries) {
+    const bool legacy = name.rfind("stream/", 0) == 0;
+    const auto k = legacy ? 0 : std::strtoll(name.c_str() + 8, nullptr, 10);
+    if (k < 0 || static_cast<size_t>(k) >= c.streams.size()) {
+      throw input_error(path.string(), ": stream entry '", name, "' belongs to no stream of the progress (",
+                        c.streams.size(), " streams)");
+    }
   }
   return c;
 }

@@ -35,9 +35,10 @@ struct Checkpoint {
   torch::Tensor torch_rng;  ///< uint8 state of the default CPU generator
   torch::Tensor cuda_rng;   ///< uint8 state of the training device's default CUDA generator (rng/cuda); undefined on CPU
   TrainingProgress progress;
-  /// A streaming network's history (SOLOFusion) at the step, under stream/…, so that a resumed run continues the
-  /// scene it stopped in exactly; empty for the others.
-  SoloFusionHistory stream;
+  /// A streaming network's histories (SOLOFusion), one per stream (data.temporal.streams), at the step, under
+  /// streams/<k>/… (the scene and frame of each in the progress), so that a resumed run continues each stream's
+  /// scene exactly; empty for the others. Older checkpoints' stream/… are read as stream 0.
+  std::vector<SoloFusionHistory> streams;
   std::string config_yaml;
   std::string cvtocc_version;
 };

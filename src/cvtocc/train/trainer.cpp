@@ -168,7 +168,8 @@ StepBudget step_budget(const TrainConfig& train, int64_t split_size, int64_t bat
 
 // Weights, optimizer state, RNG and progress of a resumed run; frees the checkpoint's copy of the weights.
 void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetworkImpl& net, AdamW& optimizer,
-                             TrainingProgress& progress, SoloFusionHistory& stream, const std::string& config_yaml,
+                             TrainingProgress& progress, std::vector<SoloFusionHistory>& streams,
+                             const std::string& config_yaml,
                              const fs::path& latest) {
   auto& ckpt = *resumed;
   if (ckpt.config_yaml != config_yaml) {
@@ -176,10 +177,14 @@ void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetwor
   }
   load_state_dict_strict(net, ckpt.model, latest.string());
   optimizer.load_state(ckpt.optimizer, latest.string());
-  stream = std::move(ckpt.stream);
-  if (!stream.empty()) {
-    for (auto& t : stream.bevs) t = t.to(net.device());
-    for (auto& t : stream.stereo_features) t = t.to(net.device());
+  if (!ckpt.streams.empty() && ckpt.streams.size() != streams.size()) {
+    throw input_error(latest.string(), ": written with ", ckpt.streams.size(), " streams, and this run has ",
+                      streams.size(), " (data.temporal.streams)");
+  }
+  for (size_t k = 0; k < ckpt.streams.size(); ++k) {
+    streams[k] = std::move(ckpt.streams[k]);
+    for (auto& t : streams[k].bevs) t = t.to(net.device());
+    for (auto& t : streams[k].stereo_features) t = t.to(net.device());
   }
   if (ckpt.torch_rng.defined()) set_torch_rng_state(ckpt.torch_rng);
   const auto device = net.device();
@@ -218,9 +223,10 @@ void prepare_work_folder(const TrainOptions& opts, const RunStart& start,
 class CheckpointWriter {
  public:
   CheckpointWriter(OccupancyNetworkImpl& net, AdamW& optimizer, const TrainingProgress& progress,
-                   const SoloFusionHistory& stream, const std::string& config_yaml, const fs::path& work_dir,
+                   const std::vector<SoloFusionHistory>& streams, const std::string& config_yaml,
+                   const fs::path& work_dir,
                    int64_t interval)
-      : net_(net), optimizer_(optimizer), progress_(progress), stream_(stream), config_yaml_(config_yaml),
+      : net_(net), optimizer_(optimizer), progress_(progress), streams_(streams), config_yaml_(config_yaml),
         work_dir_(work_dir), latest_(latest_checkpoint_path(work_dir)), interval_(interval) {}
 
   const fs::path& latest() const { return latest_; }
@@ -232,7 +238,7 @@ class CheckpointWriter {
     c.torch_rng = torch_rng_state();
     c.cuda_rng = cuda_rng_state(net_.device());
     c.progress = progress_;
-    c.stream = stream_;
+    c.streams = streams_;
     c.config_yaml = config_yaml_;
     c.cvtocc_version = build_info().version;
     save_checkpoint(latest_, c);
@@ -261,7 +267,7 @@ class CheckpointWriter {
   OccupancyNetworkImpl& net_;
   AdamW& optimizer_;
   const TrainingProgress& progress_;
-  const SoloFusionHistory& stream_;
+  const std::vector<SoloFusionHistory>& streams_;
   const std::string& config_yaml_;
   fs::path work_dir_, latest_;
   int64_t interval_;
@@ -280,6 +286,7 @@ nlohmann::json step_log_line(const TrainingProgress& progress, int64_t pos, doub
                          {"history_frames", step.history_frames},
                          {"scene", sample.scenes.back()},
                          {"frame", sample.frame_indices.back()},
+                         {"stream", sample.stream},
                          {"device", device_name(step.device)},
                          {"step_seconds", step_seconds},
                          {"split_seconds",
@@ -324,10 +331,13 @@ class TrainingRun {
     }
     loss_cfg_ = cfg.loss;
     class_weights_ = fit_class_weights(cfg, *manifest_, loss_cfg_);
-    // (streaming goes with SOLOFusion, one sample per step: the config's own rules, checked where it is loaded)
+    // (streaming goes with SOLOFusion, its steps with its streams: the config's own rules, checked where it is
+    // loaded). Across ranks each rank keeps its own streams' histories: every step's positions must then be the K
+    // streams, one each, so that a rank takes the same streams every step.
     if (streaming() && comm_.size() != 1) {
       throw usage_error("train: SOLOFusion streams whole scenes in one process (", comm_.size(), " ranks)");
     }
+    if (streaming()) streams_.resize(static_cast<size_t>(cfg.data.temporal.streams));
     budget_ = step_budget(cfg.train, loader_->size(), per_rank() * comm_.size());
     config_yaml_ = experiment_config_yaml(cfg);
 
@@ -339,10 +349,10 @@ class TrainingRun {
     schedule_.emplace(cfg.train.schedule, cfg.train.optimizer.lr, cfg.train.epochs, budget_.iters_per_epoch);
     progress_.seed = start_.seed;
     progress_.batch = budget_.batch;
-    checkpoints_.emplace(*net_, *optimizer_, progress_, stream_, config_yaml_, opts.work_dir,
+    checkpoints_.emplace(*net_, *optimizer_, progress_, streams_, config_yaml_, opts.work_dir,
                          cfg.train.checkpoint_interval);
     if (start_.resumed) {
-      restore_from_checkpoint(start_.resumed, *net_, *optimizer_, progress_, stream_, config_yaml_,
+      restore_from_checkpoint(start_.resumed, *net_, *optimizer_, progress_, streams_, config_yaml_,
                               checkpoints_->latest());
     }
     if (progress_.batch != budget_.batch) {
@@ -383,7 +393,7 @@ class TrainingRun {
     sync_.comm = &comm_;
     sync_.gradients = comm_.size() > 1 ? &*gradients_ : nullptr;
     sync_.global_samples = budget_.batch;
-    sync_.stream = streaming() ? &stream_ : nullptr;
+    sync_.streams = streaming() ? &streams_ : nullptr;
 
     run_start_ = std::chrono::steady_clock::now();
     bar_.emplace("train", budget_.total_steps - progress_.step, "step", opts_.progress_bar ? nullptr : stderr);
@@ -510,7 +520,7 @@ class TrainingRun {
   std::optional<AdamW> optimizer_;
   std::optional<LrSchedule> schedule_;
   TrainingProgress progress_;
-  SoloFusionHistory stream_;  // a streaming network's history (SOLOFusion), checkpointed with the rest
+  std::vector<SoloFusionHistory> streams_;  // a streaming network's histories (SOLOFusion), checkpointed with the rest
   std::optional<CheckpointWriter> checkpoints_;
   std::ofstream log_;
   std::optional<GradientAllReduce> gradients_;

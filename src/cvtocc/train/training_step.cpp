@@ -49,9 +49,10 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
     NetworkOutput result;
     if (net.streams()) {
       // One frame, the history the network's own state (spec §3.12): the frames before it in its scene.
-      CVTOCC_INTERNAL_CHECK(sync.stream && samples.size() == 1 && T == 1,
-                            "training_step: a streaming network trains one frame per step with its history");
-      SoloFusionHistory& stream = *sync.stream;
+      CVTOCC_INTERNAL_CHECK(sync.streams && T == 1 && sample.stream >= 0 &&
+                                sample.stream < static_cast<int64_t>(sync.streams->size()),
+                            "training_step: a streaming network trains frames of its streams with their histories");
+      SoloFusionHistory& stream = (*sync.streams)[static_cast<size_t>(sample.stream)];
       if (!stream.continued_by(sample.scenes[0], sample.frame_indices[0])) stream.clear();
       if (i == 0) {
         out.history_frames =
@@ -123,10 +124,15 @@ std::unique_ptr<OrderedPrefetcher<Sample>> rank_epoch_samples(const SampleLoader
                                                              int rank, int ranks) {
   const auto order = std::make_shared<std::vector<int64_t>>(loader.epoch_order(epoch));
   const std::vector<int64_t> mine = rank_epoch_positions(first_step, steps, per_rank, rank, ranks);
+  const int64_t streams =
+      loader.config().temporal.policy == QueuePolicy::Streaming ? loader.config().temporal.streams : 1;
   return std::make_unique<OrderedPrefetcher<Sample>>(
       static_cast<int64_t>(mine.size()),
-      [&loader, order, mine, epoch](int64_t i) {
-        return loader.load((*order)[static_cast<size_t>(mine[static_cast<size_t>(i)])], static_cast<uint64_t>(epoch));
+      [&loader, order, mine, epoch, streams](int64_t i) {
+        const int64_t pos = mine[static_cast<size_t>(i)];
+        auto s = loader.load((*order)[static_cast<size_t>(pos)], static_cast<uint64_t>(epoch));
+        s.stream = pos % streams;  // streaming_order takes the streams in turn
+        return s;
       },
       static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
 }

@@ -57,10 +57,11 @@ struct StepSync {
   Communicator* comm = nullptr;
   GradientAllReduce* gradients = nullptr;
   int64_t global_samples = 1;
-  /// A streaming network (OccupancyNetworkImpl::streams(), SOLOFusion): its history, which the step reads (when
-  /// the sample continues it: the same scene, the next frame; otherwise the scene starts afresh) and advances. Required for
-  /// such a network, which trains one frame per step; ignored otherwise.
-  SoloFusionHistory* stream = nullptr;
+  /// A streaming network (OccupancyNetworkImpl::streams(), SOLOFusion): the histories of its streams
+  /// (data.temporal.streams), one per stream; a sample reads the one of its stream (Sample::stream; when the sample
+  /// continues it: the same scene, the next frame; otherwise the scene starts afresh) and advances it. Required for
+  /// such a network; ignored otherwise.
+  std::vector<SoloFusionHistory>* streams = nullptr;
 };
 
 /// Runs one step on this rank's `samples` at learning rate `lr`, leaving the network in train mode. Each
