@@ -25,6 +25,7 @@ import unittest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIG = os.path.join(ROOT, "configs", "tiny", "cvtocc.yaml")
+SOLO = os.path.join(ROOT, "configs", "tiny", "solofusion.yaml")
 BIN = None
 STEPS = 8
 # 2 samples a step, epochs of 8 positions (4 steps), a checkpoint every 2 steps.
@@ -119,6 +120,42 @@ class DataParallel(unittest.TestCase):
         run("--threads", "1", "train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET,
             "--nproc", "2", "--resume")
         self.assert_same_curve(losses(work), losses(self.two), tol=0)
+
+    def test_7_solofusion_streams_across_two_ranks_as_in_one_process_and_resume(self):
+        # Two streams of scenes, one a rank: every rank holds both streams' histories (each step shares the
+        # frames the other rank computed), so the curve is one process's taking both streams a step, and a run
+        # killed after step 5 (last checkpoint: step 4) resumes to the uninterrupted curve exactly.
+        K = ["--set", "data.temporal.streams=2"]
+        one = os.path.join(self.tmp, "solo_one")
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", one, *TRAIN_SET, *K,
+            "--set", "train.samples_per_step=2")
+        two = os.path.join(self.tmp, "solo_two")
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", two, *TRAIN_SET, *K,
+            "--nproc", "2")
+        self.assertEqual(sorted(losses(two)), list(range(1, STEPS + 1)))
+        self.assert_same_curve(losses(two), losses(one))
+        self.assertEqual([l["history_frames"] for l in log_of(two)][:2], [0, 6])
+        killed = os.path.join(self.tmp, "solo_killed")
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET, *K,
+            "--nproc", "2", "--abort-after-step", "5", ok=False)
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", killed, *TRAIN_SET, *K,
+            "--nproc", "2", "--resume")
+        self.assert_same_curve(losses(killed), losses(two), tol=0)
+        # Four streams, two a step: rank 0 takes streams 0 and 2 in turn (positions 0, 2, 4, ...), rank 1 streams 1
+        # and 3, and every rank holds all four; still one process's curve.
+        K4 = ["--set", "data.temporal.streams=4"]
+        one4, two4 = os.path.join(self.tmp, "solo_one4"), os.path.join(self.tmp, "solo_two4")
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", one4, *TRAIN_SET, *K4,
+            "--set", "train.samples_per_step=2")
+        run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir", two4, *TRAIN_SET, *K4,
+            "--nproc", "2")
+        self.assert_same_curve(losses(two4), losses(one4))
+        self.assertEqual([l["stream"] for l in log_of(two4)][:4], [0, 2, 0, 2])  # rank 0's positions 0, 2, 4, 6
+        # A step of two frames cannot take distinct streams of one stream: refused in one line.
+        p = run("--threads", "1", "train", "--config", SOLO, "--data", self.data, "--work-dir",
+                os.path.join(self.tmp, "solo_bad"), *TRAIN_SET, "--nproc", "2", ok=False)
+        self.assertNotEqual(p.returncode, 0)
+        self.assertIn("must divide data.temporal.streams (1)", p.stderr)
 
     def test_4_nproc_under_a_launcher_and_a_batch_larger_than_an_epoch_are_refused(self):
         env = dict(os.environ, RANK="0", WORLD_SIZE="2")

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <fstream>
@@ -332,10 +333,12 @@ class TrainingRun {
     loss_cfg_ = cfg.loss;
     class_weights_ = fit_class_weights(cfg, *manifest_, loss_cfg_);
     // (streaming goes with SOLOFusion, its steps with its streams: the config's own rules, checked where it is
-    // loaded). Across ranks each rank keeps its own streams' histories: every step's positions must then be the K
-    // streams, one each, so that a rank takes the same streams every step.
-    if (streaming() && comm_.size() != 1) {
-      throw usage_error("train: SOLOFusion streams whole scenes in one process (", comm_.size(), " ranks)");
+    // loaded). Across ranks every rank holds every stream's history (share_stream_heads after each step), and a
+    // step's frames, on all ranks together, must still be of distinct streams.
+    if (streaming() && cfg.data.temporal.streams % (per_rank() * comm_.size()) != 0) {
+      throw usage_error("train: a step of ", per_rank() * comm_.size(), " frames (train.samples_per_step ", per_rank(),
+                        " x ", comm_.size(), " ranks) must divide data.temporal.streams (", cfg.data.temporal.streams,
+                        "): a step takes one frame of each of that many streams");
     }
     if (streaming()) streams_.resize(static_cast<size_t>(cfg.data.temporal.streams));
     budget_ = step_budget(cfg.train, loader_->size(), per_rank() * comm_.size());
@@ -413,6 +416,53 @@ class TrainingRun {
 
  private:
   int64_t per_rank() const { return cfg_.train.samples_per_step; }
+
+  // Streaming across ranks: after step k every rank advances the histories of the streams the other ranks took
+  // with the frames they computed (the newest entries of their histories, with the frames' poses, camera
+  // matrices and indices, shared by two all-reduces), so that every rank holds every stream as one process
+  // would, and rank 0's checkpoint carries them all. The step's positions k·B ... k·B + B − 1 are the streams
+  // q mod K, rank r's the per_rank from k·B + r·per_rank (rank_epoch_positions).
+  void share_stream_heads(int64_t k, const std::vector<Sample>& mine) {
+    const auto& sf = cfg_.model.solofusion;
+    const int64_t B = budget_.batch, K = static_cast<int64_t>(streams_.size()), N = cfg_.model.num_cameras;
+    const int64_t C = sf.view_transformer.channels, Y = net_->grid().size_y(), X = net_->grid().size_x();
+    const int64_t H = mine.front().image_height, W = mine.front().image_width, ds = sf.stereo.downsample;
+    const bool stereo = sf.stereo.enabled;
+    const int64_t bev_n = C * Y * X, stereo_n = stereo ? N * sf.stereo.channels * (H / ds) * (W / ds) : 0;
+    const int64_t meta_n = 2 + 16 + N * 16;  // global frame, frame index, ego2global, ego2img
+    const auto dev = net_->device();
+    auto f32 = torch::zeros({B, bev_n + stereo_n}, torch::TensorOptions().dtype(torch::kFloat32).device(dev));
+    auto f64 = torch::zeros({B, meta_n}, torch::kFloat64);
+    const int64_t first = comm_.rank() * per_rank();
+    for (int64_t j = 0; j < per_rank(); ++j) {
+      const Sample& s = mine[static_cast<size_t>(j)];
+      const auto& h = streams_[static_cast<size_t>(s.stream)];
+      const int64_t row = first + j;
+      CVTOCC_INTERNAL_CHECK(s.stream == (k * B + row) % K, "share_stream_heads: sample of stream ", s.stream,
+                            " at position ", k * B + row);
+      f32[row].slice(0, 0, bev_n).copy_(h.bevs[0].reshape(-1));
+      if (stereo) f32[row].slice(0, bev_n).copy_(h.stereo_features[0].reshape(-1));
+      f64[row][0] = static_cast<double>(s.indices.back());
+      f64[row][1] = static_cast<double>(s.frame_indices.back());
+      f64[row].slice(0, 2, 18).copy_(h.bev_ego2global[0].reshape(-1));
+      f64[row].slice(0, 18).copy_(s.ego2img[0].to(torch::kCPU, torch::kFloat64).reshape(-1));
+    }
+    std::vector<torch::Tensor> both{f32, f64};
+    comm_.all_reduce_sum(both, "the streams' newest frames");
+    for (int64_t row = 0; row < B; ++row) {
+      if (row >= first && row < first + per_rank()) continue;  // this rank's own: advanced by its step
+      const int64_t stream = (k * B + row) % K;
+      SoloFusionOutput frame;
+      frame.bev = both[0][row].slice(0, 0, bev_n).reshape({1, C, Y, X}).clone();
+      if (stereo) frame.stereo_features = both[0][row].slice(0, bev_n).reshape({N, sf.stereo.channels, H / ds, W / ds}).clone();
+      const auto global = static_cast<int64_t>(std::llround(both[1][row][0].item<double>()));
+      const auto pose = both[1][row].slice(0, 2, 18).reshape({4, 4}).clone();
+      const auto ego2img = both[1][row].slice(0, 18).reshape({N, 4, 4}).clone();
+      auto& h = streams_[static_cast<size_t>(stream)];
+      h = net_->solofusion->advance(h, frame, ego2img, pose, loader_->index().scene(global).name,
+                                    static_cast<int64_t>(std::llround(both[1][row][1].item<double>())));
+    }
+  }
   bool streaming() const { return cfg_.model.fusion.kind == FusionKind::SoloFusion; }
 
   // The remaining steps of the current epoch: this rank's samples of them (rank_epoch_positions), prefetched.
@@ -443,6 +493,7 @@ class TrainingRun {
     // One process keeps its one generator, checkpointed; ranks draw by (seed, step, rank) (rank_training_step).
     const StepOutcome step = rank_training_step(*net_, *optimizer_, loss_cfg_, batch, lr,
                                                 cfg_.train.optimizer.grad_clip, sync_, start_.seed, progress_.step);
+    if (streaming() && comm_.size() > 1) share_stream_heads(k, samples);
     ++progress_.step;
     progress_.epoch_position = (k + 1) * budget_.batch;
     if (!step.update.applied) {
