@@ -128,7 +128,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
     if (ranks.comm && cfg.model.fusion.kind == FusionKind::SoloFusion) {
-      throw usage_error("bench train: SOLOFusion streams whole scenes in one process (no --nproc), as train does");
+      throw usage_error("bench train: SOLOFusion is measured in one process (no --nproc; train runs its streams ",
+                        "across ranks)");
     }
     std::unique_ptr<ScratchDataset> scratch;
     fs::path data = opts->data;
