@@ -252,6 +252,20 @@ TEST(Checkpoint, CarriesAStreamingHistoryEntryByEntry) {
   EXPECT_EQ(t.streams[2].ages.back(), 11);
   EXPECT_TRUE(torch::equal(t.streams[2].bevs[11], st.bevs[11]));
   EXPECT_TRUE(torch::equal(t.streams[2].stereo_ego2global[1], st.stereo_ego2global[1]));
+  // An entry no stream takes is refused by name, not dropped; an older checkpoint of another network (an empty
+  // stream_scene) has no stream.
+  NamedTensors stray = {{"a.weight", torch::zeros({1})}, {"streams/0/bevs/x", torch::zeros({1})}};
+  save_safetensors(dir / "s.safetensors", stray,
+                   {{"format", kCheckpointFormat}, {"version", std::to_string(kCheckpointVersion)},
+                    {"progress", R"({"step":1,"epoch":0,"epoch_position":1,"nonfinite_steps":0,"seed":1,"streams":[{"scene":"s","frame":0}]})"},
+                    {"config", ""}, {"cvtocc_version", "0"}});
+  EXPECT_NE(test::error_message([&] { load_checkpoint(dir / "s.safetensors"); }).find("streams/0/bevs/x"),
+            std::string::npos);
+  save_safetensors(dir / "o.safetensors", {{"a.weight", torch::zeros({1})}},
+                   {{"format", kCheckpointFormat}, {"version", std::to_string(kCheckpointVersion)},
+                    {"progress", R"({"step":1,"epoch":0,"epoch_position":1,"nonfinite_steps":0,"seed":1,"stream_scene":"","stream_frame":-1})"},
+                    {"config", ""}, {"cvtocc_version", "0"}});
+  EXPECT_TRUE(load_checkpoint(dir / "o.safetensors").streams.empty());
 }
 
 TEST(Checkpoint, RoundTripsAndRejectsForeignFiles) {

@@ -1,5 +1,7 @@
 #include "cvtocc/train/checkpoint.h"
 
+#include <set>
+
 #include <nlohmann/json.hpp>
 
 #include "cvtocc/core/error.h"
@@ -89,7 +91,8 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
         h.frame_index = st.at("frame").get<int64_t>();
         c.streams.push_back(std::move(h));
       }
-    } else if (p.contains("stream_scene")) {  // one stream, as checkpoints before the streams wrote it
+    } else if (!p.value("stream_scene", std::string()).empty()) {
+      // One stream, as checkpoints before the streams wrote it (they wrote an empty scene for every other network).
       SoloFusionHistory h;
       h.scene = p.value("stream_scene", std::string());
       h.frame_index = p.value("stream_frame", int64_t{-1});
@@ -117,16 +120,18 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
   }
   // streams/<k>/<list>/<i> and streams/<k>/ages (older checkpoints: stream/<list>/<i>, stream/ages for stream 0),
   // each list complete from 0 (the safetensors order is by name, so index them).
+  std::set<std::string> read;  // the stream entries the lists took: any other is an error, not dropped
   for (size_t k = 0; k < c.streams.size(); ++k) {
     SoloFusionHistory& h = c.streams[k];
     const std::string base = "streams/" + std::to_string(k) + "/", legacy = "stream/";
     for (const auto& [list, member] : stream_lists()) {
       std::vector<torch::Tensor> entries;
-      std::string prefix = base + list + "/";
+      const std::string prefix = base + list + "/", old_prefix = legacy + list + "/";
+      std::string shown = prefix;  // the prefix the file uses, for the message
       for (const auto& [name, t] : stream_entries) {
-        const bool mine = name.rfind(prefix, 0) == 0 || (k == 0 && name.rfind(legacy + list + "/", 0) == 0);
-        if (!mine) continue;
-        const std::string rest = name.substr(name.rfind('/') + 1);
+        const bool is_new = name.rfind(prefix, 0) == 0, is_old = k == 0 && name.rfind(old_prefix, 0) == 0;
+        if (!is_new && !is_old) continue;
+        const std::string rest = name.substr((is_new ? prefix : old_prefix).size());
         size_t used = 0;
         int64_t i = -1;
         try {
@@ -136,10 +141,11 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
         if (i < 0 || used != rest.size()) throw input_error(path.string(), ": malformed stream entry '", name, "'");
         if (entries.size() <= static_cast<size_t>(i)) entries.resize(static_cast<size_t>(i) + 1);
         entries[static_cast<size_t>(i)] = t;
-        if (name.rfind(legacy, 0) == 0) prefix = legacy + list + "/";  // the name the message gives
+        read.insert(name);
+        if (is_old) shown = old_prefix;
       }
       for (size_t i = 0; i < entries.size(); ++i) {
-        if (!entries[i].defined()) throw input_error(path.string(), ": stream entry ", prefix, i, " is missing");
+        if (!entries[i].defined()) throw input_error(path.string(), ": stream entry ", shown, i, " is missing");
       }
       h.*member = std::move(entries);
     }
@@ -150,6 +156,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
       }
       const auto a = t.contiguous();
       h.ages.assign(a.data_ptr<int64_t>(), a.data_ptr<int64_t>() + a.numel());
+      read.insert(name);
     }
     if (h.bev_ego2global.size() != h.bevs.size() || h.stereo_ego2img.size() != h.stereo_features.size() ||
         h.stereo_ego2global.size() != h.stereo_features.size()) {
@@ -163,13 +170,11 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
                         "it again)");
     }
   }
-  // A stream entry the progress does not name (a stream it does not list) is not silently dropped.
+  // A stream entry no list took (a stream the progress does not list, a malformed name) is not silently dropped.
   for (const auto& [name, t] : stream_entries) {
-    const bool legacy = name.rfind("stream/", 0) == 0;
-    const auto k = legacy ? 0 : std::strtoll(name.c_str() + 8, nullptr, 10);
-    if (k < 0 || static_cast<size_t>(k) >= c.streams.size()) {
-      throw input_error(path.string(), ": stream entry '", name, "' belongs to no stream of the progress (",
-                        c.streams.size(), " streams)");
+    if (!read.count(name)) {
+      throw input_error(path.string(), ": unexpected stream entry '", name, "' (the progress lists ", c.streams.size(),
+                        " streams)");
     }
   }
   return c;

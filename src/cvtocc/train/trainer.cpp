@@ -432,7 +432,8 @@ class TrainingRun {
     const int64_t meta_n = 2 + 16 + N * 16;  // global frame, frame index, ego2global, ego2img
     const auto dev = net_->device();
     auto f32 = torch::zeros({B, bev_n + stereo_n}, torch::TensorOptions().dtype(torch::kFloat32).device(dev));
-    auto f64 = torch::zeros({B, meta_n}, torch::kFloat64);
+    // On the device, as the collective needs (NCCL takes no host tensors); the poses go back to the host below.
+    auto f64 = torch::zeros({B, meta_n}, torch::TensorOptions().dtype(torch::kFloat64).device(dev));
     const int64_t first = comm_.rank() * per_rank();
     for (int64_t j = 0; j < per_rank(); ++j) {
       const Sample& s = mine[static_cast<size_t>(j)];
@@ -445,22 +446,23 @@ class TrainingRun {
       f64[row][0] = static_cast<double>(s.indices.back());
       f64[row][1] = static_cast<double>(s.frame_indices.back());
       f64[row].slice(0, 2, 18).copy_(h.bev_ego2global[0].reshape(-1));
-      f64[row].slice(0, 18).copy_(s.ego2img[0].to(torch::kCPU, torch::kFloat64).reshape(-1));
+      f64[row].slice(0, 18).copy_(s.ego2img[0].to(torch::kFloat64).reshape(-1));
     }
     std::vector<torch::Tensor> both{f32, f64};
     comm_.all_reduce_sum(both, "the streams' newest frames");
+    const auto meta = both[1].to(torch::kCPU);  // one copy to the host, not one wait per value
     for (int64_t row = 0; row < B; ++row) {
       if (row >= first && row < first + per_rank()) continue;  // this rank's own: advanced by its step
       const int64_t stream = (k * B + row) % K;
       SoloFusionOutput frame;
       frame.bev = both[0][row].slice(0, 0, bev_n).reshape({1, C, Y, X}).clone();
       if (stereo) frame.stereo_features = both[0][row].slice(0, bev_n).reshape({N, sf.stereo.channels, H / ds, W / ds}).clone();
-      const auto global = static_cast<int64_t>(std::llround(both[1][row][0].item<double>()));
-      const auto pose = both[1][row].slice(0, 2, 18).reshape({4, 4}).clone();
-      const auto ego2img = both[1][row].slice(0, 18).reshape({N, 4, 4}).clone();
+      const auto global = static_cast<int64_t>(std::llround(meta[row][0].item<double>()));
+      const auto pose = meta[row].slice(0, 2, 18).reshape({4, 4}).clone();
+      const auto ego2img = meta[row].slice(0, 18).reshape({N, 4, 4}).clone();
       auto& h = streams_[static_cast<size_t>(stream)];
       h = net_->solofusion->advance(h, frame, ego2img, pose, loader_->index().scene(global).name,
-                                    static_cast<int64_t>(std::llround(both[1][row][1].item<double>())));
+                                    static_cast<int64_t>(std::llround(meta[row][1].item<double>())));
     }
   }
   bool streaming() const { return cfg_.model.fusion.kind == FusionKind::SoloFusion; }
