@@ -224,14 +224,19 @@ claims:
   EXPECT_NE(md.find("](charts/g_full_t1.png)"), std::string::npos);
 }
 
+// A grid "g" of tier full with seeds 0, 1, 2 in `dir`, its cells' config c.yaml: `rest` holds its cells,
+// tables and claims.
+static GridSpec three_seed_grid(const fs::path& dir, const std::string& rest) {
+  write(dir / "c.yaml", "train:\n  epochs: 1\n");
+  write(dir / "g.yaml", "name: g\ntiers: {full: {seeds: [0, 1, 2]}}\n" + rest);
+  return load_grid_spec(dir / "g.yaml");
+}
+
 // The summary block: the first table of methods with the paper's column, and the claims grouped by verdict with
 // value and 2 σ_p, so that prose quotes generated figures; a claim on a cell without runs has no verdict.
 TEST(ResultsReport, SummaryGivesTheMethodsAndTheClaimsByVerdict) {
   const auto dir = test::temp_dir();
-  write(dir / "c.yaml", "train:\n  epochs: 1\n");
-  write(dir / "g.yaml", R"(name: g
-tiers: {full: {seeds: [0, 1, 2]}}
-cells:
+  const GridSpec g = three_seed_grid(dir, R"(cells:
   a: {label: Method A, config: c.yaml}
   b: {label: Method B, config: c.yaml}
   c: {label: Method C, config: c.yaml}
@@ -246,7 +251,6 @@ claims:
      table: t1, terms: [[1, a, miou], [-1, a, miou]]}
   - {text: C beats A, table: t1, terms: [[1, c, miou], [-1, a, miou]]}
 )");
-  const GridSpec g = load_grid_spec(dir / "g.yaml");
   std::vector<RunRecord> recs;
   for (uint64_t k = 0; k < 3; ++k) {
     recs.push_back(record("a", k, 9 + k));  // 10 ± 1
@@ -487,17 +491,13 @@ TEST(GridSpec, GridsNamingEachOtherAreRefused) {
 // their spread over seeds; a claim on a drop takes the sd of the per-run drops (not the two cells' spreads).
 TEST(ResultsReport, RelianceTableShowsTheDropsWithTheirSpread) {
   const auto dir = test::temp_dir();
-  write(dir / "c.yaml", "train:\n  epochs: 1\n");
-  write(dir / "g.yaml", R"(name: g
-tiers: {full: {seeds: [0, 1, 2]}}
-cells:
+  const GridSpec g = three_seed_grid(dir, R"(cells:
   a: {label: Method A, config: c.yaml}
 tables:
   r: {title: Reliance, kind: reliance, cells: [a]}
 claims:
   - {text: a leans on its history, table: r, terms: [[1, a, "reliance:copies:miou"]]}
 )");
-  const GridSpec g = load_grid_spec(dir / "g.yaml");
   EXPECT_EQ(g.table("r").kind, TableKind::Reliance);
   std::vector<RunRecord> recs;
   for (uint64_t k = 0; k < 3; ++k) {
