@@ -16,11 +16,9 @@ data:
     sampled_frames: 1
     test_offsets: [0]
 model:
+  type: solofusion   # SOLOFusion's own network: the BEVFormer family's neck, encoder and fusion keys do not exist here
   backbone:
     out_indices: [0, 1, 2, 3]
-  fusion:
-    kind: solofusion
-    slots: 1
   decoder:
     predicter_hidden: 32   # pts_bbox_head.predicter.0: [32, 64]
   solofusion:

@@ -15,7 +15,8 @@
 #include "cvtocc/core/large_tensor.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/geometry/line_of_sight.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/fusion/cost_volume.h"
+#include "cvtocc/models/occupancy_model.h"
 #include "cvtocc/ops/cost_volume_conv.h"
 #include "cvtocc/ops/cost_volume_sampling.h"
 #include "cvtocc/synth/camera_rig.h"
@@ -313,13 +314,14 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
   auto* m = bench->add_subcommand("model", "time and peak memory of one forward pass per stage at the config's input size");
   mo->config.add_to(m, true);
   m->add_option("--iters", mo->iters, "timed forward passes after one warm-up; default: 1")->check(positive());
-  m->add_flag("!--no-history", mo->history, "run without history BEVs; default: a full history of fusion.slots - 1 frames");
+  m->add_flag("!--no-history", mo->history,
+              "a stream's first frame (an empty history: each method's first-frame rule); default: a full history");
   m->add_option("--profile", mo->profile,
                 "then profile one more (untimed) pass per op and print the N largest ops by self time; default: 0 (off)")
       ->check(non_negative());
   m->add_flag("--profile-shapes", mo->profile_shapes, "--profile: tell ops apart by their input shapes too");
   m->add_flag("--plain-paths", mo->plain_paths,
-              "run with the fast paths off (BatchNorm not folded, ...: OccupancyNetwork::set_fast_paths); default: on");
+              "run with the fast paths off (BatchNorm not folded, ...: the network's set_fast_paths); default: on");
   m->add_option("--json", mo->json, "also write the figures as JSON to this file; default: none");
   m->callback([mo, &globals]() {
     const ExperimentConfig cfg = mo->config.resolve();
@@ -328,28 +330,32 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
     const int64_t base = current_rss_bytes();
     reset_peak_rss();
     const auto dev = globals.compute_device;
-    OccupancyNetwork net(cfg.model, cfg.grid);
+    const OccupancyModel net = make_occupancy_model(cfg.model, cfg.grid);
     net->eval();
     net->set_fast_paths(!mo->plain_paths);
     net->to(dev);
     const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1], N = cfg.model.num_cameras;
-    const auto images = (torch::rand({N, 3, H, W}) * 255).to(dev);
-    const auto ego2img = rig_ego2img(N, H, W);
-    const bool streams = net->streams();
-    const int64_t hist = !mo->history || cfg.model.fusion.kind == FusionKind::None ? 0
-                         : streams ? cfg.model.solofusion.history_length
-                                   : cfg.model.fusion.slots - 1;
+    StreamFrame frame;
+    frame.images = (torch::rand({N, 3, H, W}) * 255).to(dev);
+    frame.ego2img = rig_ego2img(N, H, W);
+    frame.image_h = H;
+    frame.image_w = W;
+    // A full stream state of random contents (the frames the history holds), or an empty one (--no-history: a
+    // stream's first frame, each method's first-frame rule), of the unnamed stream that random_stream makes.
+    StreamOptions stream_opts;
+    stream_opts.offsets = cfg.data.temporal.test_offsets;
+    stream_opts.zero_bev_when_empty = cfg.data.temporal.zero_bev_when_empty;
+    const int64_t hist = mo->history ? net->stream_length(stream_opts) : 0;
     const auto poses = driving_poses(hist + 1, 1.0);
-    torch::Tensor history;
-    SoloFusionHistory stream;  // SOLOFusion: a full history of random BEVs and stereo maps (or none: copies)
-    if (streams) {
-      if (hist > 0) stream = net->solofusion->random_history(poses.slice(0, 0, hist), ego2img, H, W);
-    } else {
-      history = (torch::randn({hist, net->num_queries(), cfg.model.encoder.embed_dims}) * 0.1).to(dev);
-    }
+    frame.ego2global = poses[hist];
+    const auto state = net->random_stream(stream_opts, poses.slice(0, 0, hist), frame.ego2img, H, W);
+    int64_t fused = 0;  // the BEVs the fusion saw
     const auto pass = [&] {
-      if (streams) return net->solofusion->forward(images, ego2img, H, W, poses[hist], stream).network;
-      return net->forward(images, ego2img, H, W, history, poses);
+      // Each pass from the same state: the step advances a copy (the tensors shared, the frame's own entry dropped).
+      const auto copy = state->clone();
+      auto out = net->stream_step(frame, *copy);
+      fused = out.history_frames;
+      return out;
     };
     const int64_t model_bytes = peak_rss_bytes() - base;
     // The stages in the network's order (the BEVFormer family's four, SOLOFusion's own), then the total.
@@ -387,15 +393,16 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       ops = profiler.stop();
     }
     const BuildInfo info = build_info();
-    std::printf("bench model --config %s: %lld cameras x %lldx%lld, grid %lldx%lldx%lld, fusion %s, %lld history frames; %d threads\n",
+    std::printf("bench model --config %s: %lld cameras x %lldx%lld, grid %lldx%lldx%lld, %s, %lld history frames "
+                "(%lld fused); %d threads\n",
                 mo->config.file.c_str(), (long long)N, (long long)H, (long long)W, (long long)net->grid().size_x(),
-                (long long)net->grid().size_y(), (long long)net->grid().size_z(),
-                enum_name(cfg.model.fusion.kind, fusion_kind_names()), (long long)hist, info.threads);
+                (long long)net->grid().size_y(), (long long)net->grid().size_z(), cfg.model.method().c_str(),
+                (long long)hist, (long long)fused, info.threads);
     if (!dev.is_cpu()) std::printf("  on %s (the peaks below are the host's memory)\n", device_name(dev).c_str());
     nlohmann::json j = {{"bench", "model"}, {"config", mo->config.file}, {"threads", info.threads},
                         {"device", device_name(dev)},
                         {"fast_paths", !mo->plain_paths},
-                        {"input_size", cfg.model.input_size}, {"history_frames", hist},
+                        {"input_size", cfg.model.input_size}, {"history_frames", hist}, {"fused_frames", fused},
                         {"cvtocc", info.version + " " + info.commit}};
     for (const auto& name : stages) {
       std::printf("  %-16s %9.3f s\n", name.c_str(), best[name]);
@@ -412,10 +419,9 @@ void add_bench_network_commands(CLI::App* bench, const GlobalOptions& globals) {
       j["block_allocator"] = {{"maps", a.maps}, {"reuses", a.reuses}, {"cached_bytes", a.cached_bytes}};
     }
     if (!ops.empty()) print_op_profile(ops, 1, mo->profile, "pass", j);
-    if (!ops.empty() && !streams) {
+    const LayerMacsList ranges = net->layer_macs(H, W);  // the network's own ranges and counts, in forward order
+    if (!ops.empty() && !ranges.empty()) {
       // The named layer ranges of the same pass, with their arithmetic rate (total time: nested ops included).
-      const int64_t H = cfg.model.input_size[0], W = cfg.model.input_size[1];
-      const LayerMacsList ranges = net->layer_macs(H, W);  // the network's own ranges and counts, in forward order
       std::map<std::string, int64_t> macs;
       for (const auto& r : ranges) macs[r.scope] = r.macs;
       std::printf("  per layer (the profiled pass's named ranges; the profiler slows memory-bound ops):\n");

@@ -127,7 +127,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     Communicator& comm = ranks.comm ? *ranks.comm : solo;
     const c10::Device device = ranks.device;
     const ExperimentConfig cfg = opts->config.resolve();
-    if (ranks.comm && cfg.model.fusion.kind == FusionKind::SoloFusion) {
+    if (ranks.comm && cfg.model.type == ModelType::SoloFusion) {
       throw usage_error("bench train: SOLOFusion is measured in one process (no --nproc; train runs its streams ",
                         "across ranks)");
     }
@@ -157,16 +157,16 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     // two modes take turns on every sample (plain first on even steps, fast first on odd ones), so that the
     // machine's drift and the order bias fall on both alike.
     struct Mode {
-      OccupancyNetwork net{nullptr};
+      OccupancyModel net;
       std::unique_ptr<AdamW> optimizer;
-      std::vector<SoloFusionHistory> streams;  // a streaming network's (SOLOFusion's), one per stream, as the trainer's
+      std::vector<std::unique_ptr<StreamState>> streams;  // a network that trains by streaming: one per stream
       Measured m;
     };
     const auto make_mode = [&](bool fast_paths) {
       auto mode = std::make_unique<Mode>();
-      mode->streams.resize(static_cast<size_t>(cfg.data.temporal.streams));
       torch::manual_seed(globals.seed);
-      mode->net = OccupancyNetwork(cfg.model, cfg.grid);
+      mode->net = make_occupancy_model(cfg.model, cfg.grid);
+      for (int64_t k = 0; k < cfg.data.temporal.streams; ++k) mode->streams.push_back(mode->net->new_stream({}));
       mode->net->reset_parameters();
       mode->net->set_fast_paths(fast_paths);
       mode->net->to(device);  // training_step moves each sample there
@@ -224,7 +224,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         const auto s0 = Clock::now();
         const double comm_before = comm.communication_seconds();
         StepSync mode_sync = sync;
-        mode_sync.streams = &mode->streams;
+        for (const auto& st : mode->streams) mode_sync.streams.push_back(st.get());
         // The trainer's own step on a rank: its per-rank dropout stream, rank 0's buffers, training_step.
         StepOutcome step = rank_training_step(*mode->net, *mode->optimizer, loss_cfg,
                                               std::vector<const Sample*>{&*sample}, cfg.train.optimizer.lr,
@@ -254,11 +254,11 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     if (!comm.is_root()) return;  // rank 0 reports its own steps
     const BuildInfo info = build_info();
     nlohmann::json j_ratio;
-    std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, fusion %s; "
+    std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, %s; "
                 "%d threads, on %s%s\n",
                 opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
                 (long long)cfg.model.input_size[0], (long long)cfg.model.input_size[1],
-                enum_name(cfg.model.fusion.kind, fusion_kind_names()), info.threads, device_name(device).c_str(),
+                cfg.model.method().c_str(), info.threads, device_name(device).c_str(),
                 comm.size() > 1 ? (", rank 0 of " + std::to_string(comm.size()) + " (" + comm.backend() +
                                    "), one sample per rank per step").c_str()
                                 : "");

@@ -9,7 +9,8 @@
 
 #include "cli_common.h"
 #include "cvtocc/core/atomic_file.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/occupancy_model.h"
+#include "cvtocc/models/solofusion_network.h"
 #include "cvtocc/models/state_dict.h"
 #include "cvtocc/synth/camera_rig.h"
 
@@ -65,7 +66,7 @@ void register_inspect_model_command(CLI::App& app, const GlobalOptions& /*global
   cmd->add_option("--json", opts->json, "also write the summary as JSON (atomically); default: none");
   cmd->callback([opts]() {
     const ExperimentConfig cfg = opts->config.resolve();
-    OccupancyNetwork net(cfg.model, cfg.grid);
+    const OccupancyModel net = make_occupancy_model(cfg.model, cfg.grid);
     std::map<std::string, std::pair<int64_t, int64_t>> per_group;  // total, trainable
     int64_t total = 0, trainable = 0;
     nlohmann::json j;
@@ -108,12 +109,13 @@ void register_inspect_model_command(CLI::App& app, const GlobalOptions& /*global
       sum += n;
     }
     std::printf("%-20s %10.2f GMAC\n", "total", sum / 1e9);
-    if (net->streams() && (cfg.model.num_cameras == 5 || cfg.model.num_cameras == 6)) {
+    const auto* solofusion = dynamic_cast<const SoloFusionNetworkImpl*>(net.get());
+    if (solofusion && (cfg.model.num_cameras == 5 || cfg.model.num_cameras == 6)) {
       // How densely the LSS splat fills the BEV: its frustum points for the synthetic rig at the input size.
       const auto ego2img = stack_ego2img(
           synth::make_rig(cfg.model.num_cameras == 5 ? synth::RigKind::Waymo5 : synth::RigKind::Nuscenes6, W, H));
       const int64_t ds = cfg.model.solofusion.view_transformer.downsample;
-      const auto cells = net->solofusion->img_view_transformer->frustum_cells(ego2img, H / ds, W / ds);
+      const auto cells = solofusion->img_view_transformer->frustum_cells(ego2img, H / ds, W / ds);
       const auto inside = cells.ge(0);
       const int64_t points = cells.numel(), in_bev = inside.sum().item<int64_t>();
       const int64_t reached = in_bev > 0 ? std::get<0>(torch::_unique(cells.masked_select(inside))).numel() : 0;

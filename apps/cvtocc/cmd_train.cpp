@@ -8,7 +8,7 @@
 #include "cli_common.h"
 #include "cvtocc/core/runtime.h"
 #include "cvtocc/core/stop_request.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/model_config.h"
 #include "cvtocc/train/trainer.h"
 
 namespace cvtocc::cli {
@@ -62,11 +62,8 @@ void register_train_command(CLI::App& app, const GlobalOptions& globals) {
     // The whole resolved config goes to the debug log (and, once the inputs are checked, to WORK_DIR/config.yaml);
     // the console gets one line, so that an input error stays the last thing printed.
     spdlog::debug("resolved config:\n{}", experiment_config_yaml(cfg, false));
-    std::string fusion = "?";
-    for (const auto& [name, kind] : fusion_kind_names()) {
-      if (kind == cfg.model.fusion.kind) fusion = name;
-    }
-    spdlog::info("train {}: fusion {}, ResNet-{}, {} epochs; data {}; work folder {} (the resolved config: "
+    const std::string fusion = cfg.model.method();
+    spdlog::info("train {}: {}, ResNet-{}, {} epochs; data {}; work folder {} (the resolved config: "
                  "--log-level debug, or config.yaml there)",
                  opts->config.file.empty() ? std::string("(built-in defaults)") : opts->config.file, fusion,
                  cfg.model.backbone.depth, cfg.train.epochs, opts->data, opts->work_dir);

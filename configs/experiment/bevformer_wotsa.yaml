@@ -1,13 +1,5 @@
 # The experiment family (docs/results.md): the tiny network on the synthetic `experiment` world, with the
 # paper's temporal layout (7 frames 0.5 s apart, a 3 s span) and one small-scale recipe and budget shared by
-# every method of every table. This file is the single-frame model (BEVFormer w/o TSA) and holds the recipe;
-# the others add their temporal fusion and change nothing else.
-_base_: ../tiny/bevformer_wotsa.yaml
-eval:
-  speed_split: median   # fast / slow at the median scene speed of the val split: two equal halves (the paper)
-# The budget of every experiment run: 3 epochs of 170 steps, each epoch the first 170 frames of a fresh shuffle
-# of the 1,920 training frames (510 steps; the cosine spans them all). With 3 seeds, the 13 cells of
-# experiments/paper.yaml cost about 10 hours on the 2-core VM (docs/results.md).
-train:
-  epochs: 3
-  epoch_length: 170
+# every method of every table (common.yaml). This file is the single-frame model (BEVFormer w/o TSA); the
+# others add their temporal fusion and change nothing else.
+_base_: [../tiny/bevformer_wotsa.yaml, common.yaml]

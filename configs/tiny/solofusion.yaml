@@ -1,20 +1,14 @@
 # Tiny SOLOFusion: the tiny backbone (ResNet-18, from scratch), grid, data and recipe of the other tiny configs,
 # with SOLOFusion's own BEV path shrunk alike: 28 depth bins of 2 m, 16-wide BEV, stereo at 1/4 with 16
 # channels in 4 groups against t - 5, the 30-frame history fused at t - 5 ... t - 30, a two-stage BEV encoder
-# (the 50 x 50 BEV halves once) to 64 channels, and the tiny decoder as its head. Trained by streaming.
-_base_: bevformer_wotsa.yaml
+# (the 50 x 50 BEV halves once) to 64 channels, and the tiny decoder as its head. Trained by streaming, one
+# stream of scenes (the paper-scale and experiment configs take the authors' eight). SOLOFusion's own network:
+# it inherits no key of the BEVFormer family.
+_base_: [../solofusion_waymo.yaml, common.yaml]
 data:
   temporal:
-    queue_length: 1
-    policy: streaming
-    sampled_frames: 1
-    test_offsets: [0]
+    streams: 1
 model:
-  backbone:
-    out_indices: [0, 1, 2, 3]
-  fusion:
-    kind: solofusion
-    slots: 1
   solofusion:
     neck_channels: [16, 16, 16, 16]
     view_transformer:

@@ -329,7 +329,7 @@ TEST(Cli, SoloFusionPaperConfigBuildsWithItsParameterCount) {
 TEST(Cli, BenchModelTimesSoloFusionsStages) {
   const Result r = run("bench model --config " + std::string(CVTOCC_SOURCE_DIR) + "/configs/tiny/solofusion.yaml --iters 1");
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("fusion solofusion, 30 history frames"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("solofusion, 30 history frames (6 fused)"), std::string::npos) << r.out;
   for (const char* name : {"backbone+neck", "depth+stereo", "view_transformer", "temporal_fusion", "bev_encoder",
                            "decoder", "total"}) {
     EXPECT_NE(r.out.find(std::string("  ") + name + " "), std::string::npos) << name << "\n" << r.out;

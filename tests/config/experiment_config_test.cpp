@@ -7,6 +7,7 @@
 #include <map>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "cvtocc/core/error.h"
 #include "cvtocc/models/occupancy_network.h"
@@ -46,7 +47,7 @@ TEST(ExperimentConfig, StreamingGoesWithSoloFusionOnly) {
   std::string msg = test::error_message([&] {
     load_experiment_config(root + "solofusion.yaml", {"data.temporal.policy=normal"});
   });
-  EXPECT_NE(msg.find("solofusion.yaml: data.temporal.policy: streaming goes with model.fusion.kind solofusion"),
+  EXPECT_NE(msg.find("solofusion.yaml: data.temporal.policy: streaming goes with model.type solofusion"),
             std::string::npos) << msg;
   msg = test::error_message([&] { load_experiment_config(root + "cvtocc.yaml", {"data.temporal.policy=streaming"}); });
   EXPECT_NE(msg.find("data.temporal.policy: streaming goes with"), std::string::npos) << msg;
@@ -73,6 +74,46 @@ TEST(ExperimentConfig, ParsesResolvedTextAndDefaultsMissingKeys) {
   const auto msg = test::error_message([&] { parse_experiment_config("eval:\n  no_such_key: 1\n", "rec.json"); });
   EXPECT_NE(msg.find("rec.json"), std::string::npos) << msg;
   EXPECT_NE(msg.find("no_such_key"), std::string::npos) << msg;
+}
+
+// Configs written before model.type (every record of 2026-12-23 and earlier) read as the network they built: a
+// whole written SOLOFusion config (model.fusion.kind solofusion beside both networks' keys) as model.type
+// solofusion without the BEVFormer keys, a BEVFormer one without its `solofusion` section. Anything else is read
+// strictly: the old spelling in a file of one's own is refused with the new one, a stray section as any unknown key.
+TEST(ExperimentConfig, ConfigsWrittenBeforeTheModelTypeReadAsTheirNetwork) {
+  const std::string root = std::string(CVTOCC_SOURCE_DIR);
+  const auto record_config = [&](const std::string& record) {
+    std::ifstream in(root + "/experiments/records/" + record);
+    return nlohmann::json::parse(in).at("config_yaml").get<std::string>();
+  };
+  const std::string solo_written = record_config("paper/full/solofusion/seed_0.json");
+  ASSERT_NE(solo_written.find("kind: solofusion"), std::string::npos);
+  ASSERT_EQ(solo_written.find("type: solofusion"), std::string::npos);  // written before the key
+  const auto solo = parse_experiment_config(solo_written, "solofusion record");
+  EXPECT_EQ(solo.model.type, ModelType::SoloFusion);
+  const auto now = load_experiment_config(root + "/configs/experiment/solofusion.yaml");
+  EXPECT_EQ(experiment_config_yaml(solo, false), experiment_config_yaml(now, false));
+  EXPECT_EQ(experiment_config_yaml(solo, false).find("neck:"), std::string::npos);
+
+  // The same writer's BEVFormer form (a record made after SOLOFusion existed carries its section too).
+  const std::string cvt_written = record_config("long/full/cvtocc/seed_0.json");
+  ASSERT_NE(cvt_written.find("solofusion:"), std::string::npos);
+  const auto cvt = parse_experiment_config(cvt_written, "cvtocc record");
+  EXPECT_EQ(cvt.model.type, ModelType::BevFormer);
+  EXPECT_EQ(experiment_config_yaml(cvt, false).find("solofusion:"), std::string::npos);
+
+  const auto dir = test::temp_dir();
+  std::ofstream(dir / "old.yaml") << "_base_: " << root << "/configs/experiment/bevformer_wotsa.yaml\n"
+                                  << "model:\n  fusion:\n    kind: solofusion\n";
+  std::string msg = test::error_message([&] { load_experiment_config(dir / "old.yaml"); });
+  EXPECT_NE(msg.find("old.yaml: model.fusion.kind: solofusion is its own network now: model.type: solofusion"),
+            std::string::npos) << msg;
+  msg = test::error_message([&] {
+    load_experiment_config(root + "/configs/tiny/cvtocc.yaml", {"model.solofusion.history_length=5"});
+  });
+  EXPECT_NE(msg.find("model.solofusion"), std::string::npos) << msg;
+  msg = test::error_message([&] { load_experiment_config(root + "/configs/tiny/solofusion.yaml", {"model.neck.num_outs=3"}); });
+  EXPECT_NE(msg.find("model.neck"), std::string::npos) << msg;
 }
 
 // eval.logit_adjustment τ gives offsets τ · log w; τ = 0 or no weights gives none; bad values are refused.
@@ -134,7 +175,7 @@ TEST(ExperimentConfig, EveryShippedConfigLoadsAndBuildsItsNetwork) {
     ASSERT_NO_THROW(cfg = load_experiment_config(f));
     const std::string yaml = experiment_config_yaml(cfg);
     EXPECT_EQ(experiment_config_yaml(parse_experiment_config(yaml, f.string())), yaml);
-    const OccupancyNetwork net(cfg.model, cfg.grid);
+    const OccupancyModel net = make_occupancy_model(cfg.model, cfg.grid);
     const auto it = official.find(f.filename().string());
     if (it == official.end()) continue;
     int64_t n = 0;

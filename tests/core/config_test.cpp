@@ -124,6 +124,34 @@ TEST(Config, SetOverridesScalarsListsAndNewSections) {
   EXPECT_DOUBLE_EQ(cfg.inner.voxel[1], 0.5);
 }
 
+// A reader of an older schema looks keys up and drops the ones that schema wrote but never read: a lookup never
+// inserts a key, and erasing takes a value or a whole section, the keys under it gone from the fill too.
+TEST(Config, ScalarHasAndEraseWalkDottedKeys) {
+  ConfigDocument doc = ConfigDocument::parse("a:\n  b:\n    c: 3\n  d: text\nlist: [1, 2]\n", "t.yaml");
+  EXPECT_EQ(doc.scalar("a.d"), "text");
+  EXPECT_EQ(doc.scalar("a.b.c"), "3");
+  EXPECT_EQ(doc.scalar("a.b"), "");      // a section, not a scalar
+  EXPECT_EQ(doc.scalar("list"), "");     // a list
+  EXPECT_EQ(doc.scalar("a.x.y"), "");    // absent
+  EXPECT_TRUE(doc.has("a.b"));
+  EXPECT_FALSE(doc.has("a.x"));
+  EXPECT_FALSE(doc.has("a.d.e"));        // below a value
+  EXPECT_FALSE(doc.has("a.x"));          // the lookups inserted nothing
+  doc.erase("a.b");
+  EXPECT_FALSE(doc.has("a.b"));
+  EXPECT_FALSE(doc.has("a.b.c"));
+  EXPECT_TRUE(doc.has("a.d"));
+  doc.erase("a.nothing");                // absent: nothing happens
+  doc.erase("list");
+  EXPECT_FALSE(doc.has("list"));
+  // What is left fills a struct that knows only `a.d`: the erased keys are not reported as unknown.
+  std::string d;
+  doc.fill([&d](ConfigVisitor& v) {
+    v.section("a", [&d](ConfigVisitor& a) { a.value("d", d, "a string"); }, "a section");
+  });
+  EXPECT_EQ(d, "text");
+}
+
 TEST(Config, MalformedSetIsAUsageError) {
   ConfigDocument doc;
   for (const char* bad : {"count", "=3", "count=", "inner..channels=3", "a.=1"}) {

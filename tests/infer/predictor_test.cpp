@@ -10,8 +10,15 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/infer/history_evidence.h"
 #include "cvtocc/models/bev_history.h"
+#include "cvtocc/models/solofusion_network.h"
 
 namespace cvtocc {
+namespace {
+// The BEVFormer family's stream state: the predictor's BEV history.
+const BevHistory& bev_history(const OccupancyPredictor& p) {
+  return dynamic_cast<const BevHistoryStream&>(p.state()).history;
+}
+}  // namespace
 namespace {
 
 ExperimentConfig tiny_experiment(FusionKind kind) {
@@ -65,7 +72,7 @@ TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
     torch::manual_seed(0);
     OccupancyNetwork net(cfg.model, cfg.grid);
     net->eval();
-    OccupancyPredictor predictor(cfg, net);
+    OccupancyPredictor predictor(cfg, net.ptr());
     torch::NoGradGuard no_grad;
     std::vector<torch::Tensor> bevs;  // fresh pre-fusion BEVs of every frame, recomputed from scratch
     for (int64_t t = 0; t < 6; ++t) {
@@ -79,12 +86,12 @@ TEST(OccupancyPredictor, StreamingEqualsAFreshForwardWithTheSelectedHistory) {
       EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << "frame " << t;
       EXPECT_TRUE(torch::equal(out.semantics, out.logits.argmax(-1).to(torch::kUInt8)));
     }
-    EXPECT_EQ(predictor.history().size(), 4);
+    EXPECT_EQ(bev_history(predictor).size(), 4);
     // A new scene starts afresh: the same output as the first frame of a fresh predictor.
     const auto again = predictor.push(frame(0, "b"));
-    OccupancyPredictor fresh(cfg, net);
+    OccupancyPredictor fresh(cfg, net.ptr());
     const auto first = fresh.push(frame(0, "b"));
-    EXPECT_EQ(predictor.history().size(), 1);
+    EXPECT_EQ(bev_history(predictor).size(), 1);
     EXPECT_LT((again.logits - first.logits).abs().max().item<float>(), 1e-5);
   }
 }
@@ -110,7 +117,7 @@ TEST(OccupancyPredictor, HistoryAblationsEqualAForwardWithTheHistoryByHand) {
       torch::manual_seed(0);
       OccupancyNetwork net(cfg.model, cfg.grid);
       net->eval();
-      OccupancyPredictor predictor(cfg, net);
+      OccupancyPredictor predictor(cfg, net.ptr());
       EXPECT_EQ(predictor.needs_donor(), ablation == HistoryAblation::Shuffled);
       torch::NoGradGuard no_grad;
       std::vector<torch::Tensor> donor_bevs;
@@ -146,7 +153,7 @@ TEST(OccupancyPredictor, HistoryAblationsEqualAForwardWithTheHistoryByHand) {
         if (ablation == HistoryAblation::Shuffled) donor_bevs.push_back(net->history_bev(d.images, d.ego2img, 96, 160, h, p));
         EXPECT_LT((out.logits - ref.logits).abs().max().item<float>(), 1e-4) << what << ", frame " << t;
       }
-      EXPECT_EQ(predictor.history().size(), ablation == HistoryAblation::None ? 0 : 4) << what;
+      EXPECT_EQ(bev_history(predictor).size(), ablation == HistoryAblation::None ? 0 : 4) << what;
       EXPECT_EQ(net->config().fusion.history_source, HistorySource::Frames) << what;
     }
   }
@@ -160,7 +167,7 @@ TEST(OccupancyPredictor, OracleHistoryStreamsTheLabelsOfThePreviousFrames) {
   torch::manual_seed(0);
   OccupancyNetwork net(cfg.model, cfg.grid);
   net->eval();
-  OccupancyPredictor predictor(cfg, net);
+  OccupancyPredictor predictor(cfg, net.ptr());
   torch::NoGradGuard no_grad;
   std::vector<torch::Tensor> labels;
   for (int64_t t = 0; t < 5; ++t) {
@@ -182,12 +189,12 @@ TEST(OccupancyPredictor, HistoryAblationsRefuseAMissingDonorAndSkipTheSingleFram
   cfg.eval.history = HistoryAblation::Shuffled;
   torch::manual_seed(0);
   OccupancyNetwork net(cfg.model, cfg.grid);
-  OccupancyPredictor predictor(cfg, net);
+  OccupancyPredictor predictor(cfg, net.ptr());
   EXPECT_THROW(predictor.push(frame(0, "a")), Error);
   auto single = tiny_experiment(FusionKind::None);
   single.eval.history = HistoryAblation::Shuffled;
   OccupancyNetwork net1(single.model, single.grid);
-  OccupancyPredictor p1(single, net1);
+  OccupancyPredictor p1(single, net1.ptr());
   EXPECT_FALSE(p1.needs_donor());
   EXPECT_EQ(p1.history_ablation(), HistoryAblation::Frames);
 }
@@ -199,13 +206,13 @@ TEST(OccupancyPredictor, SoloFusionHistoryAblations) {
   cfg.grid = testing::tiny_grid();
   cfg.model = testing::tiny_solofusion_model();
   torch::manual_seed(0);
-  OccupancyNetwork net(cfg.model, cfg.grid);
+  SoloFusionNetwork net(cfg.model, cfg.grid);
   net->eval();
   torch::NoGradGuard no_grad;
   const auto run = [&](HistoryAblation a) {
     auto c = cfg;
     c.eval.history = a;
-    OccupancyPredictor p(c, net);
+    OccupancyPredictor p(c, net.ptr());
     std::vector<torch::Tensor> logits;
     for (int64_t t = 0; t < 3; ++t) {
       const auto d = donor_frame(t);
@@ -215,7 +222,7 @@ TEST(OccupancyPredictor, SoloFusionHistoryAblations) {
   };
   const auto frames = run(HistoryAblation::Frames), copies = run(HistoryAblation::Copies),
              none = run(HistoryAblation::None), shuffled = run(HistoryAblation::Shuffled);
-  OccupancyPredictor first(cfg, net);
+  OccupancyPredictor first(cfg, net.ptr());
   for (int64_t t = 0; t < 3; ++t) {
     first.reset();
     const auto alone = first.push(frame(t, "a")).logits;
@@ -234,17 +241,17 @@ TEST(OccupancyPredictor, ReportsSoloFusionsHistoryMemory) {
   cfg.grid = testing::tiny_grid();
   cfg.model = testing::tiny_solofusion_model();
   torch::manual_seed(0);
-  OccupancyPredictor p(cfg, OccupancyNetwork(cfg.model, cfg.grid));
+  OccupancyPredictor p(cfg, make_occupancy_model(cfg.model, cfg.grid));
   p.push(frame(0, "a"));
-  const int64_t one = p.stream().bytes();
+  const auto& stream = dynamic_cast<const SoloFusionHistory&>(p.state());  // its own state, not a BEV history
+  const int64_t one = stream.bytes();
   EXPECT_EQ(p.history_peak_bytes(), one);
-  const int64_t bev = p.stream().bevs[0].numel() * 4, stereo = p.stream().stereo_features[0].numel() * 4;
+  const int64_t bev = stream.bevs[0].numel() * 4, stereo = stream.stereo_features[0].numel() * 4;
   EXPECT_GE(one, bev + stereo);
   p.push(frame(1, "a"));
   p.push(frame(2, "a"));
   EXPECT_GE(p.history_peak_bytes(), 3 * (bev + stereo));
-  EXPECT_EQ(p.history_peak_bytes(), p.stream().bytes());
-  EXPECT_EQ(p.history().peak_bytes(), 0);  // the BEV history stays unused
+  EXPECT_EQ(p.history_peak_bytes(), dynamic_cast<const SoloFusionHistory&>(p.state()).bytes());
 }
 
 // The evidence's AUC from histograms, worked by hand: a above b everywhere is 1, below is 0, the same
@@ -293,11 +300,11 @@ TEST(OccupancyPredictor, DecisionOffsetsChangeSemanticsNotLogits) {
   const auto cfg = tiny_experiment(FusionKind::None);
   torch::manual_seed(0);
   OccupancyNetwork net(cfg.model, cfg.grid);
-  OccupancyPredictor plain(cfg, net);
+  OccupancyPredictor plain(cfg, net.ptr());
   const auto a = plain.push(frame(0, "s"));
   std::vector<double> offsets(static_cast<size_t>(cfg.model.num_classes), 0.0);
   offsets.back() = 1e6;  // the last class can never win
-  OccupancyPredictor shifted(cfg, net);
+  OccupancyPredictor shifted(cfg, net.ptr());
   shifted.set_decision_offsets(offsets);
   const auto b = shifted.push(frame(0, "s"));
   EXPECT_TRUE(torch::equal(a.logits, b.logits));

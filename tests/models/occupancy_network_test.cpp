@@ -9,6 +9,7 @@
 
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/op_profile.h"
+#include "cvtocc/models/bev_history.h"
 #include "cvtocc/models/state_dict.h"
 #include "cvtocc/ops/modulated_deform_conv.h"
 #include "tiny_network.h"
@@ -18,6 +19,54 @@ namespace {
 
 using testing::tiny_grid;
 using testing::tiny_model;
+
+// bench model's full history (random_stream): random BEVs at the entries the fusion reads, one shared storage for
+// the others. A step on a copy of it fuses exactly those entries, as a forward with them does, and leaves the state
+// it was copied from as it was.
+TEST(OccupancyNetwork, RandomStreamIsAFullHistoryTheStepReads) {
+  torch::manual_seed(0);
+  OccupancyNetwork net(tiny_model(FusionKind::CostVolume), tiny_grid());  // 3 slots
+  net->eval();
+  torch::NoGradGuard no_grad;
+  StreamOptions o;
+  o.offsets = {4, 2, 0};
+  ASSERT_EQ(net->stream_length(o), 4);
+  std::vector<torch::Tensor> p;
+  for (int64_t i = 0; i < 5; ++i) {
+    auto m = torch::eye(4, torch::kFloat64);
+    m[0][3] = 0.8 * static_cast<double>(i);
+    p.push_back(m);
+  }
+  const auto poses = torch::stack(p);
+  StreamFrame f;
+  f.images = torch::rand({5, 3, 96, 160}) * 255;
+  f.ego2img = testing::waymo_rig_ego2img(160, 96);
+  f.ego2global = poses[4];
+  f.image_h = 96;
+  f.image_w = 160;
+  const auto state = net->random_stream(o, poses.slice(0, 0, 4), f.ego2img, 96, 160);
+  const BevHistory& h = dynamic_cast<const BevHistoryStream&>(*state).history;
+  ASSERT_EQ(h.size(), 4);
+  const auto sel = h.select(poses[4], {2500, 64}, torch::TensorOptions().dtype(torch::kFloat32));
+  ASSERT_EQ(sel.size(), 2);  // frames t − 4 and t − 2
+  EXPECT_TRUE(torch::equal(sel.ego2global, torch::stack({poses[0], poses[2], poses[4]})));
+  EXPECT_GT(sel.bevs[0].abs().sum().item<double>(), 0.0);
+  EXPECT_GT(sel.bevs[1].abs().sum().item<double>(), 0.0);
+  const auto copy = state->clone();
+  const auto out = net->stream_step(f, *copy);
+  EXPECT_EQ(out.history_frames, 2);
+  const auto ref = net->forward(f.images, f.ego2img, 96, 160, sel.bevs, sel.ego2global);
+  EXPECT_TRUE(torch::equal(out.logits, ref.logits));
+  EXPECT_EQ(h.size(), 4);
+  EXPECT_TRUE(torch::equal(h.select(poses[4], {2500, 64}, torch::TensorOptions()).bevs, sel.bevs));
+  // Its copy took the frame (the oldest entry dropped): two frames on, the frame's BEV is the one at t − 2.
+  const BevHistory& after = dynamic_cast<const BevHistoryStream&>(*copy).history;
+  EXPECT_EQ(after.size(), 4);
+  BevHistory next = after;
+  next.push(torch::zeros({2500, 64}), poses[4]);
+  EXPECT_TRUE(torch::equal(next.select(poses[4], {2500, 64}, torch::TensorOptions()).bevs[1], out.bev));
+  EXPECT_EQ(net->random_stream(o, {}, f.ego2img, 96, 160)->empty(), true);
+}
 
 TEST(OccupancyNetwork, TinyShapesThroughEveryStage) {
   torch::manual_seed(0);

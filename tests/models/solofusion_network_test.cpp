@@ -4,7 +4,9 @@
 #include <torch/torch.h>
 
 #include "cvtocc/losses/occupancy_losses.h"
+#include "cvtocc/core/error.h"
 #include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/solofusion_network.h"
 #include "tiny_network.h"
 
 namespace cvtocc {
@@ -52,13 +54,25 @@ std::vector<Frame> drive(int n, uint64_t seed) {
   return frames;
 }
 
-SoloFusionOutput run(OccupancyNetworkImpl& net, const Frame& f, const SoloFusionHistory& h) {
-  return net.solofusion->forward(f.images, f.ego2img, 64, 96, f.ego2global, h);
+SoloFusionOutput run(SoloFusionNetworkImpl& net, const Frame& f, const SoloFusionHistory& h) {
+  return net.forward(f.images, f.ego2img, 64, 96, f.ego2global, h);
+}
+
+// A SOLOFusion model config of the given parts, backbone and 16 classes.
+ModelConfig solofusion_model(const SoloFusionConfig& parts, const BackboneConfig& backbone) {
+  ModelConfig m;
+  m.type = ModelType::SoloFusion;
+  m.solofusion = parts;
+  m.backbone = backbone;
+  m.num_classes = 16;
+  return m;
 }
 
 TEST(SoloFusion, BuildsAsItsOwnNetworkUnderTheOfficialNames) {
-  OccupancyNetwork net(small_model(), small_grid());
-  ASSERT_TRUE(net->streams());
+  const OccupancyModel model = make_occupancy_model(small_model(), small_grid());  // chosen by model.type
+  ASSERT_NE(dynamic_cast<SoloFusionNetworkImpl*>(model.get()), nullptr);
+  ASSERT_TRUE(model->trains_by_streaming());
+  SoloFusionNetwork net(small_model(), small_grid());
   const auto params = net->named_parameters();
   for (const char* key : {"img_backbone.conv1.weight", "img_neck.deblocks.0.0.weight", "stereo_neck.deblocks.3.0.weight",
                           "img_view_transformer.depthnet.weight", "stereo.similarity_net.0.weight",
@@ -69,14 +83,29 @@ TEST(SoloFusion, BuildsAsItsOwnNetworkUnderTheOfficialNames) {
     EXPECT_TRUE(params.contains(key)) << key;
   }
   EXPECT_FALSE(params.contains("pts_bbox_head.bev_embedding.weight"));
-  // The BEVFormer-family path is refused with a message, not a crash.
-  const auto f = drive(1, 1)[0];
-  EXPECT_THROW(net->forward(f.images, f.ego2img, 64, 96, {}, f.ego2global.unsqueeze(0)), c10::Error);
+  EXPECT_EQ(params.size(), model->named_parameters().size());
+  // Each network builds its own type only, with a message naming the type.
+  EXPECT_THROW(OccupancyNetwork(small_model(), small_grid()), Error);
+  EXPECT_THROW(SoloFusionNetwork(testing::tiny_model(), small_grid()), Error);
+}
+
+// The network is the module that train() and eval() set: its own is_training() and every part's follow them (it
+// is no longer parts registered under another network, whose own flag stayed as it was built).
+TEST(SoloFusion, IsTrainingFollowsTrainAndEval) {
+  SoloFusionNetwork net(small_model(), small_grid());
+  net->eval();
+  EXPECT_FALSE(net->is_training());
+  for (const auto& m : net->modules()) EXPECT_FALSE(m->is_training());
+  net->train();
+  EXPECT_TRUE(net->is_training());
+  for (const auto& m : net->modules()) EXPECT_TRUE(m->is_training());
+  net->train(false);
+  EXPECT_FALSE(net->is_training());
 }
 
 TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
   torch::manual_seed(7);
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   net->train();
   OccupancyLossConfig loss_cfg;
   torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(2e-3).weight_decay(0.01));
@@ -87,7 +116,7 @@ TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
   std::vector<double> losses;
   for (int step = 0; step < 8; ++step) {
     auto out = run(*net, frame, history);
-    history = net->solofusion->advance(history, out, frame.ego2img, frame.ego2global, "parked", step);
+    history = net->advance(history, out, frame.ego2img, frame.ego2global, "parked", step);
     losses.push_back(testing::overfit_step(opt, loss_cfg, out.network, labels));
     ASSERT_TRUE(std::isfinite(losses.back()));
   }
@@ -99,7 +128,7 @@ TEST(SoloFusion, TinyModelLowersItsLossByAThirdInAFewSteps) {
 
 TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
   torch::manual_seed(3);
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   net->eval();
   torch::NoGradGuard no_grad;
   const auto frames = drive(5, 4);
@@ -108,7 +137,7 @@ TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
   std::vector<SoloFusionOutput> outs;
   for (int k = 0; k < 4; ++k) {
     outs.push_back(run(*net, frames[static_cast<size_t>(k)], h));
-    h = net->solofusion->advance(h, outs.back(), frames[static_cast<size_t>(k)].ego2img,
+    h = net->advance(h, outs.back(), frames[static_cast<size_t>(k)].ego2img,
                                  frames[static_cast<size_t>(k)].ego2global, "drive", k);
   }
   const auto streamed = run(*net, frames[4], h);
@@ -128,7 +157,7 @@ TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
     byhand.stereo_ego2img.push_back(frames[static_cast<size_t>(k)].ego2img.clone());
     byhand.stereo_ego2global.push_back(frames[static_cast<size_t>(k)].ego2global.clone());
   }
-  OccupancyNetwork fresh(small_model(), small_grid());
+  SoloFusionNetwork fresh(small_model(), small_grid());
   {
     auto dst = fresh->named_parameters(), src = net->named_parameters();
     for (const auto& p : src) dst[p.key()].copy_(p.value());
@@ -144,14 +173,14 @@ TEST(SoloFusion, StreamingEqualsAFreshForwardGivenTheSameHistoryByHand) {
 
 TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
   torch::manual_seed(5);
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   net->eval();
   torch::NoGradGuard no_grad;
   const auto a = drive(3, 6), b = drive(1, 7);
   SoloFusionHistory h;
   for (int k = 0; k < 3; ++k) {
     const auto out = run(*net, a[static_cast<size_t>(k)], h);
-    h = net->solofusion->advance(h, out, a[static_cast<size_t>(k)].ego2img, a[static_cast<size_t>(k)].ego2global, "A", k);
+    h = net->advance(h, out, a[static_cast<size_t>(k)].ego2img, a[static_cast<size_t>(k)].ego2global, "A", k);
   }
   ASSERT_TRUE(h.continued_by("A", 3));
   EXPECT_FALSE(h.continued_by("B", 0));
@@ -160,7 +189,7 @@ TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
   EXPECT_FALSE(h.continued_by("A", 2));
   // Frame 0 of scene B after scene A = frame 0 of B on its own, = B with a history of its own copies.
   const auto first = run(*net, b[0], {});
-  const auto copies = net->solofusion->advance(h, first, b[0].ego2img, b[0].ego2global, "B", 0);
+  const auto copies = net->advance(h, first, b[0].ego2img, b[0].ego2global, "B", 0);
   ASSERT_EQ(copies.bevs.size(), 6u);
   for (const auto& x : copies.bevs) EXPECT_TRUE(torch::equal(x, first.bev));
   EXPECT_EQ(copies.ages, std::vector<int64_t>(6, 0));  // a new scene's copies are young
@@ -177,16 +206,16 @@ TEST(SoloFusion, ANewSceneFusesCopiesOfItsFirstFrame) {
 // before the scene's start are copies of frame 0, whose age grows with k. Today's code used a fixed k × 0.5.
 TEST(SoloFusion, TheTimeChannelIsEachFusedBevsTrueAge) {
   torch::manual_seed(9);
-  OccupancyNetwork net(small_model(), small_grid());  // 6 BEVs kept, entries 1 and 4 fused
+  SoloFusionNetwork net(small_model(), small_grid());  // 6 BEVs kept, entries 1 and 4 fused
   net->eval();
   torch::NoGradGuard no_grad;
   const auto frames = drive(8, 10);
   SoloFusionHistory h;
   for (int k = 0; k < 8; ++k) {
-    const auto ages = net->solofusion->fused_ages(h);
+    const auto ages = net->fused_ages(h);
     EXPECT_EQ(ages, (std::vector<int64_t>{std::min(2, k), std::min(5, k)})) << "frame " << k;
     const auto out = run(*net, frames[static_cast<size_t>(k)], h);
-    h = net->solofusion->advance(h, out, frames[static_cast<size_t>(k)].ego2img,
+    h = net->advance(h, out, frames[static_cast<size_t>(k)].ego2img,
                                  frames[static_cast<size_t>(k)].ego2global, "drive", k);
   }
   // The fusion sees them: changing only the stored ages changes the output.
@@ -201,13 +230,13 @@ TEST(SoloFusion, TheTimeChannelIsEachFusedBevsTrueAge) {
 // The stereo's hypotheses sit at the bins' centres (the authors' `depth_bins + dbound[2] / 2`), the mono frustum
 // at their starts.
 TEST(SoloFusion, StereoHypothesesSitAtTheBinsCentres) {
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   const auto& b = small_model().solofusion.view_transformer.depth_bins;  // [2, 58) in steps of 2
-  const auto d = net->solofusion->stereo_depths();
+  const auto d = net->stereo_depths();
   ASSERT_EQ(d.size(0), 28);
   for (int64_t i : {0, 1, 27}) {
     EXPECT_DOUBLE_EQ(d[i].item<double>(), b[0] + (static_cast<double>(i) + 0.5) * b[2]) << i;
-    EXPECT_DOUBLE_EQ(net->solofusion->img_view_transformer->bin_depths()[i].item<double>(),
+    EXPECT_DOUBLE_EQ(net->img_view_transformer->bin_depths()[i].item<double>(),
                      b[0] + static_cast<double>(i) * b[2]);
   }
 }
@@ -217,7 +246,7 @@ TEST(SoloFusion, StereoHypothesesSitAtTheBinsCentres) {
 // stages (backbone_output_ids [-1, 0, 1, 2]: inputs 160, 160, 320, 640 at strides 1, 2, 4, 8, 64 channels each).
 // The defaults keep the first build (no final_conv, the stages alone) so that older configs mean what they meant.
 TEST(SoloFusion, StereoNeckFinalConvAndThePaperBevNeckInputs) {
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   const auto p = net->named_parameters();
   ASSERT_TRUE(p.contains("stereo_neck.final_conv.0.weight"));
   EXPECT_EQ(p["stereo_neck.final_conv.0.weight"].sizes(), (std::vector<int64_t>{32, 64, 3, 3}));
@@ -234,7 +263,7 @@ TEST(SoloFusion, StereoNeckFinalConvAndThePaperBevNeckInputs) {
   resnet50.depth = 50;
   resnet50.out_indices = {0, 1, 2, 3};
   resnet50.dcn_stages = {0, 0, 0, 0};
-  SoloFusionNetwork sf(paper, resnet50, DecoderConfig{}, 16, VoxelGrid(GridConfig{}));  // 200 x 200 x 16
+  SoloFusionNetwork sf(solofusion_model(paper, resnet50), GridConfig{});  // 200 x 200 x 16
   const auto q = sf->named_parameters();
   const std::vector<std::vector<int64_t>> neck = {{160, 64, 1, 1}, {160, 64, 2, 2}, {320, 64, 4, 4}, {640, 64, 8, 8}};
   for (size_t i = 0; i < neck.size(); ++i) {
@@ -243,7 +272,7 @@ TEST(SoloFusion, StereoNeckFinalConvAndThePaperBevNeckInputs) {
   EXPECT_EQ(q["stereo_neck.final_conv.0.weight"].sizes(), (std::vector<int64_t>{128, 256, 3, 3}));
   EXPECT_EQ(q["stereo_neck.final_conv.3.weight"].sizes(), (std::vector<int64_t>{64, 128, 1, 1}));
   EXPECT_EQ(sf->img_bev_encoder_neck->out_channels(), 256);
-  SoloFusionNetwork first(SoloFusionConfig{}, resnet50, DecoderConfig{}, 16, VoxelGrid(GridConfig{}));
+  SoloFusionNetwork first(solofusion_model(SoloFusionConfig{}, resnet50), GridConfig{});
   const auto f = first->named_parameters();
   EXPECT_FALSE(f.contains("stereo_neck.final_conv.0.weight"));
   EXPECT_EQ(f["stereo_neck.deblocks.0.0.weight"].sizes(), (std::vector<int64_t>{256, 16, 1, 1}));
@@ -251,23 +280,23 @@ TEST(SoloFusion, StereoNeckFinalConvAndThePaperBevNeckInputs) {
 }
 
 TEST(SoloFusion, RejectsAHistoryOfTheWrongLengthAndAnImageOffTheStrides) {
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   net->eval();
   torch::NoGradGuard no_grad;
   const auto f = drive(1, 8)[0];
   auto out = run(*net, f, {});
-  auto h = net->solofusion->advance({}, out, f.ego2img, f.ego2global, "s", 0);
+  auto h = net->advance({}, out, f.ego2img, f.ego2global, "s", 0);
   h.bevs.pop_back();
   EXPECT_THROW(run(*net, f, h), c10::Error);
   // An image size the necks' maps are not 1/16 and 1/4 of (the frustum would sit off the pixels).
-  EXPECT_THROW(net->solofusion->forward(f.images, f.ego2img, 60, 96, f.ego2global, {}), c10::Error);
+  EXPECT_THROW(net->forward(f.images, f.ego2img, 60, 96, f.ego2global, {}), c10::Error);
 }
 
 TEST(SoloFusion, InferenceFastPathsMatchThePlainPaths) {
   // Float64, eval mode, no gradient: the backbone's folded BatchNorm and channels-last layout, the head's folded
   // ConvModules, against the plain paths.
   torch::manual_seed(9);
-  OccupancyNetwork net(small_model(), small_grid());
+  SoloFusionNetwork net(small_model(), small_grid());
   net->to(torch::kFloat64);
   net->eval();
   torch::NoGradGuard no_grad;
@@ -279,7 +308,7 @@ TEST(SoloFusion, InferenceFastPathsMatchThePlainPaths) {
     torch::Tensor last;
     for (int k = 0; k < 2; ++k) {
       const auto out = run(*net, frames[static_cast<size_t>(k)], h);
-      h = net->solofusion->advance(h, out, frames[static_cast<size_t>(k)].ego2img, frames[static_cast<size_t>(k)].ego2global, "s", k);
+      h = net->advance(h, out, frames[static_cast<size_t>(k)].ego2img, frames[static_cast<size_t>(k)].ego2global, "s", k);
       last = out.network.logits;
     }
     return last;

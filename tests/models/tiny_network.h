@@ -10,6 +10,7 @@
 #include "cvtocc/geometry/camera.h"
 #include "cvtocc/losses/occupancy_losses.h"
 #include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/solofusion_network.h"
 #include "cvtocc/synth/camera_rig.h"
 
 namespace cvtocc::testing {
@@ -48,8 +49,8 @@ inline ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
 
 /// configs/tiny/solofusion.yaml's network: the tiny backbone and head with SOLOFusion's BEV path shrunk alike.
 inline ModelConfig tiny_solofusion_model() {
-  ModelConfig m = tiny_model(FusionKind::SoloFusion);
-  m.fusion.slots = 1;
+  ModelConfig m = tiny_model();
+  m.type = ModelType::SoloFusion;
   m.backbone.out_indices = {0, 1, 2, 3};
   auto& s = m.solofusion;
   s.neck_channels = {16, 16, 16, 16};

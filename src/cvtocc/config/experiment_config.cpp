@@ -12,7 +12,8 @@ void ExperimentConfig::visit(ConfigVisitor& v) {
   field(v, "grid", grid, "occupancy grid geometry (Occ3D: 200 x 200 x 16 at 0.4 m over [-40, -40, -1, 40, 40, 5.4])");
   field(v, "data", data,
         "how samples are made from a dataset folder: image pipeline, masks, temporal sampling and loading");
-  field(v, "model", model, "the network: backbone, neck, encoder, temporal fusion, decoder (spec section 3)");
+  field(v, "model", model, "the network (spec section 3): its type, then its parts (bevformer: backbone, neck, encoder, "
+        "temporal fusion, decoder; solofusion: backbone, its own parts, decoder)");
   field(v, "loss", loss, "loss terms and weights (spec section 3.11)");
   field(v, "train", train, "training: optimiser, schedule, epochs, checkpoints (spec section 4)");
   field(v, "eval", eval, "evaluation: the evaluation split and the analysis splits (spec section 5)");
@@ -22,9 +23,9 @@ namespace {
 // The rules that join sections: the model's and the data's (validate_model_config joins the model and the grid).
 void validate_sections(const ExperimentConfig& cfg) {
   validate_model_config(cfg.model, cfg.grid);
-  const bool solofusion = cfg.model.fusion.kind == FusionKind::SoloFusion;
+  const bool solofusion = cfg.model.type == ModelType::SoloFusion;
   if (solofusion != (cfg.data.temporal.policy == QueuePolicy::Streaming)) {
-    throw input_error("data.temporal.policy: streaming goes with model.fusion.kind solofusion, and only with it");
+    throw input_error("data.temporal.policy: streaming goes with model.type solofusion, and only with it");
   }
   // A step takes the next samples_per_step positions of the streaming order, one frame of each of as many
   // streams: they must divide data.temporal.streams so that every step's frames are of distinct streams.
@@ -34,11 +35,49 @@ void validate_sections(const ExperimentConfig& cfg) {
                       "): a step takes one frame of each of that many streams");
   }
 }
+
+// Configs written before model.type (the records, run folders and checkpoints of 2026-12-23 and earlier: the full
+// resolved configs that experiment_config_yaml wrote) have no model.type: SOLOFusion was model.fusion.kind
+// solofusion, and every such config carries both networks' keys, each network having read only its own. They are
+// read as the network they built, without the other's keys. Only such a whole written config is read so: a file
+// that spells SOLOFusion the old way is refused with the new spelling, and a stray key is refused as any other.
+void read_schema_before_model_type(ConfigDocument& doc, const std::string& origin) {
+  if (doc.has("model.type")) return;
+  const bool solofusion = doc.scalar("model.fusion.kind") == "solofusion";
+  // Keys that only a whole written config holds together (the writer wrote every key of both networks).
+  const bool written = doc.has("model.solofusion.view_transformer") && doc.has("model.fusion.temporal_net_plan") &&
+                       doc.has("model.encoder.tsa_points") && doc.has("model.neck.num_outs");
+  if (!written) {
+    if (solofusion) {
+      throw input_error(origin, ": model.fusion.kind: solofusion is its own network now: model.type: solofusion "
+                        "(and no model.fusion, neck, encoder or positional keys)");
+    }
+    return;
+  }
+  if (solofusion) {
+    for (const char* key : {"model.fusion", "model.neck", "model.encoder", "model.positional_encoding",
+                            "model.positional_height_rows"}) {
+      doc.erase(key);
+    }
+    doc.set("model.type=solofusion");
+  } else {
+    doc.erase("model.solofusion");
+  }
+}
+
+ExperimentConfig fill_experiment_config(ConfigDocument& doc, const std::string& origin) {
+  read_schema_before_model_type(doc, origin);
+  ExperimentConfig cfg;
+  fill_config(doc, cfg);
+  return cfg;
+}
 }  // namespace
 
 ExperimentConfig load_experiment_config(const std::filesystem::path& file,
                                         const std::vector<std::string>& overrides) {
-  auto cfg = load_config<ExperimentConfig>(file, overrides);
+  ConfigDocument doc = file.empty() ? ConfigDocument() : ConfigDocument::load(file);
+  doc.set_all(overrides);
+  auto cfg = fill_experiment_config(doc, file.empty() ? std::string("the built-in defaults") : file.string());
   if (file.empty()) {
     validate_sections(cfg);
   } else {
@@ -48,9 +87,8 @@ ExperimentConfig load_experiment_config(const std::filesystem::path& file,
 }
 
 ExperimentConfig parse_experiment_config(const std::string& yaml_text, const std::string& origin) {
-  const ConfigDocument doc = ConfigDocument::parse(yaml_text, origin);
-  ExperimentConfig cfg;
-  fill_config(doc, cfg);
+  ConfigDocument doc = ConfigDocument::parse(yaml_text, origin);
+  auto cfg = fill_experiment_config(doc, origin);
   with_context(origin, [&] { validate_sections(cfg); });
   return cfg;
 }

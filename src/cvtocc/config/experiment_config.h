@@ -11,7 +11,8 @@
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/losses/occupancy_losses.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/model_config.h"
+#include "cvtocc/models/occupancy_model.h"
 
 namespace cvtocc {
 

@@ -68,13 +68,6 @@ const std::vector<std::pair<const char*, SpeedSplit>>& speed_split_names() {
   return names;
 }
 
-const std::vector<std::pair<const char*, HistoryAblation>>& history_ablation_names() {
-  static const std::vector<std::pair<const char*, HistoryAblation>> names = {
-      {"frames", HistoryAblation::Frames}, {"copies", HistoryAblation::Copies},
-      {"shuffled", HistoryAblation::Shuffled}, {"none", HistoryAblation::None}};
-  return names;
-}
-
 const std::vector<std::pair<const char*, RaySensor>>& ray_sensor_names() {
   static const std::vector<std::pair<const char*, RaySensor>> names = {
       {"auto", RaySensor::Auto}, {"waymo", RaySensor::Waymo}, {"nuscenes", RaySensor::Nuscenes},

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cvtocc/core/config.h"
+#include "cvtocc/models/history_ablation.h"
 
 namespace cvtocc {
 
@@ -76,16 +77,6 @@ struct RayIouConfig {
   bool field_of_view_only = true;
   void visit(ConfigVisitor& v);
 };
-
-/// What a temporal model is shown as its history at test time: the protocol, or an ablation of it on the same
-/// weights (docs/results.md, "History reliance"). The single-frame model has no history: every choice is `frames`.
-enum class HistoryAblation {
-  Frames,    ///< the test-time protocol (spec §2.3): the history frames' BEVs and poses
-  Copies,    ///< every history slot holds the current frame's BEV and pose (the zero-parallax control's input)
-  Shuffled,  ///< the BEVs of another scene of the split at the same frame positions, with this scene's poses
-  None,      ///< no history: every frame takes its method's first-frame rule
-};
-const std::vector<std::pair<const char*, HistoryAblation>>& history_ablation_names();
 
 /// Evaluation (spec §5): the paper's Table 3 splits on top of the Occ3D confusion matrix.
 struct EvalConfig {

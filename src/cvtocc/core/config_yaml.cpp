@@ -490,6 +490,56 @@ ConfigDocument ConfigDocument::parse(const std::string& yaml_text, const std::st
   return doc;
 }
 
+namespace {
+std::vector<std::string> dotted_parts(const std::string& key) {
+  std::vector<std::string> parts;
+  for (std::size_t start = 0;;) {
+    const auto dot = key.find('.', start);
+    parts.push_back(key.substr(start, dot - start));
+    if (dot == std::string::npos) break;
+    start = dot + 1;
+  }
+  return parts;
+}
+
+// The node at dotted `key`, or nothing where a part is absent or not a section.
+std::optional<YAML::Node> node_at(const YAML::Node& tree, const std::string& key) {
+  YAML::Node cursor;
+  cursor.reset(tree);
+  for (const auto& part : dotted_parts(key)) {
+    if (!cursor.IsMap()) return std::nullopt;
+    const YAML::Node& map = cursor;  // the const lookup, which never inserts the key
+    const YAML::Node next = map[part];
+    if (!next.IsDefined()) return std::nullopt;
+    cursor.reset(next);
+  }
+  return cursor;
+}
+}  // namespace
+
+std::string ConfigDocument::scalar(const std::string& key) const {
+  const auto n = node_at(impl_->tree, key);
+  return n && n->IsScalar() ? n->Scalar() : std::string();
+}
+
+bool ConfigDocument::has(const std::string& key) const { return node_at(impl_->tree, key).has_value(); }
+
+void ConfigDocument::erase(const std::string& key) {
+  const auto parts = dotted_parts(key);
+  const auto dot = key.rfind('.');
+  auto parent = dot == std::string::npos ? std::optional<YAML::Node>(impl_->tree) : node_at(impl_->tree, key.substr(0, dot));
+  if (!parent || !parent->IsMap()) return;
+  parent->remove(parts.back());
+  // The provenance of the key and of everything under it goes with it.
+  for (auto it = impl_->prov.begin(); it != impl_->prov.end();) {
+    if (it->first == key || it->first.rfind(key + ".", 0) == 0) {
+      it = impl_->prov.erase(it);
+    } else {
+      ++it;
+    }
+  }
+}
+
 void ConfigDocument::set(const std::string& assignment) {
   const auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0) {

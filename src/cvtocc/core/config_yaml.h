@@ -37,6 +37,13 @@ class ConfigDocument {
   /// Applies one "dotted.key=value" override (a usage Error if malformed).
   void set(const std::string& assignment);
   void set_all(const std::vector<std::string>& assignments);
+  /// The scalar at dotted `key` ("" where the key is absent or not a scalar).
+  std::string scalar(const std::string& key) const;
+  /// Whether dotted `key` is present.
+  bool has(const std::string& key) const;
+  /// Removes dotted `key` (a value or a whole section; nothing where it is absent): how a reader of an older
+  /// schema drops the keys that schema wrote but never read.
+  void erase(const std::string& key);
 
   /// Fills the fields that `body` visits from this document, strictly.
   void fill(const std::function<void(ConfigVisitor&)>& body) const;

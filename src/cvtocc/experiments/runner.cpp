@@ -249,8 +249,7 @@ std::vector<std::string> eval_args(const RunnerOptions& opts, const PlannedRun& 
 namespace {
 // Whether a run's config fuses a history (every method but the single-frame model).
 bool is_temporal(const PlannedRun& r) {
-  return parse_experiment_config(r.config_yaml, r.run_dir.string() + "/config.yaml").model.fusion.kind !=
-         FusionKind::None;
+  return parse_experiment_config(r.config_yaml, r.run_dir.string() + "/config.yaml").model.temporal();
 }
 
 // The scenes of the evaluation split of the world (`shuffled` takes a second one).

@@ -8,6 +8,8 @@
 
 #include "cvtocc/core/error.h"
 #include "cvtocc/infer/occupancy_predictor.h"
+#include "cvtocc/models/bev_history.h"
+#include "cvtocc/models/occupancy_network.h"
 #include "cvtocc/models/fusion/cost_volume.h"
 #include "cvtocc/ops/cost_volume_sampling.h"
 
@@ -50,18 +52,20 @@ double histogram_auc(const std::vector<int64_t>& a, const std::vector<int64_t>& 
 }
 
 HistoryEvidence measure_history_evidence(const ExperimentConfig& cfg, const HistoryEvidenceOptions& opts) {
+  if (cfg.model.type == ModelType::SoloFusion) {
+    throw usage_error("inspect-history: SOLOFusion keeps its history in image space (stereo) and as 2-D BEVs; the "
+                      "diagnostic reads BEV-family feature volumes");
+  }
   if (cfg.model.fusion.history_source == HistorySource::OracleLabels) {
     throw usage_error("inspect-history: the model fuses an oracle history (model.fusion.history_source=oracle_labels), "
                       "not its own BEVs: there is no feature evidence to measure");
   }
-  if (cfg.model.fusion.kind == FusionKind::SoloFusion) {
-    throw usage_error("inspect-history: SOLOFusion keeps its history in image space (stereo) and as 2-D BEVs; the "
-                      "diagnostic reads BEV-family feature volumes");
-  }
   const auto manifest = std::make_shared<const Manifest>(load_manifest(opts.data));
   validate_against_dataset(cfg, *manifest);
   OccupancyPredictor predictor(cfg, opts.weights, opts.device);
-  auto net = predictor.network();
+  const auto model = predictor.network();
+  auto* net = dynamic_cast<OccupancyNetworkImpl*>(model.get());  // a BEVFormer-family config builds one
+  CVTOCC_INTERNAL_CHECK(net != nullptr, "inspect-history: the network of a bevformer config is not OccupancyNetwork");
   net->eval();
   torch::NoGradGuard no_grad;
   const VoxelGrid grid(cfg.grid);

@@ -1,7 +1,7 @@
 // Streaming inference: construct from a config and weights, push the frames of a stream in order, get the
-// voxel labels and logits of each. The predictor owns the BEV history (models/bev_history.h), so each frame
-// costs one backbone + encoder pass; the previous frames' BEVs are cached, never recomputed. A frame of
-// another scene resets the history (as does reset()).
+// voxel labels and logits of each. The predictor owns the network's stream state (occupancy_model.h: the BEV
+// history of the BEVFormer family, SOLOFusion's own), so each frame costs one pass; the previous frames' BEVs
+// are cached, never recomputed. A frame of another scene resets the history (as does reset()).
 //
 //   cvtocc::OccupancyPredictor predictor(cfg, "work_dirs/demo/train/model.safetensors");
 //   for (const auto& frame : stream) {            // PredictorFrame: images, ego2img, ego2global, scene
@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -18,8 +19,7 @@
 
 #include "cvtocc/config/experiment_config.h"
 #include "cvtocc/data/sample_loader.h"
-#include "cvtocc/models/bev_history.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/occupancy_model.h"
 
 namespace cvtocc {
 
@@ -56,12 +56,11 @@ class OccupancyPredictor {
   OccupancyPredictor(const ExperimentConfig& cfg, const std::filesystem::path& weights,
                      const c10::Device& device = c10::kCPU);
   /// Wraps a network in memory (put in eval mode); it runs on the device its parameters are on.
-  OccupancyPredictor(const ExperimentConfig& cfg, OccupancyNetwork net);
+  OccupancyPredictor(const ExperimentConfig& cfg, OccupancyModel net);
 
   void reset() {
-    history_.reset();
-    stream_.clear();
-    donor_stream_.clear();
+    state_->clear();
+    donor_state_->clear();
   }
   /// Per-class offsets subtracted from the logits before the argmax (decision_offsets() of the config; empty:
   /// the plain argmax). The logits of the output stay as the network gives them.
@@ -79,20 +78,18 @@ class OccupancyPredictor {
   HistoryAblation history_ablation() const { return ablation_; }
   c10::Device device() const { return net_->device(); }
 
-  const BevHistory& history() const { return history_; }
-  /// The history's memory at its largest: the BEV history's, or a streaming network's state (each storage once).
-  int64_t history_peak_bytes() const { return std::max(history_.peak_bytes(), stream_peak_bytes_); }
-  /// A streaming network's (SOLOFusion's) history, which it keeps instead of the BEV history.
-  const SoloFusionHistory& stream() const { return stream_; }
-  OccupancyNetwork network() const { return net_; }
+  /// The network's stream state (the BEV history, SOLOFusion's history): what the next frame continues.
+  const StreamState& state() const { return *state_; }
+  /// The history's memory at its largest (the stream state's and, under `shuffled`, the donor's; each storage once).
+  int64_t history_peak_bytes() const { return peak_bytes_; }
+  OccupancyModel network() const { return net_; }
 
  private:
   ExperimentConfig cfg_;
-  OccupancyNetwork net_;
-  BevHistory history_;
-  SoloFusionHistory stream_;
-  SoloFusionHistory donor_stream_;  ///< `shuffled` on SOLOFusion: the donor scene's own stream
-  int64_t stream_peak_bytes_ = 0;
+  OccupancyModel net_;
+  std::unique_ptr<StreamState> state_;
+  std::unique_ptr<StreamState> donor_state_;  ///< `shuffled`: the donor's own state, where the network keeps one
+  int64_t peak_bytes_ = 0;
   HistoryAblation ablation_ = HistoryAblation::Frames;
   std::vector<double> offsets_;
 };

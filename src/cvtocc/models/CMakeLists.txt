@@ -8,5 +8,6 @@ cvtocc_add_layer(models
           encoder/temporal_self_attention.cpp encoder/bev_encoder.cpp
           fusion/temporal_net.cpp fusion/cost_volume.cpp fusion/warp_concat.cpp fusion/long_term_bev_fusion.cpp
           decoder/occupancy_decoder.cpp decoder/solo_occupancy_head.cpp
-          occupancy_network.cpp solofusion_network.cpp bev_history.cpp state_dict.cpp
+          model_config.cpp occupancy_model.cpp occupancy_network.cpp solofusion_network.cpp bev_history.cpp
+          state_dict.cpp
   DEPENDS cvtocc::ops)

@@ -17,11 +17,14 @@
 #pragma once
 
 #include <deque>
+#include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <torch/types.h>
 
+#include "cvtocc/models/occupancy_model.h"
 #include "cvtocc/models/occupancy_network.h"
 
 namespace cvtocc {
@@ -48,10 +51,8 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
                                   const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
                                   int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels = {});
 
-struct BevHistoryOptions {
-  std::vector<int64_t> offsets;      ///< test_offsets (0, the current frame, is ignored)
-  bool zero_bev_when_empty = true;   ///< see the file comment
-};
+/// test_offsets (0, the current frame, is ignored) and zero_bev_when_empty (see the file comment).
+using BevHistoryOptions = StreamOptions;
 
 class BevHistory {
  public:
@@ -85,6 +86,17 @@ class BevHistory {
   std::string scene_;
   bool started_ = false;
   int64_t peak_bytes_ = 0;
+};
+
+/// The BEVFormer family's stream state (OccupancyNetwork::new_stream): its BEV history.
+class BevHistoryStream : public StreamState {
+ public:
+  explicit BevHistoryStream(BevHistoryOptions opts) : history(std::move(opts)) {}
+  bool empty() const override { return history.size() == 0; }
+  void clear() override { history.reset(); }
+  int64_t bytes() const override { return history.bytes(); }
+  std::unique_ptr<StreamState> clone() const override { return std::make_unique<BevHistoryStream>(*this); }
+  BevHistory history;
 };
 
 }  // namespace cvtocc

@@ -1,6 +1,7 @@
 // What one forward pass of an occupancy network gives (the BEVFormer family's OccupancyNetwork and SOLOFusion).
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <utility>
 #include <vector>
@@ -14,6 +15,7 @@ struct NetworkOutput {
   torch::Tensor fused_bev;      ///< (Q, E) after fusion
   torch::Tensor logits;         ///< (X, Y, Z, classes)
   torch::Tensor refine_logits;  ///< (X, Y, Z, 2) cost volume with history, else undefined
+  int64_t history_frames = 0;   ///< BEVs the fusion saw (a zero BEV counts; 0: the fusion was bypassed)
   /// Wall seconds per stage (e.g. "backbone+neck", "encoder", "temporal_fusion", "decoder") when stage timing is
   /// on (set_stage_timing; what `cvtocc bench model` reports); empty otherwise. On CPU the stages run
   /// synchronously.

@@ -1,6 +1,8 @@
 #include "cvtocc/models/occupancy_network.h"
 
+#include <algorithm>
 #include <chrono>
+#include <set>
 
 #include <torch/nn/functional/vision.h>
 #include <torch/nn/init.h>
@@ -11,107 +13,14 @@
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/geometry/line_of_sight.h"
+#include "cvtocc/models/bev_history.h"
 #include "cvtocc/models/stage_clock.h"
 
 namespace cvtocc {
 
-const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names() {
-  static const std::vector<std::pair<const char*, FusionKind>> names{
-      {"none", FusionKind::None},
-      {"cost_volume", FusionKind::CostVolume},
-      {"warp_concat", FusionKind::WarpConcat},
-      {"temporal_self_attention", FusionKind::TemporalSelfAttention},
-      {"solofusion", FusionKind::SoloFusion}};
-  return names;
-}
-
-const std::vector<std::pair<const char*, HistorySource>>& history_source_names() {
-  static const std::vector<std::pair<const char*, HistorySource>> names{
-      {"frames", HistorySource::Frames}, {"current_copies", HistorySource::CurrentCopies},
-      {"oracle_labels", HistorySource::OracleLabels}};
-  return names;
-}
-
-const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names() {
-  static const std::vector<std::pair<const char*, LineOfSight>> names{{"ego_origin", LineOfSight::EgoOrigin},
-                                                                      {"camera_centre", LineOfSight::CameraCentre}};
-  return names;
-}
-
-void FusionConfig::visit(ConfigVisitor& v) {
-  enum_field(v, "kind", kind, fusion_kind_names(),
-             "none (BEVFormer w/o TSA), cost_volume (CVT-Occ), warp_concat, temporal_self_attention (BEVFormer)");
-  field(v, "slots", slots,
-        "frames fused, current included (sampled_queue_length); missing history is zero-padded at the front");
-  field(v, "scales", scales,
-        "cost volume: line-of-sight scales about the ego origin (empty = the official nine: 0.8, 0.85, ..., 1.2)");
-  field(v, "temporal_net_plan", temporal_net_plan, "cost volume: TemporalNet widths [head, layer1, layer2, layer3]");
-  field(v, "strict_range_mask", strict_range_mask, "warp_concat: mask out-of-range warps (the official OR mask never masks)");
-  field(v, "align_previous_bev", align_previous_bev, "temporal_self_attention: warp the previous BEV by ego motion (official: false)");
-  enum_field(v, "line_of_sight", line_of_sight, line_of_sight_names(),
-             "cost volume: the rays the scales move along, from the ego origin (official code) or from the optical "
-             "centre of the camera that sees the voxel (the paper's wording; voxels no camera sees use the ego "
-             "origin)");
-  enum_field(v, "history_source", history_source, history_source_names(),
-             "fuse the history frames (default), or copies of the current frame's BEV and pose in their place (a "
-             "zero-parallax control with the same parameters and slots; temporal self-attention: the previous BEV is "
-             "the frame's own BEV encoded without one), or (a diagnostic, oracle_labels) each history frame's "
-             "ground-truth labels encoded as its BEV (channel 0 occupied, channel 1 + k the classes k, k + C - 1, "
-             "... of C = embed_dims / Z channels per voxel)");
-  v.check(slots >= 1, "slots", "must be at least 1");
-  v.check(temporal_net_plan.size() == 4, "temporal_net_plan", "must have 4 widths");
-  for (double s : scales) v.check(s > 0, "scales", "must be positive");
-}
-
-void ModelConfig::visit(ConfigVisitor& v) {
-  field(v, "backbone", backbone, "image backbone (mmdet ResNet)");
-  field(v, "neck", neck, "FPN");
-  field(v, "encoder", encoder, "BEV encoder");
-  field(v, "fusion", fusion, "temporal fusion between encoder and decoder");
-  field(v, "decoder", decoder, "occupancy decoder and predicter (fusion kind solofusion: its occupancy head)");
-  field(v, "solofusion", solofusion, "fusion kind solofusion: the SOLOFusion network's parts (spec §3.12)");
-  field(v, "num_cameras", num_cameras, "cameras per frame, the rows of cams_embeds (Waymo 5, nuScenes 6)");
-  field(v, "num_classes", num_classes, "classes incl. free, the last (Waymo 16, free = 15; nuScenes 18, free = 17)");
-  enum_field(v, "positional_encoding", positional_encoding,
-             {{"learned3d", PositionalEncodingKind::Learned3d}, {"learned2d", PositionalEncodingKind::Learned2d}},
-             "BEV positional encoding: learned3d (Waymo) or learned2d (nuScenes)");
-  field(v, "positional_height_rows", positional_height_rows, "learned3d: rows of the height embedding (official 9999)");
-  field(v, "input_size", input_size, "padded image size [H, W] the config is built for (Waymo 640 x 960, nuScenes 928 x 1600); inspect-model and bench use it");
-  v.check(input_size.size() == 2 && input_size[0] > 0 && input_size[1] > 0, "input_size", "must be [H, W], positive");
-  v.check(num_cameras >= 1, "num_cameras", "must be at least 1");
-  v.check(num_classes >= 2, "num_classes", "must be at least 2");
-  v.check(positional_height_rows >= 1, "positional_height_rows", "must be at least 1");
-  v.check(fusion.history_source != HistorySource::OracleLabels ||
-              (fusion.kind != FusionKind::None && fusion.kind != FusionKind::SoloFusion),
-          "fusion.history_source", "oracle_labels needs a BEV-family temporal fusion (cost_volume, warp_concat, "
-          "temporal_self_attention)");
-}
-
-void validate_model_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
+void validate_bevformer_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
   const VoxelGrid grid(grid_cfg);
   const int64_t E = cfg.encoder.embed_dims, Z = grid.size_z();
-  if (cfg.fusion.kind == FusionKind::SoloFusion) {
-    // Its own network: the neck, encoder and fusion keys of the BEVFormer family do not apply.
-    if (cfg.backbone.out_indices.size() != cfg.solofusion.neck_channels.size()) {
-      throw usage_error("model.backbone.out_indices (", cfg.backbone.out_indices.size(),
-                        " maps) must give one map per entry of model.solofusion.neck_channels (",
-                        cfg.solofusion.neck_channels.size(), ")");
-    }
-    if (cfg.decoder.kind != DecoderKind::Conv) throw usage_error("model.decoder.kind must be conv for solofusion");
-    int64_t head = 0;
-    for (int64_t c : cfg.solofusion.bev_neck_channels) head += c;
-    if ((head * cfg.decoder.pillar_h) % Z != 0) {
-      throw usage_error("model.decoder.pillar_h: the head's width ", head, " x pillar_h must be divisible by the grid's ",
-                        Z, " height voxels");
-    }
-    int64_t stride = 1;
-    for (int64_t s : cfg.solofusion.bev_encoder_strides) stride *= s;
-    if (grid.size_x() % stride != 0 || grid.size_y() % stride != 0) {
-      throw usage_error("model.solofusion.bev_encoder_strides: the BEV ", grid.size_x(), " x ", grid.size_y(),
-                        " is not divisible by their product ", stride);
-    }
-    return;
-  }
   if (cfg.neck.out_channels != E) {
     throw usage_error("model.neck.out_channels (", cfg.neck.out_channels, ") must equal model.encoder.embed_dims (", E, ")");
   }
@@ -188,13 +97,9 @@ OccupancyHeadImpl::OccupancyHeadImpl(const ModelConfig& cfg, const GridConfig& g
 }
 
 OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid_cfg)
-    : cfg_(cfg), grid_((validate_model_config(cfg, grid_cfg), grid_cfg)) {
-  if (cfg.fusion.kind == FusionKind::SoloFusion) {
-    solofusion = SoloFusionNetwork(cfg.solofusion, cfg.backbone, cfg.decoder, cfg.num_classes, grid_);
-    for (const auto& child : solofusion->named_children()) register_module(child.key(), child.value());
-    img_backbone = solofusion->img_backbone;
-    return;
-  }
+    : cfg_(cfg),
+      grid_((require_model_type(cfg, ModelType::BevFormer, "OccupancyNetwork"), validate_bevformer_config(cfg, grid_cfg),
+             grid_cfg)) {
   img_backbone = register_module("img_backbone", ResNet(cfg.backbone));
   img_neck = register_module("img_neck", FPN(img_backbone->out_channels(), cfg.neck));
   pts_bbox_head = register_module("pts_bbox_head", OccupancyHead(cfg, grid_cfg));
@@ -206,13 +111,12 @@ OccupancyNetworkImpl::OccupancyNetworkImpl(const ModelConfig& cfg, const GridCon
 }
 
 void OccupancyNetworkImpl::set_fast_paths(bool on) {
-  if (pts_bbox_head && pts_bbox_head->transformer->costvolume) {  // (SOLOFusion has no pts_bbox_head of this kind)
+  if (pts_bbox_head->transformer->costvolume) {
     auto& cv = pts_bbox_head->transformer->costvolume;
     cv->set_split_history(on);
     cv->set_head_mode(on ? CostVolumeHead::Auto : CostVolumeHead::Materialised);
   }
   img_backbone->set_fold_norm(on);
-  if (solofusion) solofusion->set_fast_paths(on);
   fast_paths_ = on;
   for (const auto& m : modules(false)) {
     if (auto* conv = m->as<ConvModule3dImpl>()) {
@@ -224,7 +128,6 @@ void OccupancyNetworkImpl::set_fast_paths(bool on) {
 }
 
 void OccupancyNetworkImpl::reset_parameters() {
-  if (solofusion) return;  // its parts keep their constructors' initialisation (the backbone's is mmdet's)
   torch::NoGradGuard no_grad;
   auto& t = pts_bbox_head->transformer;
   for (auto& p : t->parameters()) {
@@ -236,7 +139,6 @@ void OccupancyNetworkImpl::reset_parameters() {
 }
 
 std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Tensor& images) {
-  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion streams; run it through `solofusion` with its history");
   TORCH_CHECK(images.dim() == 4 && images.size(1) == 3, "OccupancyNetwork: expected images (N_cam, 3, H, W), got ",
               images.sizes());
   TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
@@ -352,7 +254,6 @@ torch::Tensor OccupancyNetworkImpl::previous_bev(const std::vector<torch::Tensor
 torch::Tensor OccupancyNetworkImpl::history_bev(const torch::Tensor& images, const torch::Tensor& ego2img,
                                                 int64_t image_h, int64_t image_w, const torch::Tensor& history_bevs,
                                                 const torch::Tensor& ego2global) {
-  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion keeps its own history (SoloFusionNetwork::advance)");
   const auto features = image_features(images);
   return encode(features, ego2img, image_h, image_w,
                 previous_bev(features, ego2img, image_h, image_w, history_bevs, ego2global));
@@ -373,7 +274,6 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
                                                      const torch::Tensor& ego2img, int64_t image_h, int64_t image_w,
                                                      const torch::Tensor& history_bevs,
                                                      const torch::Tensor& ego2global) {
-  TORCH_CHECK(!solofusion, "OccupancyNetwork: SOLOFusion streams; run it through `solofusion` with its history");
   const bool has_history = history_bevs.defined() && history_bevs.size(0) > 0;
   if (has_history) {
     TORCH_CHECK(ego2global.defined() && ego2global.size(0) == history_bevs.size(0) + 1,
@@ -413,7 +313,6 @@ NetworkOutput OccupancyNetworkImpl::forward_features(const std::vector<torch::Te
 
 std::vector<std::pair<std::string, int64_t>> OccupancyNetworkImpl::macs_per_stage(int64_t image_h,
                                                                                   int64_t image_w) const {
-  if (solofusion) return solofusion->macs_per_stage(cfg_.num_cameras, image_h, image_w);
   std::vector<std::pair<std::string, int64_t>> out;
   const int64_t N = cfg_.num_cameras;
   out.emplace_back("backbone", N * img_backbone->macs(image_h, image_w));
@@ -447,7 +346,6 @@ std::vector<std::pair<std::string, int64_t>> OccupancyNetworkImpl::macs_per_stag
 
 LayerMacsList OccupancyNetworkImpl::layer_macs(int64_t image_h, int64_t image_w) const {
   LayerMacsList out;
-  if (solofusion) return out;
   const int64_t N = cfg_.num_cameras;
   for (auto l : img_backbone->layer_macs(image_h, image_w)) {
     l.macs *= N;
@@ -465,6 +363,121 @@ LayerMacsList OccupancyNetworkImpl::layer_macs(int64_t image_h, int64_t image_w)
     for (const auto& l : cv->resnet->layer_macs(grid_.num_voxels())) out.push_back(l);
   }
   out.push_back({OccupancyDecoderImpl::scope(), decoder});
+  return out;
+}
+
+// ---- OccupancyModel ---------------------------------------------------------------------------------------------
+
+namespace {
+// The single-frame model keeps no history whatever the offsets say.
+BevHistoryOptions history_options(const ModelConfig& cfg, const StreamOptions& options) {
+  BevHistoryOptions o = options;
+  if (cfg.fusion.kind == FusionKind::None) o.offsets.clear();
+  return o;
+}
+
+BevHistory& bev_history_of(StreamState& state) {
+  auto* s = dynamic_cast<BevHistoryStream*>(&state);
+  CVTOCC_INTERNAL_CHECK(s != nullptr, "OccupancyNetwork: the stream state is not a BEV history (another network's)");
+  return s->history;
+}
+}  // namespace
+
+std::unique_ptr<StreamState> OccupancyNetworkImpl::new_stream(const StreamOptions& options) const {
+  return std::make_unique<BevHistoryStream>(history_options(cfg_, options));
+}
+
+int64_t OccupancyNetworkImpl::stream_length(const StreamOptions& options) const {
+  return BevHistory(history_options(cfg_, options)).capacity();
+}
+
+std::unique_ptr<StreamState> OccupancyNetworkImpl::random_stream(const StreamOptions& options,
+                                                                 const torch::Tensor& poses_before,
+                                                                 const torch::Tensor& /*ego2img*/, int64_t /*image_h*/,
+                                                                 int64_t /*image_w*/) const {
+  auto state = std::make_unique<BevHistoryStream>(history_options(cfg_, options));
+  BevHistory& h = state->history;
+  const int64_t L = poses_before.defined() ? poses_before.size(0) : 0;
+  TORCH_CHECK(L <= h.capacity(), "OccupancyNetwork::random_stream: ", L, " frames for a history of ", h.capacity());
+  h.begin_frame("");  // an unnamed stream: frames of scene "" continue it
+  const auto opts = torch::TensorOptions().dtype(torch::kFloat32).device(device());
+  const std::vector<int64_t> shape{num_queries(), cfg_.encoder.embed_dims};
+  const auto unread = torch::zeros(shape, opts);
+  const std::set<int64_t> read(options.offsets.begin(), options.offsets.end());
+  for (int64_t i = 0; i < L; ++i) {  // oldest first: entry i is L − i frames before the next frame
+    h.push(read.count(L - i) ? torch::randn(shape, opts) * 0.1 : unread, poses_before[i]);
+  }
+  return state;
+}
+
+NetworkOutput OccupancyNetworkImpl::stream_step(const StreamFrame& frame, StreamState& state, HistoryAblation ablation,
+                                                const StreamFrame* donor, StreamState* /*donor_state*/) {
+  BevHistory& history = bev_history_of(state);
+  if (cfg_.fusion.kind == FusionKind::None) ablation = HistoryAblation::Frames;  // nothing to ablate
+  const bool shuffled = ablation == HistoryAblation::Shuffled;
+  TORCH_CHECK(!shuffled || donor != nullptr, "OccupancyNetwork::stream_step: the ablation `shuffled` needs a donor frame");
+  const auto dev = device();
+  history.begin_frame(frame.scene);
+  // Poses and camera matrices stay on the host (core/device.h); the images and the BEVs live on the device.
+  const auto ego2global = frame.ego2global.to(torch::kCPU, torch::kFloat64);
+  const auto ego2img = frame.ego2img.to(torch::kCPU);
+  const auto sel = history.select(ego2global, {num_queries(), cfg_.encoder.embed_dims},
+                                  torch::TensorOptions().dtype(torch::kFloat32).device(dev));
+  // An oracle-history model keeps each frame's labels as its BEV (the donor's under `shuffled`, the current
+  // frame's in every slot under `copies`).
+  const bool oracle = cfg_.fusion.history_source == HistorySource::OracleLabels;
+  const auto oracle_bev = [&](const StreamFrame& f) {
+    if (!f.semantics.defined()) {
+      throw usage_error("model.fusion.history_source=oracle_labels: scene ", f.scene,
+                        " has a frame without labels (the oracle history is the labels of every frame)");
+    }
+    return oracle_history_bev(f.semantics, cfg_.encoder.embed_dims, cfg_.num_classes - 1).to(dev);
+  };
+  const bool copies = ablation == HistoryAblation::Copies;
+  NetworkOutput out;
+  if (copies && oracle) {
+    const int64_t n = std::max<int64_t>(sel.size(), 1);
+    out = forward(frame.images.to(dev), ego2img, frame.image_h, frame.image_w,
+                  oracle_bev(frame).unsqueeze(0).repeat({n, 1, 1}), ego2global.unsqueeze(0).repeat({n + 1, 1, 1}));
+  } else {
+    // `copies`: the slots hold the current frame for this pass (the network's own setting restored after).
+    const HistorySource source = cfg_.fusion.history_source;
+    if (copies) cfg_.fusion.history_source = HistorySource::CurrentCopies;
+    try {
+      out = forward(frame.images.to(dev), ego2img, frame.image_h, frame.image_w, sel.bevs, sel.ego2global);
+    } catch (...) {
+      cfg_.fusion.history_source = source;
+      throw;
+    }
+    cfg_.fusion.history_source = source;
+  }
+  if (shuffled) {
+    // The history keeps the donor's BEVs at this scene's poses; temporal self-attention's chain runs through
+    // them (the donor frame's previous BEV is the one this frame was given).
+    history.push(oracle ? oracle_bev(*donor)
+                        : history_bev(donor->images.to(dev), donor->ego2img.to(torch::kCPU), donor->image_h,
+                                      donor->image_w, sel.bevs, sel.ego2global),
+                 ego2global);
+  } else if (ablation != HistoryAblation::None) {
+    history.push(oracle ? oracle_bev(frame) : out.bev, ego2global);
+  }
+  out.history_frames = sel.size();
+  return out;
+}
+
+NetworkOutput OccupancyNetworkImpl::train_forward(const TrainingQueue& queue, StreamState* /*state*/,
+                                                  double* history_seconds) {
+  const auto start = std::chrono::steady_clock::now();
+  const int64_t T = queue.images.size(0);
+  const auto history = training_history(*this, queue.images, queue.ego2img, queue.ego2global, queue.prev_bev_exists,
+                                         queue.image_h, queue.image_w, queue.queue_semantics);
+  if (history_seconds) {
+    synchronize(device());
+    *history_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  }
+  auto out = forward(queue.images[T - 1], queue.ego2img[T - 1], queue.image_h, queue.image_w, history.bevs,
+                     history.ego2global);
+  out.history_frames = history.size();
   return out;
 }
 

@@ -1,4 +1,4 @@
-// The whole occupancy network (spec §3): image backbone -> FPN -> BEV encoder -> temporal fusion ->
+// The BEVFormer family's occupancy network (spec §3; model.type bevformer): image backbone -> FPN -> BEV encoder -> temporal fusion ->
 // decoder -> per-voxel logits, registered under the official attribute names so that parameter names equal
 // the official state-dict keys (spec §6):
 //   img_backbone.*                      ResNet
@@ -10,8 +10,7 @@
 // One sample at a time (the official bs = 1). The network works on tensors only: no files, no datasets.
 #pragma once
 
-#include "cvtocc/models/layer_macs.h"
-
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -20,7 +19,6 @@
 #include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/modules/embedding.h>
 
-#include "cvtocc/core/config.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/models/backbone/resnet.h"
 #include "cvtocc/models/decoder/occupancy_decoder.h"
@@ -28,66 +26,11 @@
 #include "cvtocc/models/encoder/positional_encoding.h"
 #include "cvtocc/models/fusion/cost_volume.h"
 #include "cvtocc/models/fusion/warp_concat.h"
-#include "cvtocc/models/network_output.h"
+#include "cvtocc/models/model_config.h"
 #include "cvtocc/models/neck/fpn.h"
-#include "cvtocc/models/solofusion_network.h"
+#include "cvtocc/models/occupancy_model.h"
 
 namespace cvtocc {
-
-/// The BEV positional encoding.
-enum class PositionalEncodingKind {
-  Learned3d,  ///< Waymo: row, column and height embeddings
-  Learned2d,  ///< nuScenes: row and column embeddings
-};
-
-enum class FusionKind {
-  None,                   ///< BEVFormer w/o TSA: the single-frame model
-  CostVolume,             ///< CVT-Occ
-  WarpConcat,             ///< warp + concatenate + residual block
-  TemporalSelfAttention,  ///< BEVFormer
-  SoloFusion,             ///< SOLOFusion: LSS + short-term stereo + long-term BEV fusion, streamed (its own network)
-};
-const std::vector<std::pair<const char*, FusionKind>>& fusion_kind_names();
-
-enum class LineOfSight { EgoOrigin, CameraCentre };
-const std::vector<std::pair<const char*, LineOfSight>>& line_of_sight_names();
-
-/// What the temporal fusion sees in the history slots.
-enum class HistorySource {
-  Frames,         ///< the history frames' BEVs and poses (every method of the paper)
-  CurrentCopies,  ///< copies of the current BEV and pose: a control with no parallax (docs/results.md); for
-                  ///< temporal self-attention the previous BEV is the current frame's own BEV without one
-  OracleLabels,   ///< a diagnostic: each history frame's ground-truth labels as its BEV (oracle_history_bev), at
-                  ///< its own pose: what the fusion makes of a perfect history (docs/results.md §4)
-};
-const std::vector<std::pair<const char*, HistorySource>>& history_source_names();
-
-struct FusionConfig {
-  FusionKind kind = FusionKind::CostVolume;
-  int64_t slots = 7;
-  std::vector<double> scales;
-  std::vector<int64_t> temporal_net_plan{16, 128, 64, 32};
-  bool strict_range_mask = false;
-  bool align_previous_bev = false;
-  LineOfSight line_of_sight = LineOfSight::EgoOrigin;
-  HistorySource history_source = HistorySource::Frames;
-  void visit(ConfigVisitor& v);
-};
-
-struct ModelConfig {
-  BackboneConfig backbone;
-  NeckConfig neck;
-  EncoderConfig encoder;
-  FusionConfig fusion;
-  DecoderConfig decoder;
-  SoloFusionConfig solofusion;  ///< fusion kind solofusion: the network's own parts (the decoder configures its head)
-  int64_t num_cameras = 5;
-  int64_t num_classes = 16;
-  PositionalEncodingKind positional_encoding = PositionalEncodingKind::Learned3d;
-  int64_t positional_height_rows = 9999;
-  std::vector<int64_t> input_size{640, 960};
-  void visit(ConfigVisitor& v);
-};
 
 /// The head's transformer (official key prefix pts_bbox_head.transformer.).
 class OccupancyTransformerImpl : public torch::nn::Module {
@@ -113,18 +56,31 @@ class OccupancyHeadImpl : public torch::nn::Module {
 TORCH_MODULE(OccupancyHead);
 
 
-/// The network of a config. Fusion kind solofusion builds SoloFusionNetwork instead of the BEVFormer family's
-/// encoder, fusion and decoder: its parts are registered here under their official names (img_backbone,
-/// img_neck, img_view_transformer, ..., pts_bbox_head), `solofusion` runs them, and the BEVFormer-family
-/// members and methods (img_neck as FPN, pts_bbox_head as OccupancyHead, encode, fuse, decode, forward) are
-/// not available: SOLOFusion streams (streams()), its callers pass its history (SoloFusionHistory).
-class OccupancyNetworkImpl : public torch::nn::Module {
+/// The BEVFormer family's network (model.type bevformer; the fusion by model.fusion.kind), one OccupancyModel
+/// (occupancy_model.h). Beside the interface it offers its stages (image_features, encode, fuse, decode), which
+/// the stage runner and the tests call one by one.
+class OccupancyNetworkImpl : public OccupancyModelImpl {
  public:
   OccupancyNetworkImpl(const ModelConfig& cfg, const GridConfig& grid);
 
-  /// SOLOFusion: one frame through SoloFusionNetwork with the history before it (see solofusion_network.h).
-  bool streams() const { return static_cast<bool>(solofusion); }
-  SoloFusionNetwork solofusion{nullptr};  ///< not registered itself: its parts are, under their own names
+  // ---- OccupancyModel ----
+  /// The BEV history (BevHistoryStream, bev_history.h) of the options' offsets (none for the single-frame model).
+  std::unique_ptr<StreamState> new_stream(const StreamOptions& options) const override;
+  /// A full BEV history of random BEVs (randn · 0.1) at poses_before: the entries the fusion reads hold their own
+  /// BEVs, the others share one storage (a bench's memory counts what a frame reads, as it did before the history
+  /// was a stream state).
+  std::unique_ptr<StreamState> random_stream(const StreamOptions& options, const torch::Tensor& poses_before,
+                                             const torch::Tensor& ego2img, int64_t image_h,
+                                             int64_t image_w) const override;
+  int64_t stream_length(const StreamOptions& options) const override;
+  /// The history of `state` selected for the frame (the ablations: `copies` the current BEV and pose in every
+  /// slot, `none` no history, `shuffled` the donor frame's BEV stored at this frame's pose), the forward, the
+  /// frame's BEV pushed. An oracle-history model stores the frames' labels instead (oracle_history_bev).
+  NetworkOutput stream_step(const StreamFrame& frame, StreamState& state, HistoryAblation ablation = HistoryAblation::Frames,
+                            const StreamFrame* donor = nullptr, StreamState* donor_state = nullptr) override;
+  bool trains_by_streaming() const override { return false; }
+  /// training_history of the queue (bev_history.h), then forward on the current frame; `state` is not used.
+  NetworkOutput train_forward(const TrainingQueue& queue, StreamState* state, double* history_seconds = nullptr) override;
 
   /// Backbone + neck: images (F·N_cam, 3, H, W) -> num_levels maps (F·N_cam, E, h_l, w_l) for F frames.
   std::vector<torch::Tensor> image_features(const torch::Tensor& images);
@@ -163,37 +119,31 @@ class OccupancyNetworkImpl : public torch::nn::Module {
                                  const torch::Tensor& ego2global);
 
   /// The official initialisation when training from scratch (spec §3.14).
-  void reset_parameters();
+  void reset_parameters() override;
 
   /// Multiply-accumulates per stage for images of H x W (backbone and neck summed over cameras).
-  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const;
+  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const override;
   /// The named layer ranges of the BEVFormer family's forward (the backbone's stem and stages, the neck, each
   /// encoder layer, TemporalNet's layers, the decoder) with their multiply-accumulates for all cameras at
   /// image_h x image_w, in forward order; the encoder's layers, being alike, each an equal share of its count.
-  /// Empty for SOLOFusion (its forward has no layer ranges yet).
-  LayerMacsList layer_macs(int64_t image_h, int64_t image_w) const;
+  LayerMacsList layer_macs(int64_t image_h, int64_t image_w) const override;
 
   /// Records each stage's wall time in NetworkOutput::stage_seconds (off by default: no clock reads).
-  void set_stage_timing(bool on) {
-    stage_timing_ = on;
-    if (solofusion) solofusion->set_stage_timing(on);
-  }
+  void set_stage_timing(bool on) override { stage_timing_ = on; }
   /// Fast paths on (default) or off, for measuring them against the plain paths they replace: the cost volume's
   /// history split in training (CostVolumeFusion::set_split_history), the cost volume fused with conv_head
   /// (set_head_mode: Auto on, Materialised off), the 3-D convolutions' shifted depth
   /// sum (ConvModule3d::set_fused_depth_sum) and the BatchNorm folded in inference (the ConvModules' and the
   /// backbone's set_fold_norm), and the backbone and neck in the channels-last layout in inference.
-  void set_fast_paths(bool on);
+  void set_fast_paths(bool on) override;
 
-  const ModelConfig& config() const { return cfg_; }
+  const ModelConfig& config() const override { return cfg_; }
   /// What fills the history slots from now on (model.fusion.history_source): the test-time ablation `copies` sets
   /// CurrentCopies on weights trained with Frames. No parameter depends on it.
   void set_history_source(HistorySource source) { cfg_.fusion.history_source = source; }
   /// The device of the parameters (after to(device)); tensors the forward makes go there.
-  c10::Device device() const {
-    return solofusion ? solofusion->device() : pts_bbox_head->bev_embedding->weight.device();
-  }
-  const VoxelGrid& grid() const { return grid_; }
+  c10::Device device() const override { return pts_bbox_head->bev_embedding->weight.device(); }
+  const VoxelGrid& grid() const override { return grid_; }
   int64_t num_queries() const { return grid_.num_bev_cells(); }
 
   ResNet img_backbone{nullptr};
@@ -214,8 +164,7 @@ class OccupancyNetworkImpl : public torch::nn::Module {
 };
 TORCH_MODULE(OccupancyNetwork);
 
-/// Checks a ModelConfig against the grid (widths divisible by Z, levels = neck outputs, ...); throws a usage
-/// Error naming the key.
-void validate_model_config(const ModelConfig& cfg, const GridConfig& grid);
+/// validate_model_config's checks of a BEVFormer-family config.
+void validate_bevformer_config(const ModelConfig& cfg, const GridConfig& grid);
 
 }  // namespace cvtocc

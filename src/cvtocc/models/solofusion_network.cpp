@@ -7,6 +7,8 @@
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
 
+#include "cvtocc/core/error.h"
+#include "cvtocc/models/conv_module.h"
 #include "cvtocc/models/stage_clock.h"
 
 namespace cvtocc {
@@ -97,10 +99,14 @@ int64_t SoloFusionHistory::bytes() const {
   return total;
 }
 
-SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const BackboneConfig& backbone,
-                                             const DecoderConfig& decoder, int64_t num_classes, const VoxelGrid& grid)
-    : cfg_(cfg), grid_(grid) {
-  img_backbone = register_module("img_backbone", ResNet(backbone));
+SoloFusionNetworkImpl::SoloFusionNetworkImpl(const ModelConfig& model, const GridConfig& grid_cfg)
+    : model_cfg_(model),
+      cfg_(model.solofusion),
+      grid_((require_model_type(model, ModelType::SoloFusion, "SoloFusionNetwork"),
+             validate_solofusion_config(model, grid_cfg), grid_cfg)) {
+  const SoloFusionConfig& cfg = cfg_;
+  const VoxelGrid& grid = grid_;
+  img_backbone = register_module("img_backbone", ResNet(model.backbone));
   const auto stage_channels = img_backbone->out_channels();
   TORCH_CHECK(stage_channels.size() == cfg.neck_channels.size(), "SoloFusion: model.backbone.out_indices gives ",
               stage_channels.size(), " maps, model.solofusion.neck_channels has ", cfg.neck_channels.size(), " entries");
@@ -140,7 +146,8 @@ SoloFusionNetworkImpl::SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const 
   TORCH_CHECK(grid.size_x() % stride == 0 && grid.size_y() % stride == 0, "SoloFusion: the BEV ", grid.size_x(), " x ",
               grid.size_y(), " is not divisible by the BEV encoder's total stride ", stride);
   pts_bbox_head = register_module(
-      "pts_bbox_head", SoloOccupancyHead(img_bev_encoder_neck->out_channels(), grid.size_z(), num_classes, decoder));
+      "pts_bbox_head",
+      SoloOccupancyHead(img_bev_encoder_neck->out_channels(), grid.size_z(), model.num_classes, model.decoder));
 }
 
 torch::Tensor SoloFusionNetworkImpl::frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w) {
@@ -283,8 +290,7 @@ SoloFusionHistory SoloFusionNetworkImpl::random_history(const torch::Tensor& pos
               " earlier poses, got ", poses_before.sizes());
   const auto dev = device();
   const int64_t s = cfg_.stereo.downsample;
-  SoloFusionHistory h;
-  h.scene = "random";
+  SoloFusionHistory h;  // of scene "": an unnamed stream
   for (int64_t i = 0; i < L; ++i) {
     const auto pose = poses_before[L - 1 - i].to(torch::kCPU, torch::kFloat64).clone();
     h.bevs.push_back((torch::randn({1, C, grid_.size_y(), grid_.size_x()}) * 0.1).to(dev));
@@ -346,8 +352,9 @@ SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before
   return h;
 }
 
-std::vector<std::pair<std::string, int64_t>> SoloFusionNetworkImpl::macs_per_stage(int64_t N, int64_t image_h,
+std::vector<std::pair<std::string, int64_t>> SoloFusionNetworkImpl::macs_per_stage(int64_t image_h,
                                                                                    int64_t image_w) const {
+  const int64_t N = model_cfg_.num_cameras;
   std::vector<std::pair<std::string, int64_t>> out;
   const auto sizes = img_backbone->out_sizes(image_h, image_w);
   out.emplace_back("backbone", N * img_backbone->macs(image_h, image_w));
@@ -377,6 +384,124 @@ std::vector<std::pair<std::string, int64_t>> SoloFusionNetworkImpl::macs_per_sta
   out.emplace_back("bev_encoder", img_bev_encoder_backbone->macs(Y, X) + img_bev_encoder_neck->macs(bev_sizes));
   out.emplace_back("decoder", pts_bbox_head->macs(Y, X));
   return out;
+}
+
+void validate_solofusion_config(const ModelConfig& cfg, const GridConfig& grid_cfg) {
+  const VoxelGrid grid(grid_cfg);
+  const int64_t Z = grid.size_z();
+  if (cfg.backbone.out_indices.size() != cfg.solofusion.neck_channels.size()) {
+    throw usage_error("model.backbone.out_indices (", cfg.backbone.out_indices.size(),
+                      " maps) must give one map per entry of model.solofusion.neck_channels (",
+                      cfg.solofusion.neck_channels.size(), ")");
+  }
+  if (cfg.decoder.kind != DecoderKind::Conv) throw usage_error("model.decoder.kind must be conv for solofusion");
+  int64_t head = 0;
+  for (int64_t c : cfg.solofusion.bev_neck_channels) head += c;
+  if ((head * cfg.decoder.pillar_h) % Z != 0) {
+    throw usage_error("model.decoder.pillar_h: the head's width ", head, " x pillar_h must be divisible by the grid's ",
+                      Z, " height voxels");
+  }
+  int64_t stride = 1;
+  for (int64_t s : cfg.solofusion.bev_encoder_strides) stride *= s;
+  if (grid.size_x() % stride != 0 || grid.size_y() % stride != 0) {
+    throw usage_error("model.solofusion.bev_encoder_strides: the BEV ", grid.size_x(), " x ", grid.size_y(),
+                      " is not divisible by their product ", stride);
+  }
+}
+
+// ---- OccupancyModel ---------------------------------------------------------------------------------------------
+
+namespace {
+SoloFusionHistory& solofusion_history_of(StreamState& state) {
+  auto* h = dynamic_cast<SoloFusionHistory*>(&state);
+  CVTOCC_INTERNAL_CHECK(h != nullptr, "SoloFusionNetwork: the stream state is not a SOLOFusion history (another network's)");
+  return *h;
+}
+
+// The `shuffled` history: the donor stream's BEVs and stereo features with this stream's poses and ages.
+SoloFusionHistory posed_like(const SoloFusionHistory& content, const SoloFusionHistory& poses) {
+  CVTOCC_INTERNAL_CHECK(content.bevs.size() == poses.bevs.size() &&
+                            content.stereo_features.size() == poses.stereo_features.size(),
+                        "SoloFusionNetwork: the donor stream holds ", content.bevs.size(), " BEVs and ",
+                        content.stereo_features.size(), " stereo maps against ", poses.bevs.size(), " and ",
+                        poses.stereo_features.size());
+  SoloFusionHistory out = content;
+  out.bev_ego2global = poses.bev_ego2global;
+  out.ages = poses.ages;
+  out.stereo_ego2global = poses.stereo_ego2global;
+  out.stereo_ego2img = poses.stereo_ego2img;
+  out.scene = poses.scene;
+  out.frame_index = poses.frame_index;
+  return out;
+}
+}  // namespace
+
+void SoloFusionNetworkImpl::set_fast_paths(bool on) {
+  fast_paths_ = on;
+  img_backbone->set_fold_norm(on);
+  for (const auto& m : modules(false)) {
+    if (auto* conv = m->as<ConvModule3dImpl>()) {
+      conv->set_fused_depth_sum(on);
+      conv->set_fold_norm(on);
+    }
+    if (auto* conv = m->as<ConvModule2dImpl>()) conv->set_fold_norm(on);
+  }
+}
+
+std::unique_ptr<StreamState> SoloFusionNetworkImpl::new_stream(const StreamOptions& /*options*/) const {
+  return std::make_unique<SoloFusionHistory>();
+}
+
+std::unique_ptr<StreamState> SoloFusionNetworkImpl::random_stream(const StreamOptions& /*options*/,
+                                                                  const torch::Tensor& poses_before,
+                                                                  const torch::Tensor& ego2img, int64_t image_h,
+                                                                  int64_t image_w) const {
+  if (!poses_before.defined() || poses_before.size(0) == 0) return std::make_unique<SoloFusionHistory>();
+  return std::make_unique<SoloFusionHistory>(random_history(poses_before, ego2img, image_h, image_w));
+}
+
+NetworkOutput SoloFusionNetworkImpl::stream_step(const StreamFrame& frame, StreamState& state,
+                                                 HistoryAblation ablation, const StreamFrame* donor,
+                                                 StreamState* donor_state) {
+  SoloFusionHistory& stream = solofusion_history_of(state);
+  const bool shuffled = ablation == HistoryAblation::Shuffled;
+  TORCH_CHECK(!shuffled || (donor != nullptr && donor_state != nullptr),
+              "SoloFusionNetwork::stream_step: the ablation `shuffled` needs a donor frame and the donor's stream");
+  SoloFusionHistory* donor_stream = donor_state ? &solofusion_history_of(*donor_state) : nullptr;
+  // A new scene refills the history with the frame's copies; `copies` and `none` make every frame a first frame.
+  if (!stream.continued_by(frame.scene, frame.frame_index) || ablation == HistoryAblation::Copies ||
+      ablation == HistoryAblation::None) {
+    stream.clear();
+    if (donor_stream) donor_stream->clear();
+  }
+  const int64_t fused = stream.empty() ? 0 : static_cast<int64_t>(cfg_.history_indices.size());
+  const auto dev = device();
+  auto out = forward(frame.images.to(dev), frame.ego2img.to(torch::kCPU), frame.image_h, frame.image_w,
+                     frame.ego2global, shuffled ? posed_like(*donor_stream, stream) : stream);
+  stream = advance(stream, out, frame.ego2img, frame.ego2global, frame.scene, frame.frame_index);
+  if (shuffled) {
+    // The donor scene streams on its own frames and poses (its BEVs are right for its own scene), under this
+    // stream's scene and frame so that both restart together.
+    auto own = forward(donor->images.to(dev), donor->ego2img.to(torch::kCPU), donor->image_h, donor->image_w,
+                       donor->ego2global, *donor_stream);
+    *donor_stream = advance(*donor_stream, own, donor->ego2img, donor->ego2global, frame.scene, frame.frame_index);
+  }
+  out.network.history_frames = fused;
+  return std::move(out.network);
+}
+
+NetworkOutput SoloFusionNetworkImpl::train_forward(const TrainingQueue& queue, StreamState* state,
+                                                   double* history_seconds) {
+  TORCH_CHECK(state != nullptr && queue.images.size(0) == 1,
+              "SoloFusionNetwork::train_forward: one frame (T = 1) of a stream, with that stream's history");
+  SoloFusionHistory& stream = solofusion_history_of(*state);
+  if (!stream.continued_by(queue.scene, queue.frame_index)) stream.clear();
+  if (history_seconds) *history_seconds = 0.0;  // the history is the stream's state: no pass of its own
+  const int64_t fused = stream.empty() ? 0 : static_cast<int64_t>(cfg_.history_indices.size());
+  auto frame = forward(queue.images[0], queue.ego2img[0], queue.image_h, queue.image_w, queue.ego2global[0], stream);
+  stream = advance(stream, frame, queue.ego2img[0], queue.ego2global[0], queue.scene, queue.frame_index);
+  frame.network.history_frames = fused;
+  return std::move(frame.network);
 }
 
 }  // namespace cvtocc

@@ -1,4 +1,4 @@
-// SOLOFusion as the paper reproduces it for occupancy (spec §3.12; the "image-space cost volume" family of
+// SOLOFusion as the paper reproduces it for occupancy (model.type solofusion; one OccupancyModel, occupancy_model.h) (spec §3.12; the "image-space cost volume" family of
 // Figure 1): a BEVDet/LSS network with short-term stereo and long-term BEV fusion, depth supervision removed.
 //
 //   img_backbone (ResNet, every stage) -> img_neck (SECONDFPN, 1/16) -> img_view_transformer (LSS: depth
@@ -18,53 +18,30 @@
 // split of the 256 channels, the camera parameters of the depth branch (view_transformer/lss_view_transformer.h).
 #pragma once
 
+#include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/sequential.h>
 
-#include "cvtocc/core/config.h"
 #include "cvtocc/geometry/voxel_grid.h"
 #include "cvtocc/models/backbone/bevdet_resnet.h"
 #include "cvtocc/models/backbone/resnet.h"
 #include "cvtocc/models/decoder/solo_occupancy_head.h"
 #include "cvtocc/models/fusion/long_term_bev_fusion.h"
+#include "cvtocc/models/model_config.h"
 #include "cvtocc/models/network_output.h"
 #include "cvtocc/models/neck/second_fpn.h"
+#include "cvtocc/models/occupancy_model.h"
 #include "cvtocc/models/stereo/short_term_stereo.h"
 #include "cvtocc/models/view_transformer/lss_view_transformer.h"
 
 namespace cvtocc {
 
-struct SoloFusionConfig {
-  ViewTransformerConfig view_transformer;
-  StereoConfig stereo;
-  std::vector<int64_t> neck_channels{128, 128, 128, 128};  ///< per backbone stage, at 1/16 (4 x 128 = 512)
-  std::vector<double> neck_strides{0.25, 0.5, 1.0, 2.0};
-  std::vector<double> stereo_neck_strides{1.0, 2.0, 4.0, 8.0};  ///< each stage to 1/4
-  /// Per stage, then final_conv to stereo.channels (the authors': 4 x 64); empty (the default, cvtocc's first
-  /// build, kept so that older configs mean what they meant): stereo.channels split evenly, no final_conv.
-  std::vector<int64_t> stereo_neck_channels;
-  int64_t pre_process_blocks = 2;
-  int64_t history_length = 30;                               ///< BEVs kept
-  std::vector<int64_t> history_indices{4, 9, 14, 19, 24, 29};  ///< the ones fused (0 = the previous frame)
-  double time_step = 0.5;  ///< the time channel per frame of a map's age (history_cam_sweep_freq)
-  int64_t fused_channels = 160;
-  std::vector<int64_t> bev_encoder_blocks{2, 2, 2};
-  std::vector<int64_t> bev_encoder_channels{160, 320, 640};
-  std::vector<int64_t> bev_encoder_strides{2, 2, 2};
-  /// The maps the BEV neck takes (backbone_output_ids): −1 the encoder's input (the fused BEV), i its stage i
-  /// (the authors': [−1, 0, 1, 2]); empty (the default, as older configs meant): every stage.
-  std::vector<int64_t> bev_encoder_output_ids;
-  std::vector<int64_t> bev_neck_channels{128, 64, 64};  ///< per map, back to the BEV's resolution; summed: the head's width
-  /// bev_encoder_output_ids, or every stage where it is empty.
-  std::vector<int64_t> bev_neck_inputs() const;
-  void visit(ConfigVisitor& v);
-};
-
 /// The streaming state: newest first (entry 0 is the previous frame). Empty: a new scene.
-struct SoloFusionHistory {
+struct SoloFusionHistory : StreamState {
   std::vector<torch::Tensor> bevs;              ///< (1, C, Y, X) each, detached
   /// Each BEV's age in frames counted from the newest entry's frame (0 for the newest; a scene's first frame is
   /// copied into every entry at age 0, and every entry ages by one frame per step): the authors' sweep time.
@@ -75,16 +52,17 @@ struct SoloFusionHistory {
   std::vector<torch::Tensor> stereo_ego2global;  ///< (4, 4) float64 on the host
   std::string scene;                            ///< the scene the entries belong to
   int64_t frame_index = -1;                     ///< the newest entry's frame in its scene (-1: not known)
-  bool empty() const { return bevs.empty(); }
+  bool empty() const override { return bevs.empty(); }
   /// The bytes the state holds, each storage once (a new scene's copies share one).
-  int64_t bytes() const;
+  int64_t bytes() const override;
   /// Whether a frame continues this history: the same scene and, where both are known, a later frame (an epoch
   /// that starts in the scene the last one ended in starts afresh; a gap in a scene's frame numbers does not, as
   /// at test time, where only the scene is known).
   bool continued_by(const std::string& next_scene, int64_t next_frame = -1) const {
     return !empty() && scene == next_scene && (frame_index < 0 || next_frame < 0 || next_frame > frame_index);
   }
-  void clear() { *this = SoloFusionHistory(); }
+  void clear() override { *this = SoloFusionHistory(); }
+  std::unique_ptr<StreamState> clone() const override { return std::make_unique<SoloFusionHistory>(*this); }
 };
 
 struct SoloFusionOutput {
@@ -94,10 +72,28 @@ struct SoloFusionOutput {
   torch::Tensor depth;            ///< (N, D, h, w) the depth distribution (mono + stereo)
 };
 
-class SoloFusionNetworkImpl : public torch::nn::Module {
+class SoloFusionNetworkImpl : public OccupancyModelImpl {
  public:
-  SoloFusionNetworkImpl(const SoloFusionConfig& cfg, const BackboneConfig& backbone, const DecoderConfig& decoder,
-                        int64_t num_classes, const VoxelGrid& grid);
+  /// The network of a model.type solofusion config (its backbone, decoder, classes and `solofusion` parts).
+  SoloFusionNetworkImpl(const ModelConfig& cfg, const GridConfig& grid);
+
+  // ---- OccupancyModel ----
+  /// A SoloFusionHistory (the options are not used: the history's length and entries are model.solofusion's).
+  std::unique_ptr<StreamState> new_stream(const StreamOptions& options) const override;
+  /// random_history of the poses (all history_length of them, or none: an empty history), of scene "".
+  std::unique_ptr<StreamState> random_stream(const StreamOptions& options, const torch::Tensor& poses_before,
+                                             const torch::Tensor& ego2img, int64_t image_h,
+                                             int64_t image_w) const override;
+  int64_t stream_length(const StreamOptions&) const override { return cfg_.history_length; }
+  /// forward against the history, then advance. The ablations: `copies` and `none` start every frame afresh (the
+  /// first-frame rule is copies of the frame, so the two are one); `shuffled` fuses the BEVs and stereo maps of
+  /// donor_state, which streams the donor frames beside this stream (restarting with it), at this stream's poses.
+  NetworkOutput stream_step(const StreamFrame& frame, StreamState& state, HistoryAblation ablation = HistoryAblation::Frames,
+                            const StreamFrame* donor = nullptr, StreamState* donor_state = nullptr) override;
+  bool trains_by_streaming() const override { return true; }
+  /// One frame (T = 1) against its stream's history `state` (cleared first where the frame does not continue it:
+  /// continued_by), which it advances. No history pass: history_seconds gets 0.
+  NetworkOutput train_forward(const TrainingQueue& queue, StreamState* state, double* history_seconds = nullptr) override;
 
   /// One frame: images (N, 3, H, W), ego2img (N, 4, 4) float64 (resize included), the padded image size, the
   /// frame's ego2global (4, 4) float64, and the history before it (empty: copies of this frame).
@@ -133,6 +129,8 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   /// (entry i, the newest first, is at poses_before[L − 1 − i], i frames old); the stereo maps are seen by ego2img.
   SoloFusionHistory random_history(const torch::Tensor& poses_before, const torch::Tensor& ego2img, int64_t image_h,
                                    int64_t image_w) const;
+  /// The network's initialisation is its modules' own (the backbone's is mmdet's): nothing to reset.
+  void reset_parameters() override {}
   /// The ages in frames of the maps fused with a frame that follows `history` (history_indices' entries; all 0
   /// for an empty history: a new scene's copies of its first frame).
   std::vector<int64_t> fused_ages(const SoloFusionHistory& history) const;
@@ -140,14 +138,17 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   /// starts, as the authors' LSS does).
   torch::Tensor stereo_depths() const;
 
-  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t num_cameras, int64_t image_h,
-                                                              int64_t image_w) const;
-  void set_stage_timing(bool on) { stage_timing_ = on; }
-  /// In inference (eval mode, no gradient) the backbone in the channels-last layout (default), as the BEVFormer
-  /// family's (OccupancyNetwork::set_fast_paths); off: NCHW.
-  void set_fast_paths(bool on) { fast_paths_ = on; }
-  const SoloFusionConfig& config() const { return cfg_; }
-  c10::Device device() const { return img_view_transformer->featnet->weight.device(); }
+  std::vector<std::pair<std::string, int64_t>> macs_per_stage(int64_t image_h, int64_t image_w) const override;
+  /// None named yet (its forward opens no layer ranges).
+  LayerMacsList layer_macs(int64_t, int64_t) const override { return {}; }
+  void set_stage_timing(bool on) override { stage_timing_ = on; }
+  /// The inference fast paths on (default) or off, as the BEVFormer family's (OccupancyNetwork::set_fast_paths): the
+  /// backbone in the channels-last layout in eval mode without gradient, the BatchNorm folded into the backbone's
+  /// and every ConvModule's convolutions (and the 3-D ones' shifted depth sum); off: NCHW, the norms unfolded.
+  void set_fast_paths(bool on) override;
+  const ModelConfig& config() const override { return model_cfg_; }
+  const VoxelGrid& grid() const override { return grid_; }
+  c10::Device device() const override { return img_view_transformer->featnet->weight.device(); }
   /// The frustum's BEV cells for ego2img (cached for the last one seen).
   torch::Tensor frustum_cells(const torch::Tensor& ego2img, int64_t h, int64_t w);
 
@@ -164,12 +165,16 @@ class SoloFusionNetworkImpl : public torch::nn::Module {
   SoloOccupancyHead pts_bbox_head{nullptr};
 
  private:
-  SoloFusionConfig cfg_;
+  ModelConfig model_cfg_;
+  SoloFusionConfig cfg_;  ///< model_cfg_.solofusion
   VoxelGrid grid_;
   bool stage_timing_ = false;
   bool fast_paths_ = true;
   mutable torch::Tensor cells_, cells_ego2img_;  ///< the frustum's cells for the last ego2img seen
 };
 TORCH_MODULE(SoloFusionNetwork);
+
+/// validate_model_config's checks of a SOLOFusion config.
+void validate_solofusion_config(const ModelConfig& cfg, const GridConfig& grid);
 
 }  // namespace cvtocc

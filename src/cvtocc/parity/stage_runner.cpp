@@ -9,6 +9,7 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/losses/occupancy_losses.h"
 #include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/solofusion_network.h"
 #include "cvtocc/models/state_dict.h"
 
 namespace cvtocc {
@@ -16,7 +17,7 @@ namespace cvtocc {
 const std::vector<std::string>& stage_names() {
   static const std::vector<std::string> names{"backbone", "neck", "encoder", "temporal_fusion", "decoder", "head",
                                               "loss", "model",
-                                              // SOLOFusion's own (fusion kind solofusion)
+                                              // SOLOFusion's own (model.type solofusion)
                                               "view_transformer", "stereo_depth", "bev_fusion"};
   return names;
 }
@@ -44,9 +45,9 @@ Stage solofusion_stage_of(const std::string& stage) {
 }
 
 Stage stage_of(const ExperimentConfig& cfg, const std::string& stage) {
-  if (cfg.model.fusion.kind == FusionKind::SoloFusion) return solofusion_stage_of(stage);
+  if (cfg.model.type == ModelType::SoloFusion) return solofusion_stage_of(stage);
   if (stage == "view_transformer" || stage == "stereo_depth" || stage == "bev_fusion") {
-    throw usage_error("stage '", stage, "' belongs to SOLOFusion (model.fusion.kind solofusion)");
+    throw usage_error("stage '", stage, "' belongs to SOLOFusion (model.type solofusion)");
   }
   if (stage == "backbone") return {"img_backbone.", {}};
   if (stage == "neck") return {"img_neck.", {}};
@@ -126,9 +127,9 @@ class Inputs {
 
 // SOLOFusion's stages (docs/parity.md): one frame; `model` and `bev_fusion` without a history input fuse copies of
 // the frame (a scene's first frame).
-void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, const std::string& stage, Inputs& in,
-                          const std::string& source, NamedTensors& out) {
-    if (stage == "backbone") {
+void run_solofusion_stage(SoloFusionNetworkImpl& net, const std::string& stage, Inputs& in, const std::string& source,
+                          NamedTensors& out) {
+  if (stage == "backbone") {
     const auto feats = net.img_backbone->forward(in.floats("images", 4));
     for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
   } else if (stage == "neck") {
@@ -168,7 +169,7 @@ void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, con
         if (a.size(0) != K) throw input_error(source, ": 'history_ages' must hold ", K, " ages");
         for (int64_t k = 0; k < K; ++k) ages[static_cast<size_t>(k)] = std::llround(a[k].item<double>());
       } else {
-        for (int64_t k = 0; k < K; ++k) ages[static_cast<size_t>(k)] = net.config().history_indices[static_cast<size_t>(k)] + 1;
+        for (int64_t k = 0; k < K; ++k) ages[static_cast<size_t>(k)] = net.config().solofusion.history_indices[static_cast<size_t>(k)] + 1;
       }
     } else {
       hist = bev.detach().expand({K, bev.size(1), bev.size(2), bev.size(3)}).contiguous();
@@ -189,13 +190,61 @@ void run_solofusion_stage(SoloFusionNetworkImpl& net, const VoxelGrid& grid, con
     out.emplace_back("logits", o.network.logits);
   }
 }
+
+// The BEVFormer family's stages (docs/parity.md).
+void run_bevformer_stage(OccupancyNetworkImpl& net, const ExperimentConfig& cfg, const std::string& stage, Inputs& in,
+                         const std::string& inputs_source, NamedTensors& out) {
+  const int64_t Q = net.num_queries();
+  if (stage == "backbone") {
+    const auto feats = net.img_backbone->forward(in.floats("images", 4));
+    for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
+  } else if (stage == "neck") {
+    const auto levels = net.img_neck->forward(in.levels("feat"));
+    for (size_t i = 0; i < levels.size(); ++i) out.emplace_back("level" + std::to_string(i), levels[i]);
+  } else if (stage == "encoder") {
+    const auto [h, w] = in.image_size();
+    const auto prev = in.has("prev_bev") ? in.floats("prev_bev", 2) : torch::Tensor();
+    out.emplace_back("bev", net.encode(in.levels("level"), in.f64("ego2img", 3), h, w, prev));
+  } else if (stage == "temporal_fusion") {
+    const auto bev = in.floats("bev", 3);
+    const auto poses = in.f64("ego2global", 3);
+    if (bev.size(0) != poses.size(0) || bev.size(1) != Q) {
+      throw input_error(inputs_source, ": 'bev' must be (T, ", Q, ", E) with T = the frames of 'ego2global' (",
+                        poses.size(0), "), got ", bev.sizes());
+    }
+    if (cfg.model.fusion.kind == FusionKind::TemporalSelfAttention) {
+      // TSA fuses inside the encoder: this stage gives the previous BEV as TSA reads it.
+      const int64_t T = bev.size(0);
+      out.emplace_back("bev_fused", bev[T - 1]);
+      if (T > 1) out.emplace_back("prev_bev", net.previous_bev_for_tsa(bev[T - 2], poses[T - 2], poses[T - 1]));
+    } else {
+      const auto fused = net.fuse(bev, poses);
+      out.emplace_back("bev_fused", fused.bev);
+      if (fused.refine_logits.defined()) out.emplace_back("refine_logits", fused.refine_logits);
+    }
+  } else if (stage == "decoder") {
+    out.emplace_back("logits", net.decode(in.floats("bev_fused", 2)));
+  } else if (stage == "head" || stage == "model") {
+    const auto [h, w] = in.image_size();
+    const auto ego2img = in.f64("ego2img", 3);
+    const auto history = in.has("bev_history") ? in.floats("bev_history", 3) : torch::Tensor();
+    const auto poses = in.has("ego2global") ? in.f64("ego2global", 3) : torch::Tensor();
+    const NetworkOutput o =
+        stage == "model" ? net.forward(in.floats("images", 4), ego2img, h, w, history, poses)
+                         : net.forward_features(in.levels("level"), ego2img, h, w, history, poses);
+    out.emplace_back("bev", o.bev);
+    out.emplace_back("bev_fused", o.fused_bev);
+    out.emplace_back("logits", o.logits);
+    if (o.refine_logits.defined()) out.emplace_back("refine_logits", o.refine_logits);
+  }
+}
 }  // namespace
 
 NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, const NamedTensors& inputs,
                        const std::string& inputs_source, const NamedTensors& weights,
                        const std::string& weights_source, const StageRunOptions& opts) {
   const Stage st = stage_of(cfg, stage);
-  OccupancyNetwork net(cfg.model, cfg.grid);
+  const OccupancyModel net = make_occupancy_model(cfg.model, cfg.grid);
   net->to(opts.device);
   if (!weights.empty()) {
     StrictLoadScope scope;
@@ -208,52 +257,15 @@ NamedTensors run_stage(const ExperimentConfig& cfg, const std::string& stage, co
   torch::AutoGradMode grad_mode(opts.grad);
   Inputs in(inputs, inputs_source, opts.grad, opts.device);
   NamedTensors out;
-  const int64_t Q = net->num_queries();
 
-  if (net->streams() && stage != "loss") {
-    run_solofusion_stage(*net->solofusion, net->grid(), stage, in, inputs_source, out);
-  } else if (stage == "backbone") {
-    const auto feats = net->img_backbone->forward(in.floats("images", 4));
-    for (size_t i = 0; i < feats.size(); ++i) out.emplace_back("feat" + std::to_string(i), feats[i]);
-  } else if (stage == "neck") {
-    const auto levels = net->img_neck->forward(in.levels("feat"));
-    for (size_t i = 0; i < levels.size(); ++i) out.emplace_back("level" + std::to_string(i), levels[i]);
-  } else if (stage == "encoder") {
-    const auto [h, w] = in.image_size();
-    const auto prev = in.has("prev_bev") ? in.floats("prev_bev", 2) : torch::Tensor();
-    out.emplace_back("bev", net->encode(in.levels("level"), in.f64("ego2img", 3), h, w, prev));
-  } else if (stage == "temporal_fusion") {
-    const auto bev = in.floats("bev", 3);
-    const auto poses = in.f64("ego2global", 3);
-    if (bev.size(0) != poses.size(0) || bev.size(1) != Q) {
-      throw input_error(inputs_source, ": 'bev' must be (T, ", Q, ", E) with T = the frames of 'ego2global' (",
-                        poses.size(0), "), got ", bev.sizes());
-    }
-    if (cfg.model.fusion.kind == FusionKind::TemporalSelfAttention) {
-      // TSA fuses inside the encoder: this stage gives the previous BEV as TSA reads it.
-      const int64_t T = bev.size(0);
-      out.emplace_back("bev_fused", bev[T - 1]);
-      if (T > 1) out.emplace_back("prev_bev", net->previous_bev_for_tsa(bev[T - 2], poses[T - 2], poses[T - 1]));
+  if (stage != "loss") {
+    // Each network's own stages, through its own stage methods (the type decides which network was built).
+    if (cfg.model.type == ModelType::SoloFusion) {
+      run_solofusion_stage(dynamic_cast<SoloFusionNetworkImpl&>(*net), stage, in, inputs_source, out);
     } else {
-      const auto fused = net->fuse(bev, poses);
-      out.emplace_back("bev_fused", fused.bev);
-      if (fused.refine_logits.defined()) out.emplace_back("refine_logits", fused.refine_logits);
+      run_bevformer_stage(dynamic_cast<OccupancyNetworkImpl&>(*net), cfg, stage, in, inputs_source, out);
     }
-  } else if (stage == "decoder") {
-    out.emplace_back("logits", net->decode(in.floats("bev_fused", 2)));
-  } else if (stage == "head" || stage == "model") {
-    const auto [h, w] = in.image_size();
-    const auto ego2img = in.f64("ego2img", 3);
-    const auto history = in.has("bev_history") ? in.floats("bev_history", 3) : torch::Tensor();
-    const auto poses = in.has("ego2global") ? in.f64("ego2global", 3) : torch::Tensor();
-    const NetworkOutput o =
-        stage == "model" ? net->forward(in.floats("images", 4), ego2img, h, w, history, poses)
-                         : net->forward_features(in.levels("level"), ego2img, h, w, history, poses);
-    out.emplace_back("bev", o.bev);
-    out.emplace_back("bev_fused", o.fused_bev);
-    out.emplace_back("logits", o.logits);
-    if (o.refine_logits.defined()) out.emplace_back("refine_logits", o.refine_logits);
-  } else if (stage == "loss") {
+  } else {
     const auto logits = in.floats("logits", 4);
     const auto labels = in.on_device("labels", 3).to(torch::kInt64);
     const auto valid = in.on_device("valid", 3).to(torch::kBool);

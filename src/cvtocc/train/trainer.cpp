@@ -27,6 +27,7 @@
 #include "cvtocc/data/safetensors.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/distributed/data_parallel.h"
+#include "cvtocc/models/solofusion_network.h"
 #include "cvtocc/train/adamw.h"
 #include "cvtocc/train/checkpoint.h"
 #include "cvtocc/train/lr_schedule.h"
@@ -168,7 +169,7 @@ StepBudget step_budget(const TrainConfig& train, int64_t split_size, int64_t bat
 }
 
 // Weights, optimizer state, RNG and progress of a resumed run; frees the checkpoint's copy of the weights.
-void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyNetworkImpl& net, AdamW& optimizer,
+void restore_from_checkpoint(std::optional<Checkpoint>& resumed, OccupancyModelImpl& net, AdamW& optimizer,
                              TrainingProgress& progress, std::vector<SoloFusionHistory>& streams,
                              const std::string& config_yaml,
                              const fs::path& latest) {
@@ -223,7 +224,7 @@ void prepare_work_folder(const TrainOptions& opts, const RunStart& start,
 // every epoch end, when epoch_NNN.safetensors is also kept.
 class CheckpointWriter {
  public:
-  CheckpointWriter(OccupancyNetworkImpl& net, AdamW& optimizer, const TrainingProgress& progress,
+  CheckpointWriter(OccupancyModelImpl& net, AdamW& optimizer, const TrainingProgress& progress,
                    const std::vector<SoloFusionHistory>& streams, const std::string& config_yaml,
                    const fs::path& work_dir,
                    int64_t interval)
@@ -265,7 +266,7 @@ class CheckpointWriter {
   }
 
  private:
-  OccupancyNetworkImpl& net_;
+  OccupancyModelImpl& net_;
   AdamW& optimizer_;
   const TrainingProgress& progress_;
   const std::vector<SoloFusionHistory>& streams_;
@@ -345,7 +346,7 @@ class TrainingRun {
     config_yaml_ = experiment_config_yaml(cfg);
 
     torch::manual_seed(start_.seed);
-    net_ = OccupancyNetwork(cfg.model, cfg.grid);
+    net_ = make_occupancy_model(cfg.model, cfg.grid);
     net_->reset_parameters();
     net_->to(opts.device);  // initialised on the CPU (the same weights on every device), then moved
     optimizer_.emplace(parameter_groups(*net_, cfg.train.optimizer.backbone_lr_mult), cfg.train.optimizer);
@@ -396,7 +397,10 @@ class TrainingRun {
     sync_.comm = &comm_;
     sync_.gradients = comm_.size() > 1 ? &*gradients_ : nullptr;
     sync_.global_samples = budget_.batch;
-    sync_.streams = streaming() ? &streams_ : nullptr;
+    sync_.streams.clear();
+    if (streaming()) {
+      for (auto& h : streams_) sync_.streams.push_back(&h);  // streams_ keeps its size from here on
+    }
 
     run_start_ = std::chrono::steady_clock::now();
     bar_.emplace("train", budget_.total_steps - progress_.step, "step", opts_.progress_bar ? nullptr : stderr);
@@ -423,6 +427,7 @@ class TrainingRun {
   // would, and rank 0's checkpoint carries them all. The step's positions k·B ... k·B + B − 1 are the streams
   // q mod K, rank r's the per_rank from k·B + r·per_rank (rank_epoch_positions).
   void share_stream_heads(int64_t k, const std::vector<Sample>& mine) {
+    const auto& solofusion = dynamic_cast<const SoloFusionNetworkImpl&>(*net_);  // the one network that streams
     const auto& sf = cfg_.model.solofusion;
     const int64_t B = budget_.batch, K = static_cast<int64_t>(streams_.size()), N = cfg_.model.num_cameras;
     const int64_t C = sf.view_transformer.channels, Y = net_->grid().size_y(), X = net_->grid().size_x();
@@ -461,11 +466,12 @@ class TrainingRun {
       const auto pose = meta[row].slice(0, 2, 18).reshape({4, 4}).clone();
       const auto ego2img = meta[row].slice(0, 18).reshape({N, 4, 4}).clone();
       auto& h = streams_[static_cast<size_t>(stream)];
-      h = net_->solofusion->advance(h, frame, ego2img, pose, loader_->index().scene(global).name,
-                                    static_cast<int64_t>(std::llround(meta[row][1].item<double>())));
+      h = solofusion.advance(h, frame, ego2img, pose, loader_->index().scene(global).name,
+                             static_cast<int64_t>(std::llround(meta[row][1].item<double>())));
     }
   }
-  bool streaming() const { return cfg_.model.fusion.kind == FusionKind::SoloFusion; }
+  // Whether the network trains by streaming (SOLOFusion; the config ties the policy to the model type).
+  bool streaming() const { return cfg_.data.temporal.policy == QueuePolicy::Streaming; }
 
   // The remaining steps of the current epoch: this rank's samples of them (rank_epoch_positions), prefetched.
   void run_epoch() {
@@ -569,11 +575,12 @@ class TrainingRun {
   std::optional<nlohmann::json> class_weights_;
   StepBudget budget_;
   std::string config_yaml_;
-  OccupancyNetwork net_{nullptr};
+  OccupancyModel net_;
   std::optional<AdamW> optimizer_;
   std::optional<LrSchedule> schedule_;
   TrainingProgress progress_;
-  std::vector<SoloFusionHistory> streams_;  // a streaming network's histories (SOLOFusion), checkpointed with the rest
+  // The streams' states of the network that trains by streaming, SOLOFusion's histories (their checkpoint form).
+  std::vector<SoloFusionHistory> streams_;
   std::optional<CheckpointWriter> checkpoints_;
   std::ofstream log_;
   std::optional<GradientAllReduce> gradients_;

@@ -8,7 +8,6 @@
 #include "cvtocc/core/device.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/random.h"
-#include "cvtocc/models/bev_history.h"
 
 namespace cvtocc {
 
@@ -25,7 +24,7 @@ std::vector<int64_t> rank_epoch_positions(int64_t first_step, int64_t steps, int
   return out;
 }
 
-StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
                           const StepSync& sync) {
   CVTOCC_INTERNAL_CHECK(!samples.empty() && sync.global_samples >= static_cast<int64_t>(samples.size()),
@@ -45,44 +44,37 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
     const auto images = sample.images.to(out.device);
     const auto semantics = sample.semantics.to(out.device, torch::kLong);
     const auto valid = sample.valid.defined() ? sample.valid.to(out.device) : sample.valid;
-    auto t = Clock::now();
-    NetworkOutput result;
-    if (net.streams()) {
-      // One frame, the history the network's own state (spec §3.12): the frames before it in its scene.
-      CVTOCC_INTERNAL_CHECK(sync.streams && T == 1 && sample.stream >= 0 &&
-                                sample.stream < static_cast<int64_t>(sync.streams->size()),
-                            "training_step: a streaming network trains frames of its streams with their histories");
-      SoloFusionHistory& stream = (*sync.streams)[static_cast<size_t>(sample.stream)];
-      if (!stream.continued_by(sample.scenes[0], sample.frame_indices[0])) stream.clear();
-      if (i == 0) {
-        out.history_frames =
-            stream.empty() ? 0 : static_cast<int64_t>(net.solofusion->config().history_indices.size());
-      }
-      t = Clock::now();
-      auto frame = net.solofusion->forward(images[0], sample.ego2img[0], sample.image_height, sample.image_width,
-                                           sample.ego2global[0], stream);
-      stream = net.solofusion->advance(stream, frame, sample.ego2img[0], sample.ego2global[0], sample.scenes[0],
-                                       sample.frame_indices[0]);
-      result = std::move(frame.network);
-    } else {
-      const auto history = training_history(net, images, sample.ego2img, sample.ego2global, sample.prev_bev_exists,
-                                            sample.image_height, sample.image_width, sample.queue_semantics);
-      if (i == 0) out.history_frames = history.size();
-      synchronize(out.device);
-      out.seconds.history += seconds_since(t);
-      t = Clock::now();
-      result = net.forward(images[T - 1], sample.ego2img[T - 1], sample.image_height, sample.image_width,
-                           history.bevs, history.ego2global);
+    TrainingQueue queue;
+    queue.images = images;
+    queue.ego2img = sample.ego2img;
+    queue.ego2global = sample.ego2global;
+    queue.prev_bev_exists = sample.prev_bev_exists;
+    queue.queue_semantics = sample.queue_semantics;
+    queue.image_h = sample.image_height;
+    queue.image_w = sample.image_width;
+    queue.scene = sample.scenes.back();
+    queue.frame_index = sample.frame_indices.back();
+    StreamState* stream = nullptr;
+    if (net.trains_by_streaming()) {
+      // One frame, the history its stream's state (spec §3.12): the frames before it in its scene.
+      CVTOCC_INTERNAL_CHECK(T == 1 && sample.stream >= 0 && sample.stream < static_cast<int64_t>(sync.streams.size()),
+                            "training_step: a streaming network trains frames of its streams with their states");
+      stream = sync.streams[static_cast<size_t>(sample.stream)];
     }
+    const auto t = Clock::now();
+    double history_seconds = 0.0;
+    NetworkOutput result = net.train_forward(queue, stream, &history_seconds);
+    if (i == 0) out.history_frames = result.history_frames;
+    out.seconds.history += history_seconds;
     const auto terms = occupancy_losses(loss_cfg, result.logits, semantics, valid, result.refine_logits);
     torch::Tensor total;
     for (const auto& [name, term] : terms) total = total.defined() ? total + term : term;
     const double loss = total.item<double>();
     loss_sum += loss;
     for (const auto& [name, term] : terms) term_sums[name] += term.item<double>();
-    out.seconds.forward += seconds_since(t);
+    out.seconds.forward += seconds_since(t) - history_seconds;
 
-    t = Clock::now();
+    const auto backward_start = Clock::now();
     // Weight 1 / n: the step's loss is the mean over its n samples (exactly the sample's own loss when n = 1).
     // The step's last backward launches the finished gradient buckets while it runs (overlap on).
     const bool last = i + 1 == samples.size();
@@ -94,7 +86,7 @@ StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const Occ
       sync.gradients->arm(torch::Tensor());  // no backward: reduce() launches every bucket
     }
     synchronize(out.device);  // the device's queue, so that the seconds are the backward's
-    out.seconds.backward += seconds_since(t);
+    out.seconds.backward += seconds_since(backward_start);
   }
 
   auto t = Clock::now();
@@ -137,7 +129,7 @@ std::unique_ptr<OrderedPrefetcher<Sample>> rank_epoch_samples(const SampleLoader
       static_cast<int>(loader.config().loader.workers), static_cast<int>(loader.config().loader.prefetch));
 }
 
-StepOutcome rank_training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome rank_training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                                const std::vector<const Sample*>& samples, double lr, double grad_clip,
                                const StepSync& sync, uint64_t seed, int64_t step_index) {
   if (sync.comm && sync.comm->size() > 1) {
@@ -149,7 +141,7 @@ StepOutcome rank_training_step(OccupancyNetworkImpl& net, AdamW& optimizer, cons
   return training_step(net, optimizer, loss_cfg, samples, lr, grad_clip, sync);
 }
 
-StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip) {
   return training_step(net, optimizer, loss_cfg, std::vector<const Sample*>{&sample}, lr, grad_clip);
 }

@@ -13,7 +13,7 @@
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/distributed/data_parallel.h"
 #include "cvtocc/losses/occupancy_losses.h"
-#include "cvtocc/models/occupancy_network.h"
+#include "cvtocc/models/occupancy_model.h"
 #include "cvtocc/train/adamw.h"
 
 namespace cvtocc {
@@ -57,30 +57,30 @@ struct StepSync {
   Communicator* comm = nullptr;
   GradientAllReduce* gradients = nullptr;
   int64_t global_samples = 1;
-  /// A streaming network (OccupancyNetworkImpl::streams(), SOLOFusion): the histories of its streams
-  /// (data.temporal.streams), one per stream; a sample reads the one of its stream (Sample::stream; when the sample
-  /// continues it: the same scene, the next frame; otherwise the scene starts afresh) and advances it. Required for
-  /// such a network; ignored otherwise.
-  std::vector<SoloFusionHistory>* streams = nullptr;
+  /// A network that trains by streaming (OccupancyModelImpl::trains_by_streaming, SOLOFusion): the states of its
+  /// streams (data.temporal.streams), one per stream; a sample reads the one of its stream (Sample::stream; when
+  /// the sample continues it: the same scene, the next frame; otherwise the scene starts afresh) and advances it.
+  /// Required for such a network; ignored otherwise.
+  std::vector<StreamState*> streams;
 };
 
 /// Runs one step on this rank's `samples` at learning rate `lr`, leaving the network in train mode. Each
 /// sample's loss enters the gradient with weight 1 / global_samples (the step's loss is their mean). The samples
 /// may be on the host: their images and labels go to the network's device (poses stay on the host,
 /// core/device.h). A non-finite loss on any sample of any rank skips the update on every rank.
-StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
                           const StepSync& sync = {});
 /// Step `step_index` (0-based) of a run with seed `seed` on this rank, as the trainer takes it: with more than one
 /// rank each rank first draws its own dropout stream, a function of (seed, step, rank) so that a resumed rank
 /// draws as it would have, and takes rank 0's BatchNorm statistics (as DistributedDataParallel keeps them); then
 /// training_step. In one process it is training_step.
-StepOutcome rank_training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome rank_training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                                const std::vector<const Sample*>& samples, double lr, double grad_clip,
                                const StepSync& sync, uint64_t seed, int64_t step_index);
 
 /// One sample, one process.
-StepOutcome training_step(OccupancyNetworkImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
+StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const Sample& sample, double lr, double grad_clip);
 
 }  // namespace cvtocc
