@@ -2,6 +2,7 @@
 #   make demo   installs what is missing, builds, and runs the main job on the bundled synthetic default
 #   make test   installs what is missing, builds, and runs the everyday test suite (ctest labels unit|op|smoke|browser)
 # Other targets: make build, make deps, make test-all (every label, slow included), make clean,
+#   make python     cvtocc's ops as a PyTorch extension (python/cvtocc_ops) for PYTHON's torch (default Debian's)
 #   make test-asan  the core, geometry, data, config and eval suites and the fuzz regressions under
 #                   AddressSanitizer + UndefinedBehaviorSanitizer (clang, build folder build-asan)
 #   make fuzz       each libFuzzer target of fuzz/ for FUZZ_SECONDS (default 60) in the same build folder
@@ -12,7 +13,9 @@ JOBS ?= 2
 CMAKE_ARGS ?=
 CTEST_LABELS ?= unit|op|smoke|browser
 
-.PHONY: demo test test-all build deps configure clean configure-asan test-asan fuzz
+PYTHON ?= /usr/bin/python3
+
+.PHONY: demo test test-all build deps configure clean configure-asan test-asan fuzz python
 
 deps:
 	@bash scripts/install-deps.sh
@@ -31,6 +34,10 @@ demo: build
 
 test: build
 	cd $(BUILD_DIR) && ctest -L '$(CTEST_LABELS)' --output-on-failure -j$(JOBS)
+
+# import cvtocc_ops with python/ on PYTHONPATH (its tests run in `make test`, as ctest's python.ops).
+python: deps
+	@PYTHON=$(PYTHON) bash python/build_and_test.sh --build-only
 
 test-all: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j$(JOBS)

@@ -24,8 +24,9 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # tools/ converters and their tests
   python3 python3-numpy
-  # tools/pth_to_safetensors.py (reads official .pth checkpoints; its test converts a small one)
-  python3-torch
+  # tools/pth_to_safetensors.py (reads official .pth checkpoints; its test converts a small one), and the ops as a
+  # PyTorch extension (python/cvtocc_ops: built against python3-torch with its headers, pybind11 and setuptools)
+  python3-torch python3-dev python3-setuptools pybind11-dev ninja-build
   # cvtocc view: three.js from the npm package pinned in src/cvtocc/viz/web/package.json (compiled into the
   # binary); the viewer's browser test drives Debian's Chromium with playwright-core from the same package
   nodejs chromium

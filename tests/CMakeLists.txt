@@ -108,6 +108,10 @@ set_tests_properties(tools.converters PROPERTIES LABELS unit)
 add_test(NAME tools.pth_to_safetensors
          COMMAND "${CVTOCC_PYTHON}" "${CMAKE_CURRENT_SOURCE_DIR}/tools/test_pth_to_safetensors.py" --cvtocc $<TARGET_FILE:cvtocc>)
 set_tests_properties(tools.pth_to_safetensors PROPERTIES LABELS unit)
+# The ops as a PyTorch extension (python/cvtocc_ops, issue 38): built against Debian's python3-torch and tested from
+# Python (each op against a pure-PyTorch reference, gradcheck in double, the refusals); skipped without torch.
+add_test(NAME python.ops COMMAND "${CMAKE_SOURCE_DIR}/python/build_and_test.sh")
+set_tests_properties(python.ops PROPERTIES LABELS unit SKIP_RETURN_CODE 77 ENVIRONMENT "PYTHON=${CVTOCC_PYTHON}")
 
 cvtocc_add_test_suite(infer_tests
   SOURCES infer/predictor_test.cpp

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Builds cvtocc_ops against the PyTorch of $PYTHON (default: Debian's /usr/bin/python3 with python3-torch) and runs
+# its tests (python/tests). ctest runs it as python.ops; `make python` runs the build alone.
+#   python/build_and_test.sh [--build-only]
+# Exit 77 (ctest: skipped) when that Python has no torch: the C++ build and its tests do not need it.
+set -euo pipefail
+HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+PYTHON=${PYTHON:-/usr/bin/python3}
+[[ -x "$PYTHON" ]] || PYTHON=$(command -v python3)
+if ! "$PYTHON" -c "import torch" > /dev/null 2>&1; then
+  echo "cvtocc_ops: $PYTHON has no torch (Debian: python3-torch; scripts/install-deps.sh installs it): skipped" >&2
+  exit 77
+fi
+# The object files go to build/python (ignored); ccache where it is installed.
+export MAX_JOBS=${MAX_JOBS:-$(nproc 2>/dev/null || echo 2)}
+if [[ -d /usr/lib/ccache && -z "${CXX:-}" ]]; then export PATH="/usr/lib/ccache:$PATH"; fi  # Debian's ccache c++
+cd "$HERE"
+mkdir -p "$HERE/../build"
+"$PYTHON" setup.py -q build_ext --inplace --build-temp "$HERE/../build/python" > "$HERE/../build/python-build.log" 2>&1 ||
+  { tail -40 "$HERE/../build/python-build.log" >&2; echo "cvtocc_ops: the build failed (log: build/python-build.log)" >&2; exit 1; }
+echo "cvtocc_ops: built $(ls "$HERE"/cvtocc_ops/_ops*.so)"
+[[ "${1:-}" == "--build-only" ]] && exit 0
+PYTHONPATH="$HERE${PYTHONPATH:+:$PYTHONPATH}" OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} \
+  "$PYTHON" -m unittest discover -s "$HERE/tests" -t "$HERE/tests"
