@@ -11,13 +11,14 @@ if ! "$PYTHON" -c "import torch" > /dev/null 2>&1; then
   echo "cvtocc_ops: $PYTHON has no torch (Debian: python3-torch; scripts/install-deps.sh installs it): skipped" >&2
   exit 77
 fi
-# The object files go to build/python (ignored); ccache where it is installed.
+# The object files go to BUILD_TEMP (default build/python, ignored); ccache where it is installed.
+BUILD_TEMP=${BUILD_TEMP:-$HERE/../build/python}
 export MAX_JOBS=${MAX_JOBS:-$(nproc 2>/dev/null || echo 2)}
 if [[ -d /usr/lib/ccache && -z "${CXX:-}" ]]; then export PATH="/usr/lib/ccache:$PATH"; fi  # Debian's ccache c++
 cd "$HERE"
-mkdir -p "$HERE/../build"
-"$PYTHON" setup.py -q build_ext --inplace --build-temp "$HERE/../build/python" > "$HERE/../build/python-build.log" 2>&1 ||
-  { tail -40 "$HERE/../build/python-build.log" >&2; echo "cvtocc_ops: the build failed (log: build/python-build.log)" >&2; exit 1; }
+mkdir -p "$BUILD_TEMP"
+"$PYTHON" setup.py -q build_ext --inplace --build-temp "$BUILD_TEMP" > "$BUILD_TEMP/build.log" 2>&1 ||
+  { tail -40 "$BUILD_TEMP/build.log" >&2; echo "cvtocc_ops: the build failed (log: $BUILD_TEMP/build.log)" >&2; exit 1; }
 echo "cvtocc_ops: built $(ls "$HERE"/cvtocc_ops/_ops*.so)"
 [[ "${1:-}" == "--build-only" ]] && exit 0
 PYTHONPATH="$HERE${PYTHONPATH:+:$PYTHONPATH}" OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} \

@@ -3,9 +3,9 @@
     python3 python/setup.py build_ext --inplace     # or: make python
 
 The extension is built against the PyTorch of the Python that runs this (Debian's python3-torch here; PyTorch 2.x
-on a GPU machine). Besides PyTorch it needs spdlog and fmt (the ops' one log line): from the system, or from a
-prefix given as CVTOCC_DEPS_PREFIX (the GPU kit's, scripts/gpu-kit.sh), whose usr/include and usr/lib/<multiarch>
-are searched first.
+on a GPU machine). Besides PyTorch it needs the headers of spdlog and fmt (the ops' one log line; both used
+header-only): from the system, or from a prefix given as CVTOCC_DEPS_PREFIX (the GPU kit's, scripts/gpu-kit.sh),
+whose usr/include is searched first.
 """
 import os
 import sys
@@ -36,14 +36,11 @@ OP_SOURCES = [
 ]
 
 include_dirs = [str(SRC)]
-library_dirs = []
 prefix = os.environ.get("CVTOCC_DEPS_PREFIX")
 if prefix:
-    p = Path(prefix)
-    include_dirs.insert(0, str(p / "usr" / "include"))
-    for lib in (p / "usr" / "lib").glob("*-linux-gnu"):
-        library_dirs.append(str(lib))
-    library_dirs.append(str(p / "usr" / "lib"))
+    if not (Path(prefix) / "usr" / "include" / "spdlog").is_dir():
+        sys.exit(f"cvtocc_ops: CVTOCC_DEPS_PREFIX={prefix} has no usr/include/spdlog (unpack the GPU kit there first)")
+    include_dirs.insert(0, str(Path(prefix) / "usr" / "include"))
 
 for source in OP_SOURCES:
     if not (SRC / source).is_file():
@@ -61,10 +58,9 @@ setup(
             name="cvtocc_ops._ops",
             sources=[str(HERE / "cvtocc_ops" / "bindings.cpp")] + [str(SRC / s) for s in OP_SOURCES],
             include_dirs=include_dirs,
-            library_dirs=library_dirs,
-            runtime_library_dirs=library_dirs,
-            libraries=["spdlog", "fmt"],
-            define_macros=[("SPDLOG_SHARED_LIB", None), ("SPDLOG_COMPILED_LIB", None)],  # as spdlog's CMake target
+            # spdlog and fmt header-only: the extension needs their headers alone, no library of theirs at run time
+            # (a GPU machine gets the headers from the kit, whatever its own libraries' versions).
+            define_macros=[("FMT_HEADER_ONLY", None)],
             # (-Wno-deprecated-declarations: LibTorch 1.13's headers use std::iterator, deprecated in C++17)
             extra_compile_args=["-std=c++17", "-O2", "-fopenmp", "-Wno-deprecated-declarations"],
             extra_link_args=["-fopenmp"],

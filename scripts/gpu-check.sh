@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # The CUDA path of cvtocc, checked on a machine with an NVIDIA GPU and PyTorch with CUDA (issue 16), in one go:
 #   0. the machine: nvidia-smi, PyTorch, CUDA, the C++ ABI of PyTorch's LibTorch
+#   0b. the kit, if carried (scripts/gpu-kit.sh: Debian packages), unpacked into OUT/kit-prefix, never into /
+#   0c. the ops as a PyTorch extension (python/cvtocc_ops) built against this PyTorch, with spdlog's and fmt's
+#      headers from the kit; its tests; the ops on the device against the CPU from Python
 #   1. a build against the LibTorch that PyTorch bundles (folder build-cuda; only the binary and the op tests)
 #   2. `cvtocc --device cuda --version`: the build has CUDA and sees the GPU
 #   3. the op tests on the GPU (CVTOCC_TEST_DEVICE=cuda): each custom op there (its CUDA kernel where it has one,
@@ -83,13 +86,100 @@ if [[ $REHEARSAL -eq 0 && "$TORCH_ABI" != "1" ]]; then
   fail "PyTorch's LibTorch uses the pre-C++11 ABI: it cannot link with the distribution's C++ libraries (use PyTorch >= 2.7)"
   summary
 fi
+# ---- 0b. the kit (scripts/gpu-kit.sh: Debian packages carried to this machine), unpacked into a prefix of ours ----
+KIT=${GPU_KIT:-$ROOT/work_dirs/gpu-kit}
+PREFIX=$OUT/kit-prefix
+INCLUDE_DIRS=(/usr/include /usr/local/include)
+if compgen -G "$KIT/*.deb" > /dev/null; then
+  rm -rf "$PREFIX"
+  mkdir -p "$PREFIX"
+  unpacked=0
+  for deb in "$KIT"/*.deb; do
+    if command -v dpkg-deb > /dev/null; then
+      dpkg-deb -x "$deb" "$PREFIX" || { fail "kit: cannot unpack $deb"; summary; }
+    else  # a .deb is an ar archive holding data.tar.{xz,zst,gz}
+      member=$(cd "$PREFIX" && ar t "$deb" | grep '^data\.tar') || { fail "kit: $deb is not a .deb"; summary; }
+      (cd "$PREFIX" && ar p "$deb" "$member" | tar -x -a -f - 2>/dev/null || ar p "$deb" "$member" | tar -xJ) ||
+        { fail "kit: cannot unpack $deb"; summary; }
+    fi
+    unpacked=$((unpacked + 1))
+  done
+  MULTIARCH_LIB=$(ls -d "$PREFIX"/usr/lib/*-linux-gnu 2>/dev/null | head -1)
+  export CPATH="$PREFIX/usr/include${CPATH:+:$CPATH}"
+  export LIBRARY_PATH="${MULTIARCH_LIB:+$MULTIARCH_LIB:}$PREFIX/usr/lib${LIBRARY_PATH:+:$LIBRARY_PATH}"
+  export LD_LIBRARY_PATH="${MULTIARCH_LIB:+$MULTIARCH_LIB:}$PREFIX/usr/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  export CMAKE_PREFIX_PATH="$PREFIX/usr${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
+  INCLUDE_DIRS=("$PREFIX/usr/include" "${INCLUDE_DIRS[@]}")
+  pass "kit: $unpacked packages of $KIT unpacked into $PREFIX ($(head -1 "$KIT/MANIFEST" 2>/dev/null | sed 's/^# //'))"
+else
+  say "  no kit in $KIT (scripts/gpu-kit.sh makes one): the build's libraries must be installed"
+  PREFIX=""
+fi
 missing=()
 for tool in cmake g++ make; do command -v "$tool" > /dev/null || missing+=("$tool"); done
 for header in yaml-cpp/yaml.h spdlog/spdlog.h CLI/CLI.hpp nlohmann/json.hpp opencv4/opencv2/core.hpp zlib.h png.h gtest/gtest.h; do
-  [[ -e /usr/include/$header || -e /usr/local/include/$header ]] || missing+=("$header")
+  found=0
+  for dir in "${INCLUDE_DIRS[@]}"; do [[ -e $dir/$header ]] && found=1; done
+  [[ $found -eq 1 ]] || missing+=("$header")
 done
+
+# ---- 0c. the ops as a PyTorch extension (python/cvtocc_ops), built against this machine's PyTorch -------------
+# They need only PyTorch and spdlog's and fmt's headers (the kit's where there is one), so they are checked before
+# the C++ build, which needs more.
+if [[ "$TORCH_VERSION" == none ]]; then
+  say "  (no PyTorch: the extension is not checked)"
+elif BUILD_TEMP=$OUT/python-build CVTOCC_DEPS_PREFIX=$PREFIX PYTHON=$PY bash "$ROOT/python/build_and_test.sh" \
+       > "$OUT/python_ops.log" 2>&1; then
+  from_kit=""
+  # ninja's record of every header each object read: spdlog's and fmt's from the kit's prefix, none from the system.
+  if [[ -n "$PREFIX" ]] && grep -aqs "$PREFIX/usr/include/spdlog/spdlog.h" "$OUT/python-build/.ninja_deps"; then
+    if grep -aqs -e "/usr/include/spdlog/" -e "/usr/include/fmt/" <(grep -a -o -e '[^[:cntrl:]]*include/spdlog/[^[:cntrl:]]*' \
+         -e '[^[:cntrl:]]*include/fmt/[^[:cntrl:]]*' "$OUT/python-build/.ninja_deps" | grep -v "^$PREFIX"); then
+      from_kit=", but spdlog or fmt headers came from the system too"
+    else
+      from_kit=", spdlog and fmt from the kit alone"
+    fi
+  fi
+  pass "cvtocc_ops built against PyTorch $TORCH_VERSION$from_kit; $(grep -E '^Ran [0-9]+ tests' "$OUT/python_ops.log")"
+  if PYTHONPATH="$ROOT/python${PYTHONPATH:+:$PYTHONPATH}" "$PY" - "$DUT" > "$OUT/python_ops_device.txt" 2>&1 <<'PYEOF'
+import sys
+import torch
+import cvtocc_ops as ops
+dut = sys.argv[1]
+torch.manual_seed(0)
+pcr, vs = [-4.0, -4.0, -1.0, 4.0, 4.0, 1.0], [1.0, 1.0, 0.5]
+vol = torch.randn(2, 2, 4, 8, 8, dtype=torch.float64)
+c2f = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+c2f[0, 0, 3] = 0.7
+cases = {
+    "cost_volume_sample": lambda d: ops.cost_volume_sample(vol.to(d), c2f, [0.9, 1.1], pcr, vs, 3),
+    "voxel_pooling": lambda d: ops.voxel_pooling(torch.ones(1, 2, 2, 3, dtype=torch.float64, device=d),
+                                                 torch.arange(18.0, dtype=torch.float64).view(1, 2, 3, 3).to(d),
+                                                 torch.tensor([[[[0, 1, 2], [3, -1, 0]]] * 2]).to(d), 4),
+}
+worst = 0.0
+for name, f in cases.items():
+    a, b = f(dut).cpu(), f("cpu")
+    worst = max(worst, (a - b).abs().max().item())
+    print(f"  {name} on {dut}: max |{dut} - cpu| = {(a - b).abs().max().item():.2e}")
+sys.exit(0 if worst <= 1e-9 else 1)
+PYEOF
+  then
+    tee -a "$LOG" < "$OUT/python_ops_device.txt"
+    pass "cvtocc_ops on $DUT equal the CPU (float64)"
+  else
+    tee -a "$LOG" < "$OUT/python_ops_device.txt"
+    fail "cvtocc_ops on $DUT against the CPU (see $OUT/python_ops_device.txt)"
+  fi
+else
+  tail -15 "$OUT/python_ops.log" | tee -a "$LOG"
+  fail "cvtocc_ops against PyTorch $TORCH_VERSION (see $OUT/python_ops.log)"
+fi
+
 if [[ ${#missing[@]} -gt 0 ]]; then
-  fail "missing to build cvtocc: ${missing[*]} (scripts/install-deps.sh installs them on Debian/Ubuntu)"
+  why="scripts/install-deps.sh installs them on Debian/Ubuntu"
+  [[ " ${missing[*]} " == *opencv* ]] && why="$why; OpenCV is not in the kit (it pulls 200 packages) and the C++ build still needs it"
+  fail "missing to build cvtocc: ${missing[*]} ($why)"
   summary
 fi
 pass "machine: PyTorch $TORCH_VERSION with CUDA $TORCH_CUDA and the build's dependencies"
