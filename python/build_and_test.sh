@@ -6,11 +6,16 @@
 set -euo pipefail
 HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 PYTHON=${PYTHON:-/usr/bin/python3}
-[[ -x "$PYTHON" ]] || PYTHON=$(command -v python3)
-if ! "$PYTHON" -c "import torch" > /dev/null 2>&1; then
+if ! PY=$(command -v "$PYTHON"); then
+  echo "cvtocc_ops: no Python '$PYTHON' here: skipped" >&2
+  exit 77
+fi
+PYTHON=$PY
+if [[ $("$PYTHON" -c "import importlib.util as u; print(int(u.find_spec('torch') is not None))" 2>/dev/null) != 1 ]]; then
   echo "cvtocc_ops: $PYTHON has no torch (Debian: python3-torch; scripts/install-deps.sh installs it): skipped" >&2
   exit 77
 fi
+"$PYTHON" -c "import torch" || { echo "cvtocc_ops: $PYTHON has torch, but it does not import (above)" >&2; exit 1; }
 # The object files go to BUILD_TEMP (default build/python, ignored); ccache where it is installed.
 BUILD_TEMP=${BUILD_TEMP:-$HERE/../build/python}
 export MAX_JOBS=${MAX_JOBS:-$(nproc 2>/dev/null || echo 2)}

@@ -27,7 +27,7 @@
 set -uo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-OUT=${OUT:-$ROOT/work_dirs/gpu-check}
+OUT=$(realpath -m "${OUT:-$ROOT/work_dirs/gpu-check}")
 DUT=${GPU_CHECK_DEVICE:-cuda}      # the device under test: cuda, or cpu for a rehearsal
 BUILD=${GPU_CHECK_BUILD:-$ROOT/build-cuda}
 [[ "$BUILD" = /* ]] || BUILD=$ROOT/$BUILD
@@ -82,12 +82,10 @@ elif [[ "$TORCH_CUDA" == "None" || "$TORCH_GPU" != "1" ]]; then
   fail "PyTorch has no CUDA or sees no GPU (CUDA $TORCH_CUDA, visible $TORCH_GPU)"
   summary
 fi
-if [[ $REHEARSAL -eq 0 && "$TORCH_ABI" != "1" ]]; then
-  fail "PyTorch's LibTorch uses the pre-C++11 ABI: it cannot link with the distribution's C++ libraries (use PyTorch >= 2.7)"
-  summary
-fi
+OLD_ABI=0  # checked after the extension's stage, which builds with PyTorch's own ABI and needs no library of ours
+[[ $REHEARSAL -eq 0 && "$TORCH_ABI" != "1" ]] && OLD_ABI=1
 # ---- 0b. the kit (scripts/gpu-kit.sh: Debian packages carried to this machine), unpacked into a prefix of ours ----
-KIT=${GPU_KIT:-$ROOT/work_dirs/gpu-kit}
+KIT=$(realpath -m "${GPU_KIT:-$ROOT/work_dirs/gpu-kit}")
 PREFIX=$OUT/kit-prefix
 INCLUDE_DIRS=(/usr/include /usr/local/include)
 if compgen -G "$KIT/*.deb" > /dev/null; then
@@ -97,10 +95,15 @@ if compgen -G "$KIT/*.deb" > /dev/null; then
   for deb in "$KIT"/*.deb; do
     if command -v dpkg-deb > /dev/null; then
       dpkg-deb -x "$deb" "$PREFIX" || { fail "kit: cannot unpack $deb"; summary; }
-    else  # a .deb is an ar archive holding data.tar.{xz,zst,gz}
-      member=$(cd "$PREFIX" && ar t "$deb" | grep '^data\.tar') || { fail "kit: $deb is not a .deb"; summary; }
-      (cd "$PREFIX" && ar p "$deb" "$member" | tar -x -a -f - 2>/dev/null || ar p "$deb" "$member" | tar -xJ) ||
-        { fail "kit: cannot unpack $deb"; summary; }
+    else  # a .deb is an ar archive holding data.tar.{xz,zst,gz}; tar cannot tell the compression from a pipe
+      member=$(ar t "$deb" | grep '^data\.tar') || { fail "kit: $deb is not a .deb"; summary; }
+      case "$member" in
+        *.xz) unpack=(xz -dc) ;;
+        *.zst) unpack=(zstd -dc) ;;
+        *.gz) unpack=(gzip -dc) ;;
+        *) unpack=(cat) ;;
+      esac
+      ar p "$deb" "$member" | "${unpack[@]}" | tar -x -C "$PREFIX" || { fail "kit: cannot unpack $deb ($member)"; summary; }
     fi
     unpacked=$((unpacked + 1))
   done
@@ -131,14 +134,11 @@ if [[ "$TORCH_VERSION" == none ]]; then
 elif BUILD_TEMP=$OUT/python-build CVTOCC_DEPS_PREFIX=$PREFIX PYTHON=$PY bash "$ROOT/python/build_and_test.sh" \
        > "$OUT/python_ops.log" 2>&1; then
   from_kit=""
-  # ninja's record of every header each object read: spdlog's and fmt's from the kit's prefix, none from the system.
-  if [[ -n "$PREFIX" ]] && grep -aqs "$PREFIX/usr/include/spdlog/spdlog.h" "$OUT/python-build/.ninja_deps"; then
-    if grep -aqs -e "/usr/include/spdlog/" -e "/usr/include/fmt/" <(grep -a -o -e '[^[:cntrl:]]*include/spdlog/[^[:cntrl:]]*' \
-         -e '[^[:cntrl:]]*include/fmt/[^[:cntrl:]]*' "$OUT/python-build/.ninja_deps" | grep -v "^$PREFIX"); then
-      from_kit=", but spdlog or fmt headers came from the system too"
-    else
-      from_kit=", spdlog and fmt from the kit alone"
-    fi
+  # ninja's record of the headers each object read (-MMD: the system's own directories are left out of it, so this
+  # shows the kit's copies were read; -I puts the kit's ahead of any system copy).
+  if [[ -n "$PREFIX" ]] && grep -aqs "$PREFIX/usr/include/spdlog/spdlog.h" "$OUT/python-build/.ninja_deps" &&
+     grep -aqs "$PREFIX/usr/include/fmt/format.h" "$OUT/python-build/.ninja_deps"; then
+    from_kit=", spdlog's and fmt's headers read from the kit"
   fi
   pass "cvtocc_ops built against PyTorch $TORCH_VERSION$from_kit; $(grep -E '^Ran [0-9]+ tests' "$OUT/python_ops.log")"
   if PYTHONPATH="$ROOT/python${PYTHONPATH:+:$PYTHONPATH}" "$PY" - "$DUT" > "$OUT/python_ops_device.txt" 2>&1 <<'PYEOF'
@@ -166,7 +166,11 @@ sys.exit(0 if worst <= 1e-9 else 1)
 PYEOF
   then
     tee -a "$LOG" < "$OUT/python_ops_device.txt"
-    pass "cvtocc_ops on $DUT equal the CPU (float64)"
+    if [[ $REHEARSAL -eq 1 ]]; then
+      pass "rehearsal: the extension's device step ran ($DUT against the CPU: nothing to compare here)"
+    else
+      pass "cvtocc_ops on $DUT equal the CPU (two ops, forward, float64)"
+    fi
   else
     tee -a "$LOG" < "$OUT/python_ops_device.txt"
     fail "cvtocc_ops on $DUT against the CPU (see $OUT/python_ops_device.txt)"
@@ -176,6 +180,10 @@ else
   fail "cvtocc_ops against PyTorch $TORCH_VERSION (see $OUT/python_ops.log)"
 fi
 
+if [[ $OLD_ABI -eq 1 ]]; then
+  fail "PyTorch's LibTorch uses the pre-C++11 ABI: it cannot link with the distribution's C++ libraries (use PyTorch >= 2.7)"
+  summary
+fi
 if [[ ${#missing[@]} -gt 0 ]]; then
   why="scripts/install-deps.sh installs them on Debian/Ubuntu"
   [[ " ${missing[*]} " == *opencv* ]] && why="$why; OpenCV is not in the kit (it pulls 200 packages) and the C++ build still needs it"

@@ -13,7 +13,7 @@
 # builds (gpu-check.sh says so).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-KIT=${1:-$ROOT/work_dirs/gpu-kit}
+KIT=$(realpath -m "${1:-$ROOT/work_dirs/gpu-kit}")  # absolute: the download runs in it
 LIMIT_MIB=60
 
 packages=(

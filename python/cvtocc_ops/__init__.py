@@ -17,6 +17,7 @@ except ImportError as e:  # not built, or built against another PyTorch
 
 from ._ops import (  # noqa: E402  (the extension must load first)
     conv3d_depth_slices,
+    conv3d_depth_slices_reference,
     cost_volume_conv,
     cost_volume_conv_reference,
     cost_volume_sample,
@@ -33,6 +34,7 @@ from ._ops import (  # noqa: E402  (the extension must load first)
 
 __all__ = [
     "conv3d_depth_slices",
+    "conv3d_depth_slices_reference",
     "cost_volume_conv",
     "cost_volume_conv_reference",
     "cost_volume_sample",

@@ -60,16 +60,17 @@ std::array<int64_t, 3> padding3(const std::vector<int64_t>& p) {
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.doc() = "cvtocc's custom ops (cost volume, deformable attention, DCNv2, LSS voxel pooling, stereo correlation)";
-  // cvtocc's own errors are std::exceptions; pybind11 turns them into RuntimeError with their message.
+  // cvtocc's own errors are std::exceptions; pybind11 turns them into RuntimeError with their message. Every op runs
+  // with the GIL released: they are long, and touch no Python object.
   namespace ops = cvtocc::ops;
 
   m.def("ms_deform_attn", &ops::ms_deform_attn, py::arg("value"), py::arg("spatial_shapes"),
-        py::arg("level_start_index"), py::arg("sampling_locations"), py::arg("attention_weights"),
+        py::arg("level_start_index"), py::arg("sampling_locations"), py::arg("attention_weights"), py::call_guard<py::gil_scoped_release>(),
         "Multi-scale deformable attention sampling: value (B, S, H, D), spatial_shapes (L, 2) int64, "
         "level_start_index (L) int64, sampling_locations (B, Q, H, L, P, 2) in [0, 1], attention_weights "
         "(B, Q, H, L, P) -> (B, Q, H*D)");
   m.def("ms_deform_attn_reference", &ops::ms_deform_attn_reference, py::arg("value"), py::arg("spatial_shapes"),
-        py::arg("level_start_index"), py::arg("sampling_locations"), py::arg("attention_weights"));
+        py::arg("level_start_index"), py::arg("sampling_locations"), py::arg("attention_weights"), py::call_guard<py::gil_scoped_release>());
 
   m.def(
       "modulated_deform_conv2d",
@@ -80,7 +81,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
                                             deform_options(stride, padding, dilation));
       },
       py::arg("input"), py::arg("offset"), py::arg("mask"), py::arg("weight"), py::arg("bias") = py::none(),
-      py::arg("stride") = 1, py::arg("padding") = 1, py::arg("dilation") = 1,
+      py::arg("stride") = 1, py::arg("padding") = 1, py::arg("dilation") = 1, py::call_guard<py::gil_scoped_release>(),
       "Modulated deformable convolution v2 (one group): input (N, C, H, W), offset (N, 2*kh*kw, Ho, Wo) as "
       "(dy, dx) per tap, mask (N, kh*kw, Ho, Wo), weight (O, C, kh, kw), bias (O) or None -> (N, O, Ho, Wo)");
   m.def(
@@ -92,7 +93,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
                                                       deform_options(stride, padding, dilation));
       },
       py::arg("input"), py::arg("offset"), py::arg("mask"), py::arg("weight"), py::arg("bias") = py::none(),
-      py::arg("stride") = 1, py::arg("padding") = 1, py::arg("dilation") = 1);
+      py::arg("stride") = 1, py::arg("padding") = 1, py::arg("dilation") = 1, py::call_guard<py::gil_scoped_release>());
 
   const auto sample = [](bool reference) {
     return [reference](const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
@@ -107,13 +108,13 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   };
   m.def("cost_volume_sample", sample(false), py::arg("volumes"), py::arg("curr_to_frame"), py::arg("scales"),
         py::arg("point_cloud_range"), py::arg("voxel_size"), py::arg("slots"), py::arg("origins") = py::none(),
-        py::arg("mask") = "strict_range",
+        py::arg("mask") = "strict_range", py::call_guard<py::gil_scoped_release>(),
         "The cost volume's sampling: volumes (T, C, Z, Y, X) oldest first, curr_to_frame (T, 4, 4) float64 "
         "(inv(P_k) P_t), the line-of-sight scales, the grid, slots >= T (missing history zero at the front), "
         "origins (Z, Y, X, 3) float64 or None (the ego origin) -> (slots*S*C, Z, Y, X), channel (t*S + s)*C + c");
   m.def("cost_volume_sample_reference", sample(true), py::arg("volumes"), py::arg("curr_to_frame"), py::arg("scales"),
         py::arg("point_cloud_range"), py::arg("voxel_size"), py::arg("slots"), py::arg("origins") = py::none(),
-        py::arg("mask") = "strict_range");
+        py::arg("mask") = "strict_range", py::call_guard<py::gil_scoped_release>());
 
   const auto conv = [](bool reference) {
     return [reference](const std::vector<torch::Tensor>& frames, const torch::Tensor& curr_to_frame,
@@ -126,6 +127,9 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
       const auto b = bias.value_or(torch::Tensor());
       if (reference) return ops::cost_volume_conv_reference(frames, curr_to_frame, scales, grid, slots, o, mask_of(mask), weight, b);
       ops::CostVolumeConvOptions opts;
+      if (block_bytes < 0) {
+        throw cvtocc::usage_error("cost_volume_conv: block_bytes is 0 (the default) or positive, got ", block_bytes);
+      }
       if (block_bytes > 0) opts.block_bytes = block_bytes;
       return ops::cost_volume_conv(frames, curr_to_frame, scales, grid, slots, o, mask_of(mask), weight, b, opts);
     };
@@ -133,28 +137,28 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("cost_volume_conv", conv(false), py::arg("frames"), py::arg("curr_to_frame"), py::arg("scales"),
         py::arg("point_cloud_range"), py::arg("voxel_size"), py::arg("slots"), py::arg("weight"),
         py::arg("bias") = py::none(), py::arg("origins") = py::none(), py::arg("mask") = "strict_range",
-        py::arg("block_bytes") = 0,
+        py::arg("block_bytes") = 0, py::call_guard<py::gil_scoped_release>(),
         "conv3d(cost_volume_sample(stack(frames), ...).unsqueeze(0), weight, bias) block by block, the cost volume "
         "never whole in memory: frames T tensors (C, Z, Y, X), weight (O, slots*S*C, k, k, k) odd k -> (1, O, Z, Y, X); "
         "block_bytes 0 = the inference default (48 MiB)");
   m.def("cost_volume_conv_reference", conv(true), py::arg("frames"), py::arg("curr_to_frame"), py::arg("scales"),
         py::arg("point_cloud_range"), py::arg("voxel_size"), py::arg("slots"), py::arg("weight"),
         py::arg("bias") = py::none(), py::arg("origins") = py::none(), py::arg("mask") = "strict_range",
-        py::arg("block_bytes") = 0);
+        py::arg("block_bytes") = 0, py::call_guard<py::gil_scoped_release>());
 
   m.def("voxel_pooling", &ops::voxel_pooling, py::arg("depth"), py::arg("features"), py::arg("voxel_index"),
-        py::arg("num_voxels"),
+        py::arg("num_voxels"), py::call_guard<py::gil_scoped_release>(),
         "LSS voxel pooling: depth (N, D, H, W), features (N, H, W, C), voxel_index (N, D, H, W) int64 in "
         "[0, num_voxels) or -1 -> (num_voxels, C)");
   m.def("voxel_pooling_reference", &ops::voxel_pooling_reference, py::arg("depth"), py::arg("features"),
-        py::arg("voxel_index"), py::arg("num_voxels"));
+        py::arg("voxel_index"), py::arg("num_voxels"), py::call_guard<py::gil_scoped_release>());
 
   m.def("stereo_correlation", &ops::stereo_correlation, py::arg("cur"), py::arg("prev"), py::arg("grid"),
-        py::arg("valid"), py::arg("groups"),
+        py::arg("valid"), py::arg("groups"), py::call_guard<py::gil_scoped_release>(),
         "SOLOFusion's stereo cost: cur (N, C, H, W), prev (M, C, Hp, Wp) detached, grid (M, N, K, H, W, 2), "
         "valid (M, N, K, H, W) bool -> (N, G, K, H, W), the group correlations averaged over the cameras that see");
   m.def("stereo_correlation_reference", &ops::stereo_correlation_reference, py::arg("cur"), py::arg("prev"),
-        py::arg("grid"), py::arg("valid"), py::arg("groups"));
+        py::arg("grid"), py::arg("valid"), py::arg("groups"), py::call_guard<py::gil_scoped_release>());
 
   m.def(
       "conv3d_depth_slices",
@@ -163,7 +167,15 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
         return ops::conv3d_depth_slices(x, weight, bias.value_or(torch::Tensor()), padding3(padding), fused_sum);
       },
       py::arg("x"), py::arg("weight"), py::arg("bias") = py::none(), py::arg("padding") = std::vector<int64_t>{1, 1, 1},
-      py::arg("fused_sum") = true,
+      py::arg("fused_sum") = true, py::call_guard<py::gil_scoped_release>(),
       "A 3-D convolution (stride 1, dilation 1) as one 2-D convolution over the depth slices and a shifted sum: "
       "x (N, C, D, H, W), weight (O, C, kd, kh, kw), bias (O) or None, padding (pd, ph, pw)");
+  m.def(
+      "conv3d_depth_slices_reference",
+      [](const torch::Tensor& x, const torch::Tensor& weight, const c10::optional<torch::Tensor>& bias,
+         const std::vector<int64_t>& padding) {
+        return ops::conv3d_reference(x, weight, bias.value_or(torch::Tensor()), padding3(padding));
+      },
+      py::arg("x"), py::arg("weight"), py::arg("bias") = py::none(), py::arg("padding") = std::vector<int64_t>{1, 1, 1},
+      py::call_guard<py::gil_scoped_release>(), "torch's conv3d with the same arguments (the reference)");
 }

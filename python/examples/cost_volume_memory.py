@@ -110,7 +110,14 @@ def run(variant, small, device):
         peak = torch.cuda.max_memory_allocated() - base
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # this process's peak resident memory
-    checksum = float(out.abs().sum(dtype=torch.float64))  # after the peak: the check's own memory is not counted
+    # After the peak, so that the check's own memory is not counted; weighted by position, so that a wrong layout
+    # (channel order, axes) does not give the same sum. In slices, so as not to double a large output.
+    flat = out.reshape(-1)
+    checksum, step = 0.0, 1 << 24
+    for i in range(0, flat.numel(), step):
+        part = flat[i:i + step].double()
+        checksum += float((part.abs() * torch.arange(i, i + part.numel(), dtype=torch.float64, device=part.device)
+                           .mul_(1.0 / flat.numel()).add_(1.0)).sum())
     print(f"{seconds} {peak} {checksum}")
 
 

@@ -76,19 +76,21 @@ def grid_centres(pcr, vs):
     return torch.stack(torch.meshgrid(*axes, indexing="ij"), -1)
 
 
-def cost_volume_ref(volumes, curr_to_frame, scales, pcr, vs, slots, strict=True):
-    """The authors' construction: every voxel centre scaled about the ego origin, warped into each frame, sampled
-    trilinearly (grid_sample, zeros outside), zero where the warped point is not strictly inside the range."""
+def cost_volume_ref(volumes, curr_to_frame, scales, pcr, vs, slots, strict=True, origins=None):
+    """The authors' construction: every voxel centre scaled about the ego origin (or about its own origin o:
+    o + s (p - o)), warped into each frame, sampled trilinearly (grid_sample, zeros outside), zero where the warped
+    point is not strictly inside the range."""
     T, C, Z, Y, X = volumes.shape
     S = len(scales)
     c = grid_centres(pcr, vs)  # (X, Y, Z, 3)
+    o = torch.zeros_like(c) if origins is None else origins.permute(2, 1, 0, 3)  # (Z, Y, X, 3) -> (X, Y, Z, 3)
     lo = torch.tensor(pcr[:3], dtype=torch.float64)
     hi = torch.tensor(pcr[3:], dtype=torch.float64)
     frames = []
     for t in range(T):
         per_scale = []
         for s in scales:
-            p = torch.cat([s * c, torch.ones_like(c[..., :1])], -1) @ curr_to_frame[t].t()
+            p = torch.cat([o + s * (c - o), torch.ones_like(c[..., :1])], -1) @ curr_to_frame[t].t()
             q = p[..., :3]
             g = (2 * (q - lo) / (hi - lo) - 1).to(volumes.dtype).permute(2, 1, 0, 3)  # (Z, Y, X, 3) as (x, y, z)
             v = F.grid_sample(volumes[t:t + 1], g.unsqueeze(0), mode="bilinear", padding_mode="zeros",
@@ -195,6 +197,14 @@ class Ops(unittest.TestCase):
         no_bias = args[:4]
         self.assertClose(ops.modulated_deform_conv2d(*no_bias), deform_conv_ref(*no_bias, None), 1e-4)
 
+    def test_modulated_deform_conv2d_stride_and_dilation(self):
+        inp = torch.randn(1, 2, 9, 8)
+        offset = torch.randn(1, 18, 5, 4)  # stride 2, padding 2, dilation 2: 5 x 4 outputs
+        mask = torch.rand(1, 9, 5, 4)
+        weight = torch.randn(3, 2, 3, 3)
+        out = ops.modulated_deform_conv2d(inp, offset, mask, weight, None, stride=2, padding=2, dilation=2)
+        self.assertClose(out, deform_conv_ref(inp, offset, mask, weight, None, 2, 2, 2), 1e-4)
+
     def test_modulated_deform_conv2d_gradcheck(self):
         inp, offset, mask, weight, bias = deform_conv_inputs(torch.float64)
         for t in (inp, offset, mask, weight, bias):
@@ -216,6 +226,14 @@ class Ops(unittest.TestCase):
         self.assertEqual(ops.cost_volume_sample(volumes, c2f, scales, PCR, VS, 4)[:6].abs().max().item(), 0.0)
         self.assertClose(ops.cost_volume_sample(volumes, c2f, scales, PCR, VS, 3, mask="padding_only"),
                          cost_volume_ref(volumes, c2f, scales, PCR, VS, 3, strict=False), 1e-5)
+
+    def test_cost_volume_sample_about_per_voxel_origins(self):
+        volumes = torch.randn(2, 2, 4, 8, 8)
+        c2f = poses(2)
+        origins = torch.randn(4, 8, 8, 3, dtype=torch.float64) * 2  # (Z, Y, X, 3)
+        out = ops.cost_volume_sample(volumes, c2f, [0.8, 1.2], PCR, VS, 2, origins=origins)
+        self.assertClose(out, cost_volume_ref(volumes, c2f, [0.8, 1.2], PCR, VS, 2, origins=origins), 1e-5)
+        self.assertGreater((out - ops.cost_volume_sample(volumes, c2f, [0.8, 1.2], PCR, VS, 2)).abs().max().item(), 0.1)
 
     def test_cost_volume_sample_gradcheck(self):
         volumes = torch.randn(2, 2, 4, 8, 8, dtype=torch.float64, requires_grad=True)
@@ -252,6 +270,8 @@ class Ops(unittest.TestCase):
             ops.cost_volume_sample(volumes, poses(2), [1.0], PCR[:5], VS, 2)
         with self.assertRaisesRegex(RuntimeError, "mask 'nearest'"):
             ops.cost_volume_sample(volumes, poses(2), [1.0], PCR, VS, 2, mask="nearest")
+        with self.assertRaisesRegex(RuntimeError, "block_bytes"):
+            ops.cost_volume_conv(list(volumes), poses(2), [1.0], PCR, VS, 2, torch.randn(1, 4, 3, 3, 3), block_bytes=-1)
 
     # ---- voxel_pooling ----
     def voxel_inputs(self, dtype):
@@ -297,7 +317,7 @@ class Ops(unittest.TestCase):
         cur, prev, grid, valid = self.stereo_inputs(torch.float32)
         with self.assertRaisesRegex(RuntimeError, "stereo_correlation"):
             ops.stereo_correlation(cur, prev, grid, valid, 3)  # 4 channels in 3 groups
-        with self.assertRaisesRegex(RuntimeError, "stereo_correlation"):
+        with self.assertRaisesRegex(RuntimeError, "stereo_correlation: differentiable in cur only"):
             ops.stereo_correlation(cur, prev.requires_grad_(True), grid, valid, 2)  # the history is detached
 
     # ---- conv3d_depth_slices ----
@@ -307,13 +327,18 @@ class Ops(unittest.TestCase):
         b = torch.randn(4)
         for fused in (True, False):
             self.assertClose(ops.conv3d_depth_slices(x, w, b, [1, 1, 1], fused), F.conv3d(x, w, b, padding=1), 1e-4)
+        self.assertClose(ops.conv3d_depth_slices_reference(x, w, b, [1, 1, 1]), F.conv3d(x, w, b, padding=1), 1e-5)
+        # A kernel deeper than it is wide, with uneven padding.
+        w = torch.randn(4, 3, 5, 3, 1)
+        self.assertClose(ops.conv3d_depth_slices(x, w, None, [2, 1, 0]), F.conv3d(x, w, None, padding=(2, 1, 0)), 1e-4)
 
     def test_conv3d_depth_slices_gradcheck(self):
         x = torch.randn(1, 2, 4, 3, 3, dtype=torch.float64, requires_grad=True)
         w = torch.randn(2, 2, 3, 3, 3, dtype=torch.float64, requires_grad=True)
         b = torch.randn(2, dtype=torch.float64, requires_grad=True)
-        self.assertTrue(torch.autograd.gradcheck(lambda x_, w_, b_: ops.conv3d_depth_slices(x_, w_, b_, [1, 1, 1]),
-                                                 (x, w, b)))
+        for fused in (True, False):
+            self.assertTrue(torch.autograd.gradcheck(
+                lambda x_, w_, b_: ops.conv3d_depth_slices(x_, w_, b_, [1, 1, 1], fused), (x, w, b)))
 
     def test_conv3d_depth_slices_refuses_bad_input(self):
         with self.assertRaisesRegex(RuntimeError, "padding takes 3"):
