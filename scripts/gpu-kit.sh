@@ -6,11 +6,12 @@
 #   scripts/gpu-kit.sh [KIT_DIR]        default work_dirs/gpu-kit
 # The kit holds:
 #   for the ops as a PyTorch extension (python/cvtocc_ops): the headers of spdlog and fmt (used header-only);
-#   for the C++ build: yaml-cpp, CLI11, nlohmann-json, zlib, libpng, libjpeg, GoogleTest, Google Benchmark and
-#   Gloo, headers and libraries.
-# Not in it: OpenCV. Debian's imgcodecs alone pulls 202 packages (GDAL among them), far over the budget, and the
-# C++ build still requires OpenCV (its images and pictures), so on a GPU machine without it only the extension
-# builds (gpu-check.sh says so).
+#   for the C++ build: yaml-cpp, CLI11, nlohmann-json, zlib, libpng, libjpeg, OpenCV's core and imgproc (with the
+#   shared libraries they load: TBB, GLX and X11's client, reference BLAS and LAPACK, gfortran's runtime),
+#   GoogleTest, Google Benchmark and Gloo, headers and libraries.
+# Not in it: OpenCV's imgcodecs (its Debian package pulls 202 packages, GDAL among them). The library does not use
+# it: PNG goes through libpng and JPEG through libjpeg; only the tests' reference comparisons need it, and they are
+# left out of a build without it.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 KIT=$(realpath -m "${1:-$ROOT/work_dirs/gpu-kit}")  # absolute: the download runs in it
@@ -22,8 +23,11 @@ packages=(
   # the C++ build's libraries (headers and the shared libraries they link)
   libyaml-cpp-dev libyaml-cpp0.7 libcli11-dev nlohmann-json3-dev zlib1g-dev libpng-dev libpng16-16
   libjpeg62-turbo-dev libjpeg62-turbo libspdlog1.10 libfmt9
+  # OpenCV's core and imgproc, and what libopencv_core.so.406 loads (its NEEDED entries, and theirs)
+  libopencv-core-dev libopencv-core406 libopencv-imgproc-dev libopencv-imgproc406 libtbb12 libtbbmalloc2
+  libglx0 libglvnd0 libx11-6 libxcb1 libxau6 libxdmcp6 libbsd0 libmd0 libblas3 liblapack3 libgfortran5 libquadmath0
   # its tests and benchmarks, and c10d's Gloo headers (data-parallel training)
-  libgtest-dev libgmock-dev libbenchmark-dev libbenchmark1debian libgloo-dev libgloo0
+  libgtest-dev libgmock-dev libbenchmark-dev libbenchmark1debian libgloo-dev
 )
 
 command -v apt-get > /dev/null || { echo "gpu-kit: needs apt-get (a Debian or Ubuntu machine with its registry)" >&2; exit 2; }

@@ -12,8 +12,9 @@ packages=(
   # LibTorch 1.13 (CPU, oneDNN) and a fast BLAS for its matrix products (the reference BLAS is ~50x slower),
   # the OpenMP build of OpenBLAS (see select_openmp_blas below)
   libtorch-dev libopenblas0-openmp
-  # image I/O and resizing
-  libopencv-dev
+  # images: OpenCV's core and imgproc (the image type, resizing); libopencv-dev also brings its CMake package and
+  # imgcodecs, the reference of the image codecs' tests (the library reads PNG with libpng and JPEG with libjpeg)
+  libopencv-dev libjpeg-dev
   # configs, CLI, manifests/reports, logs
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
   # npz (zip) members; PNG images decoded with our own error handler (one line, not libpng's stderr)

@@ -1,6 +1,7 @@
 # Test suites mirror src/. Labels: unit (fast, every run), op (custom ops against their references),
 # smoke (end-to-end on tiny data), slow (paper-scale; not in the everyday run).
 find_package(GTest REQUIRED)
+find_package(JPEG REQUIRED)  # the image codecs' tests write JPEGs with libjpeg
 include(GoogleTest)
 
 # cvtocc_add_test_suite(NAME SOURCES ... DEPENDS ... LABELS ...)
@@ -32,8 +33,18 @@ cvtocc_add_test_suite(geometry_tests
 
 cvtocc_add_test_suite(data_tests
   SOURCES data/npy_test.cpp data/safetensors_test.cpp data/manifest_test.cpp data/occ_labels_test.cpp
-          data/image_pipeline_test.cpp data/temporal_sampler_test.cpp data/sample_loader_test.cpp
-  DEPENDS cvtocc::data nlohmann_json::nlohmann_json LABELS unit)
+          data/image_pipeline_test.cpp data/image_codecs_test.cpp data/temporal_sampler_test.cpp
+          data/sample_loader_test.cpp
+  DEPENDS cvtocc::data nlohmann_json::nlohmann_json JPEG::JPEG LABELS unit)
+# OpenCV's imgcodecs is the reference of the image codecs' tests (the library never links it): where it is
+# installed, they compare against it; elsewhere those comparisons are left out and the rest run.
+find_package(OpenCV QUIET COMPONENTS imgcodecs)
+if(OpenCV_FOUND)
+  target_link_libraries(data_tests PRIVATE ${OpenCV_LIBS})
+  set_source_files_properties(data/image_codecs_test.cpp PROPERTIES COMPILE_DEFINITIONS CVTOCC_TEST_HAVE_IMGCODECS=1)
+else()
+  message(STATUS "cvtocc: no OpenCV imgcodecs: the image codecs' tests run without their OpenCV reference")
+endif()
 
 cvtocc_add_test_suite(config_tests
   SOURCES config/experiment_config_test.cpp

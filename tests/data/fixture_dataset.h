@@ -3,12 +3,14 @@
 #pragma once
 
 #include <filesystem>
+#include <fstream>
 
-#include <opencv2/imgcodecs.hpp>
+#include <opencv2/core/mat.hpp>
 
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/data/npy.h"
 #include "cvtocc/data/occ_labels.h"
+#include "cvtocc/data/png_writer.h"
 
 namespace cvtocc::test {
 
@@ -54,7 +56,7 @@ inline Manifest write_fixture_dataset(const std::filesystem::path& root, LabelFo
           for (int x = 0; x < img.cols; ++x)
             img.at<cv::Vec3b>(y, x) = cv::Vec3b(static_cast<uchar>((x * 3 + f) % 256), static_cast<uchar>((y * 5 + s) % 256),
                                                 static_cast<uchar>((x + y + c * 50) % 256));
-        cv::imwrite((root / rel).string(), img);
+        std::ofstream(root / rel, std::ios::binary) << encode_png(img);
         cf.image = rel;
         cf.intrinsics = cams[c].intrinsics;
         cf.sensor2ego = cams[c].sensor2ego;

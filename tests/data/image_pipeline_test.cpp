@@ -5,12 +5,9 @@
 #include <string>
 #include <vector>
 
-#include <opencv2/imgcodecs.hpp>
-
 #include <gtest/gtest.h>
 
 #include "cvtocc/core/error.h"
-#include "cvtocc/data/png_reader.h"
 #include "../test_util.h"
 
 namespace cvtocc {
@@ -75,54 +72,7 @@ TEST(ImagePipeline, UnreadableImagesNameTheFile) {
             (dir / "none.png").string() + ": image file not found");
   std::ofstream(dir / "junk.png") << "not a png";
   EXPECT_EQ(test::error_message([&] { read_bgr_image(dir / "junk.png"); }),
-            (dir / "junk.png").string() + ": not a readable image");
-}
-
-// The libpng decoder against OpenCV's (the reference) on every kind of PNG OpenCV writes: 8- and 16-bit, grey,
-// BGR and BGRA, random pixels, odd sizes.
-TEST(PngReader, EqualsOpenCvOnEveryKindOfPng) {
-  const auto dir = test::temp_dir();
-  cv::RNG rng(7);
-  int n = 0;
-  for (int type : {CV_8UC1, CV_8UC3, CV_8UC4, CV_16UC1, CV_16UC3, CV_16UC4}) {
-    for (const cv::Size size : {cv::Size(1, 1), cv::Size(37, 5), cv::Size(160, 96)}) {
-      cv::Mat src(size, type);
-      rng.fill(src, cv::RNG::UNIFORM, 0, CV_MAT_DEPTH(type) == CV_16U ? 65536 : 256);
-      const auto file = dir / ("img" + std::to_string(n++) + ".png");
-      ASSERT_TRUE(cv::imwrite(file.string(), src));
-      ASSERT_TRUE(has_png_signature(file));
-      const cv::Mat ours = read_png_bgr(file), ref = cv::imread(file.string(), cv::IMREAD_COLOR);
-      ASSERT_EQ(ours.type(), CV_8UC3);
-      ASSERT_EQ(ours.size(), ref.size());
-      EXPECT_EQ(cv::norm(ours, ref, cv::NORM_INF), 0.0) << file << " type " << type;
-    }
-  }
-}
-
-// A damaged PNG gives one line naming the file and libpng's reason, and prints nothing itself.
-TEST(PngReader, DamagedFilesAreOneLineErrorsAndPrintNothing) {
-  const auto dir = test::temp_dir();
-  cv::Mat src(40, 60, CV_8UC3);
-  cv::RNG(3).fill(src, cv::RNG::UNIFORM, 0, 256);
-  ASSERT_TRUE(cv::imwrite((dir / "good.png").string(), src));
-  std::string bytes;
-  {
-    std::ifstream in(dir / "good.png", std::ios::binary);
-    bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  }
-  ASSERT_GT(bytes.size(), 200u);
-  std::string corrupt = bytes;
-  for (size_t i = 100; i < 140; ++i) corrupt[i] = 'x';  // inside the image data
-  std::ofstream(dir / "corrupt.png", std::ios::binary) << corrupt;
-  std::ofstream(dir / "truncated.png", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
-  for (const char* name : {"corrupt.png", "truncated.png"}) {
-    testing::internal::CaptureStderr();
-    const std::string msg = test::error_message([&] { read_bgr_image(dir / name); });
-    const std::string printed = testing::internal::GetCapturedStderr();
-    EXPECT_EQ(printed, "") << name;
-    EXPECT_EQ(msg.rfind((dir / name).string() + ": not a readable PNG image (libpng: ", 0), 0u) << msg;
-    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
-  }
+            (dir / "junk.png").string() + ": not a PNG or JPEG image (the two formats cvtocc reads)");
 }
 
 }  // namespace

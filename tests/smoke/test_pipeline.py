@@ -355,7 +355,7 @@ class Pipeline(unittest.TestCase):
             self.assertEqual(p.returncode, 1, p.stderr)
             lines = [l for l in p.stderr.strip().splitlines() if not l.startswith("stream [")]  # the progress bar
             self.assertEqual(len(lines), 1, p.stderr)
-            self.assertIn(image + ": not a readable image", lines[0])
+            self.assertIn(image + ": not a PNG or JPEG image", lines[0])
             written = [f for dp, _, fs in os.walk(out) for f in fs] if os.path.exists(out) else []
             self.assertEqual(written, [], f"{args[0]} left {written}")
             partial = [dp for dp, _, _ in os.walk(self.tmp) if "partial-" in os.path.basename(dp)]

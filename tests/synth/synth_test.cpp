@@ -5,13 +5,13 @@
 #include <set>
 
 #include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/data/dataset_stats.h"
 #include "cvtocc/data/occ_labels.h"
+#include "cvtocc/data/png_reader.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/synth/camera_rig.h"
 #include "cvtocc/synth/occupancy_labels.h"
@@ -307,7 +307,8 @@ TEST(SyntheticDataset, TinyDatasetIsCompleteDeterministicAndReadable) {
   for (int c = 0; c < 15; ++c) EXPECT_GT(stats.class_counts[static_cast<size_t>(c)], 0) << m.classes[static_cast<size_t>(c)];
   // Images carry texture: spread and fine detail.
   for (const auto& c : m.scenes[0].frames[0].cameras) {
-    const cv::Mat img = cv::imread((dir / "a" / c.image).string(), cv::IMREAD_GRAYSCALE);
+    cv::Mat img;
+    cv::cvtColor(read_png_bgr(dir / "a" / c.image), img, cv::COLOR_BGR2GRAY);
     cv::Scalar mean, stdev;
     cv::meanStdDev(img, mean, stdev);
     EXPECT_GT(stdev[0], 15.0) << c.image;

@@ -2,10 +2,10 @@
 
 #include <cmath>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/jpeg_reader.h"
 #include "cvtocc/data/png_reader.h"
 
 namespace cvtocc {
@@ -26,10 +26,10 @@ void ImagePipelineConfig::visit(ConfigVisitor& v) {
 
 cv::Mat read_bgr_image(const std::filesystem::path& path) {
   if (!std::filesystem::exists(path)) throw input_error(path.string(), ": image file not found");
-  if (has_png_signature(path)) return read_png_bgr(path);  // libpng's messages in our one line, not on stderr
-  cv::Mat img = cv::imread(path.string(), cv::IMREAD_COLOR);
-  if (img.empty()) throw input_error(path.string(), ": not a readable image");
-  return img;
+  // By content, not by name; libpng's and libjpeg's messages in our one line, not on stderr.
+  if (has_png_signature(path)) return read_png_bgr(path);
+  if (has_jpeg_signature(path)) return read_jpeg_bgr(path);
+  throw input_error(path.string(), ": not a PNG or JPEG image (the two formats cvtocc reads)");
 }
 
 CameraImages process_camera_images(const std::vector<cv::Mat>& bgr, const std::vector<Mat4>& ego2img,

@@ -41,7 +41,8 @@ CameraImages process_camera_images(const std::vector<cv::Mat>& bgr, const std::v
 /// Loads the images of one frame (sizes checked against the manifest) and runs the pipeline.
 CameraImages load_camera_images(const Manifest& manifest, const Frame& frame, const ImagePipelineConfig& cfg);
 
-/// Reads one image as 8-bit BGR; an input Error names the file if it is missing or not an image.
+/// Reads one PNG or JPEG image (told apart by their signatures) as 8-bit BGR; an input Error names the file if it is
+/// missing, damaged or neither.
 cv::Mat read_bgr_image(const std::filesystem::path& path);
 
 }  // namespace cvtocc

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/exif_orientation.h"
 
 namespace cvtocc {
 
@@ -74,19 +75,36 @@ bool read_header(png_structp png, png_infop info, std::FILE* f, PngDiagnostics* 
   return true;
 }
 
-bool read_pixels(png_structp png, png_bytep* rows, PngDiagnostics* diag) {
+// The pixels, then the chunks after them (an eXIf chunk may follow the image data) into end_info.
+bool read_pixels(png_structp png, png_infop end_info, png_bytep* rows, PngDiagnostics* diag) {
   if (setjmp(diag->jump)) return false;
   png_read_image(png, rows);
-  png_read_end(png, nullptr);
+  png_read_end(png, end_info);
   return true;
+}
+
+// The EXIF orientation of an eXIf chunk before or after the image data, as OpenCV's PNG decoder reads it.
+int png_orientation(png_structp png, png_infop info, png_infop end_info) {
+#ifdef PNG_eXIf_SUPPORTED
+  png_uint_32 size = 0;
+  png_bytep exif = nullptr;
+  if (png_get_valid(png, info, PNG_INFO_eXIf)) {
+    png_get_eXIf_1(png, info, &size, &exif);
+  } else if (png_get_valid(png, end_info, PNG_INFO_eXIf)) {
+    png_get_eXIf_1(png, end_info, &size, &exif);
+  }
+  if (exif != nullptr && size > 0) return exif_orientation_of_tiff(exif, size);
+#endif
+  return 1;
 }
 
 // Destroys the read and info structs on every path out of read_png_bgr.
 struct PngReadGuard {
   png_structp png = nullptr;
   png_infop info = nullptr;
+  png_infop end_info = nullptr;
   ~PngReadGuard() {
-    if (png) png_destroy_read_struct(&png, info ? &info : nullptr, nullptr);
+    if (png) png_destroy_read_struct(&png, info ? &info : nullptr, end_info ? &end_info : nullptr);
   }
 };
 
@@ -100,7 +118,10 @@ cv::Mat read_png_bgr(const std::filesystem::path& path) {
   PngReadGuard guard;
   guard.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &diag, on_png_error, on_png_warning);
   if (guard.png) guard.info = png_create_info_struct(guard.png);
-  if (!guard.png || !guard.info) throw input_error(path.string(), ": cannot decode: libpng could not start");
+  if (guard.info) guard.end_info = png_create_info_struct(guard.png);
+  if (!guard.png || !guard.info || !guard.end_info) {
+    throw input_error(path.string(), ": cannot decode: libpng could not start");
+  }
   const auto fail = [&] {
     return input_error(path.string(), ": not a readable PNG image (libpng: ", diag.message, ")");
   };
@@ -109,7 +130,8 @@ cv::Mat read_png_bgr(const std::filesystem::path& path) {
   cv::Mat out(static_cast<int>(height), static_cast<int>(width), CV_8UC3);
   std::vector<png_bytep> rows(height);
   for (png_uint_32 y = 0; y < height; ++y) rows[y] = out.ptr<png_byte>(static_cast<int>(y));
-  if (!read_pixels(guard.png, rows.data(), &diag)) throw fail();
+  if (!read_pixels(guard.png, guard.end_info, rows.data(), &diag)) throw fail();
+  apply_exif_orientation(out, png_orientation(guard.png, guard.info, guard.end_info));
   return out;
 }
 

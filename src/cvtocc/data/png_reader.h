@@ -1,7 +1,8 @@
 // PNG decoding through libpng with our own error and warning handlers, so that a damaged file gives one line
 // naming it and libpng's reason, instead of OpenCV's decoder printing "libpng error: ..." to stderr first. The
-// pixels equal cv::imread(path, cv::IMREAD_COLOR)'s (tests/data/image_pipeline_test.cpp compares them): 16-bit
-// samples keep their high byte, alpha and tRNS transparency are dropped, grey and palette images expand to BGR.
+// pixels equal cv::imread(path, cv::IMREAD_COLOR)'s (tests/data/image_codecs_test.cpp compares them): 16-bit
+// samples keep their high byte, alpha and tRNS transparency are dropped, grey and palette images expand to BGR, and
+// an eXIf chunk's orientation turns the image as OpenCV turns it (exif_orientation.h).
 #pragma once
 
 #include <filesystem>

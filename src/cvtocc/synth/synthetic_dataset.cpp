@@ -2,17 +2,20 @@
 
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <fstream>
 
 #include <ATen/Parallel.h>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
 #include "cvtocc/data/manifest.h"
 #include "cvtocc/data/occ_labels.h"
+#include "cvtocc/data/png_writer.h"
 #include "cvtocc/synth/renderer.h"
 #include "cvtocc/synth/scene_generator.h"
 
@@ -138,10 +141,14 @@ cv::Mat preview_image(const std::vector<cv::Mat>& images, const SnapshotLabels& 
   return canvas;
 }
 
+// zlib level 1: the bytes cv::imwrite(path, img, {IMWRITE_PNG_COMPRESSION, 1}) wrote before issue 38. Written in
+// place: the whole dataset is staged in a temporary folder and moved into place when it is complete.
 void write_png(const fs::path& path, const cv::Mat& img) {
-  if (!cv::imwrite(path.string(), img, {cv::IMWRITE_PNG_COMPRESSION, 1})) {
-    throw input_error(path.string(), ": cannot write image");
-  }
+  const std::string bytes = encode_png(img, PngEncoding{1});
+  std::ofstream out(path, std::ios::binary);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  out.flush();
+  if (!out) throw input_error(path.string(), ": cannot write image: ", std::strerror(errno));
 }
 
 }  // namespace

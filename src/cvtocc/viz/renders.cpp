@@ -6,12 +6,12 @@
 #include <sstream>
 
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <torch/torch.h>
 
 #include "cvtocc/core/atomic_file.h"
 #include "cvtocc/core/error.h"
+#include "cvtocc/data/png_writer.h"
 
 namespace cvtocc {
 
@@ -236,9 +236,7 @@ cv::Mat titled(const cv::Mat& image, const std::string& title) {
 }
 
 void write_png(const std::filesystem::path& path, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  CVTOCC_INTERNAL_CHECK(cv::imencode(".png", image, bytes), "PNG encoding failed");
-  write_text_atomically(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+  write_text_atomically(path, encode_png(image));  // cv::imencode(".png", image)'s bytes
 }
 
 }  // namespace cvtocc
