@@ -45,7 +45,8 @@ cv::Mat test_image(int type, cv::Size size, int seed, bool smooth) {
   return m;
 }
 
-// A baseline JPEG of an 8-bit BGR or grey image, written with libjpeg's defaults (no imgcodecs needed).
+// A baseline JPEG of an 8-bit grey, BGR or (4 channels) CMYK image, written with libjpeg's defaults (no imgcodecs
+// needed).
 std::string encode_jpeg(const cv::Mat& image, int quality) {
   jpeg_compress_struct cinfo;
   jpeg_error_mgr err;
@@ -57,7 +58,7 @@ std::string encode_jpeg(const cv::Mat& image, int quality) {
   cinfo.image_width = static_cast<JDIMENSION>(image.cols);
   cinfo.image_height = static_cast<JDIMENSION>(image.rows);
   cinfo.input_components = image.channels();
-  cinfo.in_color_space = image.channels() == 1 ? JCS_GRAYSCALE : JCS_EXT_BGR;
+  cinfo.in_color_space = image.channels() == 1 ? JCS_GRAYSCALE : image.channels() == 3 ? JCS_EXT_BGR : JCS_CMYK;
   jpeg_set_defaults(&cinfo);
   jpeg_set_quality(&cinfo, quality, TRUE);
   jpeg_start_compress(&cinfo, TRUE);
@@ -263,30 +264,7 @@ TEST(JpegReader, DamagedAndUnsupportedFilesAreOneLineErrors) {
   EXPECT_EQ(test::error_message([&] { read_bgr_image(dir / "picture.bmp"); }),
             (dir / "picture.bmp").string() + ": not a PNG or JPEG image (the two formats cvtocc reads)");
   // A CMYK JPEG, written by libjpeg.
-  {
-    jpeg_compress_struct cinfo;
-    jpeg_error_mgr err;
-    cinfo.err = jpeg_std_error(&err);
-    jpeg_create_compress(&cinfo);
-    unsigned char* buffer = nullptr;
-    unsigned long size = 0;
-    jpeg_mem_dest(&cinfo, &buffer, &size);
-    cinfo.image_width = 8;
-    cinfo.image_height = 8;
-    cinfo.input_components = 4;
-    cinfo.in_color_space = JCS_CMYK;
-    jpeg_set_defaults(&cinfo);
-    jpeg_start_compress(&cinfo, TRUE);
-    std::vector<unsigned char> row(8 * 4, 100);
-    while (cinfo.next_scanline < cinfo.image_height) {
-      JSAMPROW r = row.data();
-      jpeg_write_scanlines(&cinfo, &r, 1);
-    }
-    jpeg_finish_compress(&cinfo);
-    write_bytes(dir / "cmyk.jpg", std::string(reinterpret_cast<const char*>(buffer), size));
-    jpeg_destroy_compress(&cinfo);
-    std::free(buffer);
-  }
+  write_bytes(dir / "cmyk.jpg", encode_jpeg(cv::Mat(8, 8, CV_8UC4, cv::Scalar::all(100)), 75));
   EXPECT_EQ(test::error_message([&] { read_bgr_image(dir / "cmyk.jpg"); }),
             (dir / "cmyk.jpg").string() + ": a CMYK/YCCK JPEG (a print format); convert it to RGB or grey");
   // Cut inside the scan: libjpeg warns ("Premature end of JPEG file") and fills the rest, as cv::imread accepted.
