@@ -31,6 +31,7 @@ OP_SOURCES = [
     "cvtocc/core/error.cpp",
     "cvtocc/core/config.cpp",
     "cvtocc/core/large_tensor.cpp",
+    "cvtocc/core/precision.cpp",
     "cvtocc/geometry/mat4.cpp",
     "cvtocc/geometry/voxel_grid.cpp",
 ]

@@ -94,8 +94,8 @@ cvtocc_add_test_suite(distributed_tests
   DEPENDS cvtocc::distributed LABELS unit)
 
 cvtocc_add_test_suite(train_tests
-  SOURCES train/train_test.cpp
-  DEPENDS cvtocc::train LABELS unit)
+  SOURCES train/train_test.cpp train/training_step_test.cpp
+  DEPENDS cvtocc::train cvtocc::synth LABELS unit)
 
 cvtocc_add_test_suite(parity_tests
   SOURCES parity/stage_runner_test.cpp

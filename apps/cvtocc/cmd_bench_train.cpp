@@ -111,8 +111,9 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       ->check(non_negative());
   cmd->add_flag("--profile-shapes", opts->profile_shapes, "--profile: tell ops apart by their input shapes too");
   cmd->add_flag("--compare", opts->compare,
-                "also train a second network with the fast paths off (the plain paths they replace), the two taking "
-                "turns on every sample, and report the ratio; default: fast paths only");
+                "also train a second network with the fast paths off (the plain paths they replace, in float32 "
+                "whatever train.precision says), the two taking turns on every sample, and report the ratio; "
+                "default: fast paths only");
   cmd->add_option("--frames", opts->frames, "frames per scene of the generated dataset; default: 24")
       ->check(CLI::Range(4, 1000));
   cmd->add_option("--json", opts->json, "also write the figures as JSON to this file; default: none");
@@ -160,6 +161,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       OccupancyModel net;
       std::unique_ptr<AdamW> optimizer;
       std::vector<std::unique_ptr<StreamState>> streams;  // a network that trains by streaming: one per stream
+      TrainingPrecision precision = TrainingPrecision::Float32;
       Measured m;
     };
     const auto make_mode = [&](bool fast_paths) {
@@ -173,6 +175,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
       mode->optimizer = std::make_unique<AdamW>(parameter_groups(*mode->net, cfg.train.optimizer.backbone_lr_mult),
                                                 cfg.train.optimizer);
       mode->optimizer->set_fused(fast_paths);
+      // The config's train.precision is the fast mode's; the plain paths are float32 (the reference they keep).
+      mode->precision = fast_paths ? cfg.train.precision : TrainingPrecision::Float32;
       return mode;
     };
     std::unique_ptr<Mode> plain_mode = opts->compare ? make_mode(false) : nullptr;
@@ -228,7 +232,8 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
         // The trainer's own step on a rank: its per-rank dropout stream, rank 0's buffers, training_step.
         StepOutcome step = rank_training_step(*mode->net, *mode->optimizer, loss_cfg,
                                               std::vector<const Sample*>{&*sample}, cfg.train.optimizer.lr,
-                                              cfg.train.optimizer.grad_clip, mode_sync, globals.seed, i);
+                                              cfg.train.optimizer.grad_clip, mode_sync, globals.seed, i,
+                                              mode->precision);
         step.seconds.communication = comm.communication_seconds() - comm_before;  // the buffers' broadcast too
         const double compute_seconds = seconds_since(s0);
         if (timed) {
@@ -254,11 +259,12 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
     if (!comm.is_root()) return;  // rank 0 reports its own steps
     const BuildInfo info = build_info();
     nlohmann::json j_ratio;
-    std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, %s; "
+    std::printf("bench train --config %s: %d timed steps after %d warm-up, %lld cameras x %lldx%lld, %s, %s; "
                 "%d threads, on %s%s\n",
                 opts->config.file.c_str(), opts->steps, opts->warmup, (long long)cfg.model.num_cameras,
                 (long long)cfg.model.input_size[0], (long long)cfg.model.input_size[1],
-                cfg.model.method().c_str(), info.threads, device_name(device).c_str(),
+                cfg.model.method().c_str(), training_precision_name(cfg.train.precision), info.threads,
+                device_name(device).c_str(),
                 comm.size() > 1 ? (", rank 0 of " + std::to_string(comm.size()) + " (" + comm.backend() +
                                    "), one sample per rank per step").c_str()
                                 : "");
@@ -297,6 +303,7 @@ void add_bench_train_command(CLI::App* bench, const GlobalOptions& globals) {
                 static_cast<double>(peak) / (1 << 20), plain ? ", both networks held" : "");
     nlohmann::json j = {{"bench", "train"},         {"config", opts->config.file}, {"threads", info.threads},
                         {"steps", opts->steps},     {"warmup", opts->warmup},      {"all", all.mean_json()},
+                        {"precision", training_precision_name(cfg.train.precision)},
                         {"peak_bytes", peak},       {"cvtocc", info.version + " " + info.commit},
                         {"device", device_name(device)},
                         {"ranks", comm.size()},

@@ -28,11 +28,14 @@ TEST(Conv3dDepthSlices, ForwardMatchesConv3dOnRandomInputs) {
       auto x = torch::randn({s.n, s.c, s.d, s.h, s.w}, opt);
       auto w = torch::randn({s.o, s.c, s.kd, s.kh, s.kw}, opt);
       auto b = s.bias ? torch::randn({s.o}, opt) : torch::Tensor();
-      const auto fast = conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw});
       const auto ref = conv3d_reference(x, w, b, {s.pd, s.ph, s.pw});
-      ASSERT_EQ(fast.sizes(), ref.sizes());
-      const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-4;
-      EXPECT_LT((fast - ref).abs().max().item<double>(), tol) << "shape c=" << s.c << " d=" << s.d;
+      for (bool channels_last : {false, true}) {
+        const auto fast = conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw}, true, channels_last);
+        ASSERT_EQ(fast.sizes(), ref.sizes());
+        const double tol = dtype == torch::kFloat64 ? 1e-12 : 1e-4;
+        EXPECT_LT((fast - ref).abs().max().item<double>(), tol)
+            << "shape c=" << s.c << " d=" << s.d << " channels_last " << channels_last;
+      }
     }
   }
 }
@@ -45,12 +48,18 @@ TEST(Conv3dDepthSlices, GradientsMatchConv3d) {
     auto w = torch::randn({s.o, s.c, s.kd, s.kh, s.kw}, opt).requires_grad_();
     auto b = torch::randn({s.o}, opt).requires_grad_();
     const auto probe = torch::randn_like(conv3d_reference(x, w, b, {s.pd, s.ph, s.pw}));
-    auto grads = [&](bool fast) {
-      auto y = fast ? conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw}) : conv3d_reference(x, w, b, {s.pd, s.ph, s.pw});
+    auto grads = [&](bool fast, bool channels_last) {
+      auto y = fast ? conv3d_depth_slices(x, w, b, {s.pd, s.ph, s.pw}, true, channels_last)
+                    : conv3d_reference(x, w, b, {s.pd, s.ph, s.pw});
       return torch::autograd::grad({(y * probe).sum()}, {x, w, b});
     };
-    const auto g_fast = grads(true), g_ref = grads(false);
-    for (size_t i = 0; i < 3; ++i) EXPECT_LT((g_fast[i] - g_ref[i]).abs().max().item<double>(), 1e-10) << i;
+    const auto g_ref = grads(false, false);
+    for (bool channels_last : {false, true}) {
+      const auto g_fast = grads(true, channels_last);
+      for (size_t i = 0; i < 3; ++i) {
+        EXPECT_LT((g_fast[i] - g_ref[i]).abs().max().item<double>(), 1e-10) << i << " channels_last " << channels_last;
+      }
+    }
   }
 }
 
@@ -63,18 +72,24 @@ TEST(DepthShiftSum, ForwardAndBackwardEqualTheReferenceBitForBit) {
       const int64_t Dout = s.d + 2 * s.pd - s.kd + 1;
       const auto partial = torch::randn({s.n * s.d, s.kd * s.o, s.h, s.w}, torch::TensorOptions().dtype(dtype));
       const auto probe = torch::randn({s.n, s.o, Dout, s.h, s.w}, partial.options());
-      auto run = [&](bool fast) {
-        auto p = partial.clone().requires_grad_();
+      auto run = [&](bool fast, bool channels_last) {
+        auto p = (channels_last ? partial.contiguous(at::MemoryFormat::ChannelsLast) : partial.clone()).requires_grad_();
         auto y = fast ? depth_shift_sum(p, s.n, s.d, s.kd, s.o, s.pd, Dout)
                       : depth_shift_sum_reference(p, s.n, s.d, s.kd, s.o, s.pd, Dout);
         (y * probe).sum().backward();
         return std::make_pair(y.detach(), p.grad());
       };
-      const auto [y_fast, g_fast] = run(true);
-      const auto [y_ref, g_ref] = run(false);
-      EXPECT_TRUE(y_fast.is_contiguous());
-      EXPECT_TRUE(torch::equal(y_fast, y_ref)) << "kd " << s.kd << " d " << s.d;
-      EXPECT_TRUE(torch::equal(g_fast, g_ref)) << "kd " << s.kd << " d " << s.d;
+      const auto [y_ref, g_ref] = run(false, false);
+      for (bool channels_last : {false, true}) {
+        const auto [y_fast, g_fast] = run(true, channels_last);
+        EXPECT_TRUE(y_fast.is_contiguous());
+        // A channels-last partial gets its gradient channels-last (nothing to copy for the conv's backward).
+        if (channels_last && s.h * s.w > 1 && s.kd * s.o > 1) {
+          EXPECT_TRUE(g_fast.is_contiguous(at::MemoryFormat::ChannelsLast));
+        }
+        EXPECT_TRUE(torch::equal(y_fast, y_ref)) << "kd " << s.kd << " d " << s.d << " channels_last " << channels_last;
+        EXPECT_TRUE(torch::equal(g_fast, g_ref)) << "kd " << s.kd << " d " << s.d << " channels_last " << channels_last;
+      }
     }
   }
 }
@@ -82,20 +97,67 @@ TEST(DepthShiftSum, ForwardAndBackwardEqualTheReferenceBitForBit) {
 TEST(DepthShiftSum, BackwardAgreesWithFiniteDifferences) {
   const int64_t N = 2, D = 4, kd = 3, O = 2, pd = 1, Dout = 4, h = 3, w = 2;
   torch::manual_seed(9);
-  const auto partial = torch::randn({N * D, kd * O, h, w}, torch::kFloat64);
   const auto probe = torch::randn({N, O, Dout, h, w}, torch::kFloat64);
   const auto f = [&](const torch::Tensor& p) { return (depth_shift_sum(p, N, D, kd, O, pd, Dout) * probe).sum().item<double>(); };
-  auto p = partial.clone().requires_grad_();
-  (depth_shift_sum(p, N, D, kd, O, pd, Dout) * probe).sum().backward();
   const double eps = 1e-6;
-  for (int64_t k = 0; k < partial.numel(); ++k) {
-    auto plus = partial.clone(), minus = partial.clone();
-    plus.view(-1)[k] += eps;
-    minus.view(-1)[k] -= eps;
-    const double numeric = (f(plus) - f(minus)) / (2 * eps);
-    EXPECT_NEAR(p.grad().reshape(-1)[k].item<double>(), numeric, 1e-8 * std::max(1.0, std::abs(numeric))) << k;
+  for (auto layout : {at::MemoryFormat::Contiguous, at::MemoryFormat::ChannelsLast}) {
+    const auto partial = torch::randn({N * D, kd * O, h, w}, torch::kFloat64).contiguous(layout);
+    auto p = partial.clone().requires_grad_();
+    (depth_shift_sum(p, N, D, kd, O, pd, Dout) * probe).sum().backward();
+    for (int64_t k = 0; k < partial.numel(); ++k) {
+      // The k-th element in NCHW order, perturbed in the tensor's own layout.
+      auto step = torch::zeros({N * D, kd * O, h, w}, torch::kFloat64);
+      step.view(-1)[k] = eps;
+      step = step.contiguous(layout);
+      const double numeric = (f(partial + step) - f(partial - step)) / (2 * eps);
+      EXPECT_NEAR(p.grad().reshape(-1)[k].item<double>(), numeric, 1e-8 * std::max(1.0, std::abs(numeric))) << k;
+    }
   }
+  const auto partial = torch::randn({N * D, kd * O, h, w}, torch::kFloat64);
   EXPECT_THROW(depth_shift_sum(partial, N, D + 1, kd, O, pd, Dout), c10::Error);
+}
+
+// The channels-last slices take an input in either memory layout (a channels-last 3-D one needs no copy) and
+// give the NCDHW result of the reference.
+TEST(Conv3dDepthSlices, ChannelsLastAcceptsEitherInputLayout) {
+  torch::manual_seed(21);
+  const auto x = torch::randn({2, 5, 4, 6, 7}, torch::kFloat64);
+  const auto w = torch::randn({3, 5, 3, 3, 3}, torch::kFloat64), b = torch::randn({3}, torch::kFloat64);
+  const auto ref = conv3d_reference(x, w, b, {1, 1, 1});
+  for (const auto& input : {x, x.contiguous(at::MemoryFormat::ChannelsLast3d)}) {
+    const auto y = conv3d_depth_slices(input, w, b, {1, 1, 1}, true, true);
+    EXPECT_TRUE(y.is_contiguous());
+    EXPECT_LT((y - ref).abs().max().item<double>(), 1e-12);
+  }
+}
+
+// The blocked transposition equals ATen's permute + contiguous + to exactly, forward and backward, for sizes
+// that do and do not fill its tiles, and converts float32 <-> bfloat16 as ATen does.
+TEST(ChannelsLastSlices, EqualsTheReferenceExactly) {
+  struct Case {
+    int64_t n, c, d, h, w;
+  };
+  for (const auto& k : {Case{1, 16, 8, 10, 10}, Case{2, 5, 3, 7, 9}, Case{1, 72, 2, 33, 31}, Case{1, 1, 1, 1, 1}}) {
+    for (auto [from, to] : {std::pair{torch::kFloat32, torch::kFloat32}, std::pair{torch::kFloat64, torch::kFloat64},
+                            std::pair{torch::kFloat32, torch::kBFloat16}, std::pair{torch::kBFloat16, torch::kFloat32}}) {
+      torch::manual_seed(k.c + k.h);
+      const auto base = torch::randn({k.n, k.c, k.d, k.h, k.w}).to(from);
+      const auto probe = torch::randn({k.n * k.d, k.c, k.h, k.w}).to(to);
+      auto run = [&](bool fast) {
+        auto x = base.clone().requires_grad_();
+        auto y = fast ? channels_last_slices(x, to) : channels_last_slices_reference(x, to);
+        (y.to(torch::kFloat64) * probe.to(torch::kFloat64)).sum().backward();
+        return std::make_pair(y.detach(), x.grad());
+      };
+      const auto [y_fast, g_fast] = run(true);
+      const auto [y_ref, g_ref] = run(false);
+      EXPECT_EQ(y_fast.scalar_type(), to);
+      EXPECT_TRUE(y_fast.is_contiguous(at::MemoryFormat::ChannelsLast) || k.c == 1);
+      EXPECT_TRUE(torch::equal(y_fast, y_ref)) << k.c << " " << from << " -> " << to;
+      EXPECT_EQ(g_fast.scalar_type(), from);
+      EXPECT_TRUE(torch::equal(g_fast, g_ref)) << k.c << " " << from << " -> " << to;
+    }
+  }
 }
 
 TEST(Conv3dDepthSlices, RejectsMismatchedChannels) {

@@ -71,14 +71,15 @@ TEST(CostVolumeConv, ForwardMatchesTheUnfusedVolumeForEveryBlocking) {
                                                     weight, b);
         ASSERT_EQ(ref.sizes(), (std::vector<int64_t>{1, 6, 5, 7, 9}));
         for (const int64_t budget : budgets(dtype))
-          for (const bool slices : {false, true}) {
+          for (const int layout : {0, 1, 2}) {  // conv3d; depth slices NCHW; depth slices channels-last
             CostVolumeConvOptions co;
             co.block_bytes = budget;
-            co.depth_slices = slices;
+            co.depth_slices = layout > 0;
+            co.channels_last_slices = layout == 2;
             const auto fused = cost_volume_conv(frames, poses, kScales, grid, kSlots, o, SampleMask::StrictRange,
                                                 weight, b, co);
             EXPECT_LT(relative_error(fused, ref), tol)
-                << dtype << " budget " << budget << " slices " << slices << " bias " << with_bias;
+                << dtype << " budget " << budget << " layout " << layout << " bias " << with_bias;
           }
       }
     // The mask is passed through: the official OR-mask gives other values, equally fused.
@@ -130,10 +131,12 @@ TEST(CostVolumeConv, GradientsMatchTheUnfusedVolume) {
         return cost_volume_conv_reference(fr, poses, kScales, grid, kSlots, {}, SampleMask::StrictRange, w, b);
       });
       for (const int64_t budget : budgets(dtype))
-        for (const bool slices : {false, true}) {
+        for (const int layout : {0, 1, 2}) {  // conv3d; depth slices NCHW; depth slices channels-last
+          const bool slices = layout > 0;
           CostVolumeConvOptions co;
           co.block_bytes = budget;
           co.depth_slices = slices;
+          co.channels_last_slices = layout == 2;
           const auto got = run([&](const auto& fr, const auto& w, const auto& b) {
             return cost_volume_conv(fr, poses, kScales, grid, kSlots, {}, SampleMask::StrictRange, w, b, co);
           });

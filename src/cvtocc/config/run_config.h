@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cvtocc/core/config.h"
+#include "cvtocc/core/precision.h"
 #include "cvtocc/models/history_ablation.h"
 
 namespace cvtocc {
@@ -46,6 +47,8 @@ struct TrainConfig {
   int64_t checkpoint_interval = 0;
   int64_t max_nonfinite_steps = 10;
   std::string split = "train";
+  /// The forward passes' arithmetic (core/precision.h): float32, or bfloat16 under autocast as an option.
+  TrainingPrecision precision = TrainingPrecision::Float32;
   void visit(ConfigVisitor& v);
 };
 

@@ -22,6 +22,7 @@ cvtocc_add_layer(core
     subprocess.cpp
     stop_request.cpp
     folder_lock.cpp
+    precision.cpp
     "${CVTOCC_COMMIT_CPP}"
   DEPENDS spdlog::spdlog Threads::Threads
   PRIVATE_DEPENDS yaml-cpp ${CMAKE_DL_LIBS})

@@ -45,7 +45,8 @@ torch::Tensor ConvModule3dImpl::convolve(const torch::Tensor& x, const torch::Te
     return y;
   }
   if (x.dim() == 5 && uses_depth_slices(voxels)) {
-    return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding}, fused_depth_sum_);
+    return ops::conv3d_depth_slices(x, weight, bias, {opts_.padding, opts_.padding, opts_.padding}, fused_depth_sum_,
+                                     channels_last_slices_);
   }
   return torch::conv3d(x, weight, bias, opts_.stride, opts_.padding, opts_.dilation);
 }

@@ -48,6 +48,9 @@ class ConvModule3dImpl : public torch::nn::Module {
   bool fused_depth_sum() const { return fused_depth_sum_; }
   /// The depth-slice form's shifted sum through its own kernel (default) or ATen ops (ops::conv3d_depth_slices).
   void set_fused_depth_sum(bool on) { fused_depth_sum_ = on; }
+  bool channels_last_slices() const { return channels_last_slices_; }
+  /// The depth-slice form's 2-D convolution channels-last (default) or NCHW (ops::conv3d_depth_slices).
+  void set_channels_last_slices(bool on) { channels_last_slices_ = on; }
   /// In inference (eval mode, no gradient) the BatchNorm folded into the convolution (default) or run apart.
   void set_fold_norm(bool on) { fold_norm_ = on; }
   torch::nn::Conv3d conv{nullptr};
@@ -59,6 +62,7 @@ class ConvModule3dImpl : public torch::nn::Module {
   ConvModuleOptions opts_;
   bool relu_;
   bool fused_depth_sum_ = true;
+  bool channels_last_slices_ = true;
   bool fold_norm_ = true;
 };
 TORCH_MODULE(ConvModule3d);

@@ -121,6 +121,7 @@ void OccupancyNetworkImpl::set_fast_paths(bool on) {
   for (const auto& m : modules(false)) {
     if (auto* conv = m->as<ConvModule3dImpl>()) {
       conv->set_fused_depth_sum(on);
+      conv->set_channels_last_slices(on);
       conv->set_fold_norm(on);
     }
     if (auto* conv = m->as<ConvModule2dImpl>()) conv->set_fold_norm(on);
@@ -143,10 +144,12 @@ std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Ten
               images.sizes());
   TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
               " cameras, got ", images.size(0));
-  // Inference (eval mode, no gradient): backbone and neck in the channels-last layout, which oneDNN's convolutions
-  // run at 2-7x the speed of NCHW on this machine (docs/performance.md §2), the outputs back in NCHW for the
-  // encoder. The same values up to the convolutions' summation order; training keeps NCHW and its bits.
-  if (fast_paths_ && !is_training() && !torch::GradMode::is_enabled()) {
+  // Without a gradient (inference, and training's history pass, which runs in train mode): backbone and neck in
+  // the channels-last layout, which oneDNN's convolutions run at 2-7x the speed of NCHW on this machine (the
+  // stem on the history's 30 images 8x: docs/performance.md §2, §6), the outputs back in NCHW for the encoder.
+  // The same values up to the convolutions' summation order. Where a gradient flows the backbone stays NCHW:
+  // channels-last forward and backward measured no faster there (§6).
+  if (fast_paths_ && !torch::GradMode::is_enabled()) {
     auto outs = img_neck->forward(img_backbone->forward(images.contiguous(at::MemoryFormat::ChannelsLast)));
     for (auto& o : outs) o = o.contiguous();
     return outs;

@@ -1,5 +1,7 @@
 #include "cvtocc/models/solofusion_network.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <set>
 
 #include <torch/nn/functional/normalization.h>
@@ -215,7 +217,7 @@ SoloFusionOutput SoloFusionNetworkImpl::forward(const torch::Tensor& images, con
                                     cur2prev, image_h, image_w);
   }
   clock.lap(out.network, "depth+stereo");
-  out.depth = torch::softmax(logits, 1);
+  out.depth = torch::softmax(float32_input(logits), 1);  // a float32 island under autocast (core/precision.h)
   const auto bev = frame_bev(out.depth, vt.context, ego2img);  // (1, C, Y, X)
   out.bev = bev;
   clock.lap(out.network, "view_transformer");
@@ -442,6 +444,7 @@ void SoloFusionNetworkImpl::set_fast_paths(bool on) {
   for (const auto& m : modules(false)) {
     if (auto* conv = m->as<ConvModule3dImpl>()) {
       conv->set_fused_depth_sum(on);
+      conv->set_channels_last_slices(on);
       conv->set_fold_norm(on);
     }
     if (auto* conv = m->as<ConvModule2dImpl>()) conv->set_fold_norm(on);

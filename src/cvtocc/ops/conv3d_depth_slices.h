@@ -19,17 +19,28 @@ namespace cvtocc::ops {
 /// x (N, C, D, H, W), weight (O, C, kd, kh, kw), bias (O) or undefined; stride 1, dilation 1, groups 1,
 /// padding (pd, ph, pw). Same result as torch::conv3d up to float summation order.
 /// `fused_sum`: the shifted sum through depth_shift_sum (CPU) rather than its ATen reference.
+/// `channels_last`: the 2-D convolution on the slices in the channels-last layout (faster on oneDNN; the same
+/// result up to float summation order) rather than NCHW.
 torch::Tensor conv3d_depth_slices(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
-                                  const std::array<int64_t, 3>& padding, bool fused_sum = true);
+                                  const std::array<int64_t, 3>& padding, bool fused_sum = true,
+                                  bool channels_last = false);
 
 /// The shifted sum: partial (N·D, kd·O, h, w), the conv2d of the depth slices with the kernel's depth slices
 /// stacked along the output channels -> (N, O, Dout, h, w) contiguous, out[n, o, z] = Σ_dz partial[n·D + z + dz − pd,
-/// dz·O + o] over the input depths that exist. CPU; the same bits as the reference in both directions.
+/// dz·O + o] over the input depths that exist. CPU; the same bits as the reference in both directions. A
+/// channels-last partial is read as it is (no copy) and gets its gradient channels-last.
 torch::Tensor depth_shift_sum(const torch::Tensor& partial, int64_t N, int64_t D, int64_t kd, int64_t O, int64_t pd,
                               int64_t Dout);
 /// The reference: shifted, zero-padded slices summed with ATen ops (any device).
 torch::Tensor depth_shift_sum_reference(const torch::Tensor& partial, int64_t N, int64_t D, int64_t kd, int64_t O,
                                         int64_t pd, int64_t Dout);
+
+/// x (N, C, D, H, W) -> (N·D, C, H, W) channels-last, i.e. (N, D, H, W, C) in memory, in `type`: the 2-D batch
+/// of the channels-last depth slices. One blocked transposition (CPU, float32 / float64 / bfloat16 either way),
+/// differentiable (the gradient goes back in x's type and layout); ATen's permute + contiguous + to elsewhere.
+torch::Tensor channels_last_slices(const torch::Tensor& x, c10::ScalarType type);
+/// The reference: permute, contiguous and to with ATen (any device).
+torch::Tensor channels_last_slices_reference(const torch::Tensor& x, c10::ScalarType type);
 
 /// The reference: torch::conv3d with the same arguments.
 torch::Tensor conv3d_reference(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,

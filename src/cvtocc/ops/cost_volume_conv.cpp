@@ -1,5 +1,7 @@
 #include "cvtocc/ops/cost_volume_conv.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <algorithm>
 
 #include <torch/autograd.h>
@@ -31,9 +33,11 @@ void check(const std::vector<torch::Tensor>& frames, const torch::Tensor& mats, 
 }
 
 /// The block's convolution: stride 1, padding k / 2, no bias.
-torch::Tensor convolve(const torch::Tensor& x, const torch::Tensor& w, bool depth_slices, bool fused_depth_sum) {
+torch::Tensor convolve(const torch::Tensor& x, const torch::Tensor& w, const CostVolumeConvOptions& o) {
   const int64_t p = w.size(2) / 2;
-  if (depth_slices && w.size(2) > 1) return conv3d_depth_slices(x, w, {}, {p, p, p}, fused_depth_sum);
+  if (o.depth_slices && w.size(2) > 1) {
+    return conv3d_depth_slices(x, w, {}, {p, p, p}, o.fused_depth_sum, o.channels_last_slices);
+  }
   return torch::conv3d(x, w, {}, 1, p);
 }
 
@@ -71,7 +75,7 @@ torch::Tensor forward_blocks(const std::vector<torch::Tensor>& frames, const tor
   for (const auto& b : plan.blocks) {
     auto cost = sample_block(frames, b, mats, scales, grid, origins, mask);
     const auto w = weight.narrow(1, plan.first_channel(b), cost.size(0));
-    const auto yb = convolve(cost.unsqueeze(0), w, o.depth_slices, o.fused_depth_sum);
+    const auto yb = convolve(cost.unsqueeze(0), w, o);
     cost = torch::Tensor();  // the block's samples go before the next block is sampled
     y = y.defined() ? y.add_(yb) : yb;
   }
@@ -83,10 +87,11 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, at::TensorList frames, const torch::Tensor& weight,
                                const torch::Tensor& mats, const torch::Tensor& origins, std::vector<double> scales,
                                std::vector<double> range, std::vector<double> voxel, int64_t slots, bool strict_range,
-                               int64_t block_bytes, bool depth_slices, bool fused_depth_sum) {
+                               int64_t block_bytes, bool depth_slices, bool fused_depth_sum,
+                               bool channels_last_slices) {
     const std::vector<torch::Tensor> f(frames.begin(), frames.end());
     const VoxelGrid grid = detail::grid_from_arguments(range, voxel);
-    const CostVolumeConvOptions o{block_bytes, depth_slices, fused_depth_sum};
+    const CostVolumeConvOptions o{block_bytes, depth_slices, fused_depth_sum, channels_last_slices};
     const auto mask = strict_range ? SampleMask::StrictRange : SampleMask::PaddingOnly;
     auto saved = f;
     saved.push_back(weight);
@@ -101,6 +106,7 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
     ctx->saved_data["block_bytes"] = block_bytes;
     ctx->saved_data["depth_slices"] = depth_slices;
     ctx->saved_data["fused_depth_sum"] = fused_depth_sum;
+    ctx->saved_data["channels_last_slices"] = channels_last_slices;
     return forward_blocks(f, mats, scales, grid, slots, origins.numel() > 0 ? origins : torch::Tensor(), mask, weight, o);
   }
 
@@ -121,8 +127,9 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
     const int64_t slots = ctx->saved_data["slots"].toInt();
     const auto mask = ctx->saved_data["strict_range"].toBool() ? SampleMask::StrictRange : SampleMask::PaddingOnly;
     const int64_t block_bytes = ctx->saved_data["block_bytes"].toInt();
-    const bool depth_slices = ctx->saved_data["depth_slices"].toBool();
-    const bool fused_depth_sum = ctx->saved_data["fused_depth_sum"].toBool();
+    const CostVolumeConvOptions o{block_bytes, ctx->saved_data["depth_slices"].toBool(),
+                                  ctx->saved_data["fused_depth_sum"].toBool(),
+                                  ctx->saved_data["channels_last_slices"].toBool()};
     const auto& grad = grads[0];
 
     std::vector<bool> need_frame(static_cast<size_t>(T));
@@ -157,7 +164,7 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
         inputs.push_back(w);
         owner.push_back(-1);
       }
-      const auto yb = convolve(cost.unsqueeze(0), w, depth_slices, fused_depth_sum);
+      const auto yb = convolve(cost.unsqueeze(0), w, o);
       const auto g = torch::autograd::grad({yb}, inputs, {grad}, /*retain_graph=*/false, /*create_graph=*/false,
                                            /*allow_unused=*/true);
       for (size_t j = 0; j < g.size(); ++j) {
@@ -172,7 +179,7 @@ class CostVolumeConvFunction : public torch::autograd::Function<CostVolumeConvFu
     }
     torch::autograd::variable_list out(grad_frames.begin(), grad_frames.end());
     out.push_back(grad_weight);
-    out.resize(out.size() + 2 + 8);  // mats, origins; the eight non-tensor arguments
+    out.resize(out.size() + 2 + 9);  // mats, origins; the nine non-tensor arguments
     return out;
   }
 };
@@ -195,10 +202,15 @@ std::vector<CostVolumeBlock> cost_volume_blocks(int64_t frames, int64_t scales, 
   return blocks;
 }
 
-torch::Tensor cost_volume_conv(const std::vector<torch::Tensor>& frames, const torch::Tensor& curr_to_frame,
+torch::Tensor cost_volume_conv(const std::vector<torch::Tensor>& frames_in, const torch::Tensor& curr_to_frame,
                                const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
-                               const torch::Tensor& origins, SampleMask mask, const torch::Tensor& weight,
-                               const torch::Tensor& bias, const CostVolumeConvOptions& options) {
+                               const torch::Tensor& origins, SampleMask mask, const torch::Tensor& weight_in,
+                               const torch::Tensor& bias_in, const CostVolumeConvOptions& options) {
+  // A float32 island (core/precision.h): the fused head samples and convolves in float32 under autocast too.
+  const Float32Island island;
+  std::vector<torch::Tensor> frames;
+  for (const auto& f : frames_in) frames.push_back(float32_input(f));
+  const auto weight = float32_input(weight_in), bias = float32_input(bias_in);
   check(frames, curr_to_frame, scales, slots, weight, bias);
   TORCH_CHECK(options.block_bytes > 0, "cost_volume_conv: expected a positive block size, got ", options.block_bytes);
   bool grad = false;
@@ -215,7 +227,7 @@ torch::Tensor cost_volume_conv(const std::vector<torch::Tensor>& frames, const t
     const auto o = origins.defined() ? origins : torch::empty({0}, torch::kFloat64);
     y = CostVolumeConvFunction::apply(at::TensorList(frames), weight, curr_to_frame, o, scales, g.range, g.voxel, slots,
                                       mask == SampleMask::StrictRange, options.block_bytes, options.depth_slices,
-                                      options.fused_depth_sum);
+                                      options.fused_depth_sum, options.channels_last_slices);
   }
   if (!bias.defined()) return y;
   return grad ? y + bias.view({1, -1, 1, 1, 1}) : y.add_(bias.view({1, -1, 1, 1, 1}));

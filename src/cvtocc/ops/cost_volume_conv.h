@@ -41,6 +41,8 @@ struct CostVolumeConvOptions {
   /// slow) or torch::conv3d; `fused_depth_sum` as in conv3d_depth_slices.
   bool depth_slices = false;
   bool fused_depth_sum = true;
+  /// The depth slices' 2-D convolution channels-last (conv3d_depth_slices' `channels_last`).
+  bool channels_last_slices = false;
 };
 
 /// frames: T ≤ slots tensors (C, Z, H, W), oldest first, current last (each may or may not require a gradient);

@@ -1,5 +1,7 @@
 #include "cvtocc/ops/cost_volume_sampling.h"
 
+#include "cvtocc/core/precision.h"
+
 #include "cvtocc/core/large_tensor.h"
 #include "cvtocc/ops/grid_arguments.h"
 #include "cvtocc/ops/op_dispatch.h"
@@ -365,9 +367,12 @@ class CostVolumeSampleFunction : public torch::autograd::Function<CostVolumeSamp
 
 }  // namespace
 
-torch::Tensor cost_volume_sample(const torch::Tensor& volumes, const torch::Tensor& curr_to_frame,
+torch::Tensor cost_volume_sample(const torch::Tensor& volumes_in, const torch::Tensor& curr_to_frame,
                                  const std::vector<double>& scales, const VoxelGrid& grid, int64_t slots,
                                  const torch::Tensor& origins, SampleMask mask) {
+  // A float32 island (core/precision.h): the sampling reads and writes float32 under autocast too.
+  const Float32Island island;
+  const auto volumes = float32_input(volumes_in);
   check(volumes, curr_to_frame, scales, grid, slots, origins);
   if (dispatch_op("cost_volume_sample", volumes.device()) == OpPath::Reference) {
     return cost_volume_sample_reference(volumes, curr_to_frame, scales, grid, slots, origins, mask);

@@ -1,5 +1,8 @@
 #include "cvtocc/ops/modulated_deform_conv.h"
 
+#include "cvtocc/core/autocast_state.h"
+#include "cvtocc/core/precision.h"
+
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 #include <torch/autograd.h>
@@ -223,15 +226,18 @@ torch::Tensor columns_to_output(const torch::Tensor& col, const torch::Tensor& w
 
 /// Inference on a channels-last input: columns by position (im2col_channels_last_kernel), one GEMM against the
 /// weight reordered to (C_out, kh, kw, C), the output channels-last. No autograd node: only without a gradient.
+/// `gemm_type`: the GEMM's operands in this type (autocast's, bfloat16), the output float32; none: the input's.
 torch::Tensor channels_last_forward(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
-                                    const torch::Tensor& weight, const torch::Tensor& bias, const Geometry& g) {
+                                    const torch::Tensor& weight, const torch::Tensor& bias, const Geometry& g,
+                                    std::optional<c10::ScalarType> gemm_type = std::nullopt) {
   const auto x = input.contiguous(at::MemoryFormat::ChannelsLast), o = offset.contiguous(), m = mask.contiguous();
   const int64_t rows = g.N * g.L(), row_elems = g.K() * g.C, c_out = weight.size(0);
   TORCH_CHECK(row_elems > 0, "modulated_deform_conv2d: empty kernel or no input channels: weight ", weight.sizes());
   // The columns a block of positions at a time, so that the GEMM reads them from the cache they were written to.
   const int64_t block = std::max<int64_t>(64, (int64_t{16} << 20) / (row_elems * x.element_size()));
   auto col = torch::empty({std::min(block, rows), row_elems}, x.options());
-  const auto w = weight.permute({0, 2, 3, 1}).reshape({c_out, -1}).t();  // (K·C, C_out)
+  // (K·C, C_out); in the GEMM's type the cast comes first, so that the reordering copy moves half the bytes.
+  const auto w = (gemm_type ? weight.to(*gemm_type) : weight).permute({0, 2, 3, 1}).reshape({c_out, -1}).t();
   auto out = torch::empty({rows, c_out}, x.options());
   for (int64_t r = 0; r < rows; r += block) {
     const int64_t n = std::min(block, rows - r);
@@ -241,7 +247,10 @@ torch::Tensor channels_last_forward(const torch::Tensor& input, const torch::Ten
                                             cols.data_ptr<scalar_t>(), g, r, r + n);
     });
     auto dst = out.narrow(0, r, n);
-    if (bias.defined()) {
+    if (gemm_type) {
+      dst.copy_(torch::mm(cols.to(*gemm_type), w));
+      if (bias.defined()) dst.add_(bias);
+    } else if (bias.defined()) {
       torch::addmm_out(dst, bias, cols, w);
     } else {
       torch::mm_out(dst, cols, w);
@@ -265,20 +274,30 @@ torch::Tensor modulated_deform_im2col(const torch::Tensor& input, const torch::T
   return DeformIm2col::apply(input, offset, mask, kernel_h, kernel_w, opts.stride, opts.padding, opts.dilation);
 }
 
-torch::Tensor modulated_deform_conv2d(const torch::Tensor& input, const torch::Tensor& offset, const torch::Tensor& mask,
-                                      const torch::Tensor& weight, const torch::Tensor& bias,
-                                      const DeformConvOptions& opts) {
-  TORCH_CHECK(weight.dim() == 4 && weight.size(1) == input.size(1),
-              "modulated_deform_conv2d: expected weight (C_out, ", input.size(1), ", kh, kw), got ", weight.sizes());
-  if (dispatch_op("modulated_deform_conv2d", input.device()) == OpPath::Reference) {
-    return modulated_deform_conv2d_reference(input, offset, mask, weight, bias, opts);
+torch::Tensor modulated_deform_conv2d(const torch::Tensor& input_in, const torch::Tensor& offset_in,
+                                      const torch::Tensor& mask_in, const torch::Tensor& weight_in,
+                                      const torch::Tensor& bias_in, const DeformConvOptions& opts) {
+  // The sampling (im2col) is a float32 island (core/precision.h); under autocast the GEMM after it multiplies in
+  // autocast's type like any other matrix product.
+  const auto gemm_type = active_autocast_type(input_in.device());
+  const auto weight = float32_input(weight_in), bias = float32_input(bias_in);
+  torch::Tensor col;
+  Geometry g{};
+  {
+    const Float32Island island;
+    const auto input = float32_input(input_in), offset = float32_input(offset_in), mask = float32_input(mask_in);
+    TORCH_CHECK(weight.dim() == 4 && weight.size(1) == input.size(1),
+                "modulated_deform_conv2d: expected weight (C_out, ", input.size(1), ", kh, kw), got ", weight.sizes());
+    if (dispatch_op("modulated_deform_conv2d", input.device()) == OpPath::Reference) {
+      return modulated_deform_conv2d_reference(input, offset, mask, weight, bias, opts);
+    }
+    g = geometry_of(input, weight.size(2), weight.size(3), opts);
+    if (!torch::GradMode::is_enabled() && channels_last_input(input) && input.device().is_cpu()) {
+      check(input, offset, mask, g);
+      return channels_last_forward(input, offset, mask, weight, bias, g, gemm_type);
+    }
+    col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
   }
-  const Geometry g = geometry_of(input, weight.size(2), weight.size(3), opts);
-  if (!torch::GradMode::is_enabled() && channels_last_input(input) && input.device().is_cpu()) {
-    check(input, offset, mask, g);
-    return channels_last_forward(input, offset, mask, weight, bias, g);
-  }
-  const auto col = modulated_deform_im2col(input, offset, mask, weight.size(2), weight.size(3), opts);
   return columns_to_output(col, weight, bias, g.N, g.Ho, g.Wo);
 }
 

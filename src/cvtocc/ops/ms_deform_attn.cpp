@@ -1,5 +1,7 @@
 #include "cvtocc/ops/ms_deform_attn.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 #include <torch/autograd.h>
@@ -152,9 +154,13 @@ class MsDeformAttnFunction : public torch::autograd::Function<MsDeformAttnFuncti
 
 }  // namespace
 
-torch::Tensor ms_deform_attn(const torch::Tensor& value, const torch::Tensor& spatial_shapes,
-                             const torch::Tensor& level_start_index, const torch::Tensor& sampling_locations,
-                             const torch::Tensor& attention_weights) {
+torch::Tensor ms_deform_attn(const torch::Tensor& value_in, const torch::Tensor& spatial_shapes,
+                             const torch::Tensor& level_start_index, const torch::Tensor& sampling_locations_in,
+                             const torch::Tensor& attention_weights_in) {
+  // A float32 island (core/precision.h): bfloat16 projections under autocast are sampled in float32.
+  const Float32Island island;
+  const auto value = float32_input(value_in), sampling_locations = float32_input(sampling_locations_in),
+             attention_weights = float32_input(attention_weights_in);
   check_inputs(value, spatial_shapes, level_start_index, sampling_locations, attention_weights);
   if (dispatch_op("ms_deform_attn", value.device()) == OpPath::Reference) {
     return ms_deform_attn_reference(value, spatial_shapes, level_start_index, sampling_locations, attention_weights);

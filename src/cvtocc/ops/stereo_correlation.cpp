@@ -1,5 +1,7 @@
 #include "cvtocc/ops/stereo_correlation.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 #include <torch/autograd.h>
@@ -171,8 +173,11 @@ class StereoCorrelationFunction : public torch::autograd::Function<StereoCorrela
 
 }  // namespace
 
-torch::Tensor stereo_correlation(const torch::Tensor& cur, const torch::Tensor& prev, const torch::Tensor& grid,
+torch::Tensor stereo_correlation(const torch::Tensor& cur_in, const torch::Tensor& prev_in, const torch::Tensor& grid,
                                  const torch::Tensor& valid, int64_t groups) {
+  // A float32 island (core/precision.h).
+  const Float32Island island;
+  const auto cur = float32_input(cur_in), prev = float32_input(prev_in);
   TORCH_CHECK(!prev.requires_grad() && !grid.requires_grad(),
               "stereo_correlation: differentiable in cur only (the earlier features and the grid are detached)");
   if (dispatch_op("stereo_correlation", cur.device()) == OpPath::Reference) {

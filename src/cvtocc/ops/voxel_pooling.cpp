@@ -1,5 +1,7 @@
 #include "cvtocc/ops/voxel_pooling.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
 #include <torch/autograd.h>
@@ -146,8 +148,11 @@ class VoxelPoolingFunction : public torch::autograd::Function<VoxelPoolingFuncti
 
 }  // namespace
 
-torch::Tensor voxel_pooling(const torch::Tensor& depth, const torch::Tensor& features, const torch::Tensor& voxel_index,
-                            int64_t num_voxels) {
+torch::Tensor voxel_pooling(const torch::Tensor& depth_in, const torch::Tensor& features_in,
+                            const torch::Tensor& voxel_index, int64_t num_voxels) {
+  // A float32 island (core/precision.h).
+  const Float32Island island;
+  const auto depth = float32_input(depth_in), features = float32_input(features_in);
   if (dispatch_op("voxel_pooling", depth.device()) == OpPath::Reference) {
     return voxel_pooling_reference(depth, features, voxel_index, num_voxels);  // it checks its inputs
   }

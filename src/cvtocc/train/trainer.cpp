@@ -500,7 +500,8 @@ class TrainingRun {
     const double lr = schedule_->lr(progress_.step);
     // One process keeps its one generator, checkpointed; ranks draw by (seed, step, rank) (rank_training_step).
     const StepOutcome step = rank_training_step(*net_, *optimizer_, loss_cfg_, batch, lr,
-                                                cfg_.train.optimizer.grad_clip, sync_, start_.seed, progress_.step);
+                                                cfg_.train.optimizer.grad_clip, sync_, start_.seed, progress_.step,
+                                                cfg_.train.precision);
     if (streaming() && comm_.size() > 1) share_stream_heads(k, samples);
     ++progress_.step;
     progress_.epoch_position = (k + 1) * budget_.batch;

@@ -26,7 +26,7 @@ std::vector<int64_t> rank_epoch_positions(int64_t first_step, int64_t steps, int
 
 StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
-                          const StepSync& sync) {
+                          const StepSync& sync, TrainingPrecision precision) {
   CVTOCC_INTERNAL_CHECK(!samples.empty() && sync.global_samples >= static_cast<int64_t>(samples.size()),
                         "training_step: ", samples.size(), " samples of ", sync.global_samples);
   StepOutcome out;
@@ -63,10 +63,16 @@ StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const Occup
     }
     const auto t = Clock::now();
     double history_seconds = 0.0;
-    NetworkOutput result = net.train_forward(queue, stream, &history_seconds);
+    NetworkOutput result;
+    {
+      const AutocastScope autocast(precision, out.device);
+      result = net.train_forward(queue, stream, &history_seconds);
+    }
     if (i == 0) out.history_frames = result.history_frames;
     out.seconds.history += history_seconds;
-    const auto terms = occupancy_losses(loss_cfg, result.logits, semantics, valid, result.refine_logits);
+    // The losses are a float32 island: under bfloat16 autocast the logits come back to float32 first.
+    const auto terms = occupancy_losses(loss_cfg, float32_input(result.logits), semantics, valid,
+                                        float32_input(result.refine_logits));
     torch::Tensor total;
     for (const auto& [name, term] : terms) total = total.defined() ? total + term : term;
     const double loss = total.item<double>();
@@ -131,14 +137,15 @@ std::unique_ptr<OrderedPrefetcher<Sample>> rank_epoch_samples(const SampleLoader
 
 StepOutcome rank_training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                                const std::vector<const Sample*>& samples, double lr, double grad_clip,
-                               const StepSync& sync, uint64_t seed, int64_t step_index) {
+                               const StepSync& sync, uint64_t seed, int64_t step_index,
+                               TrainingPrecision precision) {
   if (sync.comm && sync.comm->size() > 1) {
     torch::manual_seed(Rng::derive(seed, static_cast<uint64_t>(step_index), static_cast<uint64_t>(sync.comm->rank()),
                                    0x0d15cULL)
                            .next_u64());
     broadcast_from_root(*sync.comm, net.buffers(), "the buffers' broadcast from rank 0");
   }
-  return training_step(net, optimizer, loss_cfg, samples, lr, grad_clip, sync);
+  return training_step(net, optimizer, loss_cfg, samples, lr, grad_clip, sync, precision);
 }
 
 StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,

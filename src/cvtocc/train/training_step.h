@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "cvtocc/core/precision.h"
 #include "cvtocc/core/prefetch.h"
 #include "cvtocc/data/sample_loader.h"
 #include "cvtocc/distributed/data_parallel.h"
@@ -68,16 +69,19 @@ struct StepSync {
 /// sample's loss enters the gradient with weight 1 / global_samples (the step's loss is their mean). The samples
 /// may be on the host: their images and labels go to the network's device (poses stay on the host,
 /// core/device.h). A non-finite loss on any sample of any rank skips the update on every rank.
+/// `precision`: the forward passes (history and current frame) in float32 or under bfloat16 autocast
+/// (core/precision.h); the losses, the backward's gradients and the update are float32 either way.
 StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                           const std::vector<const Sample*>& samples, double lr, double grad_clip,
-                          const StepSync& sync = {});
+                          const StepSync& sync = {}, TrainingPrecision precision = TrainingPrecision::Float32);
 /// Step `step_index` (0-based) of a run with seed `seed` on this rank, as the trainer takes it: with more than one
 /// rank each rank first draws its own dropout stream, a function of (seed, step, rank) so that a resumed rank
 /// draws as it would have, and takes rank 0's BatchNorm statistics (as DistributedDataParallel keeps them); then
 /// training_step. In one process it is training_step.
 StepOutcome rank_training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,
                                const std::vector<const Sample*>& samples, double lr, double grad_clip,
-                               const StepSync& sync, uint64_t seed, int64_t step_index);
+                               const StepSync& sync, uint64_t seed, int64_t step_index,
+                               TrainingPrecision precision = TrainingPrecision::Float32);
 
 /// One sample, one process.
 StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const OccupancyLossConfig& loss_cfg,

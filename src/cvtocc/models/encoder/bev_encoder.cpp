@@ -1,5 +1,7 @@
 #include "cvtocc/models/encoder/bev_encoder.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <ATen/record_function.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/dropout.h>
@@ -103,7 +105,11 @@ BEVEncoderLayerImpl::BEVEncoderLayerImpl(const EncoderConfig& cfg, int64_t num_c
 torch::Tensor BEVEncoderLayerImpl::forward(const torch::Tensor& query, const EncoderInputs& in) {
   auto q = query;
   int64_t norm = 0;
-  auto apply_norm = [&](const torch::Tensor& x) { return norms[norm++]->as<torch::nn::LayerNormImpl>()->forward(x); };
+  // LayerNorm is a float32 island under autocast (core/precision.h): its CPU kernel takes no bfloat16 input
+  // beside float32 weights.
+  auto apply_norm = [&](const torch::Tensor& x) {
+    return norms[norm++]->as<torch::nn::LayerNormImpl>()->forward(float32_input(x));
+  };
   if (tsa_) {
     q = apply_norm(attentions[0]->as<TemporalSelfAttentionImpl>()->forward(q, in.bev_pos, in.tsa_value, in.ref_2d,
                                                                             in.bev_h, in.bev_w));

@@ -1,5 +1,7 @@
 #include "cvtocc/models/encoder/spatial_cross_attention.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <cmath>
 
 #include <torch/nn/init.h>
@@ -45,10 +47,16 @@ torch::Tensor MSDeformableAttention3DImpl::forward(const torch::Tensor& query, c
   TORCH_CHECK(spatial_shapes.size(0) == lv, "MSDeformableAttention3D: expected ", lv, " levels, got ",
               spatial_shapes.size(0));
   const auto v = value_proj(value).view({B, S, H, o_.embed_dims / H});
-  auto offsets = sampling_offsets(query).view({B, L, H, lv, P, 2});
-  auto weights = torch::softmax(attention_weights(query).view({B, L, H, lv * P}), -1).view({B, L, H, lv, P});
+  torch::Tensor offsets, weights;
+  {
+    // The sampling positions and their softmax weights are a float32 island under autocast (core/precision.h).
+    const Float32Island island;
+    const auto q = float32_input(query);
+    offsets = sampling_offsets(q).view({B, L, H, lv, P, 2});
+    weights = torch::softmax(attention_weights(q).view({B, L, H, lv * P}), -1).view({B, L, H, lv, P});
+  }
   // Offsets are in pixels of each level: normalise by (W_l, H_l).
-  const auto shapes = spatial_shapes.to(query.scalar_type());
+  const auto shapes = spatial_shapes.to(offsets.scalar_type());
   const auto normalizer = torch::stack({shapes.select(1, 1), shapes.select(1, 0)}, -1).view({1, 1, 1, lv, 1, 2});
   offsets = (offsets / normalizer).view({B, L, H, lv, P / A, A, 2});
   const auto refs = reference_points.view({B, L, 1, 1, 1, A, 2});

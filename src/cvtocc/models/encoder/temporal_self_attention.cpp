@@ -1,5 +1,7 @@
 #include "cvtocc/models/encoder/temporal_self_attention.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <cmath>
 
 #include <torch/nn/init.h>
@@ -47,11 +49,17 @@ torch::Tensor TemporalSelfAttentionImpl::forward(const torch::Tensor& query, con
   const auto offset_query = torch::cat({value[0], q}, -1);  // (Q, 2E)
   const auto v = value_proj(value).view({nq, Q, Hd, E / Hd});
   // (Q, heads, queue, level, points, 2) -> (queue, Q, heads, level, points, 2)
-  auto offsets = sampling_offsets(offset_query).view({Q, Hd, nq, 1, P, 2}).permute({2, 0, 1, 3, 4, 5});
-  auto weights = torch::softmax(attention_weights(offset_query).view({Q, Hd, nq, P}), -1)
-                     .view({Q, Hd, nq, 1, P})
-                     .permute({2, 0, 1, 3, 4})
-                     .contiguous();
+  torch::Tensor offsets, weights;
+  {
+    // The sampling positions and their softmax weights are a float32 island under autocast (core/precision.h).
+    const Float32Island island;
+    const auto oq = float32_input(offset_query);
+    offsets = sampling_offsets(oq).view({Q, Hd, nq, 1, P, 2}).permute({2, 0, 1, 3, 4, 5});
+    weights = torch::softmax(attention_weights(oq).view({Q, Hd, nq, P}), -1)
+                  .view({Q, Hd, nq, 1, P})
+                  .permute({2, 0, 1, 3, 4})
+                  .contiguous();
+  }
   const auto normalizer = torch::tensor({static_cast<double>(bev_w), static_cast<double>(bev_h)}, query.options());
   const auto locations = (ref_2d.view({1, Q, 1, 1, 1, 2}) + offsets / normalizer).contiguous();
   const auto opts = torch::TensorOptions().dtype(torch::kInt64).device(query.device());

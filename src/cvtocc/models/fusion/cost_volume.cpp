@@ -112,6 +112,7 @@ FusionOutput CostVolumeFusionImpl::forward_fused(const std::vector<torch::Tensor
   if (torch::GradMode::is_enabled()) o.block_bytes = ops::CostVolumeConvOptions::kTrainingBlockBytes;
   o.depth_slices = resnet->conv_head->uses_depth_slices(frames[0].size(1) * frames[0].size(2) * frames[0].size(3));
   o.fused_depth_sum = resnet->conv_head->fused_depth_sum();
+  o.channels_last_slices = resnet->conv_head->channels_last_slices();
   const auto logits = resnet->forward_with_head([&](const torch::Tensor& weight, const torch::Tensor& bias) {
     return ops::cost_volume_conv(frames, rel, scales_, grid_, opts_.slots, origins, ops::SampleMask::StrictRange, weight,
                                  bias, o);
