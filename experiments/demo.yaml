@@ -15,22 +15,30 @@ cells:
            attrs: {frames: "1", history: none}}
   cvtocc: {label: tiny CVT-Occ (the demo), config: ../configs/tiny/cvtocc.yaml,
            attrs: {frames: "4", history: frames}}
+  # An option measured on its own (issue 34), added 2026-12-24 before any run of it: the demo's model trained with
+  # train.precision bfloat16 (products and convolutions under autocast, float32 islands; docs/performance.md §6).
+  cvtocc_bf16: {label: tiny CVT-Occ trained in bfloat16, config: ../configs/tiny/cvtocc.yaml,
+                set: [train.precision=bfloat16],
+                attrs: {frames: "4", history: frames}}
 
 tables:
   classes:
     title: "The demo's data: tiny CVT-Occ against the tiny single-frame model"
     kind: classes
-    cells: [wotsa, cvtocc]
+    cells: [wotsa, cvtocc, cvtocc_bf16]
   splits:
     title: "The demo's data: binary occupancy, range and ego speed"
     kind: splits
-    cells: [wotsa, cvtocc]
+    cells: [wotsa, cvtocc, cvtocc_bf16]
   volume:
     title: "The demo's data: how much each model predicts occupied"
     kind: volume
-    cells: [wotsa, cvtocc]
+    cells: [wotsa, cvtocc, cvtocc_bf16]
 
 claims:
   - {text: tiny CVT-Occ beats the tiny single-frame model, table: classes, terms: [[1, cvtocc, miou], [-1, wotsa, miou]]}
   # Added with RayIoU (issue 17), before the grid's runs were evaluated again to measure it.
   - {text: tiny CVT-Occ beats the tiny single-frame model in RayIoU, table: classes, terms: [[1, cvtocc, rayiou], [-1, wotsa, rayiou]]}
+  # Registered with the bfloat16 cell (issue 34, 2026-12-24), before its runs: what the option would cost.
+  - {text: "(option) tiny CVT-Occ trained in float32 beats the same trained in bfloat16", table: classes,
+     terms: [[1, cvtocc, miou], [-1, cvtocc_bf16, miou]]}
