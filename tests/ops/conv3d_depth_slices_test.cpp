@@ -94,6 +94,30 @@ TEST(DepthShiftSum, ForwardAndBackwardEqualTheReferenceBitForBit) {
   }
 }
 
+// A bfloat16 partial (a convolution under autocast): summed into float32 as the float64 reference sums the same
+// values, in either layout; its gradient is the float32 gradient rounded to bfloat16, in the partial's layout.
+TEST(DepthShiftSum, BFloat16PartialsAreSummedInFloat32) {
+  for (const auto& s : kShapes) {
+    torch::manual_seed(s.kd * 17 + s.d);
+    const int64_t Dout = s.d + 2 * s.pd - s.kd + 1;
+    const auto values = torch::randn({s.n * s.d, s.kd * s.o, s.h, s.w}).to(torch::kBFloat16);
+    const auto probe = torch::randn({s.n, s.o, Dout, s.h, s.w});
+    auto ref_in = values.to(torch::kFloat64).requires_grad_();
+    const auto ref = depth_shift_sum_reference(ref_in, s.n, s.d, s.kd, s.o, s.pd, Dout);
+    (ref * probe.to(torch::kFloat64)).sum().backward();
+    for (auto layout : {at::MemoryFormat::Contiguous, at::MemoryFormat::ChannelsLast}) {
+      auto p = values.contiguous(layout).detach().requires_grad_();
+      const auto y = depth_shift_sum(p, s.n, s.d, s.kd, s.o, s.pd, Dout);
+      EXPECT_EQ(y.scalar_type(), torch::kFloat32);
+      EXPECT_LT((y.to(torch::kFloat64) - ref).abs().max().item<double>(), 1e-5 * (1 + ref.abs().max().item<double>()));
+      (y * probe).sum().backward();
+      EXPECT_EQ(p.grad().scalar_type(), torch::kBFloat16);
+      EXPECT_TRUE(torch::equal(p.grad().to(torch::kFloat64), ref_in.grad().to(torch::kBFloat16).to(torch::kFloat64)))
+          << "kd " << s.kd << " d " << s.d;
+    }
+  }
+}
+
 TEST(DepthShiftSum, BackwardAgreesWithFiniteDifferences) {
   const int64_t N = 2, D = 4, kd = 3, O = 2, pd = 1, Dout = 4, h = 3, w = 2;
   torch::manual_seed(9);
@@ -137,7 +161,7 @@ TEST(ChannelsLastSlices, EqualsTheReferenceExactly) {
   struct Case {
     int64_t n, c, d, h, w;
   };
-  for (const auto& k : {Case{1, 16, 8, 10, 10}, Case{2, 5, 3, 7, 9}, Case{1, 72, 2, 33, 31}, Case{1, 1, 1, 1, 1}}) {
+  for (const auto& k : {Case{1, 16, 8, 10, 10}, Case{2, 5, 3, 7, 9}, Case{1, 72, 2, 33, 31}, Case{1, 2, 1, 1, 3}}) {
     for (auto [from, to] : {std::pair{torch::kFloat32, torch::kFloat32}, std::pair{torch::kFloat64, torch::kFloat64},
                             std::pair{torch::kFloat32, torch::kBFloat16}, std::pair{torch::kBFloat16, torch::kFloat32}}) {
       torch::manual_seed(k.c + k.h);

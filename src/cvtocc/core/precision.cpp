@@ -109,10 +109,14 @@ std::optional<c10::ScalarType> active_autocast_type(const torch::Device& device)
   return autocast_dtype(device.type());
 }
 
+c10::ScalarType float32_type(c10::ScalarType t) {
+  return t == c10::ScalarType::BFloat16 || t == c10::ScalarType::Half ? c10::ScalarType::Float : t;
+}
+
 torch::Tensor float32_input(const torch::Tensor& t) {
   if (!t.defined()) return t;
   const auto s = t.scalar_type();
-  return s == c10::ScalarType::BFloat16 || s == c10::ScalarType::Half ? t.to(c10::ScalarType::Float) : t;
+  return float32_type(s) != s ? t.to(float32_type(s)) : t;
 }
 
 }  // namespace cvtocc

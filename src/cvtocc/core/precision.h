@@ -2,10 +2,12 @@
 //
 // `train.precision: bfloat16` runs the training step's forward passes (the history pass and the current frame's)
 // under LibTorch's autocast in bfloat16: matrix products and convolutions take bfloat16 inputs and give bfloat16
-// outputs (autocast's lower-precision list), every other op runs in the type its inputs have. The parameters, the
-// gradients, the optimizer and the losses stay float32. The network keeps float32 islands where bfloat16 would
-// cost accuracy or where an op has no bfloat16 kernel: the losses, the custom ops (sampling, deformable
-// attention and convolution, the shifted sum), LayerNorm and the attention softmax (float32_island below).
+// outputs (autocast's lower-precision list); other ops run as autocast's lists for the LibTorch version say (in
+// 1.13 most, BatchNorm among them, in the type of their inputs; the lists differ between versions, so how far
+// bfloat16 spreads does too). The parameters, the gradients, the optimizer and the losses stay float32. The
+// network keeps float32 islands where bfloat16 would cost accuracy or where an op has no bfloat16 kernel: the
+// losses, the custom ops (sampling, deformable attention and convolution, stereo correlation, voxel pooling, the
+// shifted sum), LayerNorm, the attention's sampling offsets and softmax (Float32Island and float32_input below).
 // On a CPU without native bfloat16 (AVX512-BF16 or AMX) the products are emulated and slower than float32.
 #pragma once
 
@@ -48,8 +50,8 @@ class AutocastScope {
   c10::ScalarType was_dtype_ = c10::ScalarType::Float;
 };
 
-/// A float32 island: while alive, autocast is off for the ops called (on every device type), whatever scope
-/// encloses it. The custom ops open one around their ATen calls; their inputs go through float32_input.
+/// A float32 island: while alive, autocast is off for the ops called on the CPU and CUDA, whatever scope encloses
+/// it. The custom ops open one around their ATen calls; their inputs go through float32_input.
 class Float32Island {
  public:
   Float32Island();
@@ -61,5 +63,7 @@ class Float32Island {
 /// `t` in float32 when it holds a reduced-precision float type (bfloat16, half), else `t` itself. Differentiable:
 /// the gradient goes back in the input's type.
 torch::Tensor float32_input(const torch::Tensor& t);
+/// The type float32_input gives a tensor of type `t`: float32 for bfloat16 and half, else `t`.
+c10::ScalarType float32_type(c10::ScalarType t);
 
 }  // namespace cvtocc

@@ -145,10 +145,10 @@ std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Ten
   TORCH_CHECK(images.size(0) % cfg_.num_cameras == 0, "OccupancyNetwork: expected a multiple of ", cfg_.num_cameras,
               " cameras, got ", images.size(0));
   // Without a gradient (inference, and training's history pass, which runs in train mode): backbone and neck in
-  // the channels-last layout, which oneDNN's convolutions run at 2-7x the speed of NCHW on this machine (the
-  // stem on the history's 30 images 8x: docs/performance.md §2, §6), the outputs back in NCHW for the encoder.
-  // The same values up to the convolutions' summation order. Where a gradient flows the backbone stays NCHW:
-  // channels-last forward and backward measured no faster there (§6).
+  // the channels-last layout, which oneDNN's convolutions run at 2-7x the speed of NCHW on this machine (and the
+  // stem on the history's 30 images in NCHW was the step's largest op: docs/performance.md §2, §6), the outputs
+  // back in NCHW for the encoder. The same values up to the convolutions' summation order. Where a gradient flows
+  // the backbone stays NCHW: channels-last forward and backward measured no faster there (§6).
   if (fast_paths_ && !torch::GradMode::is_enabled()) {
     auto outs = img_neck->forward(img_backbone->forward(images.contiguous(at::MemoryFormat::ChannelsLast)));
     for (auto& o : outs) o = o.contiguous();

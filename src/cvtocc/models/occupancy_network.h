@@ -133,8 +133,9 @@ class OccupancyNetworkImpl : public OccupancyModelImpl {
   /// Fast paths on (default) or off, for measuring them against the plain paths they replace: the cost volume's
   /// history split in training (CostVolumeFusion::set_split_history), the cost volume fused with conv_head
   /// (set_head_mode: Auto on, Materialised off), the 3-D convolutions' shifted depth
-  /// sum (ConvModule3d::set_fused_depth_sum) and the BatchNorm folded in inference (the ConvModules' and the
-  /// backbone's set_fold_norm), and the backbone and neck in the channels-last layout in inference.
+  /// sum (ConvModule3d::set_fused_depth_sum) and their depth slices channels-last (set_channels_last_slices), the
+  /// BatchNorm folded in inference (the ConvModules' and the backbone's set_fold_norm), and the backbone and neck
+  /// in the channels-last layout wherever no gradient is recorded (inference and training's history pass).
   void set_fast_paths(bool on) override;
 
   const ModelConfig& config() const override { return cfg_; }

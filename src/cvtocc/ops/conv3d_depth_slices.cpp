@@ -1,7 +1,6 @@
 #include "cvtocc/ops/conv3d_depth_slices.h"
 
 #include "cvtocc/core/autocast_state.h"
-#include "cvtocc/core/precision.h"
 
 #include <algorithm>
 #include <type_traits>
@@ -61,7 +60,7 @@ void shift_sum_backward(const out_t* grad_out, in_t* grad_partial, const ShiftGe
 
 // The same two maps for a channels-last partial, (N·D, plane, kd·O) in memory, the 2-D convolution's output when
 // its input is channels-last. The output and its gradient stay NCDHW (N, O, Dout, plane): TemporalNet's norms and
-// residual adds run 1.5-6x slower on channels-last 3-D volumes at its widths (docs/performance.md §6). Each task
+// residual adds ran slower on channels-last 3-D volumes at its widths (docs/performance.md §6). Each task
 // takes a tile of positions of one depth; per position the kd·O channel values are read (forward) or written
 // (backward) as one run of memory, and the NCDHW side is walked along O runs. The sums are taken in the same dz
 // order as above (the same bits).
@@ -224,6 +223,9 @@ class ChannelsLastSlices : public torch::autograd::Function<ChannelsLastSlices> 
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
+    TORCH_CHECK(!torch::GradMode::is_enabled(),
+                "channels_last_slices: no double backward (its backward is not differentiable); use "
+                "channels_last_slices_reference");
     const auto sizes = ctx->saved_data.at("sizes").toIntVector();
     const int64_t N = sizes[0], C = sizes[1], V = sizes[2] * sizes[3] * sizes[4];
     const auto type = static_cast<c10::ScalarType>(ctx->saved_data.at("type").toInt());
@@ -257,8 +259,7 @@ torch::Tensor depth_shift_sum(const torch::Tensor& partial, int64_t N, int64_t D
   TORCH_CHECK(partial.dim() == 4 && partial.size(0) == N * D && partial.size(1) == kd * O,
               "depth_shift_sum: expected partial (", N * D, ", ", kd * O, ", h, w), got ", partial.sizes());
   TORCH_CHECK(partial.device().is_cpu(), "depth_shift_sum: CPU tensors only, got ", partial.device());
-  // A float32 island (core/precision.h): partial sums of a bfloat16 convolution are added in float32.
-  const Float32Island island;
+  // Partial sums of a bfloat16 convolution (under autocast) are added in float32 by the kernel itself.
   return DepthShiftSum::apply(partial, N, D, kd, O, pd, Dout);
 }
 
@@ -296,11 +297,12 @@ torch::Tensor conv3d_depth_slices(const torch::Tensor& x, const torch::Tensor& w
   auto stacked = weight.permute({2, 0, 1, 3, 4}).reshape({kd * O, C, weight.size(3), weight.size(4)});
   if (channels_last) {
     // The 2-D batch channels-last, (N·D, H, W, C) in memory: one copy, as the NCHW gather below is (none when x
-    // is itself channels-last 3-D), and oneDNN's 2-D convolution runs it 2.5-3x faster forward and backward
+    // is itself channels-last 3-D), and oneDNN's 2-D convolution runs it faster forward and backward
     // (docs/performance.md §6). The partial sums come out channels-last too, and the shifted sum reads them so.
     // Under autocast the same copy casts to its type (the convolution would cast the copy again otherwise).
     const auto type = active_autocast_type(x.device());
-    slices = channels_last_slices(x, type && x.is_floating_point() ? *type : x.scalar_type());
+    // Autocast casts float32 operands only (a float64 one stays float64), and so does this copy.
+    slices = channels_last_slices(x, type && x.scalar_type() == at::kFloat ? *type : x.scalar_type());
     stacked = stacked.contiguous(at::MemoryFormat::ChannelsLast);
   } else {
     slices = x.permute({0, 2, 1, 3, 4}).reshape({N * D, C, H, W});

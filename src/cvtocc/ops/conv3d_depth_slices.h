@@ -27,8 +27,9 @@ torch::Tensor conv3d_depth_slices(const torch::Tensor& x, const torch::Tensor& w
 
 /// The shifted sum: partial (N·D, kd·O, h, w), the conv2d of the depth slices with the kernel's depth slices
 /// stacked along the output channels -> (N, O, Dout, h, w) contiguous, out[n, o, z] = Σ_dz partial[n·D + z + dz − pd,
-/// dz·O + o] over the input depths that exist. CPU; the same bits as the reference in both directions. A
-/// channels-last partial is read as it is (no copy) and gets its gradient channels-last.
+/// dz·O + o] over the input depths that exist. CPU; for float32 and float64 the same bits as the reference in both
+/// directions. A channels-last partial is read as it is (no copy) and gets its gradient channels-last. A bfloat16
+/// partial (a convolution under autocast) is summed into a float32 output, its gradient bfloat16.
 torch::Tensor depth_shift_sum(const torch::Tensor& partial, int64_t N, int64_t D, int64_t kd, int64_t O, int64_t pd,
                               int64_t Dout);
 /// The reference: shifted, zero-padded slices summed with ATen ops (any device).
@@ -37,7 +38,8 @@ torch::Tensor depth_shift_sum_reference(const torch::Tensor& partial, int64_t N,
 
 /// x (N, C, D, H, W) -> (N·D, C, H, W) channels-last, i.e. (N, D, H, W, C) in memory, in `type`: the 2-D batch
 /// of the channels-last depth slices. One blocked transposition (CPU, float32 / float64 / bfloat16 either way),
-/// differentiable (the gradient goes back in x's type and layout); ATen's permute + contiguous + to elsewhere.
+/// differentiable once (the gradient comes back in x's type, contiguous NCDHW); ATen's permute + contiguous + to
+/// elsewhere and for an input that is already channels-last 3-D.
 torch::Tensor channels_last_slices(const torch::Tensor& x, c10::ScalarType type);
 /// The reference: permute, contiguous and to with ATen (any device).
 torch::Tensor channels_last_slices_reference(const torch::Tensor& x, c10::ScalarType type);

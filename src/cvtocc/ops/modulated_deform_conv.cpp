@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <vector>
 
 #include "cvtocc/ops/bilinear_taps.h"
@@ -279,7 +280,9 @@ torch::Tensor modulated_deform_conv2d(const torch::Tensor& input_in, const torch
                                       const torch::Tensor& bias_in, const DeformConvOptions& opts) {
   // The sampling (im2col) is a float32 island (core/precision.h); under autocast the GEMM after it multiplies in
   // autocast's type like any other matrix product.
-  const auto gemm_type = active_autocast_type(input_in.device());
+  // Autocast casts float32 operands only (a float64 one stays float64), and so does this GEMM.
+  const auto autocast_type = active_autocast_type(input_in.device());
+  const auto gemm_type = weight_in.scalar_type() == at::kFloat ? autocast_type : std::nullopt;
   const auto weight = float32_input(weight_in), bias = float32_input(bias_in);
   torch::Tensor col;
   Geometry g{};

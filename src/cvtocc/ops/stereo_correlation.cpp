@@ -173,11 +173,11 @@ class StereoCorrelationFunction : public torch::autograd::Function<StereoCorrela
 
 }  // namespace
 
-torch::Tensor stereo_correlation(const torch::Tensor& cur_in, const torch::Tensor& prev_in, const torch::Tensor& grid,
-                                 const torch::Tensor& valid, int64_t groups) {
-  // A float32 island (core/precision.h).
+torch::Tensor stereo_correlation(const torch::Tensor& cur_in, const torch::Tensor& prev_in,
+                                 const torch::Tensor& grid_in, const torch::Tensor& valid, int64_t groups) {
+  // A float32 island (core/precision.h): the features and the sampling grid in float32.
   const Float32Island island;
-  const auto cur = float32_input(cur_in), prev = float32_input(prev_in);
+  const auto cur = float32_input(cur_in), prev = float32_input(prev_in), grid = float32_input(grid_in);
   TORCH_CHECK(!prev.requires_grad() && !grid.requires_grad(),
               "stereo_correlation: differentiable in cur only (the earlier features and the grid are detached)");
   if (dispatch_op("stereo_correlation", cur.device()) == OpPath::Reference) {

@@ -1,5 +1,7 @@
 #include "cvtocc/models/stereo/short_term_stereo.h"
 
+#include "cvtocc/core/precision.h"
+
 #include <torch/nn/functional/pooling.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/batchnorm.h>
@@ -103,7 +105,9 @@ torch::Tensor ShortTermStereoImpl::correlation(const torch::Tensor& depths, cons
     grids.push_back(smp.grid.view({N, k, H, W, 2}));
     valid.push_back(smp.valid);
   }
-  const auto grid = torch::stack(grids).to(cur_features.device(), cur_features.scalar_type());
+  // The sampling positions in the features' type, but never in bfloat16 (under autocast, core/precision.h): its
+  // 8-bit mantissa would round them to about 0.4 % of the image width.
+  const auto grid = torch::stack(grids).to(cur_features.device(), float32_type(cur_features.scalar_type()));
   const auto seen = torch::stack(valid).to(cur_features.device());
   // The earlier features come from the history: detached, as the spec has them.
   return ops::stereo_correlation(cur_features, prev_features.detach(), grid, seen, G);
