@@ -47,6 +47,19 @@ inline ModelConfig tiny_model(FusionKind kind = FusionKind::None) {
   return m;
 }
 
+/// The tiny family's network, narrower still (the training tests'): 32 wide, one encoder layer, `slots` fusion
+/// slots.
+inline ModelConfig narrow_tiny_model(FusionKind kind, int64_t slots) {
+  ModelConfig m = tiny_model(kind);
+  m.neck.out_channels = m.encoder.embed_dims = 32;
+  m.encoder.num_layers = 1;
+  m.encoder.ffn_channels = 64;
+  m.decoder.predicter_hidden = 0;
+  m.positional_height_rows = 4;
+  m.fusion.slots = slots;
+  return m;
+}
+
 /// configs/tiny/solofusion.yaml's network: the tiny backbone and head with SOLOFusion's BEV path shrunk alike.
 inline ModelConfig tiny_solofusion_model() {
   ModelConfig m = tiny_model();

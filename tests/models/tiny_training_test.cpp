@@ -11,16 +11,7 @@ namespace cvtocc {
 namespace {
 
 // The tiny family's network, narrower still: 32 wide, one encoder layer, two fusion slots.
-ModelConfig tiny(FusionKind kind) {
-  ModelConfig m = testing::tiny_model(kind);
-  m.neck.out_channels = m.encoder.embed_dims = 32;
-  m.encoder.num_layers = 1;
-  m.encoder.ffn_channels = 64;
-  m.decoder.predicter_hidden = 0;
-  m.positional_height_rows = 4;
-  m.fusion.slots = 2;
-  return m;
-}
+ModelConfig tiny(FusionKind kind) { return testing::narrow_tiny_model(kind, 2); }
 
 void expect_falling_loss(FusionKind kind) {
   torch::manual_seed(7);

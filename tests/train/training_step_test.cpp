@@ -20,16 +20,7 @@ namespace cvtocc {
 namespace {
 
 // The tiny family's network, narrower (tiny_training_test's), with three fusion slots: two history frames.
-ModelConfig step_model(FusionKind kind) {
-  ModelConfig m = testing::tiny_model(kind);
-  m.neck.out_channels = m.encoder.embed_dims = 32;
-  m.encoder.num_layers = 1;
-  m.encoder.ffn_channels = 64;
-  m.decoder.predicter_hidden = 0;
-  m.positional_height_rows = 4;
-  m.fusion.slots = 3;
-  return m;
-}
+ModelConfig step_model(FusionKind kind) { return testing::narrow_tiny_model(kind, 3); }
 
 GridConfig step_grid() {
   GridConfig g;
