@@ -1,9 +1,6 @@
 #include "cvtocc/core/precision.h"
 #include "cvtocc/core/autocast_state.h"
 
-#include <fstream>
-#include <sstream>
-
 #include <ATen/autocast_mode.h>
 #include <torch/version.h>
 
@@ -20,24 +17,6 @@ const char* training_precision_name(TrainingPrecision p) {
     if (value == p) return name;
   }
   return "?";
-}
-
-bool cpu_has_native_bfloat16() {
-  static const bool has = [] {
-    std::ifstream in("/proc/cpuinfo");
-    std::string line;
-    while (std::getline(in, line)) {
-      if (line.rfind("flags", 0) != 0) continue;
-      std::istringstream words(line);
-      std::string w;
-      while (words >> w) {
-        if (w == "avx512_bf16" || w == "amx_bf16") return true;
-      }
-      return false;
-    }
-    return false;
-  }();
-  return has;
 }
 
 namespace {

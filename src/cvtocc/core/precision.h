@@ -28,9 +28,6 @@ enum class TrainingPrecision {
 const std::vector<std::pair<const char*, TrainingPrecision>>& training_precision_names();
 const char* training_precision_name(TrainingPrecision p);
 
-/// Whether this machine's CPU multiplies bfloat16 natively (the avx512_bf16 or amx_bf16 flag of /proc/cpuinfo).
-bool cpu_has_native_bfloat16();
-
 /// While alive, autocast to bfloat16 on `device`'s type (CPU or CUDA) when `precision` is BFloat16; nothing for
 /// Float32. The previous autocast state comes back on exit. Autocast's cast cache is off inside: a weight's cast
 /// made in the history pass (no gradient recorded) would be reused by the current frame's forward and cut that
