@@ -143,6 +143,37 @@ TEST_F(TrainingHistory, SceneChangesResetTheListAndAFirstFrameHasNoHistory) {
   EXPECT_EQ(single.size(), 0);
 }
 
+// The fast history pass (the frames from the last scene change on encoded in one batch, encode_frames) against the
+// plain loop (one encode per frame, the dropped frames included), in double: the same BEVs and poses.
+TEST_F(TrainingHistory, BatchedFramesEqualThePlainLoopInDouble) {
+  OccupancyNetwork net(testing::tiny_model(FusionKind::CostVolume), testing::tiny_grid());
+  net->to(torch::kFloat64);
+  net->train();
+  const auto imgs = torch::cat({images, images.slice(0, 0, 1).flip(-1)}).to(torch::kFloat64);  // 4 frames
+  const auto e2i = torch::cat({ego2img, ego2img.slice(0, 0, 1)});
+  const auto e2g = torch::cat({ego2global, pose_at(4.5).unsqueeze(0)});
+  for (const auto& exists : {torch::tensor({false, true, true, true}), torch::tensor({false, false, true, true})}) {
+    net->set_fast_paths(false);
+    const auto plain = training_history(*net, imgs, e2i, e2g, exists, 96, 160);
+    net->set_fast_paths(true);
+    const auto fast = training_history(*net, imgs, e2i, e2g, exists, 96, 160);
+    ASSERT_EQ(fast.size(), plain.size());
+    EXPECT_TRUE(torch::equal(fast.ego2global, plain.ego2global));
+    EXPECT_TRUE(torch::allclose(fast.bevs, plain.bevs, 1e-10, 1e-10));
+    EXPECT_TRUE(net->is_training());
+  }
+  EXPECT_EQ(training_history(*net, imgs, e2i, e2g, torch::tensor({false, false, true, true}), 96, 160).size(), 2);
+}
+
+// encode_frames refuses temporal self-attention, whose frames form a chain.
+TEST(OccupancyNetwork, EncodeFramesRefusesTemporalSelfAttention) {
+  OccupancyNetwork net(testing::tiny_model(FusionKind::TemporalSelfAttention), testing::tiny_grid());
+  torch::NoGradGuard no_grad;
+  const auto feats = net->image_features(torch::rand({10, 3, 96, 160}));
+  const auto e2i = testing::waymo_rig_ego2img(160, 96).unsqueeze(0).repeat({2, 1, 1, 1});
+  EXPECT_THROW(net->encode_frames(feats, e2i, 96, 160), c10::Error);
+}
+
 // The oracle history's layout, worked by hand: a voxel (x 3, y 2, z 1) of class 10 with C = 64 / 8 = 8 channels per
 // voxel sets channel 0 (occupied) and channel 1 + 10 mod 7 = 4 at e = c · Z + z of cell q = y · X + x; a free
 // voxel sets nothing.

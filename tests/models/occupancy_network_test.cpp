@@ -284,10 +284,9 @@ TEST(OccupancyNetwork, PositionalEncodingLayout) {
   EXPECT_TRUE(torch::equal(pos[h * 4 + w], expected));
 }
 
-// The rebatched per-camera attention equals the dense formula: for every camera, every query attends; the
-// results of the cameras that see the query are summed and divided by their count.
-TEST(SpatialCrossAttention, RebatchEqualsDenseFormulaInDouble) {
-  torch::manual_seed(2);
+// A spatial cross-attention of width 8 over two levels (4 x 5 and 2 x 3: 26 values per camera) in double, its
+// parameters perturbed so that the attention weights are not the official init's uniform ones.
+SpatialCrossAttention two_level_attention_in_double() {
   DeformableAttentionOptions o;
   o.embed_dims = 8;
   o.num_heads = 2;
@@ -296,12 +295,28 @@ TEST(SpatialCrossAttention, RebatchEqualsDenseFormulaInDouble) {
   o.num_anchors = 2;
   SpatialCrossAttention sca(o, 0.0);
   sca->to(torch::kFloat64);
-  // Non-trivial attention weights (the official init makes them uniform).
   torch::NoGradGuard no_grad;
   for (auto& p : sca->parameters()) p.add_(torch::randn_like(p) * 0.3);
+  return sca;
+}
+const torch::Tensor& two_level_shapes() {
+  static const auto shapes = torch::tensor({4, 5, 2, 3}, torch::kInt64).view({2, 2});
+  return shapes;
+}
+const torch::Tensor& two_level_starts() {
+  static const auto starts = torch::tensor({0, 20}, torch::kInt64);
+  return starts;
+}
+
+// The rebatched per-camera attention equals the dense formula: for every camera, every query attends; the
+// results of the cameras that see the query are summed and divided by their count. Both paths (fast and plain).
+TEST(SpatialCrossAttention, RebatchEqualsDenseFormulaInDouble) {
+  torch::manual_seed(2);
+  auto sca = two_level_attention_in_double();
+  torch::NoGradGuard no_grad;
   const int64_t Q = 11, N = 3;
-  const auto shapes = torch::tensor({4, 5, 2, 3}, torch::kInt64).view({2, 2});
-  const auto starts = torch::tensor({0, 20}, torch::kInt64);
+  const auto& shapes = two_level_shapes();
+  const auto& starts = two_level_starts();
   const auto value = torch::randn({N, 26, 8}, torch::kFloat64);
   const auto query = torch::randn({Q, 8}, torch::kFloat64);
   const auto refs = torch::rand({N, Q, 2, 2}, torch::kFloat64);
@@ -309,14 +324,70 @@ TEST(SpatialCrossAttention, RebatchEqualsDenseFormulaInDouble) {
   mask[0][3].fill_(false);
   mask[1][3].fill_(false);
   mask[2][3].fill_(false);  // query 3: seen by no camera -> output_proj(0) + query
-  const auto out = sca->forward(query, value, refs, mask, shapes, starts);
   const auto dense = sca->deformable_attention->forward(query.unsqueeze(0).expand({N, Q, 8}).contiguous(), value, refs,
                                                         shapes, starts);  // (N, Q, E)
   const auto visible = mask.any(-1).to(torch::kFloat64).unsqueeze(-1);
   const auto slots = (dense * visible).sum(0) / visible.sum(0).clamp_min(1);
   const auto expected = sca->output_proj(slots) + query;
-  EXPECT_TRUE(torch::allclose(out, expected, 1e-12, 1e-12));
-  EXPECT_TRUE(torch::allclose(out[3], sca->output_proj->bias + query[3], 1e-12, 1e-12));
+  for (bool fast : {true, false}) {
+    sca->set_fast_path(fast);
+    const auto out = sca->forward(query, value, refs, mask, shapes, starts);
+    EXPECT_TRUE(torch::allclose(out, expected, 1e-12, 1e-12)) << "fast path " << fast;
+    EXPECT_TRUE(torch::allclose(out[3], sca->output_proj->bias + query[3], 1e-12, 1e-12)) << "fast path " << fast;
+  }
+}
+
+// The fast path (one gather of every frame's and camera's visible queries, the projections on the distinct
+// queries, one index_add) against the plain per-camera rebatch, in double, for one frame and for three frames at
+// once (each frame as if alone): outputs, and the gradients of the queries, the values and every parameter.
+TEST(SpatialCrossAttention, FastPathEqualsThePlainRebatchInDouble) {
+  torch::manual_seed(12);
+  auto sca = two_level_attention_in_double();
+  const auto& shapes = two_level_shapes();
+  const auto& starts = two_level_starts();
+  const int64_t Q = 13, N = 3;
+  for (int64_t F : {1, 3}) {
+    SCOPED_TRACE("frames " + std::to_string(F));
+    const auto value = torch::randn({F * N, 26, 8}, torch::kFloat64).requires_grad_(true);
+    auto query = torch::randn({F, Q, 8}, torch::kFloat64);
+    if (F == 1) query = query[0];
+    query.requires_grad_(true);
+    const auto refs = torch::rand({F * N, Q, 2, 2}, torch::kFloat64);
+    auto mask = torch::rand({F * N, Q, 2}) > 0.6;
+    mask.select(1, 3).fill_(false);  // query 3: seen by no camera of any frame
+    mask[1].fill_(false);            // camera 1 of frame 0 sees nothing
+    const auto weights = torch::randn({F * Q * 8}, torch::kFloat64);
+    auto run = [&](bool fast) {
+      sca->set_fast_path(fast);
+      for (auto& p : sca->parameters()) p.mutable_grad() = torch::Tensor();
+      query.mutable_grad() = torch::Tensor();
+      value.mutable_grad() = torch::Tensor();
+      const auto out = sca->forward(query, value, refs, mask, shapes, starts);
+      (out.reshape(-1) * weights).sum().backward();
+      std::vector<torch::Tensor> r{out.detach(), query.grad().clone(), value.grad().clone()};
+      for (const auto& p : sca->parameters()) r.push_back(p.grad().clone());
+      return r;
+    };
+    const auto plain = run(false), fast = run(true);
+    ASSERT_EQ(plain.size(), fast.size());
+    EXPECT_EQ(fast[0].sizes(), query.sizes());
+    for (size_t i = 0; i < plain.size(); ++i) {
+      SCOPED_TRACE("tensor " + std::to_string(i));
+      EXPECT_GT(plain[i].abs().max().item<double>(), 0.0);
+      EXPECT_TRUE(torch::allclose(fast[i], plain[i], 1e-12, 1e-12));
+    }
+    // The three frames at once equal each frame alone.
+    if (F == 3) {
+      torch::NoGradGuard no_grad;
+      const auto out = sca->forward(query, value, refs, mask, shapes, starts);
+      for (int64_t f = 0; f < F; ++f) {
+        const auto alone = sca->forward(query[f], value.narrow(0, f * N, N), refs.narrow(0, f * N, N),
+                                        mask.narrow(0, f * N, N), shapes, starts);
+        EXPECT_TRUE(torch::allclose(out[f], alone, 1e-12, 1e-12));
+      }
+    }
+  }
+  sca->set_fast_path(true);
 }
 
 TEST(SpatialCrossAttention, GradientMatchesFiniteDifferences) {

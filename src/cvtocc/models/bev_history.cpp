@@ -49,29 +49,42 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
   const bool was_training = net.is_training();
   net.eval();
   const bool tsa = net.config().fusion.kind == FusionKind::TemporalSelfAttention;
-  std::vector<torch::Tensor> bevs;
   std::vector<int64_t> frames;
-  for (int64_t i = 0; i < T - 1; ++i) {
-    if (!ex[i]) {  // a new scene starts here: the previous scene's BEVs are dropped
-      bevs.clear();
-      frames.clear();
-    }
-    if (oracle) {
-      bevs.push_back(oracle_history_bev(queue_labels[i], net.config().encoder.embed_dims, net.config().num_classes - 1)
-                         .to(net.device()));
-      frames.push_back(i);
-      continue;
+  if (!oracle && !tsa && net.fast_paths()) {
+    // The fast path: nothing chains the frames, so the ones the loop below keeps (from the last scene change on)
+    // are encoded in one batch, and the ones it drops are not encoded at all.
+    int64_t first = 0;
+    for (int64_t i = 0; i < T - 1; ++i) {
+      if (!ex[i]) first = i;
     }
     std::vector<torch::Tensor> f;
-    for (const auto& level : feats) f.push_back(level.narrow(0, i * N, N));
-    torch::Tensor prev;
-    if (tsa && !bevs.empty()) prev = net.previous_bev_for_tsa(bevs.back(), ego2global[frames.back()], ego2global[i]);
-    bevs.push_back(net.encode(f, ego2img[i], image_h, image_w, prev));
-    frames.push_back(i);
+    for (const auto& level : feats) f.push_back(level.narrow(0, first * N, (T - 1 - first) * N));
+    sel.bevs = net.encode_frames(f, ego2img.slice(0, first, T - 1), image_h, image_w);
+    for (int64_t i = first; i < T - 1; ++i) frames.push_back(i);
+  } else {
+    std::vector<torch::Tensor> bevs;
+    for (int64_t i = 0; i < T - 1; ++i) {
+      if (!ex[i]) {  // a new scene starts here: the previous scene's BEVs are dropped
+        bevs.clear();
+        frames.clear();
+      }
+      if (oracle) {
+        bevs.push_back(oracle_history_bev(queue_labels[i], net.config().encoder.embed_dims, net.config().num_classes - 1)
+                           .to(net.device()));
+        frames.push_back(i);
+        continue;
+      }
+      std::vector<torch::Tensor> f;
+      for (const auto& level : feats) f.push_back(level.narrow(0, i * N, N));
+      torch::Tensor prev;
+      if (tsa && !bevs.empty()) prev = net.previous_bev_for_tsa(bevs.back(), ego2global[frames.back()], ego2global[i]);
+      bevs.push_back(net.encode(f, ego2img[i], image_h, image_w, prev));
+      frames.push_back(i);
+    }
+    sel.bevs = torch::stack(bevs);
   }
   net.train(was_training);
   frames.push_back(T - 1);
-  sel.bevs = torch::stack(bevs);
   sel.ego2global = ego2global.index_select(0, torch::tensor(frames, torch::kLong));
   return sel;
 }

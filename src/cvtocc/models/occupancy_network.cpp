@@ -119,6 +119,7 @@ void OccupancyNetworkImpl::set_fast_paths(bool on) {
   img_backbone->set_fold_norm(on);
   fast_paths_ = on;
   for (const auto& m : modules(false)) {
+    if (auto* sca = m->as<SpatialCrossAttentionImpl>()) sca->set_fast_path(on);
     if (auto* conv = m->as<ConvModule3dImpl>()) {
       conv->set_fused_depth_sum(on);
       conv->set_channels_last_slices(on);
@@ -157,30 +158,42 @@ std::vector<torch::Tensor> OccupancyNetworkImpl::image_features(const torch::Ten
   return img_neck->forward(img_backbone->forward(images));
 }
 
-torch::Tensor OccupancyNetworkImpl::encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
-                                           int64_t image_h, int64_t image_w, const torch::Tensor& prev_bev) {
+EncoderInputs OccupancyNetworkImpl::encoder_inputs(const std::vector<torch::Tensor>& features,
+                                                   const torch::Tensor& ego2img, int64_t image_h, int64_t image_w) {
   auto& t = pts_bbox_head->transformer;
   const auto device = features.at(0).device();
+  const int64_t cameras = ego2img.size(0), frames = cameras / cfg_.num_cameras;
   EncoderInputs in;
   std::vector<torch::Tensor> flat;
   std::vector<int64_t> shapes, starts;
   int64_t start = 0;
+  const auto cams_embeds = frames == 1 ? t->cams_embeds : t->cams_embeds.repeat({frames, 1});  // frame-major
   for (size_t l = 0; l < features.size(); ++l) {
-    const auto& f = features[l];  // (N, E, h, w)
+    const auto& f = features[l];  // (F·N, E, h, w)
     shapes.push_back(f.size(2));
     shapes.push_back(f.size(3));
     starts.push_back(start);
     start += f.size(2) * f.size(3);
-    flat.push_back(f.flatten(2).transpose(1, 2) + t->cams_embeds.unsqueeze(1) +
+    flat.push_back(f.flatten(2).transpose(1, 2) + cams_embeds.unsqueeze(1) +
                    t->level_embeds[static_cast<int64_t>(l)].view({1, 1, -1}));
   }
-  in.value = torch::cat(flat, 1);  // (N, S, E)
+  in.value = torch::cat(flat, 1);  // (F·N, S, E)
   const auto i64 = torch::TensorOptions().dtype(torch::kInt64).device(device);
   in.spatial_shapes = torch::tensor(shapes, i64).view({-1, 2});
   in.level_start_index = torch::tensor(starts, i64);
   in.sampling = project_pillars(anchors_.to(device), ego2img.to(device), image_h, image_w);
+  return in;
+}
+
+torch::Tensor OccupancyNetworkImpl::encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
+                                           int64_t image_h, int64_t image_w, const torch::Tensor& prev_bev) {
+  auto& t = pts_bbox_head->transformer;
+  TORCH_CHECK(ego2img.dim() == 3 && ego2img.size(0) == cfg_.num_cameras, "OccupancyNetwork::encode: expected ego2img (",
+              cfg_.num_cameras, ", 4, 4), got ", ego2img.sizes());
+  auto in = encoder_inputs(features, ego2img, image_h, image_w);
   const auto bev_query = pts_bbox_head->bev_embedding->weight;
   if (cfg_.fusion.kind == FusionKind::TemporalSelfAttention) {
+    const auto device = features.at(0).device();
     in.bev_pos = pts_bbox_head->positional_encoding->forward();
     in.ref_2d = ref_2d_.to(device);
     in.bev_h = grid_.size_y();
@@ -188,6 +201,20 @@ torch::Tensor OccupancyNetworkImpl::encode(const std::vector<torch::Tensor>& fea
     if (prev_bev.defined()) in.tsa_value = torch::stack({prev_bev, bev_query});
   }
   return t->encoder->forward(bev_query, in);
+}
+
+torch::Tensor OccupancyNetworkImpl::encode_frames(const std::vector<torch::Tensor>& features,
+                                                  const torch::Tensor& ego2img, int64_t image_h, int64_t image_w) {
+  TORCH_CHECK(cfg_.fusion.kind != FusionKind::TemporalSelfAttention,
+              "OccupancyNetwork::encode_frames: temporal self-attention chains the frames; encode them one by one");
+  TORCH_CHECK(ego2img.dim() == 4 && ego2img.size(1) == cfg_.num_cameras,
+              "OccupancyNetwork::encode_frames: expected ego2img (F, ", cfg_.num_cameras, ", 4, 4), got ", ego2img.sizes());
+  const int64_t F = ego2img.size(0);
+  TORCH_CHECK(features.at(0).size(0) == F * cfg_.num_cameras, "OccupancyNetwork::encode_frames: expected maps of ",
+              F * cfg_.num_cameras, " images, got ", features.at(0).size(0));
+  const auto in = encoder_inputs(features, ego2img.reshape({F * cfg_.num_cameras, 4, 4}), image_h, image_w);
+  const auto bev_query = pts_bbox_head->bev_embedding->weight;
+  return pts_bbox_head->transformer->encoder->forward(bev_query.unsqueeze(0).expand({F, -1, -1}), in);
 }
 
 torch::Tensor OccupancyNetworkImpl::line_of_sight_origins(const torch::Tensor& ego2img, int64_t image_h,

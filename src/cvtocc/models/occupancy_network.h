@@ -88,6 +88,11 @@ class OccupancyNetworkImpl : public OccupancyModelImpl {
   /// image_h, image_w the padded image size; prev_bev (Q, E) for temporal self-attention (undefined: none).
   torch::Tensor encode(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img, int64_t image_h,
                        int64_t image_w, const torch::Tensor& prev_bev = {});
+  /// encode() on F frames at once, for fusion kinds without temporal self-attention (whose frames are
+  /// independent): maps (F·N_cam, E, h_l, w_l) frame-major, ego2img (F, N_cam, 4, 4) -> (F, Q, E), each frame's BEV
+  /// equal to its encode() up to rounding. Training's history pass takes it on the fast paths.
+  torch::Tensor encode_frames(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
+                              int64_t image_h, int64_t image_w);
   /// The BEV a frame adds to the history (Q, E): the encoder's output on the frame's images, with temporal
   /// self-attention's previous BEV taken from history_bevs / ego2global as forward takes it. The test-time
   /// ablation `shuffled` encodes another scene's frames with it.
@@ -135,8 +140,12 @@ class OccupancyNetworkImpl : public OccupancyModelImpl {
   /// (set_head_mode: Auto on, Materialised off), the 3-D convolutions' shifted depth
   /// sum (ConvModule3d::set_fused_depth_sum) and their depth slices channels-last (set_channels_last_slices), the
   /// BatchNorm folded in inference (the ConvModules' and the backbone's set_fold_norm), and the backbone and neck
-  /// in the channels-last layout wherever no gradient is recorded (inference and training's history pass).
+  /// in the channels-last layout wherever no gradient is recorded (inference and training's history pass), the
+  /// spatial cross-attention's one-index rebatch (SpatialCrossAttention::set_fast_path), and training's history
+  /// encoded in one batch of frames where no temporal self-attention chains them (encode_frames; off: one
+  /// encode() per frame, the frames a scene change drops included, as the official loop runs them).
   void set_fast_paths(bool on) override;
+  bool fast_paths() const { return fast_paths_; }
 
   const ModelConfig& config() const override { return cfg_; }
   /// What fills the history slots from now on (model.fusion.history_source): the test-time ablation `copies` sets
@@ -152,6 +161,10 @@ class OccupancyNetworkImpl : public OccupancyModelImpl {
   OccupancyHead pts_bbox_head{nullptr};
 
  private:
+  /// The encoder's inputs for the maps of F·N_cam images with ego2img (F·N_cam, 4, 4), frame-major; the temporal
+  /// self-attention's fields are left to encode().
+  EncoderInputs encoder_inputs(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img,
+                               int64_t image_h, int64_t image_w);
   /// Temporal self-attention's previous BEV for a frame (undefined: none), from its selected history.
   torch::Tensor previous_bev(const std::vector<torch::Tensor>& features, const torch::Tensor& ego2img, int64_t image_h,
                              int64_t image_w, const torch::Tensor& history_bevs, const torch::Tensor& ego2global);

@@ -103,6 +103,8 @@ BEVEncoderLayerImpl::BEVEncoderLayerImpl(const EncoderConfig& cfg, int64_t num_c
 }
 
 torch::Tensor BEVEncoderLayerImpl::forward(const torch::Tensor& query, const EncoderInputs& in) {
+  TORCH_CHECK(!tsa_ || query.dim() == 2, "BEVEncoderLayer: temporal self-attention encodes one frame at a time, got ",
+              "queries ", query.sizes());
   auto q = query;
   int64_t norm = 0;
   // LayerNorm is a float32 island under autocast (core/precision.h): its CPU kernel takes no bfloat16 input
@@ -116,6 +118,9 @@ torch::Tensor BEVEncoderLayerImpl::forward(const torch::Tensor& query, const Enc
   }
   q = apply_norm(attentions[tsa_ ? 1 : 0]->as<SpatialCrossAttentionImpl>()->forward(
       q, in.value, in.sampling.reference_points_cam, in.sampling.bev_mask, in.spatial_shapes, in.level_start_index));
+  // F frames at once: the FFN on the (F·Q, E) rows, whose linear layers then take one addmm each, not a batched
+  // matmul and a separate bias add.
+  if (q.dim() == 3) return apply_norm(ffns[0]->as<FeedForwardImpl>()->forward(q.reshape({-1, q.size(2)}))).view(q.sizes());
   return apply_norm(ffns[0]->as<FeedForwardImpl>()->forward(q));
 }
 

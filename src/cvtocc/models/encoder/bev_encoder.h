@@ -61,6 +61,7 @@ TORCH_MODULE(FeedForward);
 /// What every layer reads besides its query.
 struct EncoderInputs {
   torch::Tensor value;                 ///< (N_cam, S, E) flattened features with camera and level embeddings
+                                       ///< (F·N_cam cameras, frame-major, for F frames at once)
   torch::Tensor spatial_shapes;        ///< (levels, 2) int64
   torch::Tensor level_start_index;     ///< (levels) int64
   CameraSampling sampling;
@@ -87,7 +88,8 @@ TORCH_MODULE(BEVEncoderLayer);
 class BEVEncoderImpl : public torch::nn::Module {
  public:
   BEVEncoderImpl(const EncoderConfig& cfg, int64_t num_cams, bool temporal_self_attention);
-  /// bev_query (Q, E) -> bev_embed (Q, E)
+  /// bev_query (Q, E) -> bev_embed (Q, E); without temporal self-attention also F frames at once, (F, Q, E) with
+  /// the inputs of F·N_cam cameras frame-major (SpatialCrossAttention::forward) -> (F, Q, E).
   torch::Tensor forward(const torch::Tensor& bev_query, const EncoderInputs& in);
   /// The official re-initialisation of the attentions (after the transformer-wide xavier pass).
   void reset_attention_parameters();
