@@ -143,26 +143,61 @@ TEST_F(TrainingHistory, SceneChangesResetTheListAndAFirstFrameHasNoHistory) {
   EXPECT_EQ(single.size(), 0);
 }
 
-// The fast history pass (the frames from the last scene change on encoded in one batch, encode_frames) against the
-// plain loop (one encode per frame, the dropped frames included), in double: the same BEVs and poses.
+// ego2img of the rig with the ego frame shifted by (dx, dy) metres: what a frame whose cameras sit elsewhere on the
+// car sees (each history frame of the batched-frame tests gets a rig of its own).
+torch::Tensor shifted_rig(const torch::Tensor& ego2img, double dx, double dy) {
+  auto shift = torch::eye(4, torch::kFloat64);
+  shift[0][3] = dx;
+  shift[1][3] = dy;
+  return torch::matmul(ego2img, shift);
+}
+
+// The fast history pass (the frames from the last scene change on encoded in batches of frames, encode_frames)
+// against the plain loop (one encode per frame, the dropped frames included), in double: the same BEVs and
+// poses, in one batch, in batches of two frames and of one, with and without a scene change in the queue.
 TEST_F(TrainingHistory, BatchedFramesEqualThePlainLoopInDouble) {
   OccupancyNetwork net(testing::tiny_model(FusionKind::CostVolume), testing::tiny_grid());
   net->to(torch::kFloat64);
   net->train();
   const auto imgs = torch::cat({images, images.slice(0, 0, 1).flip(-1)}).to(torch::kFloat64);  // 4 frames
-  const auto e2i = torch::cat({ego2img, ego2img.slice(0, 0, 1)});
+  const auto e2i = torch::stack({ego2img[0], shifted_rig(ego2img[1], 0.8, -0.3), shifted_rig(ego2img[2], -0.5, 0.6),
+                                 ego2img[0]});
   const auto e2g = torch::cat({ego2global, pose_at(4.5).unsqueeze(0)});
+  const int64_t Q = net->num_queries();
   for (const auto& exists : {torch::tensor({false, true, true, true}), torch::tensor({false, false, true, true})}) {
     net->set_fast_paths(false);
     const auto plain = training_history(*net, imgs, e2i, e2g, exists, 96, 160);
     net->set_fast_paths(true);
-    const auto fast = training_history(*net, imgs, e2i, e2g, exists, 96, 160);
-    ASSERT_EQ(fast.size(), plain.size());
-    EXPECT_TRUE(torch::equal(fast.ego2global, plain.ego2global));
-    EXPECT_TRUE(torch::allclose(fast.bevs, plain.bevs, 1e-10, 1e-10));
-    EXPECT_TRUE(net->is_training());
+    for (int64_t per_batch : {3, 2, 1}) {
+      SCOPED_TRACE("frames per batch " + std::to_string(per_batch));
+      const auto fast = training_history(*net, imgs, e2i, e2g, exists, 96, 160, {}, per_batch * Q);
+      ASSERT_EQ(fast.size(), plain.size());
+      EXPECT_TRUE(torch::equal(fast.ego2global, plain.ego2global));
+      EXPECT_TRUE(torch::allclose(fast.bevs, plain.bevs, 1e-10, 1e-10));
+      EXPECT_TRUE(net->is_training());
+    }
   }
-  EXPECT_EQ(training_history(*net, imgs, e2i, e2g, torch::tensor({false, false, true, true}), 96, 160).size(), 2);
+  // The frames' BEVs differ (each rig and image its own), so a batch that mixed up its frames would be seen.
+  const auto sel = training_history(*net, imgs, e2i, e2g, torch::tensor({false, true, true, true}), 96, 160);
+  EXPECT_GT((sel.bevs[0] - sel.bevs[1]).abs().max().item<double>(), 1e-3);
+  EXPECT_GT((sel.bevs[1] - sel.bevs[2]).abs().max().item<double>(), 1e-3);
+}
+
+// encode_frames on three frames with rigs of their own equals encode() on each, in double.
+TEST_F(TrainingHistory, EncodeFramesEqualsEncodingEachFrame) {
+  OccupancyNetwork net(testing::tiny_model(FusionKind::CostVolume), testing::tiny_grid());
+  net->to(torch::kFloat64);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const auto feats = net->image_features(images.reshape({15, 3, 96, 160}).to(torch::kFloat64));
+  const auto e2i = torch::stack({ego2img[0], shifted_rig(ego2img[1], 1.2, 0.4), shifted_rig(ego2img[2], -0.7, -0.9)});
+  const auto all = net->encode_frames(feats, e2i, 96, 160);
+  ASSERT_EQ(all.sizes(), (std::vector<int64_t>{3, net->num_queries(), 64}));
+  for (int64_t i = 0; i < 3; ++i) {
+    std::vector<torch::Tensor> f;
+    for (const auto& l : feats) f.push_back(l.narrow(0, 5 * i, 5));
+    EXPECT_TRUE(torch::allclose(all[i], net->encode(f, e2i[i], 96, 160), 1e-10, 1e-10)) << "frame " << i;
+  }
 }
 
 // encode_frames refuses temporal self-attention, whose frames form a chain.
@@ -171,7 +206,12 @@ TEST(OccupancyNetwork, EncodeFramesRefusesTemporalSelfAttention) {
   torch::NoGradGuard no_grad;
   const auto feats = net->image_features(torch::rand({10, 3, 96, 160}));
   const auto e2i = testing::waymo_rig_ego2img(160, 96).unsqueeze(0).repeat({2, 1, 1, 1});
-  EXPECT_THROW(net->encode_frames(feats, e2i, 96, 160), c10::Error);
+  try {
+    net->encode_frames(feats, e2i, 96, 160);
+    ADD_FAILURE() << "encode_frames accepted a temporal self-attention network";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("temporal self-attention chains the frames"), std::string::npos) << e.what();
+  }
 }
 
 // The oracle history's layout, worked by hand: a voxel (x 3, y 2, z 1) of class 10 with C = 64 / 8 = 8 channels per

@@ -356,6 +356,7 @@ TEST(SpatialCrossAttention, FastPathEqualsThePlainRebatchInDouble) {
     auto mask = torch::rand({F * N, Q, 2}) > 0.6;
     mask.select(1, 3).fill_(false);  // query 3: seen by no camera of any frame
     mask[1].fill_(false);            // camera 1 of frame 0 sees nothing
+    if (F == 3) mask.narrow(0, N, N).fill_(false);  // frame 1 sees nothing at all
     const auto weights = torch::randn({F * Q * 8}, torch::kFloat64);
     auto run = [&](bool fast) {
       sca->set_fast_path(fast);
@@ -385,6 +386,20 @@ TEST(SpatialCrossAttention, FastPathEqualsThePlainRebatchInDouble) {
                                         mask.narrow(0, f * N, N), shapes, starts);
         EXPECT_TRUE(torch::allclose(out[f], alone, 1e-12, 1e-12));
       }
+    }
+  }
+  // No camera sees any query: both paths give output_proj(0) + query.
+  {
+    torch::NoGradGuard no_grad;
+    const auto value = torch::randn({N, 26, 8}, torch::kFloat64);
+    const auto query = torch::randn({Q, 8}, torch::kFloat64);
+    const auto refs = torch::rand({N, Q, 2, 2}, torch::kFloat64);
+    const auto none = torch::zeros({N, Q, 2}, torch::kBool);
+    const auto expected = sca->output_proj->bias + query;
+    for (bool fast : {true, false}) {
+      sca->set_fast_path(fast);
+      EXPECT_TRUE(torch::allclose(sca->forward(query, value, refs, none, shapes, starts), expected, 1e-12, 1e-12))
+          << "fast path " << fast;
     }
   }
   sca->set_fast_path(true);

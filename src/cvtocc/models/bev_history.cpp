@@ -23,7 +23,8 @@ torch::Tensor oracle_history_bev(const torch::Tensor& semantics, int64_t embed_d
 
 HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor& images, const torch::Tensor& ego2img,
                                   const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
-                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels) {
+                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels,
+                                  int64_t max_batched_queries) {
   const int64_t T = images.size(0), N = images.size(1);
   TORCH_CHECK(images.dim() == 5 && ego2img.size(0) == T && ego2global.size(0) == T && prev_bev_exists.numel() == T,
               "training_history: expected T frames of images, ego2img, ego2global and prev_bev_exists, got ",
@@ -52,14 +53,20 @@ HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor
   std::vector<int64_t> frames;
   if (!oracle && !tsa && net.fast_paths()) {
     // The fast path: nothing chains the frames, so the ones the loop below keeps (from the last scene change on)
-    // are encoded in one batch, and the ones it drops are not encoded at all.
+    // are encoded in batches, and the ones it drops are not encoded at all.
     int64_t first = 0;
     for (int64_t i = 0; i < T - 1; ++i) {
       if (!ex[i]) first = i;
     }
-    std::vector<torch::Tensor> f;
-    for (const auto& level : feats) f.push_back(level.narrow(0, first * N, (T - 1 - first) * N));
-    sel.bevs = net.encode_frames(f, ego2img.slice(0, first, T - 1), image_h, image_w);
+    const int64_t per_batch = std::max<int64_t>(1, max_batched_queries / net.num_queries());
+    std::vector<torch::Tensor> batches;
+    for (int64_t b = first; b < T - 1; b += per_batch) {
+      const int64_t n = std::min(per_batch, T - 1 - b);
+      std::vector<torch::Tensor> f;
+      for (const auto& level : feats) f.push_back(level.narrow(0, b * N, n * N));
+      batches.push_back(net.encode_frames(f, ego2img.slice(0, b, b + n), image_h, image_w));
+    }
+    sel.bevs = batches.size() == 1 ? batches[0] : torch::cat(batches);
     for (int64_t i = first; i < T - 1; ++i) frames.push_back(i);
   } else {
     std::vector<torch::Tensor> bevs;

@@ -47,9 +47,14 @@ struct HistorySelection {
 /// prev_bev_exists (T) bool; the last frame is the current one. Restores the network's train/eval mode.
 /// With history_source oracle_labels the history frames' BEVs are oracle_history_bev of queue_labels (T, X, Y, Z)
 /// (no backbone pass), free being the last class (num_classes − 1, as in Occ3D-Waymo and -nuScenes).
+/// On the network's fast paths, without temporal self-attention, the kept frames are encoded in batches
+/// (OccupancyNetwork::encode_frames) of at most max_batched_queries queries in all, at least one frame each: the
+/// attention's per-row tensors grow with the batch (the tiny and experiment grids' 50 x 50 BEVs take up to 26
+/// frames a batch; a paper-scale 200 x 200 BEV is a batch of its own).
 HistorySelection training_history(OccupancyNetworkImpl& net, const torch::Tensor& images, const torch::Tensor& ego2img,
                                   const torch::Tensor& ego2global, const torch::Tensor& prev_bev_exists,
-                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels = {});
+                                  int64_t image_h, int64_t image_w, const torch::Tensor& queue_labels = {},
+                                  int64_t max_batched_queries = int64_t{1} << 16);
 
 /// test_offsets (0, the current frame, is ignored) and zero_bev_when_empty (see the file comment).
 using BevHistoryOptions = StreamOptions;

@@ -210,6 +210,7 @@ torch::Tensor OccupancyNetworkImpl::encode_frames(const std::vector<torch::Tenso
   TORCH_CHECK(ego2img.dim() == 4 && ego2img.size(1) == cfg_.num_cameras,
               "OccupancyNetwork::encode_frames: expected ego2img (F, ", cfg_.num_cameras, ", 4, 4), got ", ego2img.sizes());
   const int64_t F = ego2img.size(0);
+  TORCH_CHECK(F > 0, "OccupancyNetwork::encode_frames: expected at least one frame");
   TORCH_CHECK(features.at(0).size(0) == F * cfg_.num_cameras, "OccupancyNetwork::encode_frames: expected maps of ",
               F * cfg_.num_cameras, " images, got ", features.at(0).size(0));
   const auto in = encoder_inputs(features, ego2img.reshape({F * cfg_.num_cameras, 4, 4}), image_h, image_w);

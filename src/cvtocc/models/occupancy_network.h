@@ -174,7 +174,8 @@ class OccupancyNetworkImpl : public OccupancyModelImpl {
   torch::Tensor ref_2d_;   ///< (Q, 2) float32
   torch::Tensor bev_cells_;  ///< (Q, 4) float64 homogeneous BEV cell centres at z = 0 (aligned TSA)
   bool stage_timing_ = false;
-  bool fast_paths_ = true;  ///< set_fast_paths; here: the channels-last image features in inference
+  bool fast_paths_ = true;  ///< set_fast_paths; here: the channels-last image features without a gradient and
+                            ///< training_history's batched frames (fast_paths())
 };
 TORCH_MODULE(OccupancyNetwork);
 

@@ -118,8 +118,8 @@ torch::Tensor BEVEncoderLayerImpl::forward(const torch::Tensor& query, const Enc
   }
   q = apply_norm(attentions[tsa_ ? 1 : 0]->as<SpatialCrossAttentionImpl>()->forward(
       q, in.value, in.sampling.reference_points_cam, in.sampling.bev_mask, in.spatial_shapes, in.level_start_index));
-  // F frames at once: the FFN on the (F·Q, E) rows, whose linear layers then take one addmm each, not a batched
-  // matmul and a separate bias add.
+  // F frames at once: the FFN on the (F·Q, E) rows, whose linear layers then take one addmm each (LibTorch 1.13
+  // runs a 3-D input as a batched matmul and a separate bias add).
   if (q.dim() == 3) return apply_norm(ffns[0]->as<FeedForwardImpl>()->forward(q.reshape({-1, q.size(2)}))).view(q.sizes());
   return apply_norm(ffns[0]->as<FeedForwardImpl>()->forward(q));
 }

@@ -87,7 +87,8 @@ torch::Tensor MSDeformableAttention3DImpl::sample(const torch::Tensor& value, co
   TORCH_CHECK(value.size(0) == B && reference_points.size(0) == B && reference_points.size(1) == L,
               "MSDeformableAttention3D: expected value (", B, ", S, E) and reference points (", B, ", ", L,
               ", A, 2), got ", value.sizes(), " and ", reference_points.sizes());
-  // flat_value: the projection on the (B·S, E) rows (one addmm) rather than the batched matmul and bias add.
+  // flat_value: the projection on the (B·S, E) rows: one addmm, where LibTorch 1.13 runs a 3-D input as a batched
+  // matmul and a separate bias add (2.x fuses contiguous 3-D inputs itself).
   const auto v = (flat_value ? value_proj(value.reshape({B * S, -1})) : value_proj(value)).view({B, S, H, o_.embed_dims / H});
   // Offsets are in pixels of each level: normalise by (W_l, H_l).
   const auto shapes = spatial_shapes.to(offsets_px.scalar_type());
@@ -123,6 +124,7 @@ torch::Tensor SpatialCrossAttentionImpl::forward(const torch::Tensor& query, con
   TORCH_CHECK(query.dim() == 2 || query.dim() == 3, "SpatialCrossAttention: expected queries (Q, E) or (F, Q, E), got ",
               query.sizes());
   const int64_t F = query.dim() == 3 ? query.size(0) : 1, C = value.size(0);
+  TORCH_CHECK(F > 0, "SpatialCrossAttention: expected at least one frame, got queries ", query.sizes());
   TORCH_CHECK(C % F == 0 && reference_points_cam.size(0) == C && bev_mask.size(0) == C,
               "SpatialCrossAttention: camera counts of value (", C, "), reference points (", reference_points_cam.size(0),
               ") and mask (", bev_mask.size(0), ") differ or are not a multiple of the ", F, " frames");
@@ -201,8 +203,9 @@ torch::Tensor SpatialCrossAttentionImpl::forward_fast(const torch::Tensor& query
     const auto attended = deformable_attention->forward_rows(rows, gather_rows.view({C, max_len}), value,
                                                              refs.view({C, max_len, A, 2}), spatial_shapes,
                                                              level_start_index);  // (C, max_len, E)
-    // index_add adds its entries in order, so each query sums its cameras in camera order from zero, as the
-    // plain path's per-camera index_add does; padded entries land in the spare row.
+    // On the CPU index_add adds its entries in order, so each query sums its cameras in camera order from zero,
+    // as the plain path's per-camera index_add does; padded entries land in the spare row. (On CUDA a query's
+    // cameras are added atomically, in no fixed order, where the plain path adds each camera in turn.)
     const auto targets = torch::full({C * max_len}, F * Q, i64).index_copy_(0, slot, row);
     slots = slots.index_add(0, targets, attended.reshape({C * max_len, E}));
   }

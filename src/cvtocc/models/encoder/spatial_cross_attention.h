@@ -24,10 +24,10 @@ class MSDeformableAttention3DImpl : public torch::nn::Module {
   /// spatial_shapes (levels, 2) int64 (h, w), level_start_index (levels) -> (B, L, E).
   torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& value, const torch::Tensor& reference_points,
                         const torch::Tensor& spatial_shapes, const torch::Tensor& level_start_index);
-  /// forward() on gathered queries without gathering them first: the projections run once on the distinct query
-  /// rows (R, E) and their results are gathered by rows (B, L) int64 (row rows[b][l] is query l of batch b).
-  /// Equal to forward(query_rows.index_select(0, rows.flatten()).view({B, L, E}), ...) up to rounding, with
-  /// B·L / R times fewer projection rows when the batches share queries (the cameras of a frame).
+  /// forward() on gathered queries without gathering them first: the projections run once on the query rows
+  /// (R, E) and their results are gathered by rows (B, L) int64 (row rows[b][l] is query l of batch b). Equal to
+  /// forward(query_rows.index_select(0, rows.flatten()).view({B, L, E}), ...) up to rounding. It projects R rows
+  /// instead of B·L: fewer where the batches share queries (the cameras of a frame see overlapping sets of them).
   torch::Tensor forward_rows(const torch::Tensor& query_rows, const torch::Tensor& rows, const torch::Tensor& value,
                              const torch::Tensor& reference_points, const torch::Tensor& spatial_shapes,
                              const torch::Tensor& level_start_index);
