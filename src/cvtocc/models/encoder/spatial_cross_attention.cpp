@@ -186,8 +186,7 @@ torch::Tensor SpatialCrossAttentionImpl::forward_fast(const torch::Tensor& query
   const auto visible = bev_mask.any(-1);        // (C, Q)
   const auto counts = visible.sum(1);           // (C) int64
   const int64_t max_len = C > 0 ? counts.max().item<int64_t>() : 0;
-  // One spare row at the end takes the padded entries' results.
-  auto slots = torch::zeros({F * Q + 1, E}, query.options());
+  auto slots = torch::zeros({F * Q, E}, query.options());
   if (max_len > 0) {
     const auto i64 = counts.options();
     // Every camera's visible queries in order, as the plain path's per-camera nonzero lists them, laid out in a
@@ -203,14 +202,13 @@ torch::Tensor SpatialCrossAttentionImpl::forward_fast(const torch::Tensor& query
     const auto attended = deformable_attention->forward_rows(rows, gather_rows.view({C, max_len}), value,
                                                              refs.view({C, max_len, A, 2}), spatial_shapes,
                                                              level_start_index);  // (C, max_len, E)
-    // On the CPU index_add adds its entries in order, so each query sums its cameras in camera order from zero,
-    // as the plain path's per-camera index_add does; padded entries land in the spare row. (On CUDA a query's
-    // cameras are added atomically, in no fixed order, where the plain path adds each camera in turn.)
-    const auto targets = torch::full({C * max_len}, F * Q, i64).index_copy_(0, slot, row);
-    slots = slots.index_add(0, targets, attended.reshape({C * max_len, E}));
+    // The visible entries back to their queries. On the CPU index_add adds its entries in order, so each query
+    // sums its cameras in camera order from zero, as the plain path's per-camera index_add does. (On CUDA a
+    // query's cameras are added atomically, in no fixed order, where the plain path adds each camera in turn.)
+    slots = slots.index_add(0, row, attended.reshape({C * max_len, E}).index_select(0, slot));
   }
   const auto count = visible.view({F, N, Q}).sum(1).reshape({F * Q, 1}).clamp_min(1).to(query.scalar_type());
-  const auto out = dropout(output_proj(slots.narrow(0, 0, F * Q) / count)) + rows;
+  const auto out = dropout(output_proj(slots / count)) + rows;
   return frames ? out.view({F, Q, E}) : out;
 }
 
