@@ -95,6 +95,18 @@ class Pipeline(unittest.TestCase):
         self.assertEqual(max(losses(work)), 13)
         run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume")
         self.assertEqual(losses(work), straight)
+        # Stopped right before a frame without history, whose step gives the refinement no gradient: the resumed
+        # run still updates those parameters (their zeroed gradients are optimizer state), as the straight run does.
+        with open(os.path.join(self.work, "train.jsonl")) as f:
+            history = {j["step"]: j["history_frames"] for j in map(json.loads, f)}
+        free = [s for s in range(3, STEPS) if history[s] == 0 and history[s + 1] > 0]
+        self.assertTrue(free, f"no step without history followed by one with: {history}")
+        work = os.path.join(self.tmp, "preempted_before_no_history")
+        p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET,
+                "--abort-after-step", str(free[0] - 1), "--abort-signal", "TERM", ok=False)
+        self.assertEqual(p.returncode, 75, p.stderr)
+        run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET, "--resume")
+        self.assertEqual(losses(work), straight)
         # A real SIGTERM from outside, at whatever point of a step it lands; meanwhile a second writer is refused.
         work = os.path.join(self.tmp, "preempted_outside")
         log = os.path.join(work, "train.jsonl")

@@ -147,6 +147,75 @@ TEST(AdamW, StateRoundTripsAndBadStateIsNamed) {
   EXPECT_NE(test::error_message([&] { b.load_state(unknown, "ckpt.safetensors"); }).find("nope"), std::string::npos);
 }
 
+// A parameter that got a gradient once keeps a zeroed one (zero_grad), so a step that gives it none still updates
+// it (decay, momentum). A run resumed from the state must update the same parameters: before load_state restored
+// the gradients, a fresh process skipped them, and a run stopped before a frame without history (no gradient to
+// the refinement) resumed to other losses.
+TEST(AdamW, AResumedRunUpdatesTheParametersTheStraightRunUpdates) {
+  torch::manual_seed(2);
+  TwoLayer straight, resumed;
+  OptimizerConfig cfg;
+  cfg.weight_decay = 0.01;
+  AdamW a(parameter_groups(straight, 0.1), cfg);
+  const auto x = torch::randn({3, 4});
+  a.zero_grad();
+  straight.forward(x).sum().backward();
+  a.step();
+  // The checkpoint: weights and optimizer state into a fresh model and optimizer.
+  {
+    torch::NoGradGuard no_grad;
+    for (const auto& item : straight.named_parameters()) resumed.named_parameters()[item.key()].copy_(item.value());
+  }
+  AdamW b(parameter_groups(resumed, 0.1), cfg);
+  b.load_state(a.state(), "ckpt.safetensors");
+  for (const auto& p : b.parameters()) {
+    ASSERT_TRUE(p.grad().defined());
+    EXPECT_EQ(p.grad().abs().max().item<float>(), 0.0f);
+  }
+  EXPECT_FALSE(resumed.frozen.grad().defined());
+  // The next step gives the head no gradient: both runs still update it, to the same bits.
+  const auto head_before = straight.head->weight.clone();
+  for (auto* run : {&a, &b}) {
+    auto& m = run == &a ? straight : resumed;
+    run->zero_grad();
+    torch::tanh(m.img_backbone(x)).sum().backward();
+    run->step();
+  }
+  EXPECT_FALSE(torch::equal(straight.head->weight, head_before));
+  for (const auto& item : straight.named_parameters()) {
+    EXPECT_TRUE(torch::equal(item.value(), resumed.named_parameters()[item.key()])) << item.key();
+  }
+  const auto sa = a.state(), sb = b.state();
+  ASSERT_EQ(sa.size(), sb.size());
+  for (size_t i = 0; i < sa.size(); ++i) EXPECT_TRUE(torch::equal(sa[i].second, sb[i].second)) << sa[i].first;
+}
+
+// A gradient with no update yet (every step so far skipped as non-finite) is state of its own.
+TEST(AdamW, AGradientWithoutAnUpdateIsCarriedByTheState) {
+  TwoLayer m, fresh;
+  AdamW a(parameter_groups(m, 1.0), {});
+  (m.forward(torch::randn({2, 4})).sum() * std::numeric_limits<float>::infinity()).backward();
+  EXPECT_FALSE(guarded_step(a, 1.0, 35.0).applied);
+  const auto state = a.state();
+  ASSERT_EQ(state.size(), 4u);
+  for (const auto& [key, t] : state) {
+    EXPECT_EQ(key.rfind("optimizer/gradient_defined/", 0), 0u) << key;
+    EXPECT_EQ(t.item<int64_t>(), 1);
+  }
+  AdamW b(parameter_groups(fresh, 1.0), {});
+  b.load_state(state, "ckpt.safetensors");
+  for (const auto& p : b.parameters()) {
+    ASSERT_TRUE(p.grad().defined());
+    EXPECT_EQ(p.grad().abs().max().item<float>(), 0.0f);
+  }
+  // An empty state (no step taken) leaves every gradient undefined, also one the model had before.
+  b.load_state({}, "ckpt.safetensors");
+  for (const auto& p : b.parameters()) EXPECT_FALSE(p.grad().defined());
+  NamedTensors bad{{"optimizer/gradient_defined/head.weight", torch::ones({2}, torch::kInt64)}};
+  EXPECT_NE(test::error_message([&] { b.load_state(bad, "ckpt.safetensors"); }).find("is not a scalar"),
+            std::string::npos);
+}
+
 TEST(GuardedStep, SkipsNonFiniteLossesAndGradientsAndClips) {
   TwoLayer m;
   AdamW opt(parameter_groups(m, 1.0), {});

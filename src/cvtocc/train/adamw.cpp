@@ -125,8 +125,13 @@ NamedTensors AdamW::state() const {
   for (size_t g = 0; g < groups_.size(); ++g) {
     for (size_t i = 0; i < groups_[g].params.size(); ++i) {
       const Slot& s = slots_[g][i];
-      if (!s.exp_avg.defined()) continue;
       const auto& name = groups_[g].params[i].first;
+      if (!s.exp_avg.defined()) {
+        if (groups_[g].params[i].second.grad().defined()) {
+          out.emplace_back("optimizer/gradient_defined/" + name, torch::tensor(int64_t{1}, torch::kInt64));
+        }
+        continue;
+      }
       out.emplace_back("optimizer/exp_avg/" + name, s.exp_avg);
       out.emplace_back("optimizer/exp_avg_sq/" + name, s.exp_avg_sq);
       out.emplace_back("optimizer/step/" + name, torch::tensor(s.step, torch::kInt64));
@@ -137,13 +142,15 @@ NamedTensors AdamW::state() const {
 
 void AdamW::load_state(const NamedTensors& tensors, const std::string& source) {
   std::map<std::string, std::pair<size_t, size_t>> where;
+  std::vector<std::vector<bool>> gradient_defined;
   for (size_t g = 0; g < groups_.size(); ++g) {
     for (size_t i = 0; i < groups_[g].params.size(); ++i) where[groups_[g].params[i].first] = {g, i};
     for (auto& s : slots_[g]) s = Slot{};
+    gradient_defined.emplace_back(groups_[g].params.size(), false);
   }
   for (const auto& [key, t] : tensors) {
     std::string kind, name;
-    for (const char* k : {"exp_avg_sq", "exp_avg", "step"}) {
+    for (const char* k : {"exp_avg_sq", "exp_avg", "step", "gradient_defined"}) {
       const std::string prefix = std::string("optimizer/") + k + "/";
       if (key.rfind(prefix, 0) == 0) {
         kind = k;
@@ -158,8 +165,10 @@ void AdamW::load_state(const NamedTensors& tensors, const std::string& source) {
     }
     const auto& p = groups_[it->second.first].params[it->second.second].second;
     Slot& s = slots_[it->second.first][it->second.second];
-    if (kind == "step") {
-      s.step = t.item<int64_t>();
+    if (kind == "step" || kind == "gradient_defined") {
+      if (t.numel() != 1) throw input_error(source, ": optimizer tensor '", key, "' is not a scalar");
+      if (kind == "step") s.step = t.item<int64_t>();
+      if (kind == "gradient_defined") gradient_defined[it->second.first][it->second.second] = true;
       continue;
     }
     if (t.sizes() != p.sizes()) {
@@ -172,6 +181,20 @@ void AdamW::load_state(const NamedTensors& tensors, const std::string& source) {
       const Slot& s = slots_[g][i];
       if (s.exp_avg.defined() != s.exp_avg_sq.defined() || (s.exp_avg.defined() && s.step == 0)) {
         throw input_error(source, ": incomplete optimizer state for '", groups_[g].params[i].first, "'");
+      }
+    }
+  }
+  // The gradients as the run that wrote the state had them (state()): zero where one existed, none elsewhere.
+  torch::NoGradGuard no_grad;
+  for (size_t g = 0; g < groups_.size(); ++g) {
+    for (size_t i = 0; i < slots_[g].size(); ++i) {
+      auto p = groups_[g].params[i].second;
+      if (slots_[g][i].exp_avg.defined() || gradient_defined[g][i]) {
+        if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p, torch::MemoryFormat::Preserve);
+        p.mutable_grad().detach_();
+        p.mutable_grad().zero_();
+      } else {
+        p.mutable_grad() = torch::Tensor();
       }
     }
   }

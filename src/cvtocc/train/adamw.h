@@ -41,9 +41,19 @@ class AdamW {
   bool fused() const { return fused_; }
 
   /// The state as named tensors: "optimizer/exp_avg/<name>", "optimizer/exp_avg_sq/<name>",
-  /// "optimizer/step/<name>" (int64 scalar) for every parameter updated at least once.
+  /// "optimizer/step/<name>" (int64 scalar) for every parameter updated at least once, and
+  /// "optimizer/gradient_defined/<name>" (int64 scalar 1) for a parameter that has a gradient but no update yet
+  /// (its steps so far skipped as non-finite).
+  ///
+  /// Which parameters have a gradient is state too: zero_grad() zeroes a gradient and keeps it, so a parameter
+  /// that got a gradient once is updated in every later step (decay and momentum with a zero gradient, as
+  /// torch.optim.AdamW does after zero_grad(set_to_none=False)), even in a step that gives it none (a frame
+  /// without history leaves the refinement's parameters out). A parameter is taken to have one exactly when it
+  /// has an update or a "gradient_defined" entry, so checkpoints written before the entry existed read the same.
   NamedTensors state() const;
-  /// Restores state(); an unknown name or a mis-shaped tensor is an input Error naming `source`.
+  /// Restores state(), the parameters' gradients included: a zero gradient for every parameter that had one
+  /// when state() was taken, none for the others, so that a resumed run updates the same parameters as the run
+  /// that wrote the checkpoint. An unknown name or a mis-shaped tensor is an input Error naming `source`.
   void load_state(const NamedTensors& tensors, const std::string& source);
 
   const std::vector<ParamGroup>& groups() const { return groups_; }
