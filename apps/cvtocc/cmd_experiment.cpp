@@ -50,6 +50,9 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     run->add_flag("--dry-run", opts->runner.dry_run, "list the runs and their state; default: run them");
     run->add_flag("--rerun-changed", opts->runner.rerun_changed,
                   "replace records whose config, seed or world changed; default: stop with an error");
+    run->add_flag("--allow-mixed-commits", opts->runner.allow_mixed_commits,
+                  "continue run folders that another commit of cvtocc trained (the record lists each session's "
+                  "commit); default: stop with an error naming the folder");
     run->add_option("--ablations", opts->runner.ablations,
                     "history ablations every temporal run is also evaluated under (eval --history), comma-separated; "
                     "'' for none; finished records lacking one take it where their run kept its weights; default: "

@@ -1,6 +1,7 @@
 #include "cvtocc/data/safetensors.h"
 
 #include <cstring>
+#include <fstream>
 
 #include <gtest/gtest.h>
 
@@ -34,6 +35,29 @@ TEST(Safetensors, RoundTripWithMetadata) {
     EXPECT_TRUE(torch::equal(back.tensors[i].second, tensors[i].second)) << tensors[i].first;
   }
   EXPECT_EQ(back.metadata.at("source"), "test");
+}
+
+// The metadata alone, from the header, as parse_safetensors reads it; bad headers are one line naming the file.
+TEST(Safetensors, MetadataFromTheHeaderAlone) {
+  const auto dir = test::temp_dir();
+  save_safetensors(dir / "w.safetensors", {{"w", torch::randn({64, 64})}}, {{"cvtocc_commit", "abc123"}, {"k", "v"}});
+  const auto meta = load_safetensors_metadata(dir / "w.safetensors");
+  EXPECT_EQ(meta, load_safetensors(dir / "w.safetensors").metadata);
+  EXPECT_EQ(meta.at("cvtocc_commit"), "abc123");
+  save_safetensors(dir / "plain.safetensors", {{"w", torch::ones({2})}});
+  EXPECT_TRUE(load_safetensors_metadata(dir / "plain.safetensors").empty());
+  const std::string good = serialize_safetensors({{"w", torch::ones({4})}}, {{"a", "b"}});
+  uint64_t n = 0;
+  std::memcpy(&n, good.data(), 8);
+  const auto file = (dir / "cut.safetensors").string();
+  for (const size_t keep : {size_t{3}, size_t{8 + n / 2}}) {
+    { std::ofstream(file, std::ios::binary) << good.substr(0, keep); }
+    const auto msg = test::error_message([&] { load_safetensors_metadata(file); });
+    EXPECT_EQ(msg.rfind(file + ": ", 0), 0u) << msg;
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+  }
+  EXPECT_NE(test::error_message([&] { load_safetensors_metadata(dir / "missing.safetensors"); }).find("missing.safetensors"),
+            std::string::npos);
 }
 
 TEST(Safetensors, HeaderLayoutIsTheStandardOne) {

@@ -18,6 +18,8 @@
 #include "cvtocc/core/error.h"
 #include "cvtocc/core/folder_lock.h"
 #include "cvtocc/core/stop_request.h"
+#include "cvtocc/core/runtime.h"
+#include "cvtocc/data/safetensors.h"
 #include "cvtocc/experiments/grid_spec.h"
 #include "cvtocc/experiments/run_record.h"
 #include "cvtocc/experiments/runner.h"
@@ -289,6 +291,64 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   EXPECT_EQ(plan_runs(g2, o)[0].state, PlannedRun::State::Changed);
   const auto changed = test::error_message([&] { run_grid(g2, o); });
   EXPECT_NE(changed.find("--rerun-changed"), std::string::npos) << changed;
+}
+
+// A run folder that another commit trained is not finished unasked (its record would name this commit alone):
+// the refusal names the folder and the commits; a dry run says so; --allow-mixed-commits finishes it and the
+// record lists each session's commit.
+TEST(Runner, ARunFolderTrainedByAnotherCommitIsNotContinuedUnasked) {
+  const auto dir = test::temp_dir();
+  const GridSpec g = micro_grid(dir);
+  RunnerOptions o = micro_options(dir);
+  o.cells = {"single"};
+  o.ablations.clear();
+  std::vector<std::string> lines;
+  o.log = [&](const std::string& l) { lines.push_back(l); };
+  o.abort_after_step = 2;
+  EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find("killed by signal 9"), std::string::npos);
+  o.abort_after_step = 0;
+  const auto plan = plan_runs(g, o);
+  ASSERT_EQ(plan.size(), 1u);
+  ASSERT_EQ(plan[0].state, PlannedRun::State::Resumable);
+  const fs::path sessions_file = plan[0].run_dir / "train.sessions.json";
+  auto sessions = nlohmann::json::parse(read_text_file(sessions_file));
+  ASSERT_EQ(sessions.size(), 1u);
+  const std::string mine = build_info().commit;
+  EXPECT_EQ(sessions[0]["commit"], mine);  // the session says which commit ran it
+  // As if an older binary had run that session.
+  sessions[0]["commit"] = "v0.0-0-gdeadbee";
+  write_text_atomically(sessions_file, sessions.dump(2));
+  const auto msg = test::error_message([&] { run_grid(g, o); });
+  EXPECT_EQ(msg.rfind(plan[0].run_dir.string() + ": trained by v0.0-0-gdeadbee, and this is " + mine, 0), 0u) << msg;
+  EXPECT_NE(msg.find("--allow-mixed-commits"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(plan[0].record));
+  o.dry_run = true;
+  lines.clear();
+  run_grid(g, o);
+  ASSERT_FALSE(lines.empty());
+  EXPECT_NE(lines.back().find("resumable, trained by v0.0-0-gdeadbee (refused without --allow-mixed-commits)"),
+            std::string::npos) << lines.back();
+  o.dry_run = false;
+  // A session from before sessions named their commit counts as another commit too.
+  sessions[0].erase("commit");
+  write_text_atomically(sessions_file, sessions.dump(2));
+  EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find("a cvtocc that did not record its commit"),
+            std::string::npos);
+  sessions[0]["commit"] = "v0.0-0-gdeadbee";
+  write_text_atomically(sessions_file, sessions.dump(2));
+  o.allow_mixed_commits = true;
+  const auto s = run_grid(g, o);
+  EXPECT_EQ(s.resumed, 1);
+  const auto rec = read_run_record(plan[0].record);
+  ASSERT_EQ(rec.train.sessions.size(), 2u);
+  EXPECT_EQ(rec.train.sessions[0].commit, "v0.0-0-gdeadbee");
+  EXPECT_EQ(rec.train.sessions[1].commit, mine);
+  EXPECT_EQ(rec.commit, mine);
+  // The weights and the checkpoint name the commit that wrote them.
+  EXPECT_EQ(load_safetensors_metadata(plan[0].run_dir / "train" / "model.safetensors").at("cvtocc_commit"), mine);
+  EXPECT_EQ(load_safetensors_metadata(plan[0].run_dir / "train" / "checkpoints" / "latest.safetensors")
+                .at("cvtocc_commit"),
+            mine);
 }
 
 // Seed-major order: a grid stopped part-way has whole seeds of every method.

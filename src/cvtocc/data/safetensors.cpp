@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <fstream>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -99,6 +100,40 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& w
 
 SafetensorsFile load_safetensors(const std::filesystem::path& path) {
   return parse_safetensors(read_text_file(path), path.string());
+}
+
+std::map<std::string, std::string> load_safetensors_metadata(const std::filesystem::path& path) {
+  const std::string what = path.string();
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw input_error(what, ": cannot open for reading");
+  in.seekg(0, std::ios::end);
+  const auto size = static_cast<uint64_t>(in.tellg());
+  in.seekg(0);
+  unsigned char length[8] = {};
+  if (size < 8 || !in.read(reinterpret_cast<char*>(length), 8)) {
+    throw input_error(what, ": not a safetensors file (", size, " bytes)");
+  }
+  uint64_t n = 0;
+  for (int i = 7; i >= 0; --i) n = (n << 8) | length[i];
+  if (n > kMaxHeader || n > size - 8) throw input_error(what, ": safetensors header length ", n, " is invalid (truncated file?)");
+  std::string header(n, '\0');
+  if (!in.read(header.data(), static_cast<std::streamsize>(n))) throw input_error(what, ": cannot read the header");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(header);
+  } catch (const std::exception& e) {
+    throw input_error(what, ": safetensors header is not valid JSON: ", e.what());
+  }
+  if (!j.is_object()) throw input_error(what, ": safetensors header is not a JSON object");
+  std::map<std::string, std::string> out;
+  if (!j.contains("__metadata__")) return out;
+  const auto& info = j.at("__metadata__");
+  if (!info.is_object()) throw input_error(what, ": __metadata__ must be an object of strings");
+  for (const auto& [k, v] : info.items()) {
+    if (!v.is_string()) throw input_error(what, ": __metadata__.", k, " must be a string");
+    out[k] = v.get<std::string>();
+  }
+  return out;
 }
 
 std::string serialize_safetensors(const NamedTensors& tensors, const std::map<std::string, std::string>& metadata) {

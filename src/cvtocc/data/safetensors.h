@@ -20,6 +20,9 @@ struct SafetensorsFile {
 /// Parses safetensors bytes; `what` names the source in errors.
 SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& what);
 SafetensorsFile load_safetensors(const std::filesystem::path& path);
+/// The "__metadata__" strings of a safetensors file, reading its header only (not the tensors' data). Throws an
+/// input Error naming the file if it is missing or its header is not a safetensors header.
+std::map<std::string, std::string> load_safetensors_metadata(const std::filesystem::path& path);
 
 /// The model tensors of a cvtocc checkpoint or of a plain weights file: every tensor whose name has no '/'
 /// (a checkpoint's optimizer and RNG state live under "optim/..." and "rng/..."). Throws an input Error naming

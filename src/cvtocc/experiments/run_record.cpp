@@ -135,6 +135,7 @@ nlohmann::json run_record_json(const RunRecord& r) {
   for (const auto& s : r.train.sessions) {
     sessions.push_back({{"started", s.started}, {"resumed", s.resumed}, {"wall_seconds", s.wall_seconds},
                         {"peak_rss_mib", s.peak_rss_mib}, {"result", s.result}});
+    if (!s.commit.empty()) sessions.back()["commit"] = s.commit;
   }
   nlohmann::json eval = {{"wall_seconds", r.eval.wall_seconds}, {"peak_rss_mib", r.eval.peak_rss_mib},
                          {"frames", r.eval.frames},             {"streaming", r.eval.streaming},
@@ -207,7 +208,7 @@ RunRecord run_record_from_json(const nlohmann::json& j, const std::string& origi
       for (const auto& s : t.value("sessions", nlohmann::json::array())) {
         r.train.sessions.push_back({s.value("started", std::string()), s.value("resumed", false),
                                     s.value("wall_seconds", 0.0), s.value("peak_rss_mib", 0.0),
-                                    s.value("result", std::string())});
+                                    s.value("result", std::string()), s.value("commit", std::string())});
       }
       r.train.wall_seconds = t.value("wall_seconds", 0.0);
       r.train.peak_rss_mib = t.value("peak_rss_mib", 0.0);

@@ -23,6 +23,7 @@ struct TrainingSession {
   bool resumed = false;
   double wall_seconds = 0, peak_rss_mib = 0;
   std::string result;      ///< "exit 0", "exit 75", "killed by signal 9"
+  std::string commit;      ///< `git describe` of the cvtocc that ran it; empty in sessions before 2026-12-24
 };
 
 /// A run record, field by field: the runner writes it with write_run_record and everything reads it with

@@ -21,6 +21,7 @@
 #include "cvtocc/core/folder_lock.h"
 #include "cvtocc/core/stop_request.h"
 #include "cvtocc/data/manifest.h"
+#include "cvtocc/data/safetensors.h"
 #include "cvtocc/experiments/run_record.h"
 
 namespace cvtocc::experiments {
@@ -225,6 +226,32 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
 }
 
 namespace {
+// The commits of cvtocc that trained a run folder so far: its recorded sessions' and the one that wrote its latest
+// checkpoint (and its final weights, once written), so that a session the runner could not record (the runner
+// killed outright, its child checkpointing on the way out) still counts. "" stands for a session or file from
+// before sessions and checkpoints named their commit (2026-12-24).
+std::set<std::string> training_commits(const fs::path& run_dir) {
+  std::set<std::string> commits;
+  const fs::path sessions = run_dir / "train.sessions.json";
+  if (fs::exists(sessions)) {
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(read_text_file(sessions));
+    } catch (const nlohmann::json::exception& e) {
+      throw input_error(sessions.string(), ": not valid JSON (", e.what(), ")");
+    }
+    if (!j.is_array()) throw input_error(sessions.string(), ": expected a JSON array of sessions");
+    for (const auto& s : j) commits.insert(s.is_object() ? s.value("commit", std::string()) : std::string());
+  }
+  for (const fs::path& f : {run_dir / "train" / "checkpoints" / "latest.safetensors", run_dir / "train" / "model.safetensors"}) {
+    if (!fs::exists(f)) continue;
+    const auto meta = load_safetensors_metadata(f);
+    const auto it = meta.find("cvtocc_commit");
+    commits.insert(it == meta.end() ? std::string() : it->second);
+  }
+  return commits;
+}
+
 // The evaluation of a run's final weights, as the runner runs it.
 // A stop asked of the runner (passed on to its child by run_process) or a child that stopped on a signal: the grid
 // stops here, writing no record for the run; the next `experiment run` resumes it from its checkpoint (a training)
@@ -376,11 +403,35 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
                         "); pass --rerun-changed to replace it");
     }
   }
+  // A run folder trained by another commit is not continued unasked: its record would name this commit alone.
+  // (The runner's commit is its children's: it runs itself.)
+  const std::string commit = build_info().commit;
+  std::map<size_t, std::string> trained_elsewhere;  // run index -> the other commits, named
+  for (size_t i = 0; i < runs.size(); ++i) {
+    if (runs[i].state != PlannedRun::State::Resumable) continue;
+    std::set<std::string> others = training_commits(runs[i].run_dir);
+    others.erase(commit);
+    std::string names;
+    for (const auto& c : others) {
+      names += (names.empty() ? "" : ", ") + (c.empty() ? std::string("a cvtocc that did not record its commit") : c);
+    }
+    if (!names.empty()) trained_elsewhere[i] = names;
+  }
+  if (!opts.dry_run && !opts.allow_mixed_commits && !trained_elsewhere.empty()) {
+    const auto& [i, names] = *trained_elsewhere.begin();
+    throw input_error(runs[i].run_dir.string(), ": trained by ", names, ", and this is ", commit,
+                      "; its record would name ", commit, " alone: move the folder away to train the run afresh, or "
+                      "pass --allow-mixed-commits to finish it (the record lists each session's commit)");
+  }
   const char* state_names[] = {"done", "pending", "resumable", "changed"};
   if (opts.dry_run) {
     for (const auto& r : runs) {
       if (r.state == PlannedRun::State::Done) ++summary.skipped;
+      const auto elsewhere = trained_elsewhere.find(static_cast<size_t>(&r - runs.data()));
       say(opts, "  " + r.cell + " seed " + std::to_string(r.seed) + ": " + state_names[static_cast<int>(r.state)] +
+                    (elsewhere == trained_elsewhere.end() ? std::string()
+                                                          : ", trained by " + elsewhere->second +
+                                                                (opts.allow_mixed_commits ? "" : " (refused without --allow-mixed-commits)")) +
                     " (" + r.run_dir.string() + ")");
     }
     return summary;
@@ -469,7 +520,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       first_training = false;
       const auto res = run_process(argv, r.run_dir / "train.log");
       sessions.push_back({{"started", started}, {"resumed", resume}, {"wall_seconds", res.wall_seconds},
-                          {"peak_rss_mib", res.peak_rss_mib}, {"result", res.describe()}});
+                          {"peak_rss_mib", res.peak_rss_mib}, {"result", res.describe()}, {"commit", commit}});
       write_text_atomically(r.run_dir / "train.sessions.json", sessions.dump(2));
       if (res.ok()) write_text_atomically(done_marker, sessions.back().dump(2));  // finished, whatever comes next
       stop_if_asked(res, "training " + name);
@@ -517,7 +568,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     for (const auto& s : sessions) {
       rec.train.sessions.push_back({s.at("started").get<std::string>(), s.at("resumed").get<bool>(),
                                     s.at("wall_seconds").get<double>(), s.at("peak_rss_mib").get<double>(),
-                                    s.at("result").get<std::string>()});
+                                    s.at("result").get<std::string>(), s.value("commit", std::string())});
     }
     rec.train.wall_seconds = train_wall;
     rec.train.peak_rss_mib = train_peak;

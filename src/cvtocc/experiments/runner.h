@@ -41,6 +41,9 @@ struct RunnerOptions {
   bool dry_run = false;                ///< list what would run
   bool rerun_changed = false;          ///< replace records whose fingerprint changed instead of failing
   bool reevaluate = false;             ///< refresh: first evaluate each finished run's weights again (this binary)
+  /// Continue a run folder that another commit of cvtocc trained (its sessions or its checkpoint say so); by
+  /// default that is refused, since the record would name this commit alone. The record lists each session's.
+  bool allow_mixed_commits = false;
   int64_t abort_after_step = 0;        ///< testing: the first training started is killed after this step
   /// The history ablations (eval --history) every temporal run is evaluated under besides the protocol, each
   /// one more streaming pass (RUN/eval_<ablation>/), kept in the record's history_ablations; finished records

@@ -55,7 +55,8 @@ void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt) 
                     {"version", std::to_string(kCheckpointVersion)},
                     {"progress", progress.dump()},
                     {"config", ckpt.config_yaml},
-                    {"cvtocc_version", ckpt.cvtocc_version}});
+                    {"cvtocc_version", ckpt.cvtocc_version},
+                    {"cvtocc_commit", ckpt.cvtocc_commit}});
 }
 
 Checkpoint load_checkpoint(const std::filesystem::path& path) {
@@ -103,6 +104,7 @@ Checkpoint load_checkpoint(const std::filesystem::path& path) {
   }
   c.config_yaml = get("config");
   c.cvtocc_version = get("cvtocc_version");
+  if (const auto it = file.metadata.find("cvtocc_commit"); it != file.metadata.end()) c.cvtocc_commit = it->second;
   for (const auto& [name, t] : file.tensors) {
     if (name.rfind("optimizer/", 0) == 0) {
       c.optimizer.emplace_back(name, t);

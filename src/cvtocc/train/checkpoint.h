@@ -41,6 +41,7 @@ struct Checkpoint {
   std::vector<SoloFusionHistory> streams;
   std::string config_yaml;
   std::string cvtocc_version;
+  std::string cvtocc_commit;  ///< `git describe` of the cvtocc that wrote it; empty in checkpoints before 2026-12-24
 };
 
 void save_checkpoint(const std::filesystem::path& path, const Checkpoint& ckpt);

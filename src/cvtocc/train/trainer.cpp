@@ -243,6 +243,7 @@ class CheckpointWriter {
     c.streams = streams_;
     c.config_yaml = config_yaml_;
     c.cvtocc_version = build_info().version;
+    c.cvtocc_commit = build_info().commit;
     save_checkpoint(latest_, c);
   }
 
@@ -410,7 +411,8 @@ class TrainingRun {
     const auto weights = final_weights_path(opts_.work_dir);
     // Rank 0 writes the weights once every rank is through its last step (a rank that failed fails this too).
     comm_.barrier("the end of training");
-    if (root_) save_safetensors(weights, state_dict(*net_), {{"format", "cvtocc-weights"}, {"config", config_yaml_}});
+    if (root_) save_safetensors(weights, state_dict(*net_),
+                                {{"format", "cvtocc-weights"}, {"config", config_yaml_}, {"cvtocc_commit", build_info().commit}});
     summary_.steps = progress_.step;
     summary_.seconds = seconds_since(run_start_);
     summary_.peak_rss_bytes = peak_rss_bytes();
