@@ -20,6 +20,13 @@ cells:
   cvtocc_bf16: {label: tiny CVT-Occ trained in bfloat16, config: ../configs/tiny/cvtocc.yaml,
                 set: [train.precision=bfloat16],
                 attrs: {frames: "4", history: frames}}
+  # The option on SOLOFusion (issue 34's third sitting), added 2026-12-24 before any run of either cell: tiny
+  # SOLOFusion (configs/tiny/solofusion.yaml, the same data, recipe and budget) in float32 and in bfloat16.
+  solofusion: {label: tiny SOLOFusion, config: ../configs/tiny/solofusion.yaml,
+               attrs: {frames: "7", history: "streamed, 1 stream"}}
+  solofusion_bf16: {label: tiny SOLOFusion trained in bfloat16, config: ../configs/tiny/solofusion.yaml,
+                    set: [train.precision=bfloat16],
+                    attrs: {frames: "7", history: "streamed, 1 stream"}}
 
 tables:
   classes:
@@ -34,6 +41,10 @@ tables:
     title: "The demo's data: how much each model predicts occupied"
     kind: volume
     cells: [wotsa, cvtocc, cvtocc_bf16]
+  solofusion_precision:
+    title: "The demo's data: tiny SOLOFusion trained in float32 and in bfloat16"
+    kind: classes
+    cells: [solofusion, solofusion_bf16]
 
 claims:
   - {text: tiny CVT-Occ beats the tiny single-frame model, table: classes, terms: [[1, cvtocc, miou], [-1, wotsa, miou]]}
@@ -42,3 +53,6 @@ claims:
   # Registered with the bfloat16 cell (issue 34, 2026-12-24), before its runs: what the option would cost.
   - {text: "(option) tiny CVT-Occ trained in float32 beats the same trained in bfloat16", table: classes,
      terms: [[1, cvtocc, miou], [-1, cvtocc_bf16, miou]]}
+  # Registered with the SOLOFusion cells (2026-12-24), before their runs: what the option costs SOLOFusion.
+  - {text: "(option) tiny SOLOFusion trained in float32 beats the same trained in bfloat16", table: solofusion_precision,
+     terms: [[1, solofusion, miou], [-1, solofusion_bf16, miou]]}

@@ -57,7 +57,7 @@ void TrainConfig::visit(ConfigVisitor& v) {
   enum_field(v, "precision", precision, training_precision_names(),
              "the forward passes' arithmetic: float32 (default), or bfloat16 (matrix products and convolutions under "
              "autocast, float32 islands for the losses, norms, softmax and sampling; parameters, gradients and the "
-             "optimizer stay float32; fast only where the CPU has AVX512-BF16 or AMX; not for SOLOFusion yet; "
+             "optimizer stay float32; fast only where the CPU has AVX512-BF16 or AMX; "
              "docs/performance.md §6)");
   v.check(epochs >= 1, "epochs", "must be at least 1");
   v.check(max_iters >= 0, "max_iters", "must be non-negative");

@@ -328,7 +328,11 @@ torch::Tensor SoloFusionNetworkImpl::stereo_depths() const {
 SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before, const SoloFusionOutput& frame,
                                                  const torch::Tensor& ego2img, const torch::Tensor& ego2global,
                                                  const std::string& scene, int64_t frame_index) const {
-  const auto bev = frame.bev.detach();
+  // A stream's state is kept in the parameters' type: a frame computed under bfloat16 autocast (the training
+  // option, core/precision.h) leaves float32 state, so that checkpoints, the ranks' exchange of stream heads and a
+  // later float32 pass read what they always read.
+  const auto type = pts_bbox_head->parameters().front().scalar_type();
+  const auto bev = frame.bev.detach().to(type);
   const auto pose = ego2global.to(torch::kCPU, torch::kFloat64).clone();
   const auto e = ego2img.to(torch::kCPU, torch::kFloat64).clone();
   const auto L = static_cast<size_t>(cfg_.history_length), P = static_cast<size_t>(cfg_.stereo.prev_step);
@@ -347,7 +351,7 @@ SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before
   h.ages.push_back(0);
   for (size_t i = 1; i < L; ++i) h.ages.push_back(fresh ? 0 : before.ages.at(i - 1) + 1);
   if (cfg_.stereo.enabled) {
-    push(h.stereo_features, before.stereo_features, frame.stereo_features.detach(), P);
+    push(h.stereo_features, before.stereo_features, frame.stereo_features.detach().to(type), P);
     push(h.stereo_ego2img, before.stereo_ego2img, e, P);
     push(h.stereo_ego2global, before.stereo_ego2global, pose, P);
   }

@@ -29,12 +29,6 @@ StepOutcome training_step(OccupancyModelImpl& net, AdamW& optimizer, const Occup
                           const StepSync& sync, TrainingPrecision precision) {
   CVTOCC_INTERNAL_CHECK(!samples.empty() && sync.global_samples >= static_cast<int64_t>(samples.size()),
                         "training_step: ", samples.size(), " samples of ", sync.global_samples);
-  if (precision == TrainingPrecision::BFloat16 && net.trains_by_streaming()) {
-    // SOLOFusion's bfloat16 gradients disagree with its float32 ones beyond rounding (a cosine of 0.2 or less in
-    // some parameters, tests/train/training_step_test.cpp), which is not understood yet: refused, not guessed at.
-    throw usage_error("train.precision bfloat16: not available for SOLOFusion (model.type solofusion) yet: its "
-                      "bfloat16 gradients disagree with float32's (docs/performance.md §6); use float32");
-  }
   StepOutcome out;
   out.device = net.device();
   optimizer.set_lr(lr);
