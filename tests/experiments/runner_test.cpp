@@ -334,6 +334,21 @@ TEST(Runner, ARunFolderTrainedByAnotherCommitIsNotContinuedUnasked) {
   write_text_atomically(sessions_file, sessions.dump(2));
   EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find("a cvtocc that did not record its commit"),
             std::string::npos);
+  // The checkpoint names its commit too: a session the runner could not record (the runner killed outright, its
+  // child checkpointing on the way out) still counts, and so does a checkpoint that names none.
+  sessions[0]["commit"] = mine;
+  write_text_atomically(sessions_file, sessions.dump(2));
+  const fs::path latest = plan[0].run_dir / "train" / "checkpoints" / "latest.safetensors";
+  auto file = load_safetensors(latest);
+  ASSERT_EQ(file.metadata.at("cvtocc_commit"), mine);
+  file.metadata["cvtocc_commit"] = "v0.0-0-gcafe000";
+  save_safetensors(latest, file.tensors, file.metadata);
+  EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find(": trained by v0.0-0-gcafe000, and this is " + mine),
+            std::string::npos);
+  file.metadata.erase("cvtocc_commit");
+  save_safetensors(latest, file.tensors, file.metadata);
+  EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find("a cvtocc that did not record its commit"),
+            std::string::npos);
   sessions[0]["commit"] = "v0.0-0-gdeadbee";
   write_text_atomically(sessions_file, sessions.dump(2));
   o.allow_mixed_commits = true;

@@ -101,6 +101,8 @@ class Pipeline(unittest.TestCase):
             history = {j["step"]: j["history_frames"] for j in map(json.loads, f)}
         free = [s for s in range(3, STEPS) if history[s] == 0 and history[s + 1] > 0]
         self.assertTrue(free, f"no step without history followed by one with: {history}")
+        # The refinement had gradients before that step (else the straight run would skip it too).
+        self.assertTrue(any(history[s] > 0 for s in range(1, free[0])), history)
         work = os.path.join(self.tmp, "preempted_before_no_history")
         p = run("train", "--config", CONFIG, "--data", self.data, "--work-dir", work, *TRAIN_SET,
                 "--abort-after-step", str(free[0] - 1), "--abort-signal", "TERM", ok=False)

@@ -200,6 +200,16 @@ void expect_bfloat16_within_its_conditioning(const ModelConfig& model) {
     return out;
   };
   auto cosine = [](const std::array<double, 3>& s) { return s[0] / std::sqrt(s[1] * s[2]); };
+  // Per parameter where the controls say its gradient is well conditioned (a bias summed over every position may
+  // not be: the controls put some below 0): a sign flip or a lost gradient of one parameter shows there.
+  for (size_t i = 0; i < f32.grads.size() && i < bf16.grads.size(); ++i) {
+    auto one = [&](const StepRun& a) {
+      const auto x = a.grads[i].second.to(torch::kFloat64), y = f32.grads[i].second.to(torch::kFloat64);
+      return cosine({(x * y).sum().item<double>(), (x * x).sum().item<double>(), (y * y).sum().item<double>()});
+    };
+    if (f32.grads[i].second.abs().max().item<float>() == 0.0f) continue;
+    if (std::min(one(controls[0]), one(controls[1])) > 0.8) EXPECT_GT(one(bf16), 0.3) << f32.grads[i].first;
+  }
   const auto b = sums(bf16);
   const auto c0 = sums(controls[0]), c1 = sums(controls[1]);
   for (const auto& [module, s] : b) {

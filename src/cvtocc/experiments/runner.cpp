@@ -312,7 +312,8 @@ nlohmann::json history_ablations(const RunnerOptions& opts, const PlannedRun& r,
     nlohmann::json block = {{"metrics", metrics_from_report(report, (dir / "report.json").string())},
                             {"wall_seconds", ev.wall_seconds},
                             {"peak_rss_mib", ev.peak_rss_mib},
-                            {"history", report.value("history", nlohmann::json())}};
+                            {"history", report.value("history", nlohmann::json())},
+                            {"commit", build_info().commit}};  // a finished record's may be a later binary's
     null_nan_metrics(block);
     out[ablation] = block;
   }
@@ -364,7 +365,8 @@ nlohmann::json checkpoint_evaluations(const RunnerOptions& opts, const TierSpec&
                             {"checkpoint", ckpt.string()},
                             {"metrics", metrics_from_report(report, (dir / "report.json").string())},
                             {"wall_seconds", ev.wall_seconds},
-                            {"peak_rss_mib", ev.peak_rss_mib}};
+                            {"peak_rss_mib", ev.peak_rss_mib},
+                            {"commit", build_info().commit}};  // a finished record's may be a later binary's
     null_nan_metrics(block);
     if (!last_step.count(epoch)) {
       throw input_error((r.run_dir / "train" / "train.jsonl").string(), ": no step of epoch ", epoch);
@@ -409,7 +411,14 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   std::map<size_t, std::string> trained_elsewhere;  // run index -> the other commits, named
   for (size_t i = 0; i < runs.size(); ++i) {
     if (runs[i].state != PlannedRun::State::Resumable) continue;
-    std::set<std::string> others = training_commits(runs[i].run_dir);
+    std::set<std::string> others;
+    try {
+      others = training_commits(runs[i].run_dir);
+    } catch (const Error& e) {
+      if (!opts.dry_run) throw;
+      trained_elsewhere[i] = std::string("an unreadable session or checkpoint (") + e.what() + ")";
+      continue;
+    }
     others.erase(commit);
     std::string names;
     for (const auto& c : others) {
@@ -417,11 +426,21 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     }
     if (!names.empty()) trained_elsewhere[i] = names;
   }
+  const bool dirty = commit == "unknown" || (commit.size() > 6 && commit.compare(commit.size() - 6, 6, "-dirty") == 0);
+  if (!opts.dry_run && dirty) {
+    // Two builds of different uncommitted trees name the same commit: their records and run folders cannot be told
+    // apart, nor rebuilt from a commit.
+    say(opts, "warning: this cvtocc was built from " +
+                  (commit == "unknown" ? std::string("outside git") : "a tree with uncommitted changes (" + commit + ")") +
+                  ": its records cannot be reproduced from a commit; commit and rebuild first");
+  }
   if (!opts.dry_run && !opts.allow_mixed_commits && !trained_elsewhere.empty()) {
     const auto& [i, names] = *trained_elsewhere.begin();
+    const size_t more = trained_elsewhere.size() - 1;
     throw input_error(runs[i].run_dir.string(), ": trained by ", names, ", and this is ", commit,
                       "; its record would name ", commit, " alone: move the folder away to train the run afresh, or "
-                      "pass --allow-mixed-commits to finish it (the record lists each session's commit)");
+                      "pass --allow-mixed-commits to finish it (the record lists each session's commit)",
+                      more == 0 ? std::string() : " (and " + std::to_string(more) + " more run folders like it)");
   }
   const char* state_names[] = {"done", "pending", "resumable", "changed"};
   if (opts.dry_run) {

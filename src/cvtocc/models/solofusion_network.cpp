@@ -329,9 +329,9 @@ SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before
                                                  const torch::Tensor& ego2img, const torch::Tensor& ego2global,
                                                  const std::string& scene, int64_t frame_index) const {
   // A stream's state is kept in the parameters' type: a frame computed under bfloat16 autocast (the training
-  // option, core/precision.h) leaves float32 state, so that checkpoints, the ranks' exchange of stream heads and a
-  // later float32 pass read what they always read.
-  const auto type = pts_bbox_head->parameters().front().scalar_type();
+  // option, core/precision.h) leaves float32 state, as a float32 step does, for the checkpoints, the ranks'
+  // exchange of stream heads (float32 buffers) and the next frame.
+  const auto type = parameters().front().scalar_type();
   const auto bev = frame.bev.detach().to(type);
   const auto pose = ego2global.to(torch::kCPU, torch::kFloat64).clone();
   const auto e = ego2img.to(torch::kCPU, torch::kFloat64).clone();

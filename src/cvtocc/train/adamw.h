@@ -49,7 +49,9 @@ class AdamW {
   /// that got a gradient once is updated in every later step (decay and momentum with a zero gradient, as
   /// torch.optim.AdamW does after zero_grad(set_to_none=False)), even in a step that gives it none (a frame
   /// without history leaves the refinement's parameters out). A parameter is taken to have one exactly when it
-  /// has an update or a "gradient_defined" entry, so checkpoints written before the entry existed read the same.
+  /// has an update or a "gradient_defined" entry (one with an update always has a gradient: nothing sets a
+  /// gradient back to none). Checkpoints written before the entry existed read the same, except where a
+  /// parameter's every step so far had been skipped as non-finite: that gradient was not recorded then.
   NamedTensors state() const;
   /// Restores state(), the parameters' gradients included: a zero gradient for every parameter that had one
   /// when state() was taken, none for the others, so that a resumed run updates the same parameters as the run
