@@ -53,6 +53,9 @@ void register_experiment_command(CLI::App& app, const GlobalOptions& globals) {
     run->add_flag("--allow-mixed-commits", opts->runner.allow_mixed_commits,
                   "continue run folders that another commit of cvtocc trained (the record lists each session's "
                   "commit); default: stop with an error naming the folder");
+    run->add_flag("--keep-checkpoints", opts->runner.keep_checkpoints,
+                  "keep every checkpoint of a finished run; default: delete latest.safetensors and the epoch "
+                  "checkpoints the tier's learning curve does not read once the run's record is written");
     run->add_option("--ablations", opts->runner.ablations,
                     "history ablations every temporal run is also evaluated under (eval --history), comma-separated; "
                     "'' for none; finished records lacking one take it where their run kept its weights; default: "

@@ -4,6 +4,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -130,6 +131,16 @@ TEST(Runner, MicroGridRunsSkipsAndResumes) {
   }
   const auto& first = recs[0].cell == "single" ? recs[0] : recs[1];
   EXPECT_EQ(run_record_json(first)["train"]["sessions"].size(), 2u);  // killed, then resumed
+  // Once recorded, a run keeps its final weights and its learning curve's checkpoints (the tier's epoch 1) only.
+  for (const auto& p : plan_runs(g, o)) {
+    const fs::path ckpts = p.run_dir / "train" / "checkpoints";
+    EXPECT_TRUE(fs::exists(p.run_dir / "train" / "model.safetensors")) << p.cell;
+    EXPECT_TRUE(fs::exists(ckpts / "epoch_001.safetensors")) << p.cell;
+    EXPECT_FALSE(fs::exists(ckpts / "latest.safetensors")) << p.cell;
+  }
+  EXPECT_NE(std::find_if(lines.begin(), lines.end(),
+                         [](const std::string& l) { return l.find("MiB of checkpoints deleted") != std::string::npos; }),
+            lines.end());
   // The temporal run was also evaluated with its history ablated (shuffled needs a second val scene, and says
   // so); the single-frame run has no history to ablate.
   const auto& temporal = recs[0].cell == "warp" ? recs[0] : recs[1];
@@ -359,11 +370,18 @@ TEST(Runner, ARunFolderTrainedByAnotherCommitIsNotContinuedUnasked) {
   EXPECT_EQ(rec.train.sessions[0].commit, "v0.0-0-gdeadbee");
   EXPECT_EQ(rec.train.sessions[1].commit, mine);
   EXPECT_EQ(rec.commit, mine);
-  // The weights and the checkpoint name the commit that wrote them.
+  // The weights and the checkpoints name the commit that wrote them.
   EXPECT_EQ(load_safetensors_metadata(plan[0].run_dir / "train" / "model.safetensors").at("cvtocc_commit"), mine);
-  EXPECT_EQ(load_safetensors_metadata(plan[0].run_dir / "train" / "checkpoints" / "latest.safetensors")
+  EXPECT_EQ(load_safetensors_metadata(plan[0].run_dir / "train" / "checkpoints" / "epoch_001.safetensors")
                 .at("cvtocc_commit"),
             mine);
+  // A finished folder whose record is gone is evaluated again from its weights: the same refusal without the flag.
+  fs::remove(plan[0].record);
+  ASSERT_EQ(plan_runs(g, o)[0].state, PlannedRun::State::Pending);
+  o.allow_mixed_commits = false;
+  EXPECT_NE(test::error_message([&] { run_grid(g, o); }).find(": trained by v0.0-0-gdeadbee, and this is " + mine),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(plan[0].record));
 }
 
 // Seed-major order: a grid stopped part-way has whole seeds of every method.
@@ -412,9 +430,13 @@ TEST(Runner, ASignalStopsTheGridAfterTheChildSavesItsCheckpointAndTheNextSitting
   ASSERT_EQ(sessions.size(), 1u);
   EXPECT_EQ(sessions[0]["result"], "exit 75");
   // The next sitting resumes from the checkpoint the child wrote: every step logged once, in order.
+  o.keep_checkpoints = true;  // and, asked to, keeps every checkpoint of the finished runs
   const auto s = run_grid(g, o);
   EXPECT_EQ(s.resumed, 1);
   EXPECT_EQ(s.ran, 2);
+  for (const auto& p : plan_runs(g, o)) {
+    EXPECT_TRUE(fs::exists(p.run_dir / "train" / "checkpoints" / "latest.safetensors")) << p.cell;
+  }
   std::ifstream in(log);
   int64_t expect = 1;
   for (std::string line; std::getline(in, line);) {

@@ -252,6 +252,30 @@ std::set<std::string> training_commits(const fs::path& run_dir) {
   return commits;
 }
 
+// Deletes a finished run's checkpoints that nothing reads any more: latest.safetensors (weights with the optimizer
+// state, for resuming a training that is over) and the epoch checkpoints outside the tier's checkpoint_epochs (the
+// learning curve's). The final weights and the curve's checkpoints stay. Returns the bytes freed.
+uint64_t prune_finished_checkpoints(const fs::path& run_dir, const TierSpec& tier) {
+  const fs::path dir = run_dir / "train" / "checkpoints";
+  if (!fs::exists(run_dir / "train.done.json") || !fs::is_directory(dir)) return 0;
+  std::set<std::string> kept;
+  for (int64_t e : tier.checkpoint_epochs) {
+    char name[48];
+    std::snprintf(name, sizeof(name), "epoch_%03lld.safetensors", static_cast<long long>(e));
+    kept.insert(name);
+  }
+  uint64_t freed = 0;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    const std::string name = entry.path().filename().string();
+    const bool epoch = name.rfind("epoch_", 0) == 0 && name.size() > 12 &&
+                       name.compare(name.size() - 12, 12, ".safetensors") == 0;
+    if (!entry.is_regular_file() || kept.count(name) || (name != "latest.safetensors" && !epoch)) continue;
+    freed += entry.file_size();
+    fs::remove(entry.path());
+  }
+  return freed;
+}
+
 // The evaluation of a run's final weights, as the runner runs it.
 // A stop asked of the runner (passed on to its child by run_process) or a child that stopped on a signal: the grid
 // stops here, writing no record for the run; the next `experiment run` resumes it from its checkpoint (a training)
@@ -410,7 +434,13 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
   const std::string commit = build_info().commit;
   std::map<size_t, std::string> trained_elsewhere;  // run index -> the other commits, named
   for (size_t i = 0; i < runs.size(); ++i) {
-    if (runs[i].state != PlannedRun::State::Resumable) continue;
+    // What a sitting reuses of a folder: a training to resume, or a finished training's weights to evaluate.
+    const PlannedRun& r = runs[i];
+    const bool reused = r.state == PlannedRun::State::Resumable ||
+                        (r.state == PlannedRun::State::Pending && fs::exists(r.run_dir / "train.done.json") &&
+                         fs::exists(r.run_dir / "fingerprint") &&
+                         read_text_file(r.run_dir / "fingerprint") == r.fingerprint);
+    if (!reused) continue;
     std::set<std::string> others;
     try {
       others = training_commits(runs[i].run_dir);
@@ -486,7 +516,19 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       RunRecord rec = read_run_record(r.record);
       const bool ablate = !opts.ablations.empty() && is_temporal(r) && lacks_ablations(rec, opts);
       const bool curve = !tier.checkpoint_epochs.empty() && !rec.checkpoints;
-      if (!ablate && !curve) continue;
+      const bool own_folder = fs::exists(r.run_dir / "fingerprint") &&
+                              read_text_file(r.run_dir / "fingerprint") == r.existing_fingerprint;
+      auto prune = [&] {
+        if (opts.keep_checkpoints || !own_folder) return;
+        if (const uint64_t freed = prune_finished_checkpoints(r.run_dir, tier)) {
+          say(opts, tag + ": deleted the checkpoints nothing reads any more (" + std::to_string(freed >> 20) +
+                        " MiB; --keep-checkpoints keeps them)");
+        }
+      };
+      if (!ablate && !curve) {
+        prune();
+        continue;
+      }
       const fs::path weights = r.run_dir / "train" / "model.safetensors";
       if (!fs::exists(weights) || !fs::exists(r.run_dir / "fingerprint") ||
           read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
@@ -505,6 +547,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
         rec.checkpoints = checkpoint_evaluations(opts, tier, r, grid.cell(r.cell), world, tag);
         write_run_record(rec);
       }
+      prune();
       continue;
     }
     const CellSpec& cell = grid.cell(r.cell);
@@ -613,11 +656,12 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       rec.checkpoints = checkpoint_evaluations(opts, tier, r, cell, world, tag);
       write_run_record(rec);
     }
+    const uint64_t freed = opts.keep_checkpoints ? 0 : prune_finished_checkpoints(r.run_dir, tier);
     ++summary.ran;
     char buf[160];
     std::snprintf(buf, sizeof(buf), ": mIoU %.2f (train %.0f s, eval %.0f s)", rec.measured.count("miou")
                   ? rec.measured.at("miou") : 0.0, train_wall, ev.wall_seconds);
-    say(opts, tag + buf);
+    say(opts, tag + buf + (freed > 0 ? "; " + std::to_string(freed >> 20) + " MiB of checkpoints deleted" : std::string()));
   }
   return summary;
 }

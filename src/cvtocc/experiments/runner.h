@@ -44,6 +44,11 @@ struct RunnerOptions {
   /// Continue a run folder that another commit of cvtocc trained (its sessions or its checkpoint say so); by
   /// default that is refused, since the record would name this commit alone. The record lists each session's.
   bool allow_mixed_commits = false;
+  /// Keep every checkpoint of a finished run. By default, once a run's record is written, its run folder keeps
+  /// the final weights and the checkpoints of the tier's checkpoint_epochs only: latest.safetensors (the
+  /// optimizer state, for resuming) and the other epoch checkpoints are deleted (a tiny run's 7 checkpoints
+  /// take about 1 GB).
+  bool keep_checkpoints = false;
   int64_t abort_after_step = 0;        ///< testing: the first training started is killed after this step
   /// The history ablations (eval --history) every temporal run is evaluated under besides the protocol, each
   /// one more streaming pass (RUN/eval_<ablation>/), kept in the record's history_ablations; finished records
