@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -216,6 +217,9 @@ void expect_bfloat16_within_its_conditioning(const ModelConfig& model) {
     const double cos_bf16 = cosine(s);
     const double control = 1 - (cosine(c0.at(module)) + cosine(c1.at(module))) / 2;
     const std::string what = module.empty() ? "all parameters" : module;
+    // The table docs/performance.md §6 quotes: bfloat16's cosine, the controls' mean cosine, the distances' ratio.
+    std::printf("  %-26s bfloat16 %.3f  controls %.3f  ratio %.1f\n", what.c_str(), cos_bf16, 1 - control,
+                (1 - cos_bf16) / control);
     EXPECT_GT(cos_bf16, 0.0) << what;
     EXPECT_LT(1 - cos_bf16, 5 * control) << what << ": bfloat16's cosine " << cos_bf16 << ", the controls' "
                                           << 1 - control;
@@ -232,7 +236,7 @@ TEST(TrainingStepPrecision, BFloat16StaysWithinWhatTheFloat32GradientsConditioni
 
 // SOLOFusion under bfloat16: its gradients disagree with float32's more than the other families' do (a cosine of
 // 0.67 in the backbone at this initialisation, against 0.92 for CVT-Occ), because its float32 gradient is itself
-// that sensitive: moving the weights by bfloat16's rounding error alone gives 0.84-0.89 there (CVT-Occ: 0.96), and
+// that sensitive: moving the weights by bfloat16's rounding error alone gives 0.89 there (CVT-Occ: 0.96), and
 // bfloat16 moves it by the same small multiple of that as it does CVT-Occ's (the test above). This was refused
 // until that was found. Its step takes the option like the others, and a stream it trains keeps float32 state.
 TEST(TrainingStepPrecision, BFloat16SoloFusionStepsAStreamAndKeepsItsStateFloat32) {

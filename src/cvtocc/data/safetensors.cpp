@@ -28,20 +28,43 @@ const StDtype kStDtypes[] = {
 
 constexpr uint64_t kMaxHeader = 100u << 20;
 
-}  // namespace
-
-SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& what) {
-  if (bytes.size() < 8) throw input_error(what, ": not a safetensors file (", bytes.size(), " bytes)");
+// The header's length from a file's first 8 bytes (little-endian), checked against the file's size.
+uint64_t header_length(const unsigned char* first8, uint64_t file_size, const std::string& what) {
   uint64_t n = 0;
-  for (int i = 7; i >= 0; --i) n = (n << 8) | static_cast<unsigned char>(bytes[i]);
-  if (n > kMaxHeader || n > bytes.size() - 8) throw input_error(what, ": safetensors header length ", n, " is invalid (truncated file?)");
+  for (int i = 7; i >= 0; --i) n = (n << 8) | first8[i];
+  if (n > kMaxHeader || n > file_size - 8) throw input_error(what, ": safetensors header length ", n, " is invalid (truncated file?)");
+  return n;
+}
+
+// The header's JSON object.
+nlohmann::json parse_header(const char* begin, uint64_t n, const std::string& what) {
   nlohmann::json header;
   try {
-    header = nlohmann::json::parse(bytes.begin() + 8, bytes.begin() + 8 + static_cast<std::ptrdiff_t>(n));
+    header = nlohmann::json::parse(begin, begin + n);
   } catch (const std::exception& e) {
     throw input_error(what, ": safetensors header is not valid JSON: ", e.what());
   }
   if (!header.is_object()) throw input_error(what, ": safetensors header is not a JSON object");
+  return header;
+}
+
+// The "__metadata__" entry's strings.
+std::map<std::string, std::string> header_metadata(const nlohmann::json& info, const std::string& what) {
+  if (!info.is_object()) throw input_error(what, ": __metadata__ must be an object of strings");
+  std::map<std::string, std::string> out;
+  for (const auto& [k, v] : info.items()) {
+    if (!v.is_string()) throw input_error(what, ": __metadata__.", k, " must be a string");
+    out[k] = v.get<std::string>();
+  }
+  return out;
+}
+
+}  // namespace
+
+SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& what) {
+  if (bytes.size() < 8) throw input_error(what, ": not a safetensors file (", bytes.size(), " bytes)");
+  const uint64_t n = header_length(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), what);
+  const nlohmann::json header = parse_header(bytes.data() + 8, n, what);
   const uint64_t data_start = 8 + n;
   const uint64_t data_size = bytes.size() - data_start;
   SafetensorsFile out;
@@ -49,11 +72,7 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& w
   std::map<std::string, torch::Tensor> by_name;
   for (const auto& [name, info] : header.items()) {
     if (name == "__metadata__") {
-      if (!info.is_object()) throw input_error(what, ": __metadata__ must be an object of strings");
-      for (const auto& [k, v] : info.items()) {
-        if (!v.is_string()) throw input_error(what, ": __metadata__.", k, " must be a string");
-        out.metadata[k] = v.get<std::string>();
-      }
+      out.metadata = header_metadata(info, what);
       continue;
     }
     const std::string where = what + ": tensor '" + name + "'";
@@ -113,27 +132,12 @@ std::map<std::string, std::string> load_safetensors_metadata(const std::filesyst
   if (size < 8 || !in.read(reinterpret_cast<char*>(length), 8)) {
     throw input_error(what, ": not a safetensors file (", size, " bytes)");
   }
-  uint64_t n = 0;
-  for (int i = 7; i >= 0; --i) n = (n << 8) | length[i];
-  if (n > kMaxHeader || n > size - 8) throw input_error(what, ": safetensors header length ", n, " is invalid (truncated file?)");
-  std::string header(n, '\0');
-  if (!in.read(header.data(), static_cast<std::streamsize>(n))) throw input_error(what, ": cannot read the header");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(header);
-  } catch (const std::exception& e) {
-    throw input_error(what, ": safetensors header is not valid JSON: ", e.what());
-  }
-  if (!j.is_object()) throw input_error(what, ": safetensors header is not a JSON object");
-  std::map<std::string, std::string> out;
-  if (!j.contains("__metadata__")) return out;
-  const auto& info = j.at("__metadata__");
-  if (!info.is_object()) throw input_error(what, ": __metadata__ must be an object of strings");
-  for (const auto& [k, v] : info.items()) {
-    if (!v.is_string()) throw input_error(what, ": __metadata__.", k, " must be a string");
-    out[k] = v.get<std::string>();
-  }
-  return out;
+  const uint64_t n = header_length(length, size, what);
+  std::string bytes(n, '\0');
+  if (!in.read(bytes.data(), static_cast<std::streamsize>(n))) throw input_error(what, ": cannot read the header");
+  const nlohmann::json header = parse_header(bytes.data(), n, what);
+  return header.contains("__metadata__") ? header_metadata(header.at("__metadata__"), what)
+                                         : std::map<std::string, std::string>();
 }
 
 std::string serialize_safetensors(const NamedTensors& tensors, const std::map<std::string, std::string>& metadata) {

@@ -226,6 +226,18 @@ std::vector<PlannedRun> plan_runs(const GridSpec& grid, const RunnerOptions& opt
 }
 
 namespace {
+// Whether run_dir is the folder of the run with this fingerprint (its "fingerprint" file says so).
+bool folder_has_fingerprint(const fs::path& run_dir, const std::string& fingerprint) {
+  return fs::exists(run_dir / "fingerprint") && read_text_file(run_dir / "fingerprint") == fingerprint;
+}
+
+// "epoch_NNN": the stem of the trainer's checkpoint of an epoch (checkpoints/epoch_NNN.safetensors).
+std::string epoch_checkpoint_stem(int64_t epoch) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "epoch_%03lld", static_cast<long long>(epoch));
+  return name;
+}
+
 // The commits of cvtocc that trained a run folder so far: its recorded sessions' and the one that wrote its latest
 // checkpoint (and its final weights, once written), so that a session the runner could not record (the runner
 // killed outright, its child checkpointing on the way out) still counts. "" stands for a session or file from
@@ -259,11 +271,7 @@ uint64_t prune_finished_checkpoints(const fs::path& run_dir, const TierSpec& tie
   const fs::path dir = run_dir / "train" / "checkpoints";
   if (!fs::exists(run_dir / "train.done.json") || !fs::is_directory(dir)) return 0;
   std::set<std::string> kept;
-  for (int64_t e : tier.checkpoint_epochs) {
-    char name[48];
-    std::snprintf(name, sizeof(name), "epoch_%03lld.safetensors", static_cast<long long>(e));
-    kept.insert(name);
-  }
+  for (int64_t e : tier.checkpoint_epochs) kept.insert(epoch_checkpoint_stem(e) + ".safetensors");
   uint64_t freed = 0;
   for (const auto& entry : fs::directory_iterator(dir)) {
     const std::string name = entry.path().filename().string();
@@ -368,8 +376,7 @@ nlohmann::json checkpoint_evaluations(const RunnerOptions& opts, const TierSpec&
   }
   nlohmann::json out = nlohmann::json::object();
   for (int64_t epoch : tier.checkpoint_epochs) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "epoch_%03lld", static_cast<long long>(epoch));
+    const std::string name = epoch_checkpoint_stem(epoch);
     const fs::path ckpt = r.run_dir / "train" / "checkpoints" / (std::string(name) + ".safetensors");
     if (!fs::exists(ckpt)) {
       throw input_error(ckpt.string(), ": no checkpoint of epoch ", epoch, " for the learning curve (the run trains ",
@@ -438,8 +445,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     const PlannedRun& r = runs[i];
     const bool reused = r.state == PlannedRun::State::Resumable ||
                         (r.state == PlannedRun::State::Pending && fs::exists(r.run_dir / "train.done.json") &&
-                         fs::exists(r.run_dir / "fingerprint") &&
-                         read_text_file(r.run_dir / "fingerprint") == r.fingerprint);
+                         folder_has_fingerprint(r.run_dir, r.fingerprint));
     if (!reused) continue;
     std::set<std::string> others;
     try {
@@ -516,8 +522,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
       RunRecord rec = read_run_record(r.record);
       const bool ablate = !opts.ablations.empty() && is_temporal(r) && lacks_ablations(rec, opts);
       const bool curve = !tier.checkpoint_epochs.empty() && !rec.checkpoints;
-      const bool own_folder = fs::exists(r.run_dir / "fingerprint") &&
-                              read_text_file(r.run_dir / "fingerprint") == r.existing_fingerprint;
+      const bool own_folder = folder_has_fingerprint(r.run_dir, r.existing_fingerprint);
       auto prune = [&] {
         if (opts.keep_checkpoints || !own_folder) return;
         if (const uint64_t freed = prune_finished_checkpoints(r.run_dir, tier)) {
@@ -530,8 +535,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
         continue;
       }
       const fs::path weights = r.run_dir / "train" / "model.safetensors";
-      if (!fs::exists(weights) || !fs::exists(r.run_dir / "fingerprint") ||
-          read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
+      if (!fs::exists(weights) || !own_folder) {
         ++summary.no_weights;
         say(opts, tag + ": no " + (ablate ? "history ablations" : "learning curve") +
                       ": the run kept no final weights here (" + weights.string() + ")");
@@ -554,7 +558,7 @@ RunnerSummary run_grid(const GridSpec& grid, const RunnerOptions& opts) {
     const auto started = utc_now();
     // A run folder left by another fingerprint is stale: start it afresh.
     if (fs::exists(r.run_dir) && r.state != PlannedRun::State::Resumable &&
-        (!fs::exists(r.run_dir / "fingerprint") || read_text_file(r.run_dir / "fingerprint") != r.fingerprint)) {
+        !folder_has_fingerprint(r.run_dir, r.fingerprint)) {
       fs::remove_all(r.run_dir);
     }
     fs::create_directories(r.run_dir);
@@ -698,8 +702,7 @@ RefreshSummary refresh_records(const GridSpec& grid, const RunnerOptions& opts) 
   for (const PlannedRun& r : plan_runs(grid, opts)) {
     if (r.state != PlannedRun::State::Done) continue;
     const fs::path report_path = r.run_dir / "eval" / "report.json";
-    if (!fs::exists(report_path) || !fs::exists(r.run_dir / "fingerprint") ||
-        read_text_file(r.run_dir / "fingerprint") != r.existing_fingerprint) {
+    if (!fs::exists(report_path) || !folder_has_fingerprint(r.run_dir, r.existing_fingerprint)) {
       ++summary.no_run;
       continue;
     }

@@ -331,7 +331,7 @@ SoloFusionHistory SoloFusionNetworkImpl::advance(const SoloFusionHistory& before
   // A stream's state is kept in the parameters' type: a frame computed under bfloat16 autocast (the training
   // option, core/precision.h) leaves float32 state, as a float32 step does, for the checkpoints, the ranks'
   // exchange of stream heads (float32 buffers) and the next frame.
-  const auto type = parameters().front().scalar_type();
+  const auto type = img_view_transformer->featnet->weight.scalar_type();  // as device() finds the device
   const auto bev = frame.bev.detach().to(type);
   const auto pose = ego2global.to(torch::kCPU, torch::kFloat64).clone();
   const auto e = ego2img.to(torch::kCPU, torch::kFloat64).clone();
